@@ -1,0 +1,184 @@
+"""Case files: TOML, validated in two stages before any work is done.
+
+Stage 1 checks the layout: known top-level keys, each plugin section a table with a ``kind``.
+Stage 2 looks each ``kind`` up in the registry and validates the rest of the section with
+that plugin's own ``Params`` model (``extra="forbid"``), re-prefixing error locations
+(``geometry.D``). Every problem is reported at once, one line each:
+``case.toml: geometry.D: D must be larger than d (got D = 8, d = 10)``.
+Case files are data: nothing in them is evaluated or imported except installed plugins.
+"""
+
+from __future__ import annotations
+
+import difflib
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ValidationError
+
+from gelkit import registry
+from gelkit.errors import CaseError, PluginError
+
+PLUGIN_SECTIONS = ("scene", "model", "geometry", "solver")
+TOP_KEYS = {"title": str, "description": str}
+
+
+@dataclass
+class Case:
+    """A validated case: the scene and each plugin section as (name, class, params)."""
+
+    file: str
+    title: str
+    sections: dict[str, tuple[str, type, BaseModel]] = field(default_factory=dict)
+
+    def resolved(self) -> dict[str, Any]:
+        """The case with every default filled in (recorded in run.json)."""
+        out: dict[str, Any] = {"title": self.title}
+        for sec, (name, _cls, params) in self.sections.items():
+            out[sec] = {"kind": name, **params.model_dump(mode="json")}
+        return out
+
+    def build(self):
+        """Instantiate the plugins and the scene (which receives the ones it requires)."""
+        instances = {sec: cls(params) for sec, (_n, cls, params) in self.sections.items()
+                     if sec != "scene"}
+        _name, scene_cls, scene_params = self.sections["scene"]
+        return scene_cls(scene_params, **instances)
+
+
+def read_toml(path: str | Path) -> dict:
+    path = Path(path)
+    if not path.is_file():
+        what = "is a folder" if path.is_dir() else "does not exist"
+        raise CaseError(f"case file {what}; give the path of a .toml case file", file=str(path))
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except tomllib.TOMLDecodeError as exc:
+        raise CaseError(f"TOML syntax error: {exc}", file=str(path)) from None
+    except UnicodeDecodeError:
+        raise CaseError("not a UTF-8 text file; a case file is TOML text", file=str(path)) from None
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and fully validate a case file; raises CaseError listing every problem."""
+    return validate_case(read_toml(path), str(path))
+
+
+def validate_case(data: dict, file: str = "<case>") -> Case:
+    problems: list[str] = []
+    allowed = set(TOP_KEYS) | set(PLUGIN_SECTIONS)
+    for key, value in data.items():
+        if key not in allowed:
+            problems.append(f"{key}: unknown top-level key{_close(key, allowed)}; allowed: "
+                            + ", ".join(sorted(allowed)))
+        elif key in TOP_KEYS and not isinstance(value, TOP_KEYS[key]):
+            problems.append(f"{key}: must be a string (got {value!r})")
+    if "scene" not in data:
+        problems.append("scene: missing section [scene] with kind = one of "
+                        + ", ".join(registry.names("scene")))
+    case = Case(file=file, title=str(data.get("title", Path(file).stem)))
+    for sec in PLUGIN_SECTIONS:
+        if sec in data:
+            _validate_section(sec, data[sec], case, problems)
+    if "scene" in case.sections:
+        _check_requires(data, case, problems)
+    if problems:
+        raise CaseError(problems, file=file)
+    return case
+
+
+def _validate_section(sec: str, table: Any, case: Case, problems: list[str]) -> None:
+    if not isinstance(table, dict):
+        problems.append(f"{sec}: must be a table [{sec}] (got {table!r})")
+        return
+    kind = table.get("kind")
+    if not isinstance(kind, str):
+        problems.append(f"{sec}.kind: required, a string naming the {sec} plugin; available: "
+                        + ", ".join(registry.names(sec)))
+        return
+    try:
+        cls = registry.load(sec, kind)
+    except PluginError as exc:
+        problems.append(f"{sec}.kind: {exc}")
+        return
+    params = {k: v for k, v in table.items() if k != "kind"}
+    try:
+        case.sections[sec] = (kind, cls, cls.Params(**params))
+    except ValidationError as exc:
+        problems.extend(format_validation_error(exc, cls.Params, prefix=sec))
+
+
+def _check_requires(data: dict, case: Case, problems: list[str]) -> None:
+    name, scene_cls, _ = case.sections["scene"]
+    requires = tuple(getattr(scene_cls, "requires", ()))
+    for sec in PLUGIN_SECTIONS[1:]:
+        if sec in requires and sec not in data:
+            problems.append(f"{sec}: scene {name!r} needs a [{sec}] section with kind = one of "
+                            + ", ".join(registry.names(sec)))
+        elif sec in data and sec not in requires:
+            problems.append(f"{sec}: scene {name!r} does not use a [{sec}] section; remove it"
+                            + (f" (it uses: {', '.join(requires)})" if requires else ""))
+
+
+def _close(word: str, options) -> str:
+    m = difflib.get_close_matches(word, list(options), n=1)
+    return f" (did you mean {m[0]!r}?)" if m else ""
+
+
+def format_validation_error(exc: ValidationError, model: type[BaseModel], prefix: str) -> list[str]:
+    """One line per pydantic error: dotted location, message, allowed range, the value given."""
+    lines = []
+    for err in exc.errors():
+        loc = [str(p) for p in err["loc"]]
+        where = ".".join([prefix, *loc]) if loc else prefix
+        kind, msg = err["type"], err["msg"].removeprefix("Value error, ")
+        if kind == "extra_forbidden":
+            keys = _field_names(model, loc[:-1])
+            msg = f"unknown key{_close(loc[-1], keys)}; allowed keys: {', '.join(keys)}"
+        elif kind == "missing":
+            msg = "required, but missing"
+        else:
+            rng = _field_range(model, loc)
+            if rng and rng not in msg:
+                msg = f"{msg}; allowed: {rng}"
+            if "input" in err and kind != "value_error":
+                msg = f"{msg} (got {err['input']!r})"
+        lines.append(f"{where}: {msg}")
+    return lines
+
+
+def _sub_model(model, loc):
+    """Follow a location through nested pydantic models; None if it leaves them."""
+    for part in loc:
+        fields = getattr(model, "model_fields", None)
+        if fields is None or part not in fields:
+            return None
+        ann = fields[part].annotation
+        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+    return model
+
+
+def _field_names(model, loc) -> list[str]:
+    sub = _sub_model(model, loc) if loc else model
+    return sorted(getattr(sub, "model_fields", {}) or [])
+
+
+def _field_range(model, loc) -> str:
+    """The numeric bounds declared on a field, as text (e.g. '0 < phi_i < 1')."""
+    if not loc:
+        return ""
+    parent = _sub_model(model, loc[:-1])
+    fields = getattr(parent, "model_fields", None) or {}
+    if loc[-1] not in fields:
+        return ""
+    lo = hi = ""
+    for m in fields[loc[-1]].metadata:
+        for attr, sym in (("gt", "<"), ("ge", "<=")):
+            if getattr(m, attr, None) is not None:
+                lo = f"{getattr(m, attr)} {sym} "
+        for attr, sym in (("lt", "<"), ("le", "<=")):
+            if getattr(m, attr, None) is not None:
+                hi = f" {sym} {getattr(m, attr)}"
+    return f"{lo}{loc[-1]}{hi}" if (lo or hi) else ""

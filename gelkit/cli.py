@@ -1,0 +1,126 @@
+"""The ``gelkit`` command line: run, validate, plugins, mesh.
+
+Exit codes: 0 success, 2 bad input (case file, options, missing plugin), 1 failure.
+Only this module maps errors to exit codes; the library raises.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from pathlib import Path
+from typing import Annotated, Optional
+
+import typer
+
+from gelkit import __version__
+from gelkit.errors import CaseError, GelkitError
+
+app = typer.Typer(
+    name="gelkit",
+    help="Swelling and contraction mechanics of fiber-reinforced hydrogels "
+         "(Liu, Stupp & Olvera de la Cruz, Soft Matter 2018). Run a case file: "
+         "gelkit run cases/fig2_amax_map.toml",
+    no_args_is_help=True,
+    add_completion=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool):
+    if value:
+        typer.echo(f"gelkit {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(version: Annotated[Optional[bool], typer.Option(
+        "--version", callback=_version, is_eager=True, help="Print the version and exit.")] = None):
+    """gelkit: hydrogel swelling, contraction and fiber-reinforced unit cells."""
+
+
+def _fail(exc: Exception, code: int) -> typer.Exit:
+    typer.echo(str(exc), err=True)
+    return typer.Exit(code)
+
+
+CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: case-file reference).",
+                                         show_default=False)]
+
+
+@app.command()
+def validate(case: CaseArg):
+    """Check a case file without running it: every problem is listed, one per line."""
+    from gelkit.case import load_case
+
+    try:
+        c = load_case(case)
+    except CaseError as exc:
+        raise _fail(exc, 2) from None
+    typer.echo(f"{case}: ok (scene {c.sections['scene'][0]!r})")
+
+
+@app.command()
+def run(case: CaseArg,
+        out: Annotated[Optional[Path], typer.Option(
+            "--out", "-o", help="Output folder (default: runs/<case name>). An earlier gelkit "
+                                "run there is replaced.")] = None,
+        quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False):
+    """Run a case file; results, plots and run.json go into one folder."""
+    from gelkit.runner import run_case
+
+    try:
+        info = run_case(case, out=out, quiet=quiet)
+    except CaseError as exc:
+        raise _fail(exc, 2) from None
+    except GelkitError as exc:
+        raise _fail(exc, 1) from None
+    typer.echo(f"{case}: done in {info['wall_time_s']:.2f} s -> {info['out']}")
+    for key, val in info["summary"].get("headline", {}).items():
+        typer.echo(f"  {key}: {val}")
+
+
+@app.command()
+def plugins():
+    """List installed plugins with their origin; broken ones are shown with their error."""
+    from gelkit import registry
+
+    for row in registry.describe():
+        mark = "ok " if row["status"] == "ok" else "ERR"
+        typer.echo(f"{mark} {row['section']:<9} {row['name']:<14} {row['origin']:<24} "
+                   f"{row['summary']}")
+
+
+@app.command()
+def mesh(case: CaseArg,
+         out: Annotated[Optional[Path], typer.Option(
+             "--out", "-o", help="VTU file to write (default: <case name>_mesh.vtu).")] = None):
+    """Build the mesh of a case's [geometry] section and write it as VTU for ParaView."""
+    from gelkit.case import load_case
+
+    try:
+        c = load_case(case)
+        if "geometry" not in c.sections:
+            raise CaseError("geometry: this case has no [geometry] section to mesh", file=str(case))
+        _n, cls, params = c.sections["geometry"]
+        t0 = time.perf_counter()
+        m = cls(params).build()
+        target = out or Path(f"{case.stem}_mesh.vtu")
+        from gelkit.vtkio import write_mesh_vtu
+
+        write_mesh_vtu(m, target)
+    except CaseError as exc:
+        raise _fail(exc, 2) from None
+    except GelkitError as exc:
+        raise _fail(exc, 1) from None
+    typer.echo(f"{target}: {m.n_cells} cells, {m.n_points} points "
+               f"({time.perf_counter() - t0:.2f} s)")
+
+
+def main():  # console-script entry point
+    app()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,130 @@
+"""Typed interfaces between the core and plugins.
+
+Every plugin is a class with a pydantic ``Params`` model (its case-file section, validated
+with ``extra="forbid"``) and a constructor taking one validated ``Params`` instance.
+Plugins register under the entry-point groups of :mod:`gelkit.registry`:
+
+- ``gelkit.models``      a mixing free-energy model (:class:`MixingModel`)
+- ``gelkit.geometries``  a mesh generator (:class:`GeometryGenerator`)
+- ``gelkit.solvers``     a cell solver (:class:`Solver`)
+- ``gelkit.scenes``      a study a case file runs (:class:`Scene`)
+
+Units: energies per lattice site (one solvent molecule, volume v) in kT; stresses in kT/v;
+lengths in nm. ``phi`` is the polymer volume fraction, ``nv_vm`` the network parameter
+Nv/V_m of Eq. 2 (the ``n`` of the theory).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, runtime_checkable
+
+import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from pydantic import BaseModel
+
+    from gelkit.mesh import Mesh
+    from gelkit.output import RunContext
+
+
+@runtime_checkable
+class MixingModel(Protocol):
+    """Polymer-solvent mixing free energy per lattice site, f_mix(phi, s) in kT.
+
+    Constant chi gives Eq. 3: ``f_mix = (1-phi) ln(1-phi) + chi phi (1-phi)``. A model with
+    phi-dependent chi provides its own f_mix; the core (:mod:`gelkit.thermo`) derives
+    chi_eff, the osmotic pressure Pi_mix and chi_bar (Eq. 14) from it, so a model never has
+    to hand-derive them.
+
+    Required
+    --------
+    stimulus : name of the external control, ``"chi"`` or ``"T"`` (kelvin), ...
+    stimulus_bounds : (lo, hi) where the model is defined, used to bracket stimulus roots.
+    f_mix(phi, s) : vectorised, broadcasting phi and s.
+
+    Optional (closed forms are used when present, else central differences)
+    --------
+    df_mix(phi, s) : d f_mix / d phi at fixed s.
+    d2f_mix(phi, s) : d^2 f_mix / d phi^2 at fixed s (Newton tangents of the FE solver).
+    """
+
+    Params: ClassVar[type["BaseModel"]]
+    stimulus: ClassVar[str]
+    stimulus_bounds: tuple[float, float]
+
+    def f_mix(self, phi: np.ndarray, s: np.ndarray | float) -> np.ndarray: ...
+
+
+@runtime_checkable
+class NetworkModel(Protocol):
+    """Elastic energy of the network per molten (dry) polymer volume, in kT/v.
+
+    W(I1, J) with I1 = tr(F^T F) and J = det F measured from the molten state (Eq. 18).
+    The Gaussian network of Eq. 2 is ``W = nv_vm/2 (I1 - 3 - ln J)``.
+    """
+
+    def dW_dI1(self, I1: np.ndarray, J: np.ndarray) -> np.ndarray: ...
+
+    def dW_dJ(self, I1: np.ndarray, J: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class GeometryGenerator(Protocol):
+    """Builds a hexahedral mesh of the gel from its validated parameters."""
+
+    Params: ClassVar[type["BaseModel"]]
+
+    def build(self) -> "Mesh": ...
+
+
+@dataclass
+class CellProblem:
+    """What a cell solver is asked: contract the gel of ``mesh`` along a stimulus path.
+
+    The reference state is the free isotropic gel at ``phi0`` (stress-free at
+    ``stimulus_path[0]``, Eq. 20-22). ``lam_par`` prescribes the macroscopic stretch along the
+    fiber relative to the reference (prestretch, Fig. S4); None leaves it free (Eq. 15-16).
+    """
+
+    mesh: "Mesh"
+    mixing: MixingModel
+    nv_vm: float
+    phi0: float
+    stimulus_path: tuple[float, float]
+    lam_par: float | None = None
+    options: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class SolveResult:
+    """What a cell solver returns: one record per accepted step, final fields, statistics."""
+
+    steps: list[dict[str, float]]
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
+    stats: dict[str, Any] = field(default_factory=dict)
+
+
+@runtime_checkable
+class Solver(Protocol):
+    """Solves a :class:`CellProblem`. Raises :class:`gelkit.errors.ConvergenceError` on failure,
+    carrying the step, the stimulus and the histories; finished steps stay in the output."""
+
+    Params: ClassVar[type["BaseModel"]]
+
+    def solve(self, problem: CellProblem, run: "RunContext | None" = None) -> SolveResult: ...
+
+
+@runtime_checkable
+class Scene(Protocol):
+    """A study a case file runs (its ``[scene]`` section).
+
+    ``requires`` names the other case sections it needs (``"model"``, ``"geometry"``,
+    ``"solver"``); the registry builds those plugins and passes them as keyword arguments.
+    ``run`` writes its results through ``run`` and returns the key numbers for run.json.
+    """
+
+    Params: ClassVar[type["BaseModel"]]
+    requires: ClassVar[tuple[str, ...]]
+
+    def run(self, run: "RunContext") -> dict[str, Any]: ...

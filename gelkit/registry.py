@@ -1,0 +1,113 @@
+"""Plugin registry: entry-point groups, loaded lazily by name.
+
+Built-in plugins register through the same entry points a third-party package uses
+(``[project.entry-points."gelkit.models"]`` in its pyproject.toml). :func:`register` adds a
+plugin in-process (tests, notebooks). An unknown name fails with the available names and a
+close match; a plugin that fails to import is reported by name and breaks nothing else.
+"""
+
+from __future__ import annotations
+
+import difflib
+import warnings
+from importlib.metadata import EntryPoint, entry_points
+
+from gelkit.errors import PluginError
+
+#: case-file section -> entry-point group
+GROUPS = {
+    "model": "gelkit.models",
+    "geometry": "gelkit.geometries",
+    "solver": "gelkit.solvers",
+    "scene": "gelkit.scenes",
+}
+
+_local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}
+_loaded: dict[tuple[str, str], object] = {}
+
+
+def register(section: str, name: str, cls: object) -> None:
+    """Register ``cls`` under ``name`` for ``section`` in this process (overrides entry points)."""
+    _check_section(section)
+    _local[section][name] = cls
+
+
+def unregister(section: str, name: str) -> None:
+    _local[section].pop(name, None)
+    _loaded.pop((section, name), None)
+
+
+def _check_section(section: str) -> None:
+    if section not in GROUPS:
+        raise PluginError(f"unknown plugin section {section!r}; sections are {', '.join(GROUPS)}")
+
+
+def entry_points_of(section: str) -> dict[str, EntryPoint]:
+    """Installed entry points of a section by name; duplicates warn, the first one wins."""
+    _check_section(section)
+    found: dict[str, EntryPoint] = {}
+    for ep in entry_points(group=GROUPS[section]):
+        if ep.name in found and found[ep.name].value != ep.value:
+            warnings.warn(f"gelkit: two {section} plugins named {ep.name!r} "
+                          f"({found[ep.name].value} and {ep.value}); using the first", stacklevel=2)
+            continue
+        found.setdefault(ep.name, ep)
+    return found
+
+
+def names(section: str) -> list[str]:
+    """Every plugin name available for ``section`` (installed and registered in-process)."""
+    return sorted(set(entry_points_of(section)) | set(_local[section]))
+
+
+def unknown_name_message(section: str, name: str) -> str:
+    avail = names(section)
+    close = difflib.get_close_matches(name, avail, n=1)
+    hint = f"; did you mean {close[0]!r}?" if close else ""
+    listing = ", ".join(repr(a) for a in avail) or "none installed"
+    return f"unknown {section} {name!r}{hint} Available: {listing}"
+
+
+def load(section: str, name: str):
+    """The plugin class registered as ``name`` in ``section``."""
+    _check_section(section)
+    if name in _local[section]:
+        return _local[section][name]
+    key = (section, name)
+    if key in _loaded:
+        return _loaded[key]
+    eps = entry_points_of(section)
+    if name not in eps:
+        raise PluginError(unknown_name_message(section, name))
+    ep = eps[name]
+    try:
+        obj = ep.load()
+    except Exception as exc:  # a broken plugin must not take others down
+        dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
+        raise PluginError(f"{section} plugin {name!r} ({ep.value}{dist}) failed to load: "
+                          f"{type(exc).__name__}: {exc}") from exc
+    _loaded[key] = obj
+    return obj
+
+
+def describe() -> list[dict]:
+    """Every plugin with its origin and whether it loads (for ``gelkit plugins`` and run.json)."""
+    rows = []
+    for section in GROUPS:
+        eps = entry_points_of(section)
+        for name in names(section):
+            ep = eps.get(name)
+            row = {"section": section, "name": name,
+                   "target": ep.value if ep else repr(_local[section].get(name)),
+                   "origin": (f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist
+                              else "registered in-process"),
+                   "status": "ok", "summary": ""}
+            try:
+                obj = load(section, name)
+                doc = (getattr(obj, "__doc__", "") or "").strip().splitlines()
+                row["summary"] = doc[0] if doc else ""
+            except PluginError as exc:
+                row["status"] = "error"
+                row["summary"] = str(exc)
+            rows.append(row)
+    return rows

@@ -1,0 +1,358 @@
+"""Body-fitted hexahedral mesh of the periodic fiber cell (Liu, Stupp & Olvera de la Cruz 2018, §4.1).
+
+The unit cell is |a| = |b| = D across and |c| = L along the fiber; the rigid fiber of diameter d
+and tip-to-tip length l is centred at the origin along z and is not meshed. ``L = l`` gives a
+plain cylinder running through the cell (paper Fig. 5); ``L > l`` a cylinder with hemispherical
+end caps of radius r = d/2 (cylinder part l - d; Figs. 4, 6, 7).
+
+Block layout of the symmetric eighth (0 <= x, y <= D/2, 0 <= z <= L/2), with w the half-width of
+an *inner box* around the fiber (w = D/2 for D <= 5r, else w = 2r = d) and z_c = (l - d)/2:
+
+* Cylinder region 0 <= z <= z_c (the whole height L/2 for a through fiber): an O-grid of two
+  blocks between the quarter circle and the inner box's faces x = w (angle 0..45 degrees) and
+  y = w (45..90 degrees), rays graded geometrically towards the fiber (conformal spacing by
+  default, near-square elements at the fiber). Layers along z are graded towards the fiber end.
+* Cap region z_c <= z <= z_c + h, h = min(w, L/2 - z_c): the sphere octant is split cubed-sphere
+  fashion (equiangular gnomonic patches of the cube faces x = 1, y = 1, z = 1) into three quads;
+  each is joined by graded rays to one face of the inner box (x = w, y = w, top z = z_c + h).
+  The x and y blocks continue the two O-grid blocks; all blocks share one radial distribution.
+* Outside the inner box: one tensor-product (Cartesian) grid on [0, D/2]^2 x [0, L/2] with the
+  inner box's elements removed; its spacing starts at the inner box's and grows by at most 1.5
+  per element towards the outer faces. Its elements are boxes (scaled Jacobian 1).
+
+Every block is a map of its parametric grid; hex27 mid-nodes are the same map at parametric
+midpoints, so every node of an element face on the fiber lies on the exact cylinder or sphere.
+Blocks are merged by a KD-tree on their boundary nodes; the whole cell is the eighth mirrored
+eight times (exact reflections, so periodic partners coincide bit for bit).
+
+Each ``level`` halves every element: counts are level-0 counts times 2**level and geometric
+ratios their 2**level-th roots, so the nodes of coarser levels nest in the finer ones.
+
+Point sets: ``fiber``; eighth ``sym_x`` (x = 0), ``sym_y``, ``sym_z`` (z = 0), ``face_x``
+(x = D/2), ``face_y``, ``face_z`` (z = L/2); whole cell ``face_x-``, ``face_x+``, ... ``face_z+``.
+Face sets in ``cell_sets`` under the same names: (n, 2) int arrays of (cell, local VTK face 0..5,
+faces ordered -x, +x, -y, +y, -z, +z in the element's parametric axes).
+"""
+
+from __future__ import annotations
+
+import math
+from itertools import product
+from typing import Literal
+
+import numpy as np
+from pydantic import Field, model_validator
+
+from gelkit.mesh import Mesh
+from gelkit.schema import StrictModel
+
+from . import blocks as bk
+from .quality import quality
+
+MAX_RATIO = 1.5        # largest growth of successive elements outside the O-grid (level 0)
+INNER_BOX = 2.0        # inner-box half-width in fiber radii (used when D/2 > 2.5 r)
+
+
+class Params(StrictModel):
+    """Fiber cell geometry and mesh density. Give each length either in nm or as a ratio."""
+
+    d: float = Field(10.0, gt=0)
+    """fiber diameter d (nm)"""
+    l: float | None = Field(None, gt=0)
+    """fiber length l (nm), tip to tip including the hemispherical caps"""
+    l_over_d: float | None = Field(None, gt=0)
+    """fiber aspect ratio l/d (instead of l)"""
+    D: float | None = Field(None, gt=0)
+    """transverse fiber-fiber distance D = |a| = |b| (nm)"""
+    D_over_d: float | None = Field(None, gt=0)
+    """reduced transverse distance D/d (instead of D)"""
+    L: float | None = Field(None, gt=0)
+    """longitudinal fiber-fiber distance L = |c| (nm); L = l: through fiber, L > l: capped"""
+    L_over_l: float | None = Field(None, gt=0)
+    """L/l (instead of L); 1 gives a fiber running through the cell"""
+    part: Literal["auto", "eighth", "whole"] = "auto"
+    """mesh the symmetric eighth (x, y, z >= 0) or the whole periodic cell; auto = eighth"""
+    element: Literal["hex8", "hex27"] = "hex27"
+    """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
+    level: int = Field(0, ge=0, le=8)
+    """refinement level; each level halves every element"""
+    n_arc: int | None = Field(None, ge=1)
+    """elements per 45 degrees of the fiber section at level 0 (default 2)"""
+    n_gap: int | None = Field(None, ge=1)
+    """radial elements from the fiber to the inner box at level 0 (default: conformal)"""
+    n_fiber: int | None = Field(None, ge=1)
+    """elements along the half cylinder 0 <= z <= (l - d)/2 at level 0; through fiber: layers
+    along z at every level (default 1)"""
+    grading: float | None = Field(None, ge=1)
+    """radial grading: outermost over innermost radial element size of the O-grid at level 0"""
+
+    @model_validator(mode="after")
+    def _check_geometry(self):
+        self.lengths()
+        return self
+
+    def lengths(self) -> tuple[float, float, float, float]:
+        """(D, L, d, l) in nm, checked: D > d, L >= l >= d."""
+        d = self.d
+        l = _one_of("l", self.l, "l_over_d", self.l_over_d, d)
+        D = _one_of("D", self.D, "D_over_d", self.D_over_d, d)
+        L = _one_of("L", self.L, "L_over_l", self.L_over_l, l)
+        if not D > d:
+            raise ValueError(f"D must be larger than d (got D = {D:g}, d = {d:g})")
+        if l < d * (1 - 1e-12):
+            raise ValueError(f"l must be at least d (got l = {l:g}, d = {d:g})")
+        if L < l * (1 - 1e-12):
+            raise ValueError(f"L must be at least l (got L = {L:g}, l = {l:g})")
+        return D, max(L, l), d, max(l, d)
+
+
+def _one_of(name, value, ratio_name, ratio, unit):
+    if (value is None) == (ratio is None):
+        given = "both" if value is not None else "neither"
+        raise ValueError(f"give exactly one of {name} (nm) or {ratio_name} (got {given})")
+    return float(value) if value is not None else float(ratio) * unit
+
+
+class FiberCell:
+    """Geometry plugin ``fiber-cell``: body-fitted hex mesh of the periodic fiber cell."""
+
+    Params = Params
+
+    def __init__(self, params: Params):
+        self.params = params
+
+    def build(self) -> Mesh:
+        p = self.params
+        lay = Layout(p)
+        mesh = build_eighth(lay)
+        if p.part == "whole":
+            mesh = mirror_whole(mesh)
+        q = quality(mesh.points, mesh.cells)
+        mesh.info.update(
+            D=lay.D, L=lay.L, d=lay.d, l=lay.l, part="whole" if p.part == "whole" else "eighth",
+            fiber=lay.fiber, element=p.element, level=p.level,
+            min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
+            max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
+            gel_volume_exact=gel_volume_exact(lay.D, lay.L, lay.d, lay.l)
+            / (1 if p.part == "whole" else 8),
+            counts=lay.counts, params=p.model_dump(),
+        )
+        if q["min_jacobian"] <= 0:
+            raise RuntimeError(f"fiber-cell mesh has an inverted element (min det J = "
+                               f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
+        return mesh
+
+
+def gel_volume_exact(D: float, L: float, d: float, l: float) -> float:
+    """Gel volume of the whole cell: D²L minus the fiber (capped if L > l)."""
+    if math.isclose(L, l, rel_tol=1e-12):
+        return D * D * L - math.pi * d * d * L / 4
+    return D * D * L - math.pi * d * d / 4 * (l - d) - math.pi * d ** 3 / 6
+
+
+class Layout:
+    """Block sizes and 1-D node distributions of the eighth cell for one parameter set."""
+
+    def __init__(self, p: Params):
+        self.D, self.L, self.d, self.l = p.lengths()
+        self.order = bk.ORDER[p.element]
+        self.fiber = "through" if math.isclose(self.L, self.l, rel_tol=1e-12) else "capped"
+        r = self.r = self.d / 2
+        self.w = self.D / 2 if self.D / 2 <= 2.5 * r else INNER_BOX * r
+        lev = p.level
+        n_arc0 = p.n_arc or 2
+        self.n_arc = n_arc0 * 2 ** lev
+        # radial O-grid distribution (level 0: conformal spacing, first element ~ r * dtheta)
+        dtheta = math.pi / 4 / n_arc0
+        n_gap0 = p.n_gap or max(1, round(math.log(self.w / r) / math.log1p(dtheta)))
+        if p.grading is not None and n_gap0 > 1:
+            q0 = p.grading ** (1 / (n_gap0 - 1))
+        else:
+            q0 = (self.w / r) ** (1 / n_gap0) if p.grading is None else 1.0
+        self.n_gap, self.q_gap = bk.refine_level(n_gap0, q0, lev)
+        h_arc0 = self.w / n_arc0               # level-0 spacing on the inner box's faces
+        # outside the inner box in x and y
+        gap_x = self.D / 2 - self.w
+        self.n_out, self.q_out = (0, 1.0) if gap_x <= 1e-9 * self.D else bk.refine_level(
+            *bk.fit_grading(gap_x, h_arc0, MAX_RATIO), lev)
+        # along z
+        if self.fiber == "through":
+            self.z_c, self.h = self.L / 2, 0.0
+            self.n_cyl, self.q_cyl = p.n_fiber or 1, 1.0
+            self.n_top, self.q_top = 0, 1.0
+        else:
+            self.z_c = (self.l - self.d) / 2
+            self.h = min(self.w, self.L / 2 - self.z_c)
+            hz0 = self.h / n_arc0
+            self.n_cyl, self.q_cyl = (0, 1.0) if self.z_c <= 1e-9 * self.L else bk.refine_level(
+                *bk.fit_grading(self.z_c, hz0, MAX_RATIO, p.n_fiber), lev)
+            gap_z = self.L / 2 - self.z_c - self.h
+            self.n_top, self.q_top = (0, 1.0) if gap_z <= 1e-9 * self.L else bk.refine_level(
+                *bk.fit_grading(gap_z, hz0, MAX_RATIO), lev)
+        self.counts = dict(n_arc=self.n_arc, n_gap=self.n_gap, n_out=self.n_out,
+                           n_cyl=self.n_cyl, n_top=self.n_top, grading_ratio=self.q_gap)
+
+    def nodes(self, which: str) -> np.ndarray:
+        """1-D node distributions (with hex27 midpoints) of the layout."""
+        o = self.order
+        if which == "arc":            # parameter 0..1 along 45 degrees / along an inner-box face
+            x = np.linspace(0.0, 1.0, self.n_arc + 1)
+        elif which == "gap":          # radial parameter 0 (fiber) .. 1 (inner box)
+            x = bk.geometric_nodes(1.0, self.n_gap, self.q_gap)
+        elif which == "cyl":          # z along the cylinder, small elements at the fiber end
+            x = self.z_c - bk.geometric_nodes(self.z_c, self.n_cyl, self.q_cyl)[::-1]
+            x[0] = 0.0
+        elif which == "xy":           # full x (or y) line of the Cartesian grid
+            out = self.w + bk.geometric_nodes(self.D / 2 - self.w, self.n_out, self.q_out)
+            return np.concatenate([self.w * self.nodes("arc"), bk.with_midpoints(out, o)[1:]])
+        elif which == "z":            # full z line of the Cartesian grid
+            top = self.z_c + self.h + bk.geometric_nodes(
+                self.L / 2 - self.z_c - self.h, self.n_top, self.q_top)
+            parts = [self.nodes("cyl")]
+            if self.fiber == "capped":
+                parts.append(self.z_c + self.h * self.nodes("arc")[1:])
+                parts.append(bk.with_midpoints(top, o)[1:])
+            return np.concatenate(parts)
+        return bk.with_midpoints(x, o)
+
+
+# ---------------------------------------------------------------- blocks of the eighth
+
+def _blend(inner: np.ndarray, outer: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """Points on the straight rays inner -> outer (..., 3) at radial parameters rho: (..., n, 3)."""
+    return inner[..., None, :] + rho[:, None] * (outer - inner)[..., None, :]
+
+
+def ogrid_blocks(lay: Layout):
+    """The two O-grid blocks of the cylinder region, arrays (arc, z, radial, 3)."""
+    u, rho, z = lay.nodes("arc"), lay.nodes("gap"), lay.nodes("cyl")
+    r, w = lay.r, lay.w
+    out = []
+    for theta, edge in ((u * np.pi / 4, np.stack([np.full_like(u, w), w * u], -1)),
+                        ((1 + u) * np.pi / 4, np.stack([w * (1 - u), np.full_like(u, w)], -1))):
+        arc = r * np.stack([np.cos(theta), np.sin(theta)], -1)
+        inner = np.concatenate([np.broadcast_to(arc[:, None], (len(u), len(z), 2)),
+                                np.broadcast_to(z[None, :, None], (len(u), len(z), 1))], -1)
+        outer = inner.copy()
+        outer[..., :2] = edge[:, None]
+        out.append(_blend(inner, outer, rho))
+    return out
+
+
+def cap_blocks(lay: Layout):
+    """Three cubed-sphere blocks around the cap octant, arrays (s, t, radial, 3)."""
+    s, rho = lay.nodes("arc"), lay.nodes("gap")
+    r, w, h, zc = lay.r, lay.w, lay.h, lay.z_c
+    S, T = np.meshgrid(s, s, indexing="ij")
+    ts, tt, one, zero = np.tan(S * np.pi / 4), np.tan(T * np.pi / 4), np.ones_like(S), 0 * S
+    tsm = np.tan((1 - S) * np.pi / 4)
+    cube = [np.stack([one, ts, tt], -1), np.stack([tsm, one, tt], -1), np.stack([ts, tt, one], -1)]
+    faces = [np.stack([w * one, w * S, zc + h * T], -1),
+             np.stack([w * (1 - S), w * one, zc + h * T], -1),
+             np.stack([w * S, w * T, (zc + h) * one], -1)]
+    centre = np.array([0.0, 0.0, zc])
+    out = []
+    for c, f in zip(cube, faces):
+        sphere = centre + r * c / np.linalg.norm(c, axis=-1, keepdims=True)
+        out.append(_blend(sphere, f, rho))
+    del zero
+    return out
+
+
+def cartesian_block(lay: Layout):
+    """The tensor-product grid outside the inner box: nodes, element mask, merge candidates."""
+    o = lay.order
+    xy, z = lay.nodes("xy"), lay.nodes("z")
+    xyz = np.stack(np.meshgrid(xy, xy, z, indexing="ij"), -1)
+    nz_in = lay.n_cyl + (lay.n_arc if lay.fiber == "capped" else 0)
+    e = [np.arange((len(xy) - 1) // o)] * 2 + [np.arange((len(z) - 1) // o)]
+    ei, ej, ek = np.meshgrid(*e, indexing="ij")
+    keep = ~((ei < lay.n_arc) & (ej < lay.n_arc) & (ek < nz_in))
+    ni, nj, nk = np.meshgrid(np.arange(len(xy)), np.arange(len(xy)), np.arange(len(z)),
+                             indexing="ij")
+    cand = (ni <= o * lay.n_arc) & (nj <= o * lay.n_arc) & (nk <= o * nz_in)
+    return xyz, keep, cand
+
+
+def build_eighth(lay: Layout) -> Mesh:
+    """Merge the blocks of the eighth cell and name its node and face sets."""
+    bs = bk.BlockSet(lay.order)
+    if lay.n_cyl > 0:
+        for b in ogrid_blocks(lay):
+            bs.add(b, flags={"fiber": _layer(b.shape[:3], axis=2)})
+    if lay.fiber == "capped":
+        for b in cap_blocks(lay):
+            bs.add(b, flags={"fiber": _layer(b.shape[:3], axis=2)})
+    xyz, keep, cand = cartesian_block(lay)
+    if keep.any():
+        bs.add(xyz, mask=keep, candidates=cand)
+    tol = 1e-9 * max(lay.D, lay.L)
+    points, cells, flags = bs.merge(tol)
+    planes = {"sym_x": (0, 0.0), "sym_y": (1, 0.0), "sym_z": (2, 0.0),
+              "face_x": (0, lay.D / 2), "face_y": (1, lay.D / 2), "face_z": (2, lay.L / 2)}
+    point_sets = {"fiber": flags["fiber"]}
+    for name, (axis, value) in planes.items():
+        on = np.abs(points[:, axis] - value) <= tol
+        points[on, axis] = value
+        point_sets[name] = np.flatnonzero(on)
+    cells = bk.orient_positive(points, cells)
+    return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
+
+
+def _layer(shape, axis):
+    m = np.zeros(shape, dtype=bool)
+    idx = [slice(None)] * 3
+    idx[axis] = 0
+    m[tuple(idx)] = True
+    return m
+
+
+def face_sets(cells: np.ndarray, point_sets: dict, n_points: int) -> dict:
+    """(cell, local face) pairs whose four corners all lie in a point set."""
+    out = {}
+    for name, idx in point_sets.items():
+        mask = np.zeros(n_points, dtype=bool)
+        mask[idx] = True
+        on = mask[cells[:, bk.HEX_FACES]].all(axis=-1)          # (n_cells, 6)
+        out[name] = np.argwhere(on)
+    return out
+
+
+# ---------------------------------------------------------------- whole cell
+
+def mirror_whole(eighth: Mesh) -> Mesh:
+    """Mirror the eighth into the whole cell; periodic pairs from exact reflections."""
+    pts, cls, n = [], [], eighth.n_points
+    signs = list(product((1.0, -1.0), repeat=3))
+    for k, s in enumerate(signs):
+        pts.append(eighth.points * np.array(s))
+        cls.append(eighth.cells + k * n)
+    points, cells = np.concatenate(pts) + 0.0, np.concatenate(cls)
+    on_sym = np.zeros(n, dtype=bool)
+    for name in ("sym_x", "sym_y", "sym_z"):
+        on_sym[eighth.point_sets[name]] = True
+    cand = (np.flatnonzero(on_sym)[None, :] + n * np.arange(8)[:, None]).ravel()
+    points, cells, new = bk.merge_exact(points, cells, cand)
+    cells = bk.orient_positive(points, cells)
+    copies = lambda idx, ks: np.unique(new[np.concatenate([idx + k * n for k in ks])])  # noqa: E731
+    sets = {"fiber": copies(eighth.point_sets["fiber"], range(8))}
+    for axis, a in enumerate("xyz"):
+        face = eighth.point_sets[f"face_{a}"]
+        sets[f"face_{a}-"] = copies(face, [k for k, s in enumerate(signs) if s[axis] < 0])
+        sets[f"face_{a}+"] = copies(face, [k for k, s in enumerate(signs) if s[axis] > 0])
+    pairs = {a: periodic_pairs(points, sets[f"face_{a}-"], sets[f"face_{a}+"], axis)
+             for axis, a in enumerate("xyz")}
+    return Mesh(points, cells, sets, face_sets(cells, sets, len(points)), pairs,
+                dict(eighth.info))
+
+
+def periodic_pairs(points, minus, plus, axis) -> np.ndarray:
+    """(minus node, plus node) pairs with equal coordinates off ``axis``."""
+    other = [i for i in range(3) if i != axis]
+    om = np.lexsort(points[minus][:, other[::-1]].T)
+    op = np.lexsort(points[plus][:, other[::-1]].T)
+    pairs = np.stack([minus[om], plus[op]], -1)
+    if len(minus) != len(plus) or not np.array_equal(points[pairs[:, 0]][:, other],
+                                                     points[pairs[:, 1]][:, other]):
+        raise RuntimeError(f"periodic faces along {'xyz'[axis]} do not match")
+    return pairs

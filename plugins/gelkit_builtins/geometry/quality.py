@@ -1,0 +1,91 @@
+"""Element geometry: Lagrange shape functions of hex8/hex27, Jacobians, quality, volume.
+
+Parametric coordinates are in [0, 1]^3 (VTK's convention). The scaled Jacobian at a point is
+``det J / (|J_1| |J_2| |J_3|)`` with ``J_i`` the columns of the Jacobian; at the corners of a hex8
+this is Verdict's corner scaled Jacobian. Aspect ratio is the edge ratio: longest over shortest
+of the twelve corner-to-corner edges.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .blocks import HEX8_ABC, HEX27_ABC
+
+
+def _lagrange_1d(t: np.ndarray, order: int):
+    """Values and derivatives (n_points, order + 1) of the 1-D Lagrange basis on {0, 1/p, .., 1}."""
+    if order == 1:
+        return np.stack([1 - t, t], -1), np.stack([-np.ones_like(t), np.ones_like(t)], -1)
+    n = np.stack([2 * (t - 0.5) * (t - 1), -4 * t * (t - 1), 2 * t * (t - 0.5)], -1)
+    dn = np.stack([4 * t - 3, -8 * t + 4, 4 * t - 1], -1)
+    return n, dn
+
+
+def shape_functions(xi: np.ndarray, nodes_per_cell: int):
+    """N (q, a) and dN/dxi (q, a, 3) at parametric points ``xi`` (q, 3), VTK node order."""
+    order, abc = (1, HEX8_ABC) if nodes_per_cell == 8 else (2, HEX27_ABC)
+    vals, ders = zip(*(_lagrange_1d(xi[:, i], order) for i in range(3)))
+    v = [vals[i][:, abc[:, i]] for i in range(3)]
+    d = [ders[i][:, abc[:, i]] for i in range(3)]
+    n = v[0] * v[1] * v[2]
+    dn = np.stack([d[0] * v[1] * v[2], v[0] * d[1] * v[2], v[0] * v[1] * d[2]], -1)
+    return n, dn
+
+
+def gauss_points(n: int):
+    """Tensor Gauss-Legendre rule with ``n`` points per axis on [0, 1]^3: points, weights."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x, w = 0.5 * (x + 1), 0.5 * w
+    g = np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
+    wg = (w[:, None, None] * w[None, :, None] * w[None, None, :]).ravel()
+    return g, wg
+
+
+def jacobians(points: np.ndarray, cells: np.ndarray, xi: np.ndarray) -> np.ndarray:
+    """Jacobian matrices dx/dxi, shape (n_cells, q, 3, 3), at parametric points ``xi``."""
+    _, dn = shape_functions(xi, cells.shape[1])                    # (q, a, 3)
+    x = points[cells]                                              # (e, a, 3)
+    j = np.einsum("eai,qaj->eqij", x, dn, optimize=True)
+    return j
+
+
+def _scaled(j: np.ndarray) -> np.ndarray:
+    det = np.linalg.det(j)
+    norms = np.linalg.norm(j, axis=-2).prod(axis=-1)
+    return det / norms, det
+
+
+def quality(points: np.ndarray, cells: np.ndarray, chunk: int = 20000) -> dict:
+    """Minimum Jacobian and scaled Jacobian (corners and Gauss points), worst edge ratio, volume."""
+    npc = cells.shape[1]
+    order = 1 if npc == 8 else 2
+    g, wg = gauss_points(order + 1)
+    corners = HEX8_ABC.astype(float)
+    xi = np.concatenate([corners, g])
+    min_sj, min_det, volume = np.inf, np.inf, 0.0
+    for start in range(0, len(cells), chunk):
+        c = cells[start:start + chunk]
+        sj, det = _scaled(jacobians(points, c, xi))
+        min_sj = min(min_sj, sj.min())
+        min_det = min(min_det, det.min())
+        volume += float((det[:, 8:] @ wg).sum())
+    return {"min_scaled_jacobian": float(min_sj), "min_jacobian": float(min_det),
+            "max_aspect_ratio": float(edge_ratio(points, cells).max()), "volume": volume}
+
+
+_EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4],
+                   [0, 4], [1, 5], [2, 6], [3, 7]])
+
+
+def edge_ratio(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Longest over shortest corner edge of each element."""
+    x = points[cells[:, :8]]
+    lengths = np.linalg.norm(x[:, _EDGES[:, 1]] - x[:, _EDGES[:, 0]], axis=-1)
+    return lengths.max(axis=1) / lengths.min(axis=1)
+
+
+def cell_volumes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
+    """Volume of each element by Gauss quadrature (exact for the isoparametric map's det J)."""
+    g, wg = gauss_points(2 if cells.shape[1] == 8 else 3)
+    return np.linalg.det(jacobians(points, cells, g)) @ wg

@@ -1,0 +1,108 @@
+"""The A_max protocol of paper section 3.2 (Fig. 2) and 3.3 (Fig. 3), over grids.
+
+For each (phi_i, eps_par): the free gel sits at phi_i at stimulus s_i; it is held at
+lam_par = phi_i^(-1/3) (1 + eps_par) (Eq. 8), reaching phi'_i on the constrained relation (Eq. 6)
+at s_i; the stimulus rises to s_f at which the free gel reaches phi_f = phi_i/alpha0^3; the held
+gel reaches phi'_f, and A_max = (phi'_f/phi'_i)^(1/2) (Eq. 12 with alpha_par = 1).
+
+Branches: where Eq. 6 has several roots the state is followed continuously, first in eps_par
+from the unstretched gel (where phi'_i = phi_i), then in the stimulus from s_i to s_f, staying on
+a stable branch until it ends (a volume transition: the point is kept, and flagged).
+Missing points carry the reason; nothing is dropped silently.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gelkit_builtins.theory import flory_rehner as fr
+
+#: substeps of the continuation paths where several roots are possible
+CONTINUATION_STEPS = 200
+
+
+def _is_constant_chi(model) -> bool:
+    return getattr(model, "stimulus", None) == "chi" and getattr(model, "chi_bar_is_stimulus", False)
+
+
+def amax_grid(model, alpha0, nv_vm, phi_i, eps_par):
+    """A_max and every intermediate of the protocol, broadcast over the inputs.
+
+    Returns a dict of arrays: phi_i, eps_par, nv_vm, s_i, s_f, phi_f, lam_par, phi_ci, phi_cf,
+    A_max, bound (= alpha0^-3/2), reason (str, "" where the point is valid), note (str, e.g.
+    a branch jump). Dispatches to the closed forms for constant chi, to the generic
+    phi-dependent-chi solver otherwise.
+    """
+    alpha0, nv_vm, phi_i, eps_par = np.broadcast_arrays(
+        *(np.asarray(a, dtype=float) for a in (alpha0, nv_vm, phi_i, eps_par)))
+    if _is_constant_chi(model):
+        out = _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par)
+    else:
+        from gelkit_builtins.theory.generic import amax_grid_generic
+
+        out = amax_grid_generic(model, alpha0, nv_vm, phi_i, eps_par)
+    out["bound"] = fr.a_bound(alpha0)
+    return out
+
+
+def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
+    phi_f = phi_i / alpha0**3
+    reason = np.full(phi_i.shape, "", dtype=object)
+    note = np.full(phi_i.shape, "", dtype=object)
+    reason[phi_f >= 1] = "phi_f = phi_i/alpha0^3 >= 1: the free gel cannot contract that far"
+    valid = phi_f < 1
+    s_i = fr.chi_free(phi_i, nv_vm)
+    s_f = np.where(valid, fr.chi_free(np.where(valid, phi_f, 0.5), nv_vm), np.nan)
+    lam_par = fr.lam_par_of(phi_i, eps_par)
+    roots_i = fr.phi_constrained_roots(s_i, nv_vm, lam_par)
+    roots_f = fr.phi_constrained_roots(np.where(valid, s_f, s_i), nv_vm, lam_par)
+    phi_ci, phi_cf = roots_i[..., 0], roots_f[..., 0]
+    multi = _multiple_on_path(nv_vm, phi_i, lam_par) & valid
+    if multi.any():
+        ci, cf, jumped = _follow(nv_vm[multi], phi_i[multi], lam_par[multi], s_i[multi], s_f[multi])
+        phi_ci[multi], phi_cf[multi] = ci, cf
+        note[np.flatnonzero(multi)[jumped]] = "volume transition on the path: branch jump"
+    phi_cf = np.where(valid, phi_cf, np.nan)
+    reason[valid & np.isnan(phi_ci)] = "no representable root of Eq. 6 at chi_i (phi rounds to 1)"
+    reason[valid & ~np.isnan(phi_ci) & np.isnan(phi_cf)] = "no representable root of Eq. 6 at chi_f"
+    return dict(phi_i=phi_i, eps_par=eps_par, nv_vm=nv_vm, alpha0=alpha0, s_i=s_i, s_f=s_f,
+                phi_f=np.where(valid, phi_f, np.nan), lam_par=lam_par, phi_ci=phi_ci,
+                phi_cf=phi_cf, A_max=fr.a_max(phi_ci, phi_cf), reason=reason, note=note)
+
+
+def _multiple_on_path(nv_vm, phi_i, lam_par):
+    """Can Eq. 6 have several roots anywhere on the eps path from 0 to eps_par?
+
+    Several roots exist iff h(phi*) < 0, and h decreases with lam_par, so the largest lam_par on
+    the path decides: the end point when stretched, the unstretched start when compressed.
+    """
+    lam_max = np.maximum(lam_par, phi_i ** (-1 / 3))
+    return ~np.isnan(fr.critical_points(nv_vm, lam_max)[0])
+
+
+def _follow(nv_vm, phi_i, lam_par, s_i, s_f, steps=CONTINUATION_STEPS):
+    """Continuation in lam_par (at s_i) then in the stimulus (at lam_par) on stable branches."""
+    lam0 = phi_i ** (-1 / 3)
+    phi = phi_i.copy()
+    jumped = np.zeros(phi.shape, dtype=bool)
+    t = np.linspace(0.0, 1.0, steps + 1)[1:]
+    for tk in t:
+        phi, j = _nearest_stable(phi, fr.phi_constrained_roots(s_i, nv_vm, lam0 + tk * (lam_par - lam0)))
+        jumped |= j
+    phi_ci = phi.copy()
+    for tk in t:
+        phi, j = _nearest_stable(phi, fr.phi_constrained_roots(s_i + tk * (s_f - s_i), nv_vm, lam_par))
+        jumped |= j
+    return phi_ci, phi, jumped
+
+
+def _nearest_stable(prev, roots):
+    """Pick the stable root (slot 0 or 2) nearest to ``prev``; flag a jump when the stable
+    branch that ``prev`` was on has disappeared (no stable root within its stretch)."""
+    stable = roots[..., [0, 2]]
+    dist = np.abs(np.log(stable) - np.log(prev)[..., None])
+    dist = np.where(np.isnan(dist), np.inf, dist)
+    k = np.argmin(dist, axis=-1)
+    new = np.take_along_axis(stable, k[..., None], axis=-1)[..., 0]
+    jump = np.abs(np.log(new / prev)) > 0.05
+    return new, jump
