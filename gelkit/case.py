@@ -84,6 +84,9 @@ def validate_case(data: dict, file: str = "<case>") -> Case:
             _validate_section(sec, data[sec], case, problems)
     if "scene" in case.sections:
         _check_requires(data, case, problems)
+        check = getattr(case.sections["scene"][1], "check", None)
+        if check is not None and not problems:
+            problems.extend(check(case.sections))
     if problems:
         raise CaseError(problems, file=file)
     return case

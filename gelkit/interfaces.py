@@ -122,6 +122,9 @@ class Scene(Protocol):
     ``requires`` names the other case sections it needs (``"model"``, ``"geometry"``,
     ``"solver"``); the registry builds those plugins and passes them as keyword arguments.
     ``run`` writes its results through ``run`` and returns the key numbers for run.json.
+    An optional classmethod ``check(sections) -> list[str]`` sees every validated section
+    (``{name: (kind, class, params)}``) before anything runs and returns problems, one line
+    each ("section.field: message"), for conditions that span sections.
     """
 
     Params: ClassVar[type["BaseModel"]]

@@ -20,13 +20,14 @@ FD_STEP = 1e-5
 
 
 def minus_log1m_minus_x(phi):
-    """-ln(1-phi) - phi, accurate also for tiny phi (series below 1e-3)."""
+    """-ln(1-phi) - phi, accurate also for tiny phi (a series below 1e-3)."""
     phi = np.asarray(phi, dtype=float)
+    out = -np.log1p(-phi) - phi
     small = np.abs(phi) < 1e-3
-    p = np.where(small, phi, 0.0)
-    series = p**2 / 2 + p**3 / 3 + p**4 / 4 + p**5 / 5 + p**6 / 6
-    exact = -np.log1p(-np.where(small, 0.0, phi)) - np.where(small, 0.0, phi)
-    return np.where(small, series, exact)
+    if small.any():
+        p = phi[small]
+        out[small] = p * p * (1 / 2 + p * (1 / 3 + p * (1 / 4 + p * (1 / 5 + p / 6))))
+    return out
 
 
 def _fd(fun, phi, s, h=FD_STEP):

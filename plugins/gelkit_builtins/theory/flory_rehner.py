@@ -158,19 +158,35 @@ def phi_constrained_roots(chi, nv_vm, lam_par):
     chi, nv_vm, lam_par = np.broadcast_arrays(*(np.asarray(a, float) for a in (chi, nv_vm, lam_par)))
     phi_a, phi_b = critical_points(nv_vm, lam_par)
     mono = np.isnan(phi_a)
+    out = np.full(chi.shape + (3,), np.nan)
+    if mono.any():
+        out[mono, 0] = _roots_monotonic(chi[mono], nv_vm[mono], lam_par[mono])
+    if (~mono).any():
+        m = ~mono
+        out[m] = _roots_folded(chi[m], nv_vm[m], lam_par[m], phi_a[m], phi_b[m])
+    return out
+
+
+def _g(phi, chi, nv_vm, lam_par):
+    return chi_constrained(phi, nv_vm, lam_par) - chi
+
+
+def _roots_monotonic(chi, nv_vm, lam_par):
     fun = lambda p: chi_constrained(p, nv_vm, lam_par)  # noqa: E731
-    g = lambda p, c, n, l: chi_constrained(p, n, l) - c  # noqa: E731
+    start = np.full(chi.shape, 0.5)
+    lo, hi = _expand_down(fun, chi, start), _expand_up(fun, chi, start)
+    return bracketed_root(_g, lo, hi, args=(chi, nv_vm, lam_par))
+
+
+def _roots_folded(chi, nv_vm, lam_par, a, b):
+    """Roots on (0, a], [a, b], [b, 1) where Eq. 6 rises, falls, rises."""
+    fun = lambda p: chi_constrained(p, nv_vm, lam_par)  # noqa: E731
     args = (chi, nv_vm, lam_par)
-    a = np.where(mono, 0.5, phi_a)
-    b = np.where(mono, 0.5, phi_b)
     chi_a, chi_b = fun(a), fun(b)
-    # first stretch (0, a]: a root iff chi <= chi(a); on monotonic cells the whole (0, 1)
-    lo = _expand_down(fun, chi, a)
-    hi1 = np.where(mono, _expand_up(fun, chi, a), a)
-    r1 = bracketed_root(g, lo, hi1, args=args)
-    r1 = np.where(mono | (chi <= chi_a), r1, np.nan)
-    r2 = bracketed_root(g, b, a, args=args)  # decreasing stretch [a, b]: bracket reversed ok
-    r2 = np.where(~mono & (chi <= chi_a) & (chi >= chi_b), r2, np.nan)
-    r3 = bracketed_root(g, b, _expand_up(fun, chi, b), args=args)
-    r3 = np.where(~mono & (chi >= chi_b), r3, np.nan)
+    r1 = bracketed_root(_g, _expand_down(fun, chi, a), a, args=args)
+    r2 = bracketed_root(_g, a, b, args=args)
+    r3 = bracketed_root(_g, b, _expand_up(fun, chi, b), args=args)
+    r1 = np.where(chi <= chi_a, r1, np.nan)
+    r2 = np.where((chi <= chi_a) & (chi >= chi_b), r2, np.nan)
+    r3 = np.where(chi >= chi_b, r3, np.nan)
     return np.stack([r1, r2, r3], axis=-1)

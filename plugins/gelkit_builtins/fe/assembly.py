@@ -1,0 +1,217 @@
+"""Vectorised residual and tangent of the gel on a hexahedral mesh (no loop over elements).
+
+Arrays carry the element-local indices first and ``(q, c)`` (quadrature point, cell) last, with
+the index names in the variable names: ``dNdX_aJqc``, ``dV_qc``, ``F_iJqc``. The tangent of one
+chunk of cells is one array ``K_aibkc`` (node a, component i; node b, component k; cell c) that
+is summed into a fixed CSR pattern through a precomputed map, so a tangent costs a few einsums
+and one ``np.bincount``.
+
+Formulations
+------------
+``full``  the energy of :mod:`material` at every Gauss point (hex8 2^3, hex27 3^3).
+``mixed`` hex8 Q1/P0 three-field (u, p, theta) with p and theta condensed per element
+          (mean dilatation): the J-dependent energy is evaluated at the element's volume ratio
+          theta_c = (1/V_c) int J dV, which removes volumetric locking. The condensed energy is
+          sum_c [ int c1 I1 dV + V_c U(theta_c) ], so its tangent is exact and symmetric.
+
+With g_ai = dN_a/dx_i = dN_a/dX_J Fi_Ji (spatial gradients) the consistent tangent reads
+    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + J (p + J p') g_ai g_bk - p J g_ak g_bi ]   (full)
+    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + p J (g_ai g_bk - g_ak g_bi) ]
+             + V_c p'(theta) b_ai b_bk,   b_ai = (1/V_c) sum_q dV J g_ai           (mixed)
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+
+from gelkit_builtins.fe.elements import element_for
+from gelkit_builtins.fe.material import inv3
+
+FORMULATIONS = ("full", "mixed")
+
+
+class Assembler:
+    """Residual and tangent of the gel for displacement vectors u (n_points*3, interleaved).
+
+    Parameters
+    ----------
+    mesh : :class:`gelkit.mesh.Mesh` (hex8 or hex27, VTK order).
+    material : :class:`gelkit_builtins.fe.material.GelMaterial`.
+    formulation : "full" or "mixed" ("mixed" is for hex8 only).
+    chunk : cells per vectorised block (bounds the memory of one ``K_aibkc`` block).
+    """
+
+    def __init__(self, mesh, material, formulation: str = "full", chunk: int | None = None):
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
+        self.mesh, self.material, self.formulation = mesh, material, formulation
+        self.element = element_for(mesh.nodes_per_cell)
+        if formulation == "mixed" and self.element.order != 1:
+            raise ValueError("formulation 'mixed' (Q1/P0) is for hex8; use 'full' with hex27")
+        xi_Jq, w_q = self.element.default_quadrature()
+        self.N_aq, dNdxi_aJq = self.element.shape(xi_Jq)
+        cells = mesh.cells
+        n_a = cells.shape[1]
+        self.n_dof = 3 * mesh.n_points
+        X_aIc = np.transpose(mesh.points[cells], (1, 2, 0))
+        dXdxi_IJqc = np.einsum("aIc,aJq->IJqc", X_aIc, dNdxi_aJq)
+        dxidX_JIqc, detJ_qc = inv3(dXdxi_IJqc)
+        if np.any(detJ_qc <= 0):
+            bad = np.unique(np.nonzero(detJ_qc <= 0)[1])
+            raise ValueError(f"{len(bad)} cells have non-positive Jacobians (first: {bad[:10].tolist()}); "
+                             "the mesh is inverted or not in VTK node order")
+        self.dNdX_aJqc = np.einsum("aKq,KJqc->aJqc", dNdxi_aJq, dxidX_JIqc)
+        self.dV_qc = detJ_qc * w_q[:, None]
+        self.V_c = self.dV_qc.sum(axis=0)
+        self.volume = float(self.V_c.sum())
+        # chunks of cells: keep one K_aibkc block below ~40 MB
+        nk = (3 * n_a) ** 2
+        self.chunk = int(chunk or max(64, 5_000_000 // nk))
+        self._slices = [slice(i, min(i + self.chunk, len(cells))) for i in range(0, len(cells), self.chunk)]
+        # element dofs (a, i, c) and the CSR pattern with the map of each (a,i,b,k,c) entry
+        self.dof_aic = (3 * cells.T[:, None, :] + np.arange(3)[None, :, None])
+        t0 = time.perf_counter()
+        self._build_pattern()
+        self.setup_time = time.perf_counter() - t0
+        self.timings = {"residual": 0.0, "tangent": 0.0, "n_residual": 0, "n_tangent": 0}
+
+    # ------------------------------------------------------------------ sparsity
+    def _build_pattern(self):
+        n_c = self.mesh.n_cells
+        dof_Ac = self.dof_aic.reshape(-1, n_c)  # A = (a, i)
+        nA = dof_Ac.shape[0]
+        rows = np.broadcast_to(dof_Ac[:, None, :], (nA, nA, n_c)).ravel()
+        cols = np.broadcast_to(dof_Ac[None, :, :], (nA, nA, n_c)).ravel()
+        n = self.n_dof
+        pat = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
+        pat.sum_duplicates()
+        pat.sort_indices()
+        self.indptr, self.indices = pat.indptr.astype(np.int64), pat.indices.astype(np.int64)
+        key_csr = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr)) * n + self.indices
+        idx = np.searchsorted(key_csr, rows.astype(np.int64) * n + cols)
+        itype = np.int32 if key_csr.size < 2**31 else np.int64
+        self.map_Ec = idx.astype(itype).reshape(nA * nA, n_c)
+        self.nnz = key_csr.size
+
+    # ------------------------------------------------------------------ kinematics
+    def _kinematics(self, u, sl):
+        u_aic = u.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+        dNdX_aJqc = self.dNdX_aJqc[..., sl]
+        F_iJqc = np.einsum("aic,aJqc->iJqc", u_aic, dNdX_aJqc)
+        F_iJqc[0, 0] += 1.0
+        F_iJqc[1, 1] += 1.0
+        F_iJqc[2, 2] += 1.0
+        return dNdX_aJqc, F_iJqc
+
+    def _stress_terms(self, F_iJqc, s, sl):
+        """c1, (p, dp) and J per point (full) or per cell (mixed), plus spatial gradients."""
+        Fi_JiQc, J_qc = inv3(F_iJqc)
+        I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
+        c1_qc = self.material.c1(I1_qc, J_qc)
+        dV_qc = self.dV_qc[:, sl]
+        if self.formulation == "full":
+            p, dp = self.material.pressure_terms(I1_qc, J_qc, s)
+            theta_c = None
+        else:
+            theta_c = (J_qc * dV_qc).sum(axis=0) / self.V_c[sl]
+            I1_c = (I1_qc * dV_qc).sum(axis=0) / self.V_c[sl]
+            p, dp = self.material.pressure_terms(I1_c, theta_c, s)
+        return Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, theta_c
+
+    def min_volume_ratio(self, u):
+        """Smallest J (full) or theta (mixed) and smallest Gauss-point J: admissibility checks."""
+        jmin, tmin = np.inf, np.inf
+        for sl in self._slices:
+            _, F_iJqc = self._kinematics(u, sl)
+            from gelkit_builtins.fe.material import det3
+            J_qc = det3(F_iJqc)
+            jmin = min(jmin, float(J_qc.min()))
+            if self.formulation == "mixed":
+                theta = (J_qc * self.dV_qc[:, sl]).sum(axis=0) / self.V_c[sl]
+                tmin = min(tmin, float(theta.min()))
+        return (jmin if self.formulation == "full" else tmin), jmin
+
+    def admissible(self, u, margin: float = 0.0) -> bool:
+        """True if every point keeps J > phi0 (full) or theta > phi0 and J > 0 (mixed)."""
+        vol, jmin = self.min_volume_ratio(u)
+        phi0 = self.material.phi0
+        return bool(np.isfinite(vol) and vol > phi0 * (1 + margin) and jmin > 0)
+
+    # ------------------------------------------------------------------ residual / tangent
+    def residual(self, u, s, tangent: bool = True):
+        """Internal force f (n_dof,) and, if ``tangent``, the CSR tangent K (n_dof, n_dof)."""
+        t0 = time.perf_counter()
+        f = np.zeros(self.n_dof)
+        data = np.zeros(self.nnz) if tangent else None
+        for sl in self._slices:
+            f_aic, K_aibkc = self._cell_arrays(u, s, sl, tangent)
+            f += np.bincount(self.dof_aic[..., sl].ravel(), weights=f_aic.ravel(), minlength=self.n_dof)
+            if tangent:
+                data += np.bincount(self.map_Ec[:, sl].ravel(), weights=K_aibkc.ravel(), minlength=self.nnz)
+        dt = time.perf_counter() - t0
+        if tangent:
+            self.timings["tangent"] += dt
+            self.timings["n_tangent"] += 1
+            K = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dof, self.n_dof))
+            return f, K
+        self.timings["residual"] += dt
+        self.timings["n_residual"] += 1
+        return f
+
+    def _cell_arrays(self, u, s, sl, tangent):
+        dNdX_aJqc, F_iJqc = self._kinematics(u, sl)
+        Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, theta_c = self._stress_terms(F_iJqc, s, sl)
+        dV_qc = self.dV_qc[:, sl]
+        g_aiqc = np.einsum("aJqc,Jiqc->aiqc", dNdX_aJqc, Fi_JiQc)
+        pJdV_qc = p * J_qc * dV_qc  # p broadcasts: (q,c) full, (c,) mixed
+        f_aic = np.einsum("iJqc,aJqc,qc->aic", F_iJqc, dNdX_aJqc, 2 * c1_qc * dV_qc, optimize=True)
+        f_aic += np.einsum("aiqc,qc->aic", g_aiqc, pJdV_qc)
+        if not tangent:
+            return f_aic, None
+        n_a, n_c = g_aiqc.shape[0], g_aiqc.shape[-1]
+        M_abc = np.einsum("aJqc,bJqc,qc->abc", dNdX_aJqc, dNdX_aJqc, 2 * c1_qc * dV_qc, optimize=True)
+        K_aibkc = np.zeros((n_a, 3, n_a, 3, n_c))
+        for i in range(3):
+            K_aibkc[:, i, :, i, :] = M_abc
+        if self.formulation == "full":
+            wg_qc = J_qc * (p + J_qc * dp) * dV_qc
+            K_aibkc += np.einsum("aiqc,bkqc,qc->aibkc", g_aiqc, g_aiqc, wg_qc, optimize=True)
+            K_aibkc -= np.einsum("akqc,biqc,qc->aibkc", g_aiqc, g_aiqc, pJdV_qc, optimize=True)
+        else:
+            G_aibkc = np.einsum("aiqc,bkqc,qc->aibkc", g_aiqc, g_aiqc, pJdV_qc, optimize=True)
+            K_aibkc += G_aibkc - G_aibkc.transpose(0, 3, 2, 1, 4)
+            V_c = self.V_c[sl]
+            b_aic = np.einsum("aiqc,qc->aic", g_aiqc, J_qc * dV_qc) / V_c
+            K_aibkc += np.einsum("aic,bkc,c->aibkc", b_aic, b_aic, V_c * dp, optimize=True)
+        return f_aic, K_aibkc
+
+    # ------------------------------------------------------------------ post-processing
+    def cell_fields(self, u, s):
+        """Cell averages: J, polymer fraction phi0/J, Cauchy stress (n_c, 3, 3)."""
+        J_c = np.empty(self.mesh.n_cells)
+        sig_cij = np.empty((self.mesh.n_cells, 3, 3))
+        for sl in self._slices:
+            _, F_iJqc = self._kinematics(u, sl)
+            Fi, J_qc, I1_qc, c1_qc, p, dp, theta_c = self._stress_terms(F_iJqc, s, sl)
+            dV_qc = self.dV_qc[:, sl]
+            V_c = self.V_c[sl]
+            # Cauchy: 2 c1 F F^T / J + p I
+            B_ijqc = np.einsum("iKqc,jKqc->ijqc", F_iJqc, F_iJqc)
+            sig_ijqc = 2 * c1_qc * B_ijqc / J_qc
+            pq = np.broadcast_to(p, J_qc.shape)
+            for i in range(3):
+                sig_ijqc[i, i] += pq
+            sig_cij[sl] = (np.einsum("ijqc,qc->cij", sig_ijqc, dV_qc) / V_c[:, None, None])
+            J_c[sl] = theta_c if theta_c is not None else (J_qc * dV_qc).sum(axis=0) / V_c
+        return {"J": J_c, "polymer_fraction": self.material.phi0 / J_c, "cauchy_stress": sig_cij}
+
+    def force_scale(self):
+        """mu * || sum_q |dN/dX| dV || : the size of the nodal forces of a unit strain at shear
+        modulus mu. Residual norms are divided by it (relative tolerance)."""
+        w_aqc = np.sqrt(np.einsum("aJqc,aJqc->aqc", self.dNdX_aJqc, self.dNdX_aJqc))
+        w_ac = np.einsum("aqc,qc->ac", w_aqc, self.dV_qc)
+        nodal = np.bincount(self.mesh.cells.T.ravel(), weights=w_ac.ravel(), minlength=self.mesh.n_points)
+        return self.material.shear_modulus * float(np.linalg.norm(np.repeat(nodal, 3)))

@@ -1,0 +1,100 @@
+"""Scene ``chi-phi``: equilibrium chi ~ phi of free and uniaxially constrained gels (Fig. 1b).
+
+The free curve is Eq. 5; each constrained curve (Eq. 6) holds lam_par = phi_c^(-1/3) fixed and
+meets the free curve at phi = phi_c, where its longitudinal stress (Eq. 7) vanishes.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from gelkit.schema import Range, StrictModel
+from gelkit_builtins.theory import flory_rehner as fr
+
+
+class ChiPhiCurves:
+    """chi ~ phi of free (Eq. 5) and constrained (Eq. 6) gels, with sigma_3 (Eq. 7)."""
+
+    requires: ClassVar[tuple[str, ...]] = ("model",)
+
+    class Params(StrictModel):
+        nv_vm: float = Field(1e-3, gt=0, le=1e3)
+        """network parameter Nv/V_m"""
+        phi_c: list[float] = [0.125]
+        """volume fractions where each constrained curve meets the free one, lam_par = phi_c^(-1/3)"""
+        phi: Range = Range(start=0.02, stop=0.6, num=400)
+        """polymer fractions to evaluate, 0 < phi < 1"""
+        plot: bool = True
+        """write chi_phi.png"""
+
+        @field_validator("phi_c")
+        @classmethod
+        def _phi_c(cls, v):
+            if not v or any(not (0 < x < 1) for x in v):
+                raise ValueError(f"phi_c needs one or more values in (0, 1) (got {v})")
+            return v
+
+        @field_validator("phi")
+        @classmethod
+        def _phi(cls, v):
+            if not (0 < min(v.start, v.stop) and max(v.start, v.stop) < 1):
+                raise ValueError(f"phi must lie in (0, 1) (got start = {v.start}, stop = {v.stop})")
+            return v
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        kind, model_cls, _ = sections["model"]
+        if not getattr(model_cls, "chi_bar_is_stimulus", False):
+            return [f"model.kind: scene 'chi-phi' draws chi ~ phi for a constant-chi model, not "
+                    f"{kind!r}; for a phi-dependent model use scene 't-phi' (stimulus ~ phi)"]
+        return []
+
+    def __init__(self, params: Params, model):
+        self.params, self.model = params, model
+
+    def compute(self) -> dict:
+        p = self.params
+        phi = p.phi.values()
+        cols = {"phi": phi, "chi_free": fr.chi_free(phi, p.nv_vm)}
+        for pc in p.phi_c:
+            lam = pc ** (-1 / 3)
+            cols[f"chi_constrained_phi_c={pc:g}"] = fr.chi_constrained(phi, p.nv_vm, lam)
+            cols[f"sigma3_phi_c={pc:g}"] = fr.sigma3(phi, p.nv_vm, lam)
+        return cols
+
+    def run(self, run) -> dict:
+        cols = self.compute()
+        run.write_csv("chi_phi.csv", cols)
+        if self.params.plot:
+            run.save_figure(self.plot(cols), "chi_phi.png")
+        p = self.params
+        chi_c = {f"{pc:g}": float(fr.chi_free(pc, p.nv_vm)) for pc in p.phi_c}
+        return {"chi_at_phi_c": chi_c,
+                "headline": {f"chi at phi_c={k}": f"{v:.10f}" for k, v in chi_c.items()}}
+
+    def plot(self, cols: dict):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+        phi = cols["phi"]
+        ax.plot(phi, cols["chi_free"], "b-", label="free (Eq. 5)")
+        ax2.axhline(0, color="k", lw=0.8)
+        for pc in self.params.phi_c:
+            ax.plot(phi, cols[f"chi_constrained_phi_c={pc:g}"], "r-",
+                    label=rf"constrained, $\phi_c$ = {pc:g} (Eq. 6)")
+            ax.plot([pc], [fr.chi_free(pc, self.params.nv_vm)], "ko")
+            ax2.plot(phi, cols[f"sigma3_phi_c={pc:g}"], label=rf"$\phi_c$ = {pc:g}")
+        ax.set_xlabel(r"$\phi$")
+        ax.set_ylabel(r"$\chi$")
+        ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
+        ax.legend(fontsize=8)
+        ax2.set_xlabel(r"$\phi$")
+        ax2.set_ylabel(r"$\sigma_3$ (kT/v), Eq. 7")
+        ax2.legend(fontsize=8)
+        return fig
