@@ -13,8 +13,9 @@ an *inner box* around the fiber (w = D/2 for D <= 5r, else w = 2r = d) and z_c =
   y = w (45..90 degrees), rays graded geometrically towards the fiber (conformal spacing by
   default, near-square elements at the fiber). Layers along z are graded towards the fiber end.
 * Cap region z_c <= z <= z_c + h, h = min(w, L/2 - z_c): the sphere octant is split cubed-sphere
-  fashion (equiangular gnomonic patches of the cube faces x = 1, y = 1, z = 1) into three quads;
-  each is joined by graded rays to one face of the inner box (x = w, y = w, top z = z_c + h).
+  fashion into three quads, the central projections of the inner box's faces x = w, y = w and
+  z = z_c + h (equiangular in each parameter; the classic cubed sphere when h = w); each is
+  joined by graded rays to its face of the inner box.
   The x and y blocks continue the two O-grid blocks; all blocks share one radial distribution.
 * Outside the inner box: one tensor-product (Cartesian) grid on [0, D/2]^2 x [0, L/2] with the
   inner box's elements removed; its spacing starts at the inner box's and grows by at most 1.5
@@ -240,22 +241,28 @@ def ogrid_blocks(lay: Layout):
 
 
 def cap_blocks(lay: Layout):
-    """Three cubed-sphere blocks around the cap octant, arrays (s, t, radial, 3)."""
+    """Three cubed-sphere blocks around the cap octant, arrays (s, t, radial, 3).
+
+    The sphere patches are central projections of the inner box's faces x = w, y = w and
+    z = z_c + h, equiangular in each parameter: azimuth as in the O-grid (so the patches meet
+    it at the equator), elevation up to atan(h / w) (45 degrees for a cubic box).
+    """
     s, rho = lay.nodes("arc"), lay.nodes("gap")
     r, w, h, zc = lay.r, lay.w, lay.h, lay.z_c
     S, T = np.meshgrid(s, s, indexing="ij")
-    ts, tt, one, zero = np.tan(S * np.pi / 4), np.tan(T * np.pi / 4), np.ones_like(S), 0 * S
-    tsm = np.tan((1 - S) * np.pi / 4)
-    cube = [np.stack([one, ts, tt], -1), np.stack([tsm, one, tt], -1), np.stack([ts, tt, one], -1)]
+    one = np.ones_like(S)
+    ts, tsm, tt = np.tan(S * np.pi / 4), np.tan((1 - S) * np.pi / 4), np.tan(T * np.pi / 4)
+    te = np.tan(T * np.arctan2(h, w)) * w          # elevation, equiangular in t
+    direction = [np.stack([w * one, w * ts, te], -1), np.stack([w * tsm, w * one, te], -1),
+                 np.stack([w * ts, w * tt, h * one], -1)]
     faces = [np.stack([w * one, w * S, zc + h * T], -1),
              np.stack([w * (1 - S), w * one, zc + h * T], -1),
              np.stack([w * S, w * T, (zc + h) * one], -1)]
     centre = np.array([0.0, 0.0, zc])
     out = []
-    for c, f in zip(cube, faces):
+    for c, f in zip(direction, faces):
         sphere = centre + r * c / np.linalg.norm(c, axis=-1, keepdims=True)
         out.append(_blend(sphere, f, rho))
-    del zero
     return out
 
 
