@@ -22,12 +22,12 @@ FD_STEP = 1e-5
 def minus_log1m_minus_x(phi):
     """-ln(1-phi) - phi, accurate also for tiny phi (a series below 1e-3)."""
     phi = np.asarray(phi, dtype=float)
-    out = -np.log1p(-phi) - phi
+    out = np.atleast_1d(-np.log1p(-phi) - phi)
     small = np.abs(phi) < 1e-3
     if small.any():
         p = phi[small]
-        out[small] = p * p * (1 / 2 + p * (1 / 3 + p * (1 / 4 + p * (1 / 5 + p / 6))))
-    return out
+        out[np.atleast_1d(small)] = p * p * (1 / 2 + p * (1 / 3 + p * (1 / 4 + p * (1 / 5 + p / 6))))
+    return out.reshape(phi.shape)
 
 
 def _fd(fun, phi, s, h=FD_STEP):

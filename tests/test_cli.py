@@ -1,0 +1,127 @@
+"""The gelkit command line: exit codes, messages, outputs, and what a scene imports."""
+
+import json
+import subprocess
+import sys
+
+from typer.testing import CliRunner
+
+from gelkit import __version__
+from gelkit.cli import app
+
+runner = CliRunner()
+
+SMALL_MAP = """
+    [scene]
+    kind = "amax-map"
+    nv_vm = [1e-2]
+    phi_i = { start = 0.05, stop = 0.5, num = 6 }
+    eps_par = { start = -0.5, stop = 1.0, num = 4 }
+    [model]
+    kind = "constant-chi"
+    """
+
+
+def invoke(*args):
+    res = runner.invoke(app, list(map(str, args)))
+    return res, f"exit {res.exit_code}\n{res.output}"
+
+
+def test_version_and_help():
+    res, msg = invoke("--version")
+    assert res.exit_code == 0 and __version__ in res.output, msg
+    res, msg = invoke("--help")
+    assert res.exit_code == 0 and "run" in res.output and "validate" in res.output, msg
+    res, msg = invoke("run", "-h")
+    assert res.exit_code == 0 and "--out" in res.output, msg
+
+
+def test_run_writes_one_folder_with_results_plot_and_run_json(write_case, tmp_path):
+    case = write_case(SMALL_MAP)
+    out = tmp_path / "out"
+    res, msg = invoke("run", case, "--out", out, "-q")
+    assert res.exit_code == 0, msg
+    names = sorted(p.name for p in out.iterdir())
+    assert names == ["amax_map.csv", "amax_nv_vm_1e-02.png", "run.json"], names
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "ok"
+    assert info["case"]["scene"]["alpha0"] == 0.8  # defaults are resolved and recorded
+    assert info["versions"]["gelkit"] == __version__
+    assert {p["name"] for p in info["plugins"]} == {"amax-map", "constant-chi"}
+    lines = (out / "amax_map.csv").read_text().splitlines()
+    assert len(lines) == 1 + 24 and lines[0].startswith("nv_vm,phi_i,eps_par")
+
+
+def test_rerun_leaves_no_stale_files(write_case, tmp_path):
+    out = tmp_path / "out"
+    assert invoke("run", write_case(SMALL_MAP), "--out", out, "-q")[0].exit_code == 0
+    (out / "stale.txt").write_text("old")
+    case2 = write_case(SMALL_MAP.replace("nv_vm = [1e-2]", "nv_vm = [1e-3]"), "case2.toml")
+    assert invoke("run", case2, "--out", out, "-q")[0].exit_code == 0
+    assert sorted(p.name for p in out.iterdir()) == ["amax_map.csv", "amax_nv_vm_1e-03.png",
+                                                     "run.json"]
+
+
+def test_foreign_folder_is_never_cleared(write_case, tmp_path):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "thesis.tex").write_text("precious")
+    res, msg = invoke("run", write_case(SMALL_MAP), "--out", out)
+    assert res.exit_code == 2 and "refusing" in res.output, msg
+    assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_validate_lists_every_problem_at_once(write_case, tmp_path):
+    case = write_case("""
+        [scene]
+        kind = "amax-map"
+        alpha0 = 1.5
+        nv_vm = []
+        phi_i = { start = 0.0, stop = 0.5, num = 10 }
+        colour = "red"
+        [model]
+        kind = "constant-chi"
+        """)
+    res, msg = invoke("validate", case)
+    assert res.exit_code == 2, msg
+    lines = [ln for ln in res.output.splitlines() if ln.strip()]
+    assert len(lines) == 4, msg
+    assert all(ln.startswith(f"{case}: scene.") for ln in lines), msg
+    assert any("scene.alpha0" in ln and "alpha0 <= 1" in ln and "1.5" in ln for ln in lines), msg
+    assert any("scene.colour: unknown key" in ln and "alpha0" in ln for ln in lines), msg
+
+
+def test_unknown_plugin_suggests_a_close_match(write_case):
+    res, msg = invoke("validate", write_case(SMALL_MAP.replace('"amax-map"', '"amax-mpa"')))
+    assert res.exit_code == 2 and "did you mean 'amax-map'" in res.output, msg
+
+
+def test_plugins_lists_builtins_with_origin():
+    res, msg = invoke("plugins")
+    assert res.exit_code == 0, msg
+    assert "constant-chi" in res.output and "gelkit" in res.output and "amax-map" in res.output
+
+
+def test_analytic_case_imports_neither_vtk_nor_pyamg(write_case, tmp_path):
+    # an analytic case never pulls in the FE stack; matplotlib only because a plot is written
+    case = write_case(SMALL_MAP)
+    code = (
+        "import sys\n"
+        "from gelkit.runner import run_case\n"
+        f"run_case({str(case)!r}, out={str(tmp_path / 'o')!r})\n"
+        "bad = [m for m in ('vtk', 'pyamg', 'meshio') if m in sys.modules]\n"
+        "print('IMPORTED', bad, 'matplotlib' in sys.modules)\n")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "IMPORTED [] True" in res.stdout, res.stdout + res.stderr
+    no_plot = write_case(SMALL_MAP.replace('kind = "constant-chi"', 'kind = "constant-chi"')
+                         .replace('nv_vm = [1e-2]', 'nv_vm = [1e-2]\n    plot = false'), "np.toml")
+    code2 = code.replace(str(case), str(no_plot)).replace("'o'", "'o2'")
+    res = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True, check=True)
+    assert "IMPORTED [] False" in res.stdout, res.stdout + res.stderr
+
+
+def test_cli_help_does_not_import_numerics():
+    code = ("import sys\nfrom gelkit.cli import app\n"
+            "print(sorted(m for m in ('numpy', 'scipy', 'matplotlib', 'vtk', 'pyamg') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert res.stdout.strip() == "[]", res.stdout + res.stderr
