@@ -320,8 +320,10 @@ def face_sets(cells: np.ndarray, point_sets: dict, n_points: int) -> dict:
     for name, idx in point_sets.items():
         mask = np.zeros(n_points, dtype=bool)
         mask[idx] = True
-        on = mask[cells[:, bk.HEX_FACES]].all(axis=-1)          # (n_cells, 6)
-        out[name] = np.argwhere(on)
+        near = np.flatnonzero(mask[cells[:, :8]].sum(axis=1) >= 4)
+        on = mask[cells[near][:, bk.HEX_FACES]].all(axis=-1)          # (n_near, 6)
+        cell, face = np.nonzero(on)
+        out[name] = np.stack([near[cell], face], -1)
     return out
 
 

@@ -45,14 +45,23 @@ def gauss_points(n: int):
 def jacobians(points: np.ndarray, cells: np.ndarray, xi: np.ndarray) -> np.ndarray:
     """Jacobian matrices dx/dxi, shape (n_cells, q, 3, 3), at parametric points ``xi``."""
     _, dn = shape_functions(xi, cells.shape[1])                    # (q, a, 3)
-    x = points[cells]                                              # (e, a, 3)
-    j = np.einsum("eai,qaj->eqij", x, dn, optimize=True)
-    return j
+    q, a, _ = dn.shape
+    x_eia = points[cells].transpose(0, 2, 1)                       # (e, 3, a)
+    j_eiqj = x_eia @ dn.transpose(1, 0, 2).reshape(a, q * 3)       # one BLAS product
+    return j_eiqj.reshape(len(cells), 3, q, 3).transpose(0, 2, 1, 3)
+
+
+def det3(j: np.ndarray) -> np.ndarray:
+    """Determinants of (..., 3, 3) matrices, written out (much faster than LU for 3 x 3)."""
+    a, b, c = j[..., 0, :], j[..., 1, :], j[..., 2, :]
+    return (a[..., 0] * (b[..., 1] * c[..., 2] - b[..., 2] * c[..., 1])
+            - a[..., 1] * (b[..., 0] * c[..., 2] - b[..., 2] * c[..., 0])
+            + a[..., 2] * (b[..., 0] * c[..., 1] - b[..., 1] * c[..., 0]))
 
 
 def _scaled(j: np.ndarray) -> np.ndarray:
-    det = np.linalg.det(j)
-    norms = np.linalg.norm(j, axis=-2).prod(axis=-1)
+    det = det3(j)
+    norms = np.sqrt(np.einsum("...ij,...ij->...j", j, j).prod(axis=-1))
     return det / norms, det
 
 
@@ -80,12 +89,12 @@ _EDGES = np.array([[0, 1], [1, 2], [2, 3], [3, 0], [4, 5], [5, 6], [6, 7], [7, 4
 
 def edge_ratio(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """Longest over shortest corner edge of each element."""
-    x = points[cells[:, :8]]
-    lengths = np.linalg.norm(x[:, _EDGES[:, 1]] - x[:, _EDGES[:, 0]], axis=-1)
-    return lengths.max(axis=1) / lengths.min(axis=1)
+    e = points[cells[:, _EDGES[:, 1]]] - points[cells[:, _EDGES[:, 0]]]
+    sq = np.einsum("eki,eki->ek", e, e)
+    return np.sqrt(sq.max(axis=1) / sq.min(axis=1))
 
 
 def cell_volumes(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
     """Volume of each element by Gauss quadrature (exact for the isoparametric map's det J)."""
     g, wg = gauss_points(2 if cells.shape[1] == 8 else 3)
-    return np.linalg.det(jacobians(points, cells, g)) @ wg
+    return det3(jacobians(points, cells, g)) @ wg

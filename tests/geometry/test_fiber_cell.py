@@ -1,0 +1,225 @@
+"""fiber-cell geometry: parameters, body fitting, sets, quality, volume convergence, mirroring."""
+
+import itertools
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from gelkit_builtins.geometry import blocks as bk
+from gelkit_builtins.geometry.fiber_cell import FiberCell, Params, gel_volume_exact
+from gelkit_builtins.geometry.quality import cell_volumes, quality
+
+THROUGH = dict(d=10, l=30, L=30, D=40)                   # paper Fig. 5
+CAPPED = dict(d=10, l_over_d=4, L_over_l=1.5, D_over_d=3)
+
+
+def build(**kw):
+    return FiberCell(Params(**kw)).build()
+
+
+# ---------------------------------------------------------------- parameters
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(l=30, L=30, D=8), "D must be larger than d (got D = 8, d = 10)"),
+    (dict(l=30, L=20, D=40), "L must be at least l (got L = 20, l = 30)"),
+    (dict(l=5, L=20, D=40), "l must be at least d (got l = 5, d = 10)"),
+    (dict(l=30, l_over_d=3, L=30, D=40), "exactly one of l (nm) or l_over_d (got both)"),
+    (dict(L=30, D=40), "exactly one of l (nm) or l_over_d (got neither)"),
+    (dict(l=30, L_over_l=1, D_over_d=0.5), "D must be larger than d"),
+])
+def test_invalid_geometry_is_refused_with_a_clear_message(kw, message):
+    with pytest.raises(ValidationError) as err:
+        Params(**kw)
+    assert message in str(err.value), str(err.value)
+
+
+def test_unknown_keys_and_bad_choices_are_refused():
+    with pytest.raises(ValidationError):
+        Params(**THROUGH, nope=1)
+    with pytest.raises(ValidationError):
+        Params(**THROUGH, element="tet4")
+    with pytest.raises(ValidationError):
+        Params(**THROUGH, level=-1)
+
+
+def test_lengths_and_ratios_describe_the_same_cell():
+    a = Params(d=10, l=200, L=300, D=40).lengths()
+    b = Params(d=10, l_over_d=20, L_over_l=1.5, D_over_d=4).lengths()
+    assert a == pytest.approx(b)
+
+
+def test_fiber_shape_is_chosen_from_the_geometry():
+    through, capped = build(**THROUGH, element="hex8"), build(**CAPPED, element="hex8")
+    assert through.info["fiber"] == "through" and capped.info["fiber"] == "capped"
+    z = through.points[:, 2]
+    assert np.unique(np.round(z, 9)).tolist() == [0.0, 15.0]          # one layer along z
+    assert len(np.unique(np.round(build(**THROUGH, element="hex8", n_fiber=3).points[:, 2],
+                                  9))) == 4
+    for key in ("D", "L", "d", "l", "part", "fiber", "element", "level",
+                "min_scaled_jacobian", "max_aspect_ratio", "gel_volume_exact"):
+        assert key in capped.info
+    assert capped.info["part"] == "eighth"
+
+
+def test_vtk_node_order_matches_vtk():
+    vtk = pytest.importorskip("vtk")
+    for cell, abc in ((vtk.vtkHexahedron(), bk.HEX8_ABC),
+                      (vtk.vtkTriQuadraticHexahedron(), bk.HEX27_ABC)):
+        pc = np.array(cell.GetParametricCoords()).reshape(-1, 3)[:len(abc)]
+        np.testing.assert_array_equal(pc * abc.max(), abc)
+    hexa = vtk.vtkHexahedron()
+    faces = [[hexa.GetFaceArray(f)[i] for i in range(4)] for f in range(6)]
+    assert faces == bk.HEX_FACES.tolist()
+
+
+# ---------------------------------------------------------------- body fitting and sets
+
+def fiber_distance(points, d, l, L):
+    """Distance of points from the fiber surface (cylinder, or cylinder with caps)."""
+    r = d / 2
+    rad = np.hypot(points[:, 0], points[:, 1])
+    if math.isclose(L, l):
+        return np.abs(rad - r)
+    zc = (l - d) / 2
+    dz = np.maximum(np.abs(points[:, 2]) - zc, 0)
+    return np.abs(np.hypot(rad, dz) - r)
+
+
+@pytest.mark.parametrize("element, part, geometry", list(itertools.product(
+    ["hex8", "hex27"], ["eighth", "whole"],
+    [THROUGH, CAPPED, dict(d=10, l=10, L=25, D=16)])))         # the last one: a sphere, l = d
+def test_fiber_nodes_lie_on_the_exact_surface(element, part, geometry):
+    m = build(**geometry, element=element, part=part, level=1)
+    D, L, d, l = (m.info[k] for k in "DLdl")
+    fiber = m.point_sets["fiber"]
+    assert np.abs(fiber_distance(m.points[fiber], d, l, L)).max() < 1e-12 * D
+    others = np.setdiff1d(np.arange(m.n_points), fiber)
+    assert fiber_distance(m.points[others], d, l, L).min() > 1e-3 * d
+    # every node of a face on the fiber (hex27: mid-edge and mid-face too) is a fiber node
+    faces = m.cell_sets["fiber"]
+    assert len(faces) > 0
+    abc = bk.HEX27_ABC if element == "hex27" else bk.HEX8_ABC
+    p = abc.max()
+    axis, side = faces[:, 1] // 2, (faces[:, 1] % 2) * p
+    on_face = abc.T[axis] == side[:, None]                       # (n_faces, nodes per cell)
+    nodes = m.cells[faces[:, 0]][on_face]
+    assert np.isin(nodes, fiber).all()
+
+
+@pytest.mark.parametrize("part", ["eighth", "whole"])
+def test_planar_sets_and_watertight_boundary(part):
+    m = build(**CAPPED, element="hex8", part=part, level=1)
+    D, L = m.info["D"], m.info["L"]
+    lo = 0.0 if part == "eighth" else -D / 2
+    names = ({"sym_x": (0, 0), "sym_y": (1, 0), "sym_z": (2, 0), "face_x": (0, D / 2),
+              "face_y": (1, D / 2), "face_z": (2, L / 2)} if part == "eighth" else
+             {f"face_{a}{s}": (i, v * (D / 2 if a != "z" else L / 2))
+              for i, a in enumerate("xyz") for s, v in (("-", -1), ("+", 1))})
+    for name, (axis, value) in names.items():
+        pts = m.points[m.point_sets[name]]
+        assert np.all(pts[:, axis] == value), name
+        n_on = np.sum(m.points[:, axis] == value)
+        assert n_on == len(pts), name
+    assert m.points[:, :2].min() == lo
+    # faces seen once are exactly the faces of the named face sets (no cracks between blocks)
+    corners = np.sort(m.cells[:, bk.HEX_FACES].reshape(-1, 4), axis=1)
+    _, counts = np.unique(corners, axis=0, return_counts=True)
+    assert counts.max() == 2
+    n_boundary = sum(len(f) for f in m.cell_sets.values())
+    assert np.sum(counts == 1) == n_boundary
+
+
+def test_symmetric_eighth_mirrored_gives_the_whole_cell():
+    eighth = build(**CAPPED, element="hex27", part="eighth")
+    whole = build(**CAPPED, element="hex27", part="whole")
+    mirrored = np.concatenate([eighth.points * s for s in itertools.product((1, -1), repeat=3)])
+    key = lambda p: np.unique(np.round(p, 9) + 0.0, axis=0)  # noqa: E731
+    np.testing.assert_array_equal(key(mirrored), key(whole.points))
+    assert whole.n_cells == 8 * eighth.n_cells
+    assert len(whole.point_sets["face_x+"]) == len(whole.point_sets["face_x-"])
+
+
+@pytest.mark.parametrize("geometry", [THROUGH, CAPPED])
+def test_periodic_pairs_coincide_after_a_lattice_shift(geometry):
+    m = build(**geometry, element="hex27", part="whole")
+    D, L = m.info["D"], m.info["L"]
+    for axis, a in enumerate("xyz"):
+        pairs = m.periodic_pairs[a]
+        shift = np.zeros(3)
+        shift[axis] = L if a == "z" else D
+        np.testing.assert_allclose(m.points[pairs[:, 0]] + shift, m.points[pairs[:, 1]],
+                                   atol=1e-12 * D, rtol=0)
+        assert set(pairs[:, 0]) == set(m.point_sets[f"face_{a}-"])
+        assert set(pairs[:, 1]) == set(m.point_sets[f"face_{a}+"])
+
+
+# ---------------------------------------------------------------- quality and volume
+
+GRID = list(itertools.product([1.2, 2, 5, 20], [1, 1.05, 2, 3], [2, 10, 100]))
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+def test_positive_jacobians_and_scaled_jacobian_over_the_paper_range(element):
+    worst = 1.0
+    for D_over_d, L_over_l, l_over_d in GRID:
+        m = build(d=10, D_over_d=D_over_d, L_over_l=L_over_l, l_over_d=l_over_d,
+                  element=element)
+        assert m.info["min_jacobian"] > 0
+        worst = min(worst, m.info["min_scaled_jacobian"])
+        assert m.info["min_scaled_jacobian"] > 0.2, (D_over_d, L_over_l, l_over_d)
+        assert np.isfinite(m.info["max_aspect_ratio"])
+    assert worst < 0.6                     # the grid does reach the harder cells
+
+
+def test_quality_of_a_unit_cube_and_a_sheared_one():
+    cube = np.array(bk.HEX8_ABC, dtype=float)
+    q = quality(cube, np.arange(8)[None])
+    assert q["min_scaled_jacobian"] == pytest.approx(1) and q["volume"] == pytest.approx(1)
+    sheared = cube.copy()
+    sheared[:, 0] += sheared[:, 2]                                # 45 degree shear
+    q = quality(sheared, np.arange(8)[None])
+    assert q["min_scaled_jacobian"] == pytest.approx(math.sqrt(0.5))
+    assert q["max_aspect_ratio"] == pytest.approx(math.sqrt(2))
+
+
+def observed_orders(geometry, element, levels):
+    errors, sizes = [], []
+    for level in levels:
+        m = build(**geometry, element=element, level=level)
+        exact = m.info["gel_volume_exact"]
+        assert exact == pytest.approx(gel_volume_exact(*(m.info[k] for k in "DLdl")) / 8)
+        errors.append(abs(cell_volumes(m.points, m.cells).sum() / exact - 1))
+        sizes.append(0.5 ** level)
+    return np.diff(np.log(errors)) / np.diff(np.log(sizes)), errors
+
+
+@pytest.mark.parametrize("geometry", [THROUGH, CAPPED])
+def test_gel_volume_converges_at_second_order_with_hex8(geometry):
+    orders, _ = observed_orders(geometry, "hex8", [0, 1, 2])
+    assert orders == pytest.approx(2, abs=0.1)
+
+
+@pytest.mark.parametrize("geometry", [THROUGH, CAPPED])
+def test_gel_volume_converges_much_faster_with_curved_hex27(geometry):
+    orders, errors = observed_orders(geometry, "hex27", [0, 1, 2])
+    assert orders.min() > 3.7
+    assert errors[-1] < 1e-7
+
+
+def test_each_level_halves_the_elements():
+    m0, m1 = (build(**CAPPED, element="hex8", level=k) for k in (0, 1))
+    assert m1.n_cells == 8 * m0.n_cells
+    t0, t1 = (build(**THROUGH, element="hex8", level=k) for k in (0, 1))
+    assert t1.n_cells == 4 * t0.n_cells                  # still one layer along z
+    assert np.isin(np.round(m0.points, 9), np.round(m1.points, 9)).all()
+
+
+def test_overrides_change_the_counts():
+    base = build(**CAPPED, element="hex8")
+    more = build(**CAPPED, element="hex8", n_gap=4, n_fiber=5, n_arc=3, grading=3.0)
+    c = more.info["counts"]
+    assert (c["n_gap"], c["n_cyl"], c["n_arc"]) == (4, 5, 3)
+    assert c["grading_ratio"] == pytest.approx(3.0 ** (1 / 3))
+    assert more.n_cells > base.n_cells and more.info["min_jacobian"] > 0

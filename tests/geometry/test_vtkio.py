@@ -1,0 +1,92 @@
+"""VTU/PVD output: round trip through vtk's reader, atomic writes, lazy vtk import."""
+
+import subprocess
+import sys
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+from gelkit.mesh import Mesh
+from gelkit.vtkio import PVDWriter, read_vtu, read_vtu_field_data, write_mesh_vtu, write_vtu
+from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
+
+pytest.importorskip("vtk")
+
+
+@pytest.fixture(scope="module", params=["hex8", "hex27"])
+def mesh(request):
+    return FiberCell(Params(d=10, l_over_d=3, L_over_l=1.5, D_over_d=3, part="whole",
+                            element=request.param)).build()
+
+
+def test_round_trip_with_sets_and_data(tmp_path, mesh):
+    n, m = mesh.n_points, mesh.n_cells
+    rng = np.random.default_rng(0)
+    stress = rng.normal(size=(m, 3, 3))
+    stress = stress + stress.transpose(0, 2, 1)
+    path = write_vtu(tmp_path / "cell.vtu", mesh,
+                     point_data={"displacement": rng.normal(size=(n, 3)),
+                                 "polymer_fraction": rng.random(n)},
+                     cell_data={"cauchy_stress": stress}, field_data={"chi": 0.7})
+    assert [p.name for p in tmp_path.iterdir()] == ["cell.vtu"]      # no temporary left over
+    back = read_vtu(path)
+    np.testing.assert_array_equal(back.points, mesh.points)
+    np.testing.assert_array_equal(back.cells, mesh.cells)
+    assert back.point_data["displacement"].shape == (n, 3)
+    np.testing.assert_array_equal(back.cell_data["cauchy_stress"], stress.reshape(m, 9))
+    for name, idx in mesh.point_sets.items():
+        flag = back.point_data[f"set_{name}"]
+        assert flag.dtype == np.uint8 and set(np.flatnonzero(flag)) == set(idx)
+    faces = mesh.cell_sets["fiber"]
+    assert set(np.flatnonzero(back.cell_data["set_fiber"])) == set(faces[:, 0])
+    fd = read_vtu_field_data(path)
+    assert fd["chi"][0] == 0.7 and fd["fiber"] == "capped" and fd["D"][0] == 30
+    head = path.read_bytes()[:2000].decode("latin1")
+    assert 'compressor="vtkZLibDataCompressor"' in head and 'format="appended"' in head
+
+
+def test_cell_type_is_vtk_hexahedron(tmp_path, mesh):
+    import vtk
+
+    write_mesh_vtu(mesh, tmp_path / "m.vtu")
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(tmp_path / "m.vtu"))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert grid.GetCellType(0) == mesh.vtk_cell_type
+    corners = Mesh(mesh.points, mesh.cells[:, :8])        # Verdict rates hex8 only
+    write_mesh_vtu(corners, tmp_path / "c.vtu")
+    reader.SetFileName(str(tmp_path / "c.vtu"))
+    reader.Update()
+    quality = vtk.vtkMeshQuality()
+    quality.SetInputData(reader.GetOutput())
+    quality.SetHexQualityMeasureToScaledJacobian()
+    quality.Update()
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    sj = vtk_to_numpy(quality.GetOutput().GetCellData().GetArray("Quality"))
+    assert sj.min() > 0.2                     # Verdict agrees: no inverted or poor element
+
+
+def test_bad_shapes_are_refused(tmp_path, mesh):
+    with pytest.raises(ValueError, match="expected"):
+        write_vtu(tmp_path / "x.vtu", mesh, point_data={"u": np.zeros((3, 3))})
+
+
+def test_pvd_is_rewritten_after_every_step_with_relative_paths(tmp_path, mesh):
+    pvd = PVDWriter(tmp_path / "run.pvd")
+    for k, t in enumerate([0.0, 0.25, 1.0]):
+        vtu = pvd.write_step(t, mesh, point_data={"displacement": np.zeros((mesh.n_points, 3))})
+        assert vtu == tmp_path / "run" / f"run_{k:04d}.vtu"
+        sets = ET.parse(tmp_path / "run.pvd").getroot().findall("./Collection/DataSet")
+        assert [float(s.get("timestep")) for s in sets] == [0.0, 0.25, 1.0][:k + 1]
+        assert sets[-1].get("file") == f"run/run_{k:04d}.vtu"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "run.pvd"]
+    with pytest.raises(ValueError, match=".pvd"):
+        PVDWriter(tmp_path / "run.xml")
+
+
+def test_importing_the_core_does_not_import_vtk():
+    code = "import sys, gelkit.vtkio, gelkit.mesh; assert 'vtk' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], check=True)
