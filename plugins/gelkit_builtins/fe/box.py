@@ -36,8 +36,7 @@ def box_mesh(n=(2, 2, 2), size=(1.0, 1.0, 1.0), element: str = "hex8", part: str
     nid = np.arange(P.shape[0]).reshape(tuple(nn))
     E = np.stack(np.meshgrid(*[np.arange(ne[d]) for d in range(3)], indexing="ij"), axis=-1).reshape(-1, 3)
     # element index in the eighth's frame (distance from the centre plane, in elements)
-    if whole:
-        Eo = np.where(E >= ne // 2, E - ne // 2, ne // 2 - 1 - E)
+    Eo = np.where(E >= ne // 2, E - ne // 2, ne // 2 - 1 - E) if whole else E
     keep = np.ones(len(E), dtype=bool)
     if fiber is not None:
         kf, kz = fiber

@@ -1,0 +1,225 @@
+"""Boundary conditions by exact elimination: u = T q + g.
+
+``q`` holds the free nodal displacements (``n_u`` "local" columns of T, one non-zero per row
+except for periodic images) followed by ``n_m`` macroscopic unknowns (columns that couple to
+whole faces). ``g`` is an affine displacement field (zero, or the homogeneous prestretched state)
+that every constraint is satisfied by; q = 0 gives u = g. No penalties (fe-notes: penalty ties
+cost 2e-4 in alpha).
+
+Eighth cell (mirror-symmetric cell, positive octant):
+    rigid fiber: u = g on ``fiber``; symmetry planes: u_d = 0 on ``sym_d``;
+    outer faces stay plane: u_d = g_d + q_d on ``face_d`` with one free q_d per face whose
+    conjugate force (the face's resultant) vanishes at equilibrium. A face DOF that meets the
+    fiber (through fiber) or is prescribed (prestretch along z) is fixed.
+Whole periodic cell (Eq. 15-16):
+    u(X + c) - u(X) = H c for every periodic node pair, H = H_g + sum_k q_k B_k the macroscopic
+    displacement gradient (the dummy-node DOFs c' - c = H c). The B_k span the H that keep the
+    rigid fiber's periodic images fixed (H o = H_g o for fiber image offsets o), leave H_zz free
+    unless it is prescribed, and are symmetric when there is no fiber (rotations would be free).
+    Without a fiber one node near the centre is pinned (translations).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+
+@dataclass
+class Constraints:
+    """u = T q + g. ``T`` is (n_dof, n_u + n_m) CSR; the last n_m columns are macroscopic."""
+
+    T: sp.csr_matrix
+    g: np.ndarray
+    n_u: int
+    n_m: int
+    kind: str
+    stretch_of: object  # callable u -> (3,) macroscopic stretches (from the reference)
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_q(self) -> int:
+        return self.n_u + self.n_m
+
+    def expand(self, q):
+        return self.T @ q + self.g
+
+    def stretches(self, u):
+        return np.asarray(self.stretch_of(u), dtype=float)
+
+
+def _affine(points, Hg):
+    return (points @ np.asarray(Hg).T).ravel()
+
+
+def eighth_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
+    """Symmetry planes, rigid fiber and plane outer faces for the eighth (positive octant).
+
+    ``Hg`` : diagonal affine gradient of g (prestretched homogeneous state), default 0.
+    ``fix_z`` : prescribe the z face (macroscopic stretch along the fiber held at g's).
+    """
+    n = mesh.n_points
+    ps = mesh.point_sets
+    Hg = np.zeros((3, 3)) if Hg is None else np.asarray(Hg, float)
+    g = _affine(mesh.points, Hg)
+    status = np.zeros((n, 3), dtype=np.int64)  # 0 free, -1 fixed, 1+d macro d
+    fiber = np.asarray(ps.get("fiber", []), dtype=np.int64)
+    for d, name in enumerate("xyz"):
+        face = np.asarray(ps[f"face_{name}"], dtype=np.int64)
+        status[face, d] = 1 + d
+    macro_fixed = np.zeros(3, dtype=bool)
+    macro_fixed[2] |= fix_z
+    # a face DOF that is also on the fiber fixes that face
+    for d in range(3):
+        if np.any(status[fiber, d] == 1 + d):
+            macro_fixed[d] = True
+    for d, name in enumerate("xyz"):
+        sym = np.asarray(ps[f"sym_{name}"], dtype=np.int64)
+        if np.any(status[sym, d] > 0):
+            raise ValueError(f"nodes on both sym_{name} and face_{name}: the eighth cell has zero size")
+        status[sym, d] = -1
+    status[fiber, :] = -1
+    for d in range(3):
+        if macro_fixed[d]:
+            status[status[:, d] == 1 + d, d] = -1
+    st = status.ravel()
+    free = np.nonzero(st == 0)[0]
+    n_u = len(free)
+    macro_ids = [d for d in range(3) if not macro_fixed[d]]
+    col_of_macro = {d: n_u + k for k, d in enumerate(macro_ids)}
+    rows = [free]
+    cols = [np.arange(n_u)]
+    for d in macro_ids:
+        r = np.nonzero(st == 1 + d)[0]
+        rows.append(r)
+        cols.append(np.full(len(r), col_of_macro[d]))
+    rows, cols = np.concatenate(rows), np.concatenate(cols)
+    T = sp.csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(3 * n, n_u + len(macro_ids)))
+    face_nodes = [np.asarray(ps[f"face_{c}"], dtype=np.int64)[0] for c in "xyz"]
+    X_face = np.array([mesh.points[face_nodes[d], d] for d in range(3)])
+
+    def stretch_of(u):
+        U = u.reshape(-1, 3)
+        return np.array([1 + U[face_nodes[d], d] / X_face[d] for d in range(3)])
+
+    return Constraints(T, g, n_u, len(macro_ids), "eighth", stretch_of,
+                       {"macro": ["face_" + "xyz"[d] for d in macro_ids], "fixed_faces": macro_fixed.tolist()})
+
+
+def _periodic_masters(mesh):
+    """master node and offset X_node - X_master of every node under the periodic pairs."""
+    n = mesh.n_points
+    master = np.arange(n)
+    for _ in range(4):  # corners need three hops
+        changed = False
+        for pairs in mesh.periodic_pairs.values():
+            pairs = np.asarray(pairs, dtype=np.int64)
+            m, s = pairs[:, 0], pairs[:, 1]
+            new = master[m]
+            upd = master[s] != new
+            if np.any(upd):
+                master[s[upd]] = new[upd]
+                changed = True
+        if not changed:
+            break
+    # resolve chains
+    for _ in range(4):
+        master = master[master]
+    offset = mesh.points - mesh.points[master]
+    return master, offset
+
+
+def periodic_constraints(mesh, Hg=None, fix_zz: bool = False) -> Constraints:
+    """Periodic BCs with free macroscopic displacement gradient (Eq. 15-16) for the whole cell."""
+    n = mesh.n_points
+    Hg = np.zeros((3, 3)) if Hg is None else np.asarray(Hg, float)
+    g = _affine(mesh.points, Hg)
+    master, offset = _periodic_masters(mesh)
+    fiber = np.asarray(mesh.point_sets.get("fiber", []), dtype=np.int64)
+    fixed_node = np.zeros(n, dtype=bool)
+    fixed_node[fiber] = True
+    if len(fiber) == 0:
+        masters = np.unique(master)
+        c = mesh.points.mean(axis=0)
+        pin = masters[np.argmin(np.linalg.norm(mesh.points[masters] - c, axis=1))]
+        fixed_node[pin] = True
+    is_slave = master != np.arange(n)
+    bad = fixed_node & is_slave & ~fixed_node[master]
+    if np.any(bad):
+        raise ValueError("a fiber node's periodic image is not on the fiber; the fiber must be periodic")
+    # constraints on H (vectorised row-major, 9 entries)
+    rows = []
+    fo = offset[fixed_node & is_slave]
+    if len(fo):
+        _, sv, Vt = np.linalg.svd(fo, full_matrices=False)
+        O = Vt[sv > 1e-9 * sv.max()]
+        for o in O:
+            for i in range(3):
+                r = np.zeros((3, 3))
+                r[i] = o
+                rows.append(r.ravel())
+    if fix_zz:
+        r = np.zeros((3, 3))
+        r[2, 2] = 1
+        rows.append(r.ravel())
+    if len(fiber) == 0:
+        for i, j in ((0, 1), (0, 2), (1, 2)):
+            r = np.zeros((3, 3))
+            r[i, j], r[j, i] = 1, -1
+            rows.append(r.ravel())
+    if rows:
+        C = np.array(rows)
+        _, sv, Vt = np.linalg.svd(C)
+        rank = int((sv > 1e-9).sum())
+        B = Vt[rank:]
+    else:
+        B = np.eye(9)
+    B = B.reshape(-1, 3, 3)
+    n_m = len(B)
+    # local columns: free dofs of master nodes
+    free_master = (~is_slave) & (~fixed_node)
+    col = -np.ones((n, 3), dtype=np.int64)
+    col[free_master] = np.arange(3 * free_master.sum()).reshape(-1, 3)
+    n_u = int(3 * free_master.sum())
+    col_node = col[master]  # slave dofs follow their master
+    live = ~fixed_node
+    r_idx = (3 * np.arange(n)[:, None] + np.arange(3)).astype(np.int64)
+    mask = live[:, None] & (col_node >= 0)
+    rows_l, cols_l = r_idx[mask], col_node[mask]
+    # macro columns: (B_k o)_i for slave dofs
+    sl = np.nonzero(is_slave & live)[0]
+    Bo_kni = np.einsum("kij,nj->kni", B, offset[sl])
+    rows_m = np.broadcast_to(r_idx[sl][None], Bo_kni.shape).ravel()
+    cols_m = np.broadcast_to((n_u + np.arange(n_m))[:, None, None], Bo_kni.shape).ravel()
+    vals_m = Bo_kni.ravel()
+    keep = np.abs(vals_m) > 0
+    T = sp.csr_matrix((np.concatenate([np.ones(len(rows_l)), vals_m[keep]]),
+                       (np.concatenate([rows_l, rows_m[keep]]), np.concatenate([cols_l, cols_m[keep]]))),
+                      shape=(3 * n, n_u + n_m))
+    # macroscopic stretches from one pair per direction
+    pair0 = {d: np.asarray(mesh.periodic_pairs[c], dtype=np.int64)[0] for d, c in enumerate("xyz")}
+
+    def stretch_of(u):
+        U = u.reshape(-1, 3)
+        out = []
+        for d in range(3):
+            m, s = pair0[d]
+            c = mesh.points[s, d] - mesh.points[m, d]
+            out.append(1 + (U[s, d] - U[m, d]) / c)
+        return np.array(out)
+
+    return Constraints(T, g, n_u, n_m, "periodic", stretch_of, {"H_basis": B})
+
+
+def constraints_for(mesh, Hg=None, fix_par: bool = False) -> Constraints:
+    """The eighth-cell or periodic constraints, by ``mesh.info['part']`` (default: eighth)."""
+    part = mesh.info.get("part", "eighth")
+    if part == "eighth":
+        return eighth_constraints(mesh, Hg, fix_par)
+    if part == "whole":
+        if not mesh.periodic_pairs:
+            raise ValueError("a whole cell needs mesh.periodic_pairs for periodic BCs")
+        return periodic_constraints(mesh, Hg, fix_par)
+    raise ValueError(f"mesh.info['part'] must be 'eighth' or 'whole', got {part!r}")

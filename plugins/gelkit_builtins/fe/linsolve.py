@@ -1,0 +1,234 @@
+"""Linear solves of the reduced tangent system  (T^T K T) dq = r.
+
+The unknowns split into local DOFs (u) and a few macroscopic DOFs (m, one column each coupling
+to a whole face). The reduced matrix is kept as blocks
+
+    [ K_uu  K_um ]   K_uu = T_u^T K T_u  (sparse, element-local couplings only)
+    [ K_mu  K_mm ]   K_um = T_u^T K T_m  (n_u x n_m),  K_mm (n_m x n_m)
+
+so AMG only ever sees K_uu. ``AMGSolver`` preconditions CG on the whole bordered system with
+the exact block factorisation  P^-1 = U diag(M, S^-1) U^T,  M one V-cycle of pyamg smoothed
+aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = K_mm - K_mu Z (n_m x n_m):
+one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (indefinite
+tangent, fe-notes) switches to GMRES with the same preconditioner, then to the direct solver.
+``DirectSolver`` factorises the bordered matrix with SciPy's SuperLU (indefinite is fine).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+#: pyamg configuration that fe-notes measured best on these tangents ((name, {opts}) pairs)
+DEFAULT_AMG = {
+    "strength": ("symmetric", {"theta": 0.0}),
+    "aggregate": "standard",
+    "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
+    "presmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
+    "postsmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
+    "max_coarse": 300,
+    "coarse_solver": "pinv",
+    "max_levels": 10,
+}
+
+
+def reduce_blocks(K, cons):
+    """(K_uu csr, K_um csr, K_mm dense) of T^T K T."""
+    T = cons.T
+    Tu = T[:, : cons.n_u]
+    Tm = T[:, cons.n_u:]
+    if cons.kind == "eighth":
+        sel = Tu.tocsc().indices  # pure selection: row of each local column
+        Kc = K[sel]
+        K_uu = Kc[:, sel].tocsr()
+    else:
+        K_uu = (Tu.T @ (K @ Tu)).tocsr()
+        Kc = Tu.T @ K
+    K_um = (Kc @ Tm).tocsr() if cons.n_m else sp.csr_matrix((cons.n_u, 0))
+    K_mm = (Tm.T @ (K @ Tm)).toarray() if cons.n_m else np.zeros((0, 0))
+    K_uu.sort_indices()
+    return K_uu, K_um, K_mm
+
+
+class _Bordered:
+    def __init__(self, K_uu, K_um, K_mm):
+        self.K_uu, self.K_um, self.K_mm = K_uu, K_um, K_mm
+        self.n_u, self.n_m = K_uu.shape[0], K_mm.shape[0]
+
+    def matvec(self, x):
+        xu, xm = x[: self.n_u], x[self.n_u:]
+        yu = self.K_uu @ xu
+        if self.n_m:
+            yu = yu + self.K_um @ xm
+            ym = self.K_um.T @ xu + self.K_mm @ xm
+            return np.concatenate([yu, ym])
+        return yu
+
+    def matrix(self):
+        if not self.n_m:
+            return self.K_uu.tocsc()
+        return sp.bmat([[self.K_uu, self.K_um], [self.K_um.T, sp.csr_matrix(self.K_mm)]], format="csc")
+
+
+def pcg(matvec, b, prec, rtol, maxiter):
+    """Preconditioned CG. Returns (x, iterations, history, status) with status 'ok', 'maxiter'
+    or 'indefinite' (negative curvature p.Ap <= 0 or r.z <= 0)."""
+    x = np.zeros_like(b)
+    r = b.copy()
+    nb = np.linalg.norm(b)
+    hist = [1.0]
+    if nb == 0:
+        return x, 0, hist, "ok"
+    z = prec(r)
+    rz = r @ z
+    if rz <= 0:
+        return x, 0, hist, "indefinite"
+    p = z.copy()
+    for it in range(1, maxiter + 1):
+        Ap = matvec(p)
+        pAp = p @ Ap
+        if pAp <= 0:
+            return x, it, hist, "indefinite"
+        a = rz / pAp
+        x += a * p
+        r -= a * Ap
+        rel = np.linalg.norm(r) / nb
+        hist.append(rel)
+        if rel < rtol:
+            return x, it, hist, "ok"
+        z = prec(r)
+        rz_new = r @ z
+        if rz_new <= 0:
+            return x, it, hist, "indefinite"
+        p = z + (rz_new / rz) * p
+        rz = rz_new
+    return x, maxiter, hist, "maxiter"
+
+
+class DirectSolver:
+    """SciPy SuperLU on the bordered reduced matrix (symmetric-friendly ordering)."""
+
+    name = "direct"
+
+    def __init__(self, permc_spec: str = "MMD_AT_PLUS_A"):
+        self.permc_spec = permc_spec
+        self.timings = {"setup": 0.0, "solve": 0.0}
+
+    def new_step(self):
+        pass
+
+    def solve(self, K, cons, rhs, rtol=None):
+        t0 = time.perf_counter()
+        A = _Bordered(*reduce_blocks(K, cons))
+        t1 = time.perf_counter()
+        lu = spla.splu(A.matrix(), permc_spec=self.permc_spec)
+        x = lu.solve(rhs)
+        t2 = time.perf_counter()
+        self.timings["setup"] += t1 - t0
+        self.timings["solve"] += t2 - t1
+        res = np.linalg.norm(A.matvec(x) - rhs) / max(np.linalg.norm(rhs), 1e-300)
+        return x, {"method": "direct", "iterations": 0, "residual": float(res),
+                   "reduce_time": t1 - t0, "solve_time": t2 - t1}
+
+
+class AMGSolver:
+    """CG preconditioned by pyamg smoothed aggregation on K_uu with the exact macro Schur step.
+
+    ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape);
+    ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
+    tangent on the finest level (fe-notes: same iterations, setup 0.28 s -> 0.05 s).
+    """
+
+    name = "amg"
+
+    def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
+                 fallback: bool = True):
+        self.opts = dict(DEFAULT_AMG)
+        self.opts.update(amg or {})
+        self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
+        self.ml = None
+        self.timings = {"setup": 0.0, "solve": 0.0, "reduce": 0.0}
+        self._direct = DirectSolver()
+
+    def new_step(self):
+        """Forget the hierarchy: the next solve builds a fresh one."""
+        self.ml = None
+
+    def _nullspace(self, cons):
+        comp = cons.T[:, : cons.n_u].tocsc().indices % 3  # component of each local column
+        B = np.zeros((cons.n_u, 3))
+        B[np.arange(cons.n_u), comp] = 1.0
+        return B
+
+    def setup(self, K_uu, cons):
+        import pyamg
+
+        t0 = time.perf_counter()
+        if self.ml is not None and self.reuse and self.ml.levels[0].A.shape == K_uu.shape:
+            self.ml.levels[0].A = K_uu
+        else:
+            opts = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.opts.items()}
+            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=self._nullspace(cons), **opts)
+        self.timings["setup"] += time.perf_counter() - t0
+        return time.perf_counter() - t0
+
+    def vcycle(self, b):
+        return self.ml.solve(b, maxiter=1, cycle="V", tol=1e-300)
+
+    def preconditioner(self, A):
+        n_u, n_m = A.n_u, A.n_m
+        if not n_m:
+            return self.vcycle
+        Z = np.column_stack([self.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(n_m)])
+        S = A.K_mm - A.K_um.T @ Z
+        S_inv = np.linalg.inv(S)
+
+        def apply(r):
+            yu = self.vcycle(r[:n_u])
+            ym = S_inv @ (r[n_u:] - A.K_um.T @ yu)
+            return np.concatenate([yu - Z @ ym, ym])
+
+        return apply
+
+    def solve(self, K, cons, rhs, rtol=1e-8):
+        t0 = time.perf_counter()
+        A = _Bordered(*reduce_blocks(K, cons))
+        t1 = time.perf_counter()
+        self.timings["reduce"] += t1 - t0
+        setup = self.setup(A.K_uu, cons)
+        t2 = time.perf_counter()
+        prec = self.preconditioner(A)
+        x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
+        method = "amg-cg"
+        if status != "ok":
+            op = spla.LinearOperator((len(rhs),) * 2, matvec=A.matvec)
+            Mop = spla.LinearOperator((len(rhs),) * 2, matvec=prec)
+            count = [0]
+            x2, info = spla.gmres(op, rhs, M=Mop, rtol=rtol, restart=100, maxiter=max(1, self.maxiter // 100),
+                                  callback=lambda _: count.__setitem__(0, count[0] + 1), callback_type="pr_norm")
+            it += count[0]
+            method = "amg-gmres"
+            if info == 0:
+                x, status = x2, "ok"
+        t3 = time.perf_counter()
+        self.timings["solve"] += t3 - t2
+        out = {"method": method, "iterations": it, "status": status, "setup_time": setup,
+               "solve_time": t3 - t2, "reduce_time": t1 - t0, "cg_history": hist}
+        if status != "ok":
+            if not self.fallback:
+                return x, out
+            x, info = self._direct.solve(K, cons, rhs)
+            out.update(method=f"{method}->direct", status="ok", direct=info)
+        return x, out
+
+
+def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True):
+    """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU)."""
+    if kind == "direct":
+        return DirectSolver()
+    if kind == "amg":
+        return AMGSolver(amg, maxiter=maxiter, reuse=reuse)
+    raise ValueError(f"linear solver must be 'amg' or 'direct', got {kind!r}")

@@ -1,0 +1,203 @@
+"""``hex-fe``: the paper's finite-element unit cell (section 4, Eq. 15-22) as a solver plugin.
+
+A swollen gel around a rigid fiber in a periodic cell is contracted by moving the stimulus
+along ``problem.stimulus_path``; the result carries alpha_perp = D'/D, alpha_par = L'/L and
+A = alpha_par/alpha_perp per accepted step. The material comes from the problem's mixing model
+(any :class:`gelkit.interfaces.MixingModel`, so the PEO model runs with T as its stimulus).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal
+
+import numpy as np
+from pydantic import Field
+
+from gelkit.errors import ConvergenceError
+from gelkit.interfaces import CellProblem, SolveResult
+from gelkit.schema import StrictModel
+from gelkit_builtins.fe.assembly import Assembler
+from gelkit_builtins.fe.constraints import constraints_for
+from gelkit_builtins.fe.linsolve import DEFAULT_AMG, make_linear_solver
+from gelkit_builtins.fe.material import GelMaterial
+from gelkit_builtins.fe.newton import Newton, NewtonOptions
+
+Stage = str | tuple[str, dict[str, Any]]
+
+#: below this many unknowns "auto" uses the direct solver (measured in bench/bench_fe.py)
+AUTO_DIRECT_MAX_DOFS = 60_000
+
+
+class AMGParams(StrictModel):
+    """pyamg ``smoothed_aggregation_solver`` options, each stage as ``name`` or ``[name, {opts}]``."""
+
+    strength: Stage = DEFAULT_AMG["strength"]
+    """strength of connection; fe-notes: symmetric with theta = 0"""
+    aggregate: Stage = DEFAULT_AMG["aggregate"]
+    smooth: Stage = DEFAULT_AMG["smooth"]
+    """prolongation smoother; fe-notes: jacobi, omega = 4/3"""
+    presmoother: Stage = DEFAULT_AMG["presmoother"]
+    postsmoother: Stage = DEFAULT_AMG["postsmoother"]
+    max_coarse: int = DEFAULT_AMG["max_coarse"]
+    coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
+    max_levels: int = DEFAULT_AMG["max_levels"]
+
+
+class HexFESolver:
+    """Hexahedral FE solver of the fiber-cell contraction (hex8 Q1/P0 or full, hex27 full)."""
+
+    class Params(StrictModel):
+        """Solver section of a case file."""
+
+        tol: float = Field(1e-10, gt=0)
+        """Newton tolerance on ||T^T f|| / (mu ||int |grad N| dV||), mu = nv_vm phi0^(1/3)"""
+        max_newton: int = Field(25, ge=1)
+        """Newton iterations per step before the step is cut back"""
+        initial_substeps: int = Field(10, ge=1)
+        """initial number of load steps from the initial to the final stimulus"""
+        growth: float = Field(1.5, ge=1.0)
+        """step growth after an easy step"""
+        max_cutbacks: int = Field(12, ge=0)
+        """consecutive halvings of a failing step before giving up"""
+        linear: Literal["auto", "amg", "direct"] = "auto"
+        """linear solver: AMG-CG, SciPy SuperLU, or auto (direct below AUTO_DIRECT_MAX_DOFS)"""
+        amg: AMGParams = AMGParams()
+        krylov_maxiter: int = Field(500, ge=1)
+        reuse_hierarchy: bool = True
+        """keep a load step's AMG coarse levels for its later Newton iterations"""
+        formulation: Literal["mixed", "full"] = "mixed"
+        """hex8 formulation: Q1/P0 mixed (locking-free) or full integration; hex27 is always full"""
+        chunk: int | None = None
+        """cells per vectorised assembly block (memory bound); default automatic"""
+
+    def __init__(self, params: "HexFESolver.Params | None" = None):
+        self.params = params or self.Params()
+        self.hooks: dict[str, list] = {"before_step": [], "after_iteration": [], "after_step": []}
+
+    def add_hook(self, name: str, fn):
+        """Attach ``fn`` to a lifecycle event: before_step(t, s), after_iteration(info),
+        after_step(record, u, state) where state has the assembler and constraints."""
+        if name not in self.hooks:
+            raise ValueError(f"unknown hook {name!r}; choose from {sorted(self.hooks)}")
+        self.hooks[name].append(fn)
+
+    # ------------------------------------------------------------------ pieces
+    def material(self, problem: CellProblem) -> GelMaterial:
+        from gelkit_builtins.theory.network import GaussianNetwork
+
+        mat = GelMaterial(problem.mixing, GaussianNetwork(problem.nv_vm), problem.phi0)
+        mat.check_split()
+        return mat
+
+    @staticmethod
+    def prestretch_state(material, s0, lam_par):
+        """Homogeneous state at stimulus s0 with stretch lam_par along z (from the reference)
+        and free transverse stretch: returns diag(l_perp, l_perp, lam_par)."""
+        from scipy.optimize import brentq
+
+        def sxx(l):
+            F = np.diag([l, l, lam_par])[:, :, None]
+            return float(material.cauchy(F, s0)[0, 0, 0])
+
+        lo = (material.phi0 / lam_par) ** 0.5 * (1 + 1e-12)
+        hi = 1.0
+        while sxx(hi) < 0:
+            hi *= 1.5
+        return np.array([brentq(sxx, lo, hi, xtol=1e-15, rtol=1e-15), 0, lam_par])[[0, 0, 2]]
+
+    def build(self, problem: CellProblem):
+        """(assembler, constraints, linear solver, newton, reference stretches)."""
+        p = self.params
+        mesh = problem.mesh
+        mat = self.material(problem)
+        formulation = p.formulation if mesh.nodes_per_cell == 8 else "full"
+        asm = Assembler(mesh, mat, formulation, chunk=p.chunk)
+        s0 = problem.stimulus_path[0]
+        lam_g = np.ones(3)
+        if problem.lam_par is not None and problem.lam_par != 1.0:
+            lam_g = self.prestretch_state(mat, s0, problem.lam_par)
+        cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        kind = p.linear
+        if kind == "auto":
+            kind = "direct" if cons.n_q <= AUTO_DIRECT_MAX_DOFS else "amg"
+        amg = {k: v for k, v in p.amg.model_dump().items()}
+        lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy)
+        opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
+                             growth=p.growth, max_cutbacks=p.max_cutbacks)
+        newton = Newton(asm, cons, lin, opts)
+        return asm, cons, lin, newton, lam_g
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, problem: CellProblem, run=None) -> SolveResult:
+        t_start = time.perf_counter()
+        asm, cons, lin, newton, lam_g = self.build(problem)
+        s_i, s_f = map(float, problem.stimulus_path)
+        stimulus = lambda t: s_i + t * (s_f - s_i)  # noqa: E731
+        state = {"assembler": asm, "constraints": cons, "problem": problem}
+        phi0 = problem.phi0
+        counters = newton.counters
+        prev = {"newton": 0, "krylov": 0}
+
+        def record(t, s, q, u, hist, dt):
+            lam = cons.stretches(u)
+            alpha = lam / lam_g
+            Jc = asm.cell_fields(u, s)["J"]
+            mean_phi = phi0 * asm.volume / float((Jc * asm.V_c).sum())
+            n_new, k_new = counters["newton"] - prev["newton"], counters["krylov"] - prev["krylov"]
+            prev.update(newton=counters["newton"], krylov=counters["krylov"])
+            return {"step": len(records), "t": float(t), "stimulus": float(s),
+                    "alpha_perp": float(alpha[0]), "alpha_perp_y": float(alpha[1]), "alpha_par": float(alpha[2]),
+                    "A": float(alpha[2] / alpha[0]), "mean_phi": mean_phi,
+                    "newton_iterations": int(n_new), "krylov_iterations": int(k_new),
+                    "residual": float(hist["residual"][-1]), "time": float(dt)}
+
+        records: list = []
+
+        def rec_and_keep(*a):
+            r = record(*a)
+            records.append(r)
+            return r
+
+        for name in ("before_step", "after_iteration"):
+            newton.hooks[name].extend(self.hooks[name])
+        newton.hooks["after_step"].extend(lambda rec, u, fn=fn: fn(rec, u, state) for fn in self.hooks["after_step"])
+        writer = None
+        if run is not None:
+            from gelkit_builtins.fe.output import FEOutput
+
+            writer = FEOutput.for_run(run, problem.mesh)
+            newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
+        try:
+            newton.run(stimulus, record=rec_and_keep)
+        except ConvergenceError as e:
+            e.history["stats"] = self._stats(asm, cons, lin, newton, t_start)
+            e.history["steps"] = list(records)
+            if writer is not None:
+                writer.finish(self._stats(asm, cons, lin, newton, t_start), records)
+            raise
+        u = cons.expand(newton.last_q)
+        stats = self._stats(asm, cons, lin, newton, t_start)
+        fields = {"displacement": u.reshape(-1, 3), **asm.cell_fields(u, s_f)}
+        if writer is not None:
+            writer.finish(stats, records)
+        return SolveResult(steps=records, fields=fields, stats=stats)
+
+    def _stats(self, asm, cons, lin, newton, t_start):
+        mesh = asm.mesh
+        tm = asm.timings
+        lt = lin.timings
+        return {
+            "mesh": {"n_points": mesh.n_points, "n_cells": mesh.n_cells, "element": asm.element.name,
+                     "formulation": asm.formulation, "n_dof": asm.n_dof, "n_unknowns": cons.n_q,
+                     "n_macro": cons.n_m, "constraints": cons.kind, "nnz": int(asm.nnz),
+                     "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber")},
+            "linear_solver": lin.name,
+            "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
+                        "residual": tm["residual"], "pattern_setup": asm.setup_time,
+                        "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,
+                        "reduce": lt.get("reduce", 0.0), "factorisation_setup": lt["setup"] if lin.name == "direct" else 0.0,
+                        "krylov": lt["solve"] if lin.name == "amg" else 0.0,
+                        "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
+            "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},
+        }

@@ -1,0 +1,81 @@
+"""Vectorised assembly: shape functions, residual = energy gradient, tangent = residual gradient."""
+
+import numpy as np
+import pytest
+
+from gelkit_builtins.fe.assembly import Assembler
+from gelkit_builtins.fe.box import box_mesh
+from gelkit_builtins.fe.elements import HEX8, HEX27
+from gelkit_builtins.fe.material import GelMaterial
+from gelkit_builtins.theory.network import GaussianNetwork
+
+from .conftest import NV_VM, PHI_I
+
+CASES = [("hex8", "full"), ("hex8", "mixed"), ("hex27", "full")]
+
+
+def test_vtk_node_order_matches_vtk():
+    vtk = pytest.importorskip("vtk")
+    for el, cell in ((HEX8, vtk.vtkHexahedron()), (HEX27, vtk.vtkTriQuadraticHexahedron())):
+        pc = cell.GetParametricCoords()
+        ref = np.array([pc[i] for i in range(3 * el.n_nodes)]).reshape(-1, 3)
+        np.testing.assert_allclose((el.xi_nodes + 1) / 2, ref)
+
+
+@pytest.mark.parametrize("el", [HEX8, HEX27])
+def test_shape_functions_interpolate_and_partition_unity(el):
+    N, dN = el.shape(el.xi_nodes.T)
+    np.testing.assert_allclose(N, np.eye(el.n_nodes), atol=1e-14)
+    xi, _ = el.default_quadrature()
+    N, dN = el.shape(xi)
+    np.testing.assert_allclose(N.sum(0), 1, atol=1e-14)
+    np.testing.assert_allclose(dN.sum(0), 0, atol=1e-13)
+
+
+def _energy(asm, u, s):
+    """Total energy (full: int W dV; mixed: int c1-part + V_c U(theta_c))."""
+    mat = asm.material
+    tot = 0.0
+    for sl in asm._slices:
+        _, F = asm._kinematics(u, sl)
+        dV = asm.dV_qc[:, sl]
+        if asm.formulation == "full":
+            tot += float((mat.energy(F, s) * dV).sum())
+        else:
+            from gelkit.thermo import mixing_density
+            from gelkit_builtins.fe.material import det3
+
+            I1 = np.einsum("iJqc,iJqc->qc", F, F)
+            theta = (det3(F) * dV).sum(0) / asm.V_c[sl]
+            p0 = mat.phi0
+            el = 0.5 * NV_VM * p0 * (p0 ** (-2 / 3) * I1 - 3)
+            vol = -0.5 * NV_VM * p0 * np.log(theta / p0) + mixing_density(mat.mixing, theta, p0, s)[0]
+            tot += float((el * dV).sum() + (vol * asm.V_c[sl]).sum())
+    return tot
+
+
+@pytest.mark.parametrize("element,formulation", CASES)
+def test_residual_and_tangent_against_finite_differences(model, rng, element, formulation):
+    mesh = box_mesh((2, 1, 2), size=(1.0, 1.3, 0.8), element=element)
+    mesh.points[:] += 0.03 * rng.standard_normal(mesh.points.shape)  # distorted cells
+    asm = Assembler(mesh, GelMaterial(model, GaussianNetwork(NV_VM), PHI_I), formulation)
+    u = 0.03 * rng.standard_normal(asm.n_dof)
+    s = 0.56
+    f, K = asm.residual(u, s)
+    v = rng.standard_normal(asm.n_dof)
+    h = 1e-5
+    dE = (_energy(asm, u + h * v, s) - _energy(asm, u - h * v, s)) / (2 * h)
+    assert dE == pytest.approx(f @ v, rel=1e-6)
+    h = 1e-6
+    df = (asm.residual(u + h * v, s, False) - asm.residual(u - h * v, s, False)) / (2 * h)
+    assert np.abs(K @ v - df).max() < 1e-6 * np.abs(df).max()
+    assert abs(K - K.T).max() < 1e-12 * abs(K).max()
+
+
+def test_unit_translation_has_no_force_and_volume(model):
+    mesh = box_mesh((2, 2, 1), size=(2.0, 1.0, 3.0), element="hex27")
+    asm = Assembler(mesh, GelMaterial(model, GaussianNetwork(NV_VM), PHI_I))
+    assert asm.volume == pytest.approx(6.0, rel=1e-13)
+    u = np.tile([0.3, -0.2, 0.1], mesh.n_points)
+    f, K = asm.residual(u, 0.5432091280)
+    assert np.abs(K @ u).max() < 1e-12 * abs(K).max()
