@@ -23,6 +23,8 @@ from gelkit.errors import CaseError, PluginError
 
 PLUGIN_SECTIONS = ("scene", "model", "geometry", "solver")
 TOP_KEYS = {"title": str, "description": str}
+#: handled by gelkit.sweep: each point is validated as a case of its own
+SWEEP_KEY = "sweep"
 
 
 @dataclass
@@ -62,14 +64,24 @@ def read_toml(path: str | Path) -> dict:
 
 
 def load_case(path: str | Path) -> Case:
-    """Read and fully validate a case file; raises CaseError listing every problem."""
-    return validate_case(read_toml(path), str(path))
+    """Read and fully validate a case file; raises CaseError listing every problem.
+
+    For a sweep, every point is validated and the first point's case is returned."""
+    data = read_toml(path)
+    if SWEEP_KEY in data:
+        from gelkit import sweep
+
+        spec = sweep.parse_spec(data, str(path))
+        return sweep.validate_points(data, str(path), sweep.expand(spec))[0][1]
+    return validate_case(data, str(path))
 
 
 def validate_case(data: dict, file: str = "<case>") -> Case:
     problems: list[str] = []
-    allowed = set(TOP_KEYS) | set(PLUGIN_SECTIONS)
+    allowed = set(TOP_KEYS) | set(PLUGIN_SECTIONS) | {SWEEP_KEY}
     for key, value in data.items():
+        if key == SWEEP_KEY:
+            continue
         if key not in allowed:
             problems.append(f"{key}: unknown top-level key{_close(key, allowed)}; allowed: "
                             + ", ".join(sorted(allowed)))

@@ -71,9 +71,10 @@ def csv_text(columns: dict[str, Any]) -> str:
     return buf.getvalue()
 
 
-def prepare_out_dir(out: Path, case_file: str) -> Path:
-    """Make ``out`` an empty run folder. An earlier gelkit run there is cleared; a folder with
-    other content is refused, so a user's files are never deleted."""
+def prepare_out_dir(out: Path, case_file: str, keep: tuple[str, ...] = ()) -> Path:
+    """Make ``out`` an empty run folder. An earlier gelkit run there is cleared (except the
+    entries named in ``keep``, e.g. a sweep's finished points); a folder with other content is
+    refused, so a user's files are never deleted."""
     out = Path(out)
     if out.exists() and not out.is_dir():
         raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
@@ -82,7 +83,13 @@ def prepare_out_dir(out: Path, case_file: str) -> Path:
         if not (out / RUN_FILE).exists():
             raise CaseError(f"--out: {out} is not empty and holds no gelkit run ({RUN_FILE}); "
                             "refusing to clear it. Choose an empty or new folder", file=case_file)
-        shutil.rmtree(out)
+        for entry in out.iterdir():
+            if entry.name in keep:
+                continue
+            if entry.is_dir() and not entry.is_symlink():
+                shutil.rmtree(entry)
+            else:
+                entry.unlink()
     parent = out.parent if out.parent != Path("") else Path(".")
     probe = parent
     while not probe.exists():
@@ -134,8 +141,9 @@ class RunContext:
     """
 
     def __init__(self, out: Path | None, *, case: dict | None = None, case_file: str | None = None,
-                 quiet: bool = True):
+                 quiet: bool = True, status_callback=None):
         self.out = Path(out) if out is not None else None
+        self.status_callback = status_callback
         self.case, self.case_file, self.quiet = case or {}, case_file, quiet
         self.records: dict[str, Any] = {}
         self.files: list[str] = []
@@ -189,6 +197,11 @@ class RunContext:
     def log(self, msg: str) -> None:
         if not self.quiet:
             print(msg, file=sys.stderr)
+
+    def status(self, **info: Any) -> None:
+        """Where a long computation is (e.g. step=3, chi=0.57); shown by sweep progress bars."""
+        if self.status_callback is not None:
+            self.status_callback(info)
 
     def record(self, key: str, value: Any) -> None:
         self.records[key] = value

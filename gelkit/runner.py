@@ -1,4 +1,4 @@
-"""Run a validated case: prepare the folder, build the scene, run it, write run.json."""
+"""Run a case: validate it, prepare the folder, run the scene (or the sweep), write run.json."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import traceback
 from pathlib import Path
 
 from gelkit import registry
-from gelkit.case import load_case
+from gelkit.case import SWEEP_KEY, load_case, read_toml
 from gelkit.errors import GelkitError
 from gelkit.output import RunContext, prepare_out_dir
 
@@ -18,14 +18,19 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     status "failed" and the error, keeping whatever files it finished.
     """
     case_file = Path(case_file)
-    case = load_case(case_file)
+    data = read_toml(case_file)
+    case = load_case(case_file)  # every point of a sweep is validated here
     out = Path(out) if out is not None else Path("runs") / case_file.stem
-    prepare_out_dir(out, str(case_file))
-    run = RunContext(out, case=case.resolved(), case_file=str(case_file), quiet=quiet)
+    is_sweep = SWEEP_KEY in data
+    prepare_out_dir(out, str(case_file), keep=("points",) if is_sweep else ())
+    resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
+    run = RunContext(out, case=resolved, case_file=str(case_file), quiet=quiet)
     used = _plugins_used(case)
     try:
-        scene = case.build()
-        summary = scene.run(run) or {}
+        if is_sweep:
+            summary = _sweep(data, case, case_file, out, run, quiet)
+        else:
+            summary = case.build().run(run) or {}
     except GelkitError as exc:
         run.finish({}, status="failed", error=str(exc), plugins=used)
         raise
@@ -35,6 +40,47 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     info = run.finish(summary, plugins=used)
     info["out"] = str(out)
     return info
+
+
+def _sweep(data, case, case_file, out, run, quiet) -> dict:
+    from gelkit import sweep
+
+    summary = sweep.run_sweep(data, str(case_file), out, run, quiet=quiet)
+    scene_cls = case.sections["scene"][1]
+    plot = getattr(scene_cls, "plot_sweep", None) or sweep_plot
+    fig = plot(summary["rows"], list(data[SWEEP_KEY]["parameters"]), summary["refined"])
+    if fig is not None:
+        run.save_figure(fig, "sweep.png")
+    return summary
+
+
+def sweep_plot(rows: list[dict], keys: list[str], refined: list[dict]):
+    """Generic sweep figure: each numeric output against the first swept field, one line per
+    value of the second."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = keys[0]
+    outputs = [k for k in rows[0] if k not in keys and k not in ("point", "status", "error")
+               and isinstance(rows[0][k], (int, float)) and not isinstance(rows[0][k], bool)][:4]
+    if not outputs:
+        return None
+    fig, axes = plt.subplots(1, len(outputs), figsize=(4.2 * len(outputs), 3.6), squeeze=False)
+    groups: dict = {}
+    for row in rows:
+        groups.setdefault(row.get(keys[1]) if len(keys) > 1 else None, []).append(row)
+    for ax, key in zip(axes[0], outputs):
+        for g, grow in groups.items():
+            grow = sorted((r for r in grow if r["status"] == "ok"), key=lambda r: r[x])
+            ax.plot([r[x] for r in grow], [r[key] for r in grow], "o-", ms=3,
+                    label=f"{keys[1]} = {g}" if g is not None else None)
+        ax.set_xlabel(x)
+        ax.set_ylabel(key)
+        if len(groups) > 1:
+            ax.legend(fontsize=7)
+    return fig
 
 
 def _plugins_used(case) -> list[dict]:

@@ -112,6 +112,8 @@ def summarise(maps: list[dict], ref: list[dict] | None = None) -> dict:
                         for p in peaks}}
     if ref is not None:
         out["peaks_constant_chi"] = [_peak(m) for m in ref]
+    if len(peaks) == 1:  # scalars at the top level: the columns of a sweep over this scene
+        out.update({k: v for k, v in peaks[0].items() if v is not None})
     return out
 
 

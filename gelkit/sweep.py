@@ -1,0 +1,369 @@
+"""Parameter sweeps: any case field over lists or ranges, products or zips, in parallel.
+
+A ``[sweep]`` section names dotted case fields (``"geometry.D_over_d"``) and their values.
+Every point is validated before anything runs. Points run in worker processes (default: one
+per core) or on a Dask cluster; each point's result is written as soon as it finishes, in
+``points/<index>-<hash>/``, so an interrupted sweep loses nothing and a rerun skips finished
+points whose inputs (the hash of the point's resolved case) are unchanged.
+``[sweep.refine]`` then maximises (or minimises) one output over one swept field by a bounded
+scalar search in each group of the other fields, starting from the best grid point.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import itertools
+import json
+import math
+import os
+import shutil
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, ValidationError, field_validator
+
+from gelkit.errors import CaseError, GelkitError
+from gelkit.schema import Range, StrictModel
+
+POINTS = "points"
+RESULT = "result.json"
+
+
+class Refine(StrictModel):
+    """Bounded scalar search for the extremum of one output over one swept field."""
+
+    over: str
+    """the swept field to search along, e.g. "geometry.D_over_d" """
+    maximize: str | None = None
+    """output to maximise (a key of the scene's summary, e.g. "A")"""
+    minimize: str | None = None
+    """output to minimise"""
+    xtol: float = Field(1e-2, gt=0)
+    """absolute tolerance on the field value"""
+    max_evals: int = Field(12, ge=1, le=200)
+    """evaluations per group at most"""
+
+
+class SweepSpec(StrictModel):
+    """The ``[sweep]`` section."""
+
+    parameters: dict[str, list[Any] | Range]
+    """dotted case field -> list of values or {start, stop, num[, log]}"""
+    mode: Literal["product", "zip"] = "product"
+    """product: every combination; zip: the i-th value of every field together"""
+    executor: Literal["processes", "serial", "dask"] = "processes"
+    """where points run: local worker processes, this process, or a Dask cluster"""
+    workers: int | None = Field(None, ge=1)
+    """local worker processes (default: the machine's cores)"""
+    scheduler: str | None = None
+    """Dask scheduler address (tcp://host:port); none starts a LocalCluster"""
+    refine: Refine | None = None
+
+    @field_validator("parameters")
+    @classmethod
+    def _nonempty(cls, v):
+        if not v:
+            raise ValueError("parameters needs at least one field, e.g. \"geometry.D_over_d\" = [2, 3]")
+        for key, vals in v.items():
+            if key.count(".") < 1 or key.split(".")[0] not in ("scene", "model", "geometry", "solver"):
+                raise ValueError(f"{key!r} must be a dotted field of a section: scene.*, model.*, "
+                                 "geometry.* or solver.*")
+            if isinstance(vals, list) and not vals:
+                raise ValueError(f"{key!r} has an empty list of values")
+        return v
+
+
+def expand(spec: SweepSpec) -> list[dict[str, Any]]:
+    """The points of a sweep as ``{dotted field: value}`` dicts, in order."""
+    keys = list(spec.parameters)
+    values = [v.values().tolist() if isinstance(v, Range) else list(v)
+              for v in spec.parameters.values()]
+    if spec.mode == "zip":
+        lengths = {len(v) for v in values}
+        if len(lengths) > 1:
+            raise CaseError("sweep.mode: zip needs equally long value lists (got "
+                            + ", ".join(f"{k}: {len(v)}" for k, v in zip(keys, values)) + ")")
+        combos = zip(*values)
+    else:
+        combos = itertools.product(*values)
+    return [dict(zip(keys, c)) for c in combos]
+
+
+def apply(data: dict, point: dict[str, Any]) -> dict:
+    """A copy of the raw case dict with the point's dotted fields set (the sweep removed)."""
+    out = copy.deepcopy({k: v for k, v in data.items() if k != "sweep"})
+    for key, value in point.items():
+        node = out
+        *path, last = key.split(".")
+        for part in path:
+            node = node.setdefault(part, {})
+        node[last] = value
+    return out
+
+
+def point_hash(resolved: dict) -> str:
+    """Hash of a point's inputs: its resolved plugin sections (not the title or file name)."""
+    inputs = {k: v for k, v in resolved.items() if k not in ("title", "description")}
+    return hashlib.sha1(json.dumps(inputs, sort_keys=True, default=str).encode()).hexdigest()[:10]
+
+
+def parse_spec(data: dict, file: str) -> SweepSpec:
+    from gelkit.case import format_validation_error
+
+    raw = data["sweep"]
+    if not isinstance(raw, dict):
+        raise CaseError(f"sweep: must be a table [sweep] (got {raw!r})", file=file)
+    try:
+        spec = SweepSpec(**raw)
+    except ValidationError as exc:
+        raise CaseError(format_validation_error(exc, SweepSpec, "sweep"), file=file) from None
+    if spec.refine is not None and spec.refine.over not in spec.parameters:
+        raise CaseError(f"sweep.refine.over: {spec.refine.over!r} is not a swept field; swept: "
+                        + ", ".join(spec.parameters), file=file)
+    if spec.refine is not None and (spec.refine.maximize is None) == (spec.refine.minimize is None):
+        raise CaseError("sweep.refine: give exactly one of maximize or minimize", file=file)
+    return spec
+
+
+def validate_points(data: dict, file: str, points: list[dict]) -> list[tuple[dict, Any]]:
+    """Validate every point's case before anything runs; all problems at once."""
+    from gelkit.case import validate_case
+
+    cases, problems = [], []
+    for i, point in enumerate(points):
+        try:
+            cases.append((point, validate_case(apply(data, point), file)))
+        except CaseError as exc:
+            where = ", ".join(f"{k} = {v!r}" for k, v in point.items())
+            problems += [f"{p.removeprefix(file + ': ')} [sweep point {i}: {where}]" for p in exc.problems]
+    if problems:
+        raise CaseError(problems, file=file)
+    return cases
+
+
+# ------------------------------------------------------------------------ running points
+
+def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
+    """Run one point's case into ``folder`` (in a worker); returns its result record."""
+    from gelkit.case import validate_case
+    from gelkit.output import RunContext, atomic_write, prepare_out_dir
+
+    case = validate_case(raw, file)
+    folder = Path(folder)
+    if folder.exists():
+        shutil.rmtree(folder)
+    prepare_out_dir(folder, file)
+    cb = (lambda info: status_queue.put((folder.name, info))) if status_queue is not None else None
+    run = RunContext(folder, case=case.resolved(), case_file=file, quiet=True, status_callback=cb)
+    record = {"hash": point_hash(case.resolved()), "status": "ok", "error": None, "summary": {}}
+    try:
+        record["summary"] = case.build().run(run) or {}
+    except GelkitError as exc:
+        record.update(status="failed", error=str(exc))
+    run.finish(record["summary"], status=record["status"], error=record["error"])
+    atomic_write(folder / RESULT, json.dumps(record, default=_jsonable) + "\n")
+    return record
+
+
+def _jsonable(obj):
+    import numpy as np
+
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return str(obj)
+
+
+def finished(folder: Path, h: str) -> dict | None:
+    """The stored result of a point if it finished with the same inputs."""
+    f = folder / RESULT
+    if not f.is_file():
+        return None
+    try:
+        rec = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return rec if rec.get("hash") == h and rec.get("status") == "ok" else None
+
+
+class Executor:
+    """Submits run_point calls to local processes, this process, or Dask."""
+
+    def __init__(self, spec: SweepSpec):
+        self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
+        if self.kind == "processes":
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            self.manager = ctx.Manager()
+            self.queue = self.manager.Queue()
+            self.pool = ProcessPoolExecutor(max_workers=spec.workers or os.cpu_count() or 1,
+                                            mp_context=ctx)
+        elif self.kind == "dask":
+            try:
+                from dask.distributed import Client, LocalCluster
+            except ImportError:
+                raise CaseError("sweep.executor: 'dask' needs dask.distributed; install the extra: "
+                                "pip install -e \".[dask]\"") from None
+            if spec.scheduler:
+                self.client = Client(spec.scheduler)
+            else:
+                self.client = Client(LocalCluster(n_workers=spec.workers or os.cpu_count() or 1,
+                                                  threads_per_worker=1, processes=True))
+
+    def submit(self, raw: dict, file: str, folder: Path) -> Future:
+        if self.kind == "processes":
+            return self.pool.submit(run_point, raw, file, str(folder), self.queue)
+        if self.kind == "dask":
+            return self.client.submit(run_point, raw, file, str(folder), pure=False)
+        fut: Future = Future()
+        try:
+            fut.set_result(run_point(raw, file, str(folder)))
+        except BaseException as exc:  # noqa: BLE001 - delivered through the future
+            fut.set_exception(exc)
+        return fut
+
+    def poll_status(self) -> list:
+        out = []
+        while self.queue is not None and not self.queue.empty():
+            out.append(self.queue.get_nowait())
+        return out
+
+    def close(self):
+        if self.pool is not None:
+            self.pool.shutdown(cancel_futures=True)
+        if self.manager is not None:
+            self.manager.shutdown()
+        if self.client is not None:
+            cluster = self.client.cluster if hasattr(self.client, "cluster") else None
+            self.client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _wait(futures: list, executor: Executor, progress) -> None:
+    """Wait for futures, updating the progress bar as points finish or report steps."""
+    import time
+
+    pending = set(range(len(futures)))
+    while pending:
+        for i in list(pending):
+            if futures[i].done():
+                pending.discard(i)
+                progress.advance(1)
+        for name, info in executor.poll_status():
+            progress.advance(0, description=f"point {name}: " + ", ".join(
+                f"{k} {v:.6g}" if isinstance(v, float) else f"{k} {v}" for k, v in info.items()))
+        if pending:
+            time.sleep(0.05)
+
+
+def scalars(summary: dict) -> dict[str, Any]:
+    """The scalar entries of a scene summary (the CSV columns of a sweep)."""
+    return {k: v for k, v in summary.items()
+            if isinstance(v, (int, float, str, bool)) and not isinstance(v, dict)}
+
+
+def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) -> dict:
+    """Run every point (skipping finished ones), refine, write sweep.csv and a figure."""
+    spec = parse_spec(data, case_file)
+    points = expand(spec)
+    cases = validate_points(data, case_file, points)
+    pdir = out / POINTS
+    pdir.mkdir(exist_ok=True)
+    jobs = []
+    for i, (point, case) in enumerate(cases):
+        h = point_hash(case.resolved())
+        jobs.append((point, apply(data, point), pdir / f"{i:04d}-{h}", h))
+    keep = {j[2].name for j in jobs}
+    for stale in pdir.iterdir():
+        if stale.name not in keep:
+            shutil.rmtree(stale, ignore_errors=True)
+    executor = Executor(spec)
+    try:
+        records = _run_jobs(jobs, executor, case_file, run, len(jobs))
+        rows = [{"point": j[2].name, **j[0], "status": r["status"], "error": r["error"] or "",
+                 **scalars(r["summary"])} for j, r in zip(jobs, records)]
+        refined = refine(spec, data, case_file, rows, executor, pdir, run) if spec.refine else []
+    finally:
+        executor.close()
+    return write_sweep_outputs(run, spec, rows, refined)
+
+
+def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
+    records: list[dict | None] = [finished(folder, h) for _p, _raw, folder, h in jobs]
+    todo = [k for k, r in enumerate(records) if r is None]
+    skipped = total - len(todo)
+    if skipped:
+        run.log(f"resuming: {skipped} of {total} points already finished with the same inputs")
+    run.record("sweep_points", {"total": total, "skipped": skipped, "run": len(todo)})
+    with run.progress(total, "sweep") as bar:
+        bar.advance(skipped)
+        futures = [executor.submit(jobs[k][1], case_file, jobs[k][2]) for k in todo]
+        _wait(futures, executor, bar)
+    for k, fut in zip(todo, futures):
+        exc = fut.exception()
+        records[k] = fut.result() if exc is None else {
+            "status": "failed", "error": f"{type(exc).__name__}: {exc}", "summary": {}}
+    return records
+
+
+def refine(spec, data, case_file, rows, executor, pdir, run) -> list[dict]:
+    """Bounded scalar search around the best grid point of each group of the other fields."""
+    from gelkit.case import validate_case
+
+    r = spec.refine
+    target, sign = (r.maximize, -1.0) if r.maximize else (r.minimize, 1.0)
+    others = [k for k in spec.parameters if k != r.over]
+    groups: dict[tuple, list[dict]] = {}
+    for row in rows:
+        groups.setdefault(tuple(row[k] for k in others), []).append(row)
+    counter = itertools.count()
+
+    def evaluate(group_key, x):
+        point = dict(zip(others, group_key)) | {r.over: float(x)}
+        raw = apply(data, point)
+        h = point_hash(validate_case(raw, case_file).resolved())
+        folder = pdir / f"refine-{next(counter):04d}-{h}"
+        rec = finished(folder, h) or executor.submit(raw, case_file, folder).result()
+        val = rec["summary"].get(target) if rec["status"] == "ok" else None
+        return math.inf if val is None else sign * float(val), rec
+
+    def search(group_key, group_rows):
+        from scipy.optimize import minimize_scalar
+
+        good = [g for g in group_rows if g["status"] == "ok" and target in g]
+        if len(good) < 3:
+            return None
+        good.sort(key=lambda g: g[r.over])
+        k = min(range(len(good)), key=lambda i: sign * good[i][target])
+        if k in (0, len(good) - 1):
+            return {**dict(zip(others, group_key)), "on_boundary": True, r.over: good[k][r.over],
+                    target: good[k][target], "evaluations": 0}
+        lo, hi = good[k - 1][r.over], good[k + 1][r.over]
+        res = minimize_scalar(lambda x: evaluate(group_key, x)[0], bounds=(lo, hi), method="bounded",
+                              options={"xatol": r.xtol, "maxiter": r.max_evals})
+        return {**dict(zip(others, group_key)), "on_boundary": False, r.over: float(res.x),
+                target: sign * float(res.fun), "evaluations": int(res.nfev)}
+
+    with ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
+        found = list(pool.map(lambda kv: search(*kv), groups.items()))
+    return [f for f in found if f is not None]
+
+
+def write_sweep_outputs(run, spec, rows, refined) -> dict:
+    from gelkit.output import csv_text
+
+    keys = list(dict.fromkeys(k for row in rows for k in row))
+    run.write_text("sweep.csv", csv_text({k: [row.get(k, "") for row in rows] for k in keys}))
+    if refined:
+        rk = list(refined[0])
+        run.write_text("refined.csv", csv_text({k: [f.get(k, "") for f in refined] for k in rk}))
+    failed = [row["point"] for row in rows if row["status"] != "ok"]
+    return {"points": len(rows), "failed": failed, "refined": refined, "rows": rows,
+            "headline": {"points": f"{len(rows)} ({len(failed)} failed)"}
+            | {f"extremum {i}": ", ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
+                                          for k, v in f.items()) for i, f in enumerate(refined)}}

@@ -1,0 +1,123 @@
+"""Sweeps: expansion, validation of every point, parallel runs, resume, refine, Dask."""
+
+import json
+from typing import ClassVar
+
+import pytest
+
+from gelkit import registry, sweep
+from gelkit.errors import CaseError
+from gelkit.runner import run_case
+from gelkit.schema import StrictModel
+
+BASE = """
+    [scene]
+    kind = "amax-map"
+    nv_vm = [1e-2]
+    phi_i = {{ start = 0.05, stop = 0.5, num = 4 }}
+    eps_par = {{ start = -0.5, stop = 1.0, num = 3 }}
+    plot = false
+    [model]
+    kind = "constant-chi"
+    [sweep]
+    {extra}
+    [sweep.parameters]
+    "scene.alpha0" = [0.7, 0.8, 0.9]
+    """
+
+
+def test_expand_product_and_zip():
+    spec = sweep.SweepSpec(parameters={"scene.a": [1, 2], "geometry.b": {"start": 0, "stop": 1, "num": 3}})
+    pts = sweep.expand(spec)
+    assert len(pts) == 6 and pts[0] == {"scene.a": 1, "geometry.b": 0.0}
+    z = sweep.SweepSpec(parameters={"scene.a": [1, 2], "scene.b": [3, 4]}, mode="zip")
+    assert sweep.expand(z) == [{"scene.a": 1, "scene.b": 3}, {"scene.a": 2, "scene.b": 4}]
+
+
+def test_every_point_is_validated_before_anything_runs(write_case, tmp_path):
+    case = write_case(BASE.format(extra="").replace("[0.7, 0.8, 0.9]", "[0.7, 1.5, 2.0]"))
+    with pytest.raises(CaseError) as err:
+        run_case(case, out=tmp_path / "o")
+    assert len(err.value.problems) == 2 and "sweep point 1" in err.value.problems[0]
+    assert not (tmp_path / "o").exists()
+
+
+def test_empty_values_are_refused(write_case, tmp_path):
+    case = write_case(BASE.format(extra="").replace("[0.7, 0.8, 0.9]", "[]"))
+    with pytest.raises(CaseError, match="empty list"):
+        run_case(case, out=tmp_path / "o")
+
+
+def test_parallel_sweep_writes_csv_and_resumes(write_case, tmp_path):
+    case = write_case(BASE.format(extra="workers = 2"))
+    out = tmp_path / "o"
+    info = run_case(case, out=out)
+    assert info["records"]["sweep_points"] == {"total": 3, "skipped": 0, "run": 3}
+    lines = (out / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 4 and lines[0].startswith("point,scene.alpha0,status")
+    # A_max_peak against alpha0 equals the single-case value (an independent run)
+    single = write_case(BASE.format(extra="").split("[sweep]")[0].replace(
+        "plot = false", "plot = false\n    alpha0 = 0.8"), "single.toml")
+    ref = run_case(single, out=tmp_path / "s")["summary"]["A_max_peak"]
+    row = [ln for ln in lines if ",0.8," in ln][0]
+    assert repr(ref) in row
+    # a rerun skips finished points; a changed point reruns only that one
+    info = run_case(case, out=out)
+    assert info["records"]["sweep_points"]["skipped"] == 3
+    case2 = write_case(BASE.format(extra="workers = 2").replace("0.9]", "0.95]"), "c2.toml")
+    info = run_case(case2, out=out)
+    assert info["records"]["sweep_points"] == {"total": 3, "skipped": 2, "run": 1}
+    assert len(list((out / "points").iterdir())) == 3  # the stale point folder is gone
+
+
+class Parabola:
+    """Test scene: y = 1 - (x - x0)^2, an interior maximum at x0."""
+
+    requires: ClassVar[tuple[str, ...]] = ()
+
+    class Params(StrictModel):
+        x: float = 0.0
+        x0: float = 1.234
+
+    def __init__(self, params):
+        self.p = params
+
+    def run(self, run):
+        return {"y": 1 - (self.p.x - self.p.x0) ** 2}
+
+
+def test_refine_finds_the_interior_maximum(write_case, tmp_path):
+    registry.register("scene", "parabola", Parabola)
+    try:
+        case = write_case("""
+            [scene]
+            kind = "parabola"
+            [sweep]
+            executor = "serial"
+            [sweep.parameters]
+            "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
+            "scene.x0" = [1.234, 0.7]
+            [sweep.refine]
+            over = "scene.x"
+            maximize = "y"
+            xtol = 1e-4
+            """)
+        info = run_case(case, out=tmp_path / "o")
+        found = {f["scene.x0"]: f["scene.x"] for f in info["summary"]["refined"]}
+        assert found[1.234] == pytest.approx(1.234, abs=3e-4)
+        assert found[0.7] == pytest.approx(0.7, abs=3e-4)
+        assert (tmp_path / "o" / "refined.csv").is_file()
+    finally:
+        registry.unregister("scene", "parabola")
+
+
+def test_dask_local_cluster_runs_the_same_sweep(write_case, tmp_path):
+    pytest.importorskip("dask.distributed")
+    case = write_case(BASE.format(extra='executor = "dask"\nworkers = 2'))
+    info = run_case(case, out=tmp_path / "d")
+    ref = run_case(write_case(BASE.format(extra='executor = "serial"'), "s.toml"), out=tmp_path / "s")
+    rows_d = {r["scene.alpha0"]: r["A_max_peak"] for r in info["summary"]["rows"]}
+    rows_s = {r["scene.alpha0"]: r["A_max_peak"] for r in ref["summary"]["rows"]}
+    assert rows_d == rows_s
+    stored = json.loads((tmp_path / "d" / "run.json").read_text())
+    assert stored["status"] == "ok"
