@@ -151,7 +151,8 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], prefix
         kind, msg = err["type"], err["msg"].removeprefix("Value error, ")
         if kind == "extra_forbidden":
             keys = _field_names(model, loc[:-1])
-            msg = f"unknown key{_close(loc[-1], keys)}; allowed keys: {', '.join(keys)}"
+            msg = (f"unknown key{_close(loc[-1], keys)}; allowed keys: {', '.join(keys)}" if keys
+                   else "unknown key; this section takes no parameters besides kind")
         elif kind == "missing":
             msg = "required, but missing"
         else:

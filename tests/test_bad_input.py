@@ -1,0 +1,137 @@
+"""Bad input, table-driven: exit code 2, one clear line per problem naming the file and the
+field (and the allowed values), no traceback, and no output folder left behind."""
+
+import pytest
+from typer.testing import CliRunner
+
+from gelkit.cli import app
+
+MAP = """
+[scene]
+kind = "amax-map"
+nv_vm = [1e-2]
+phi_i = { start = 0.05, stop = 0.5, num = 4 }
+eps_par = { start = -0.5, stop = 1.0, num = 3 }
+[model]
+kind = "constant-chi"
+"""
+
+CELL = """
+[scene]
+kind = "cell"
+[model]
+kind = "constant-chi"
+[geometry]
+kind = "fiber-cell"
+d = 10
+l = 200
+D = 40
+L = 400
+[solver]
+kind = "hex-fe"
+"""
+
+
+def sub(text, old, new):
+    assert old in text, old
+    return text.replace(old, new, 1)
+
+
+# (id, case text, substrings every one of which the message must contain)
+CASES = [
+    ("unknown-top-key", "colour = 'red'\n" + MAP, ["colour: unknown top-level key"]),
+    ("unknown-scene-key", sub(MAP, "nv_vm", "nv_mv = [1]\nnv_vm"), ["scene.nv_mv: unknown key", "nv_vm"]),
+    ("wrong-type", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = 'big'"), ["scene.alpha0", "'big'"]),
+    ("missing-scene", MAP.split("[model]")[0].replace("[scene]", "[other]").split("[other]")[0] + "[model]\nkind='constant-chi'\n",
+     ["scene: missing section", "amax-map"]),
+    ("scene-without-kind", sub(MAP, 'kind = "amax-map"', ""), ["scene.kind: required", "amax-map"]),
+    ("kind-not-string", sub(MAP, 'kind = "amax-map"', "kind = 3"), ["scene.kind: required"]),
+    ("unknown-scene", sub(MAP, '"amax-map"', '"amax-mpa"'), ["scene.kind", "did you mean 'amax-map'"]),
+    ("unknown-model", sub(MAP, '"constant-chi"', '"constant-chii"'), ["model.kind", "did you mean 'constant-chi'"]),
+    ("missing-model", MAP.split("[model]")[0], ["model: scene 'amax-map' needs a [model]"]),
+    ("unused-section", MAP + "[solver]\nkind = 'hex-fe'\n", ["solver: scene 'amax-map' does not use"]),
+    ("section-not-table", "geometry = 3\n" + MAP, ["geometry: must be a table"]),
+    ("phi-zero", sub(MAP, "start = 0.05", "start = 0.0"), ["scene.phi_i", "(0, 1)"]),
+    ("phi-above-one", sub(MAP, "stop = 0.5", "stop = 1.2"), ["scene.phi_i", "(0, 1)", "1.2"]),
+    ("alpha0-zero", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = 0"), ["scene.alpha0", "0 < alpha0 <= 1"]),
+    ("alpha0-above-one", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = 1.2"), ["scene.alpha0", "alpha0 <= 1", "1.2"]),
+    ("alpha0-nan", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = nan"), ["scene.alpha0", "finite"]),
+    ("nv-vm-negative", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [-1e-2]"), ["scene.nv_vm", "0 < nv_vm"]),
+    ("nv-vm-empty", sub(MAP, "nv_vm = [1e-2]", "nv_vm = []"), ["scene.nv_vm", "at least one"]),
+    ("nv-vm-inf", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [inf]"), ["scene.nv_vm"]),
+    ("eps-below-minus-one", sub(MAP, "start = -0.5", "start = -1.5"), ["scene.eps_par", "> -1"]),
+    ("range-num-zero", sub(MAP, "num = 4", "num = 0"), ["scene.phi_i.num", "num"]),
+    ("range-missing-stop", sub(MAP, "stop = 0.5, ", ""), ["scene.phi_i.stop: required"]),
+    ("range-unknown-key", sub(MAP, "num = 4", "num = 4, step = 2"), ["scene.phi_i.step: unknown key", "start"]),
+    ("log-range-negative", sub(MAP, "num = 3", "num = 3, log = true"), ["scene.eps_par", "log range"]),
+    ("model-unknown-param", MAP + "chi = 0.5\n", ["model.chi: unknown key", "takes no parameters"]),
+    ("title-not-string", "title = 3\n" + MAP, ["title: must be a string"]),
+    ("toml-syntax", MAP + "[scene\n", ["TOML syntax error"]),
+    ("sweep-empty", MAP + "[sweep.parameters]\n'scene.alpha0' = []\n", ["sweep.parameters", "empty list"]),
+    ("sweep-bad-field", MAP + "[sweep.parameters]\n'colour.x' = [1]\n", ["sweep.parameters", "dotted field"]),
+    ("sweep-bad-point", MAP + "[sweep.parameters]\n'scene.alpha0' = [0.5, 3.0]\n", ["scene.alpha0", "sweep point 1"]),
+    ("sweep-refine-not-swept", MAP + "[sweep.parameters]\n'scene.alpha0' = [0.5]\n[sweep.refine]\nover='scene.x'\nmaximize='A'\n",
+     ["sweep.refine.over", "not a swept field"]),
+    ("sweep-empty-range", MAP + "[sweep.parameters]\n'scene.alpha0' = {start=0.5, stop=0.9, num=0}\n", ["sweep.parameters", "num"]),
+    ("geometry-D-le-d", sub(CELL, "D = 40", "D = 8"), ["geometry", "D must be larger than d"]),
+    ("geometry-L-lt-l", sub(CELL, "L = 400", "L = 100"), ["geometry", "L"]),
+    ("geometry-negative-d", sub(CELL, "d = 10", "d = -10"), ["geometry", "d"]),
+    ("geometry-unknown-key", sub(CELL, "d = 10", "d = 10\nradius = 5"), ["geometry.radius: unknown key"]),
+    ("geometry-ambiguous", sub(CELL, "D = 40", "D = 40\nD_over_d = 4"), ["geometry", "D"]),
+]
+
+
+@pytest.mark.parametrize("name,text,expect", CASES, ids=[c[0] for c in CASES])
+def test_malformed_case(tmp_path, name, text, expect):
+    case = tmp_path / f"{name}.toml"
+    case.write_text(text)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(out)])
+    msg = f"exit {res.exit_code}\n{res.output}"
+    assert res.exit_code == 2, msg
+    assert "Traceback" not in res.output, msg
+    assert res.output.startswith(str(case) + ": "), msg
+    for part in expect:
+        assert part in res.output, f"{part!r} missing from:\n{msg}"
+    assert not out.exists(), "bad input must leave no output folder"
+
+
+def test_case_that_does_not_exist(tmp_path):
+    res = CliRunner().invoke(app, ["run", str(tmp_path / "nope.toml")])
+    assert res.exit_code == 2 and "does not exist" in res.output, res.output
+
+
+def test_case_that_is_a_folder(tmp_path):
+    res = CliRunner().invoke(app, ["validate", str(tmp_path)])
+    assert res.exit_code == 2 and "is a folder" in res.output, res.output
+
+
+def test_case_that_is_not_text(tmp_path):
+    case = tmp_path / "bin.toml"
+    case.write_bytes(b"\xff\xfe\x00garbage")
+    res = CliRunner().invoke(app, ["validate", str(case)])
+    assert res.exit_code == 2 and "UTF-8" in res.output, res.output
+
+
+@pytest.mark.parametrize("kind", ["file", "under-file"])
+def test_output_folder_that_cannot_be_written(tmp_path, kind):
+    case = tmp_path / "c.toml"
+    case.write_text(MAP)
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file, not a folder")
+    out = blocker if kind == "file" else blocker / "sub"
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(out)])
+    assert res.exit_code == 2 and "--out" in res.output and "Traceback" not in res.output, res.output
+    assert blocker.read_text() == "a file, not a folder"
+
+
+def test_output_names_cannot_escape_the_run_folder(tmp_path):
+    from gelkit.errors import CaseError
+    from gelkit.output import RunContext
+
+    run = RunContext(tmp_path / "o")
+    (tmp_path / "o").mkdir()
+    with pytest.raises(CaseError, match="escapes"):
+        run.path("../evil.txt")
+    with pytest.raises(CaseError, match="escapes"):
+        run.path("/etc/evil.txt")
