@@ -69,7 +69,7 @@ class Assembler:
         self.volume = float(self.V_c.sum())
         # chunks of cells: keep one K_aibkc block below ~40 MB
         nk = (3 * n_a) ** 2
-        self.chunk = int(chunk or max(64, 5_000_000 // nk))
+        self.chunk = int(chunk or max(64, 150_000 // nk))
         self._slices = [slice(i, min(i + self.chunk, len(cells))) for i in range(0, len(cells), self.chunk)]
         # element dofs (a, i, c) and the CSR pattern with the map of each (a,i,b,k,c) entry
         self.dof_aic = (3 * cells.T[:, None, :] + np.arange(3)[None, :, None])
@@ -83,8 +83,9 @@ class Assembler:
         n_c = self.mesh.n_cells
         dof_Ac = self.dof_aic.reshape(-1, n_c)  # A = (a, i)
         nA = dof_Ac.shape[0]
-        rows = np.broadcast_to(dof_Ac[:, None, :], (nA, nA, n_c)).ravel()
-        cols = np.broadcast_to(dof_Ac[None, :, :], (nA, nA, n_c)).ravel()
+        dof_cA = np.ascontiguousarray(dof_Ac.T)
+        rows = np.broadcast_to(dof_cA[:, :, None], (n_c, nA, nA)).ravel()
+        cols = np.broadcast_to(dof_cA[:, None, :], (n_c, nA, nA)).ravel()
         n = self.n_dof
         pat = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
         pat.sum_duplicates()
@@ -93,8 +94,14 @@ class Assembler:
         key_csr = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr)) * n + self.indices
         idx = np.searchsorted(key_csr, rows.astype(np.int64) * n + cols)
         itype = np.int32 if key_csr.size < 2**31 else np.int64
-        self.map_Ec = idx.astype(itype).reshape(nA * nA, n_c)
+        self.map_cE = idx.astype(itype).reshape(n_c, nA * nA)
         self.nnz = key_csr.size
+        # each chunk adds into the data range it touches (small for spatially ordered cells)
+        self._ranges = []
+        for sl in self._slices:
+            lo, hi = int(self.map_cE[sl].min()), int(self.map_cE[sl].max()) + 1
+            self.map_cE[sl] -= lo
+            self._ranges.append((lo, hi))
 
     # ------------------------------------------------------------------ kinematics
     def _kinematics(self, u, sl):
@@ -146,11 +153,12 @@ class Assembler:
         t0 = time.perf_counter()
         f = np.zeros(self.n_dof)
         data = np.zeros(self.nnz) if tangent else None
-        for sl in self._slices:
-            f_aic, K_aibkc = self._cell_arrays(u, s, sl, tangent)
-            f += np.bincount(self.dof_aic[..., sl].ravel(), weights=f_aic.ravel(), minlength=self.n_dof)
+        f_aic_all = np.empty(self.dof_aic.shape)
+        for sl, (lo, hi) in zip(self._slices, self._ranges):
+            f_aic_all[..., sl], K_cE = self._cell_arrays(u, s, sl, tangent)
             if tangent:
-                data += np.bincount(self.map_Ec[:, sl].ravel(), weights=K_aibkc.ravel(), minlength=self.nnz)
+                data[lo:hi] += np.bincount(self.map_cE[sl].ravel(), weights=K_cE.ravel(), minlength=hi - lo)
+        f += np.bincount(self.dof_aic.ravel(), weights=f_aic_all.ravel(), minlength=self.n_dof)
         dt = time.perf_counter() - t0
         if tangent:
             self.timings["tangent"] += dt
@@ -171,22 +179,29 @@ class Assembler:
         f_aic += np.einsum("aiqc,qc->aic", g_aiqc, pJdV_qc)
         if not tangent:
             return f_aic, None
-        n_a, n_c = g_aiqc.shape[0], g_aiqc.shape[-1]
-        M_abc = np.einsum("aJqc,bJqc,qc->abc", dNdX_aJqc, dNdX_aJqc, 2 * c1_qc * dV_qc, optimize=True)
-        K_aibkc = np.zeros((n_a, 3, n_a, 3, n_c))
-        for i in range(3):
-            K_aibkc[:, i, :, i, :] = M_abc
+        # the (A = (a, i)) x (B = (b, k)) products run as batched matrix products over cells
+        n_a, n_q, n_c = g_aiqc.shape[0], g_aiqc.shape[2], g_aiqc.shape[3]
+        nA = 3 * n_a
+        g_cqA = np.ascontiguousarray(g_aiqc.reshape(nA, n_q, n_c).transpose(2, 1, 0))
+        dN_cqJa = np.ascontiguousarray(dNdX_aJqc.transpose(3, 2, 1, 0)).reshape(n_c, n_q * 3, n_a)
+        w_cq = np.ascontiguousarray((2 * c1_qc * dV_qc).T)
+        M_cab = np.matmul((dN_cqJa * np.repeat(w_cq, 3, axis=1)[:, :, None]).transpose(0, 2, 1), dN_cqJa)
+        pJdV_cq = np.ascontiguousarray(np.broadcast_to(pJdV_qc, (n_q, n_c)).T)
+        # -p J g_ak g_bi: the (i, k)-swapped copy of sum_q pJdV g_ai g_bk
+        G_cAB = np.matmul((g_cqA * pJdV_cq[:, :, None]).transpose(0, 2, 1), g_cqA)
+        K_caibk = -G_cAB.reshape(n_c, n_a, 3, n_a, 3).transpose(0, 1, 4, 3, 2)
         if self.formulation == "full":
-            wg_qc = J_qc * (p + J_qc * dp) * dV_qc
-            K_aibkc += np.einsum("aiqc,bkqc,qc->aibkc", g_aiqc, g_aiqc, wg_qc, optimize=True)
-            K_aibkc -= np.einsum("akqc,biqc,qc->aibkc", g_aiqc, g_aiqc, pJdV_qc, optimize=True)
+            wg_cq = np.ascontiguousarray((J_qc * (p + J_qc * dp) * dV_qc).T)
+            K_caibk = K_caibk + np.matmul((g_cqA * wg_cq[:, :, None]).transpose(0, 2, 1),
+                                          g_cqA).reshape(n_c, n_a, 3, n_a, 3)
         else:
-            G_aibkc = np.einsum("aiqc,bkqc,qc->aibkc", g_aiqc, g_aiqc, pJdV_qc, optimize=True)
-            K_aibkc += G_aibkc - G_aibkc.transpose(0, 3, 2, 1, 4)
             V_c = self.V_c[sl]
-            b_aic = np.einsum("aiqc,qc->aic", g_aiqc, J_qc * dV_qc) / V_c
-            K_aibkc += np.einsum("aic,bkc,c->aibkc", b_aic, b_aic, V_c * dp, optimize=True)
-        return f_aic, K_aibkc
+            b_cA = np.einsum("cqA,cq->cA", g_cqA, np.ascontiguousarray((J_qc * dV_qc).T)) / V_c[:, None]
+            K_caibk = K_caibk + (G_cAB + (V_c * dp)[:, None, None] * b_cA[:, :, None] * b_cA[:, None, :]
+                                 ).reshape(n_c, n_a, 3, n_a, 3)
+        for i in range(3):
+            K_caibk[:, :, i, :, i] += M_cab
+        return f_aic, K_caibk
 
     # ------------------------------------------------------------------ post-processing
     def cell_fields(self, u, s):
