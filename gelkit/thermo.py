@@ -87,8 +87,10 @@ def chi_bar(model, phi, s, form: str = "osmotic"):
     if form == "osmotic":
         return (minus_log1m_minus_x(phi) - pi_mix(model, phi, s)) / phi**2
     if form == "printed":
-        dchi = _fd(lambda p, t: chi_eff(model, p, t), phi, s)
-        return chi_eff(model, phi, s) - phi * dchi
+        # exact identity, no finite differences: the osmotic form gives
+        # d chi_eff/d phi = (chi_eff - chi_bar_osmotic)/(1-phi)
+        ce = chi_eff(model, phi, s)
+        return ce - phi / (1 - phi) * (ce - chi_bar(model, phi, s, "osmotic"))
     raise ValueError(f"chi_bar form must be 'osmotic' or 'printed' (got {form!r})")
 
 

@@ -255,10 +255,10 @@ def constrained_phi_roots_generic(model, nv_vm, lam_par, s, crit=None):
 
 # ----------------------------------------------------------------------------- continuation
 
-def _walk(tab, rows, v, phi0):
+def _walk(tab, rows, v, phi0, row0):
     """Follow the stable root of P(phi) = v along steps (rows[:, k], v[:, k]) from phi0.
 
-    ``tab["P"][r]`` is P on ``tab["grid"]`` at table row r. Returns (phi, jumped): the approximate
+    ``tab["P"][r]`` is P on ``tab["grid"]`` at table row r; ``row0`` the row of the start. Returns (phi, jumped): the approximate
     final state and whether any step crossed a stretch where P falls (a critical point).
     Vectorised over cells.
     """
@@ -280,12 +280,18 @@ def _walk(tab, rows, v, phi0):
         kbest = np.argmin(dist, axis=1)
         found = np.isfinite(dist[ar, kbest])
         new = np.where(found, np.exp(lr[ar, kbest]), phi)
-        # a jump: P falls somewhere between the old and the new state
-        dec = dectab[r]
-        i_old = np.clip(np.searchsorted(grid, phi), 0, grid.size - 1)
-        i_new = np.clip(np.searchsorted(grid, new), 0, grid.size - 1)
-        lo_i, hi_i = np.minimum(i_old, i_new), np.maximum(i_old, i_new)
-        cross = dec[ar, hi_i] - dec[ar, np.maximum(lo_i - 1, 0)] > 0
+        # a jump: P falls somewhere between the old and the new state, both at the previous and
+        # at this step (the unstable stretch lay in the way: the old branch ended)
+        # (grid intervals strictly between the two states: the end intervals may straddle a
+        # critical point that the exact roots lie just beyond)
+        i_old = np.searchsorted(grid, phi) - 1
+        i_new = np.searchsorted(grid, new) - 1
+        lo_i = np.clip(np.minimum(i_old, i_new) + 1, 0, grid.size - 1)
+        hi_i = np.clip(np.maximum(i_old, i_new), 0, grid.size - 1)
+        hi_i = np.maximum(hi_i, lo_i)
+        prev_r = rows[:, k - 1] if k else row0
+        cross = ((dectab[r][ar, hi_i] - dectab[r][ar, lo_i] > 0)
+                 & (dectab[prev_r][ar, hi_i] - dectab[prev_r][ar, lo_i] > 0))
         jumped |= found & cross
         phi = new
     return phi, jumped
@@ -430,7 +436,7 @@ def _follow_generic(model, nv_vm, phi_i, lam_par, s_i, s_f, roots_i, roots_f, ne
         tk = np.linspace(0, 1, EPS_STEPS + 1)[1:]
         lam_k = lam0[m, None] + tk[None, :] * (lam_par[m] - lam0[m])[:, None]
         rows = np.repeat(row_i[:, None], tk.size, axis=1)
-        phi_a, j1 = _walk(tab, rows, n / lam_k, phi_i[m].copy())
+        phi_a, j1 = _walk(tab, rows, n / lam_k, phi_i[m].copy(), row_i)
         ci = _pick_nearest_stable(roots_i[m], phi_a)
         # 2) s from s_i to s_f at lam_par: the global grid points strictly between, then s_f
         L = int(between.sum(axis=1).max()) + 1
@@ -443,7 +449,7 @@ def _follow_generic(model, nv_vm, phi_i, lam_par, s_i, s_f, roots_i, roots_f, ne
             seq = np.concatenate([g0 + idx, [row_f[c]]])
             rows[c] = np.concatenate([seq, np.full(L - seq.size, row_f[c])])
         v = np.repeat((n / lam_par[m])[:, None], L, axis=1)
-        phi_b, j2 = _walk(tab, rows, v, ci.copy())
+        phi_b, j2 = _walk(tab, rows, v, ci.copy(), row_i)
         cf = _pick_nearest_stable(roots_f[m], phi_b)
         phi_ci[m], phi_cf[m], jumped[m], followed[m] = ci, cf, j1 | j2, True
     return phi_ci, phi_cf, jumped, followed
