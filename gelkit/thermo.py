@@ -17,6 +17,8 @@ import numpy as np
 
 #: relative step of the central differences used when a model has no closed-form derivative
 FD_STEP = 1e-5
+#: relative step of the second difference used when a model has f_mix only (truncation ~h^2, rounding ~eps/h^2)
+FD_STEP2 = 1e-3
 
 
 def minus_log1m_minus_x(phi):
@@ -53,7 +55,12 @@ def d2f_mix(model, phi, s):
     """d^2 f_mix / d phi^2 at fixed stimulus (closed form if the model has one)."""
     if hasattr(model, "d2f_mix"):
         return np.asarray(model.d2f_mix(np.asarray(phi, dtype=float), s), dtype=float)
-    return _fd(lambda p, t: df_mix(model, p, t), phi, s)
+    if hasattr(model, "df_mix"):
+        return _fd(lambda p, t: df_mix(model, p, t), phi, s)
+    # only f_mix: one second difference (a difference of differences would lose ~1e-5)
+    phi = np.asarray(phi, dtype=float)
+    dh = FD_STEP2 * np.minimum(phi, 1.0 - phi)
+    return (f_mix(model, phi + dh, s) - 2 * f_mix(model, phi, s) + f_mix(model, phi - dh, s)) / dh**2
 
 
 def pi_mix(model, phi, s):
