@@ -78,7 +78,7 @@ def test_chi_bar_finite_limit_at_small_phi_and_forms_agree_at_half():
         assert np.isfinite(cb).all()
         # converges linearly in phi: successive differences shrink tenfold
         d = np.abs(np.diff(cb))
-        assert d[-1] < 1e-3 and (d[:-1] < 0.2 * d[1:] + 1e-8).all()
+        assert d[-1] < 1e-3 and (d[:-1] < 0.2 * d[1:] + 1e-7).all()  # + rounding ~ eps/phi
         assert abs(thermo.chi_bar(M, 0.5, t) - thermo.chi_bar(M, 0.5, t, "printed")) < 1e-9
 
 
