@@ -21,11 +21,12 @@ h(phi*) < 0, a condition on (nv_vm, lam_par) alone, independent of chi.
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import expit
 
 from gelkit.thermo import minus_log1m_minus_x
-from gelkit_builtins.theory.roots import bracketed_root
+from gelkit_builtins.theory.roots import bracketed_root, newton_bracketed
 
-#: phi is kept inside [PHI_MIN, PHI_MAX]; the theory is stated for 0 < phi < 1
+#: bounds of the critical-point search in phi
 PHI_MIN, PHI_MAX = 1e-300, 1.0 - 2.0**-52
 
 
@@ -92,47 +93,105 @@ def contraction_ratios(lam_par_i, lam_perp_i, lam_par_f, lam_perp_f):
 
 
 # ---------------------------------------------------------------- inversions, phi(chi)
+#
+# Roots are found in the logit x = ln(phi/(1-phi)), from which both phi and the solvent
+# fraction 1-phi follow to full relative precision: a gel at phi = 1 - 1e-9 is resolved as
+# well as one at phi = 1e-9, and Eq. 5-6 are satisfied to round-off at either end.
 
-def _expand_down(fun, target, start):
-    """Smallest-needed phi_lo in (0, start] with fun(phi_lo) < target (fun -> -inf at 0)."""
-    lo = np.array(start, dtype=float, copy=True)
-    for _ in range(400):
-        bad = fun(lo) >= target
+X_MIN, X_MAX = -740.0, 740.0
+
+
+def phi_of(x):
+    """phi = 1/(1 + e^-x) from the logit x (to full relative precision at both ends)."""
+    return expit(np.asarray(x, dtype=float))
+
+
+def one_minus_phi_of(x):
+    """1 - phi = 1/(1 + e^x), accurate where phi is close to 1."""
+    return phi_of(-np.asarray(x, dtype=float))
+
+
+def logit(phi):
+    phi = np.asarray(phi, dtype=float)
+    return np.log(phi) - np.log1p(-phi)
+
+
+def _chi_mixing_x(x):
+    """chi_mixing at phi = phi_of(x), with ln(1-phi) = -ln(1 + e^x) taken exactly."""
+    x = np.asarray(x, dtype=float)
+    phi = phi_of(x)
+    out = np.atleast_1d((np.logaddexp(0.0, x) - phi) / phi**2)
+    small = np.atleast_1d(phi < 1e-3)
+    if small.any():
+        out[small] = chi_mixing(np.atleast_1d(phi)[small])
+    return out.reshape(np.shape(phi))
+
+
+def chi_free_x(x, nv_vm):
+    """Eq. 5 as a function of the logit x."""
+    phi = phi_of(x)
+    return 0.5 * nv_vm * (1 / phi - 2 * phi ** (-5 / 3)) + _chi_mixing_x(x)
+
+
+def chi_constrained_x(x, nv_vm, lam_par):
+    """Eq. 6 as a function of the logit x."""
+    phi = phi_of(x)
+    return 0.5 * nv_vm * (1 / phi - 2 / (phi**2 * lam_par)) + _chi_mixing_x(x)
+
+
+def _expand(fun, target, start, step):
+    """Move x from ``start`` by ``step`` until fun(x) - target changes sign (fun -> -inf at
+    X_MIN and +inf at X_MAX); stops at the end of the representable range."""
+    x = np.array(start, dtype=float, copy=True)
+    for _ in range(int((X_MAX - X_MIN) / abs(step)) + 1):
+        bad = (fun(x) - target) * np.sign(step) <= 0
         if not bad.any():
             break
-        lo = np.where(bad, lo * 0.125, lo)
-    return np.maximum(lo, PHI_MIN)
+        x = np.where(bad, np.clip(x + step, X_MIN, X_MAX), x)
+    return x
 
 
-def _expand_up(fun, target, start):
-    """phi_hi in [start, 1) with fun(phi_hi) > target (fun -> +inf at 1); PHI_MAX at most."""
-    gap = 1.0 - np.array(start, dtype=float, copy=True)
-    for _ in range(60):
-        bad = fun(1.0 - gap) <= target
-        if not bad.any():
-            break
-        gap = np.where(bad, gap * 0.125, gap)
-    return np.minimum(1.0 - gap, PHI_MAX)
+def _g_free(x, chi, nv_vm):
+    """Eq. 5 - chi and its x-derivative: d chi/d phi = n/(2 phi^2)(10/3 phi^-2/3 - 1) + p/phi^3."""
+    phi, psi = phi_of(x), one_minus_phi_of(x)
+    dchi = 0.5 * nv_vm / phi**2 * (10 / 3 * phi ** (-2 / 3) - 1) + _p(phi) / phi**3
+    return chi_free_x(x, nv_vm) - chi, dchi * phi * psi
+
+
+def _g_constrained(x, chi, nv_vm, lam_par):
+    """Eq. 6 - chi and its x-derivative (d chi/d phi = h/phi^3, d phi/dx = phi (1 - phi))."""
+    phi, psi = phi_of(x), one_minus_phi_of(x)
+    return chi_constrained_x(x, nv_vm, lam_par) - chi, _h(phi, nv_vm, lam_par) * psi / phi**2
+
+
+def phi_free_x(chi, nv_vm):
+    """Eq. 5 inverted, as the logit of the unique phi of a free gel at chi."""
+    chi, nv_vm = np.broadcast_arrays(np.asarray(chi, float), np.asarray(nv_vm, float))
+    fun = lambda x: chi_free_x(x, nv_vm)  # noqa: E731
+    zero = np.zeros(chi.shape)
+    lo, hi = _expand(fun, chi, zero, -8.0), _expand(fun, chi, zero, 8.0)
+    return newton_bracketed(_g_free, lo, hi, args=(chi, nv_vm))
 
 
 def phi_free(chi, nv_vm):
-    """Eq. 5 inverted: the unique phi of a free gel at chi (NaN if phi rounds to 1)."""
-    chi, nv_vm = np.broadcast_arrays(np.asarray(chi, float), np.asarray(nv_vm, float))
-    fun = lambda p: chi_free(p, nv_vm)  # noqa: E731
-    lo = _expand_down(fun, chi, np.full(chi.shape, 0.5))
-    hi = _expand_up(fun, chi, np.full(chi.shape, 0.5))
-    return bracketed_root(lambda p, c, n: chi_free(p, n) - c, lo, hi, args=(chi, nv_vm))
+    """Eq. 5 inverted: the unique phi of a free gel at chi."""
+    return phi_of(phi_free_x(chi, nv_vm))
+
+
+def _p(phi):
+    """p(phi) = phi^3 d chi_mixing/d phi = 2 ln(1-phi) + phi/(1-phi) + phi (series when small)."""
+    phi = np.asarray(phi, dtype=float)
+    out = np.atleast_1d(2 * np.log1p(-phi) + phi / (1 - phi) + phi)
+    small = np.atleast_1d(phi < 1e-3)
+    if small.any():
+        q = np.atleast_1d(phi)[small]
+        out[small] = q**3 * (1 / 3 + q * (1 / 2 + q * (3 / 5 + q * 2 / 3)))
+    return out.reshape(phi.shape)
 
 
 def _h(phi, nv_vm, lam_par):
     """phi^3 d chi_constrained/d phi (convex in phi, see module docstring)."""
-    phi = np.asarray(phi, dtype=float)
-    small = phi < 1e-3
-    q = np.where(small, phi, 0.0)
-    p_series = q**3 / 3 + q**4 / 2 + 3 * q**5 / 5 + 2 * q**6 / 3
-    r = np.where(small, 0.5, phi)
-    p_exact = 2 * np.log1p(-r) + r / (1 - r) + r
-    return np.where(small, p_series, p_exact) + 0.5 * nv_vm * (4 / lam_par - phi)
+    return _p(phi) + 0.5 * nv_vm * (4 / lam_par - np.asarray(phi, dtype=float))
 
 
 def critical_points(nv_vm, lam_par):
@@ -149,43 +208,48 @@ def critical_points(nv_vm, lam_par):
     return phi_a, phi_b
 
 
-def phi_constrained_roots(chi, nv_vm, lam_par):
+def phi_constrained_roots(chi, nv_vm, lam_par, guess=None):
     """All roots of Eq. 6 at chi: array (..., 3) = (swollen, unstable, collapsed branch).
 
     Where Eq. 6 is monotonic the single root is put in the first (swollen) slot and the
-    others are NaN. A NaN in every slot means no representable root (phi rounds to 1).
+    others are NaN. ``guess`` (a phi near the root) only speeds the search up.
+    See :func:`phi_constrained_roots_x` for the logits.
     """
-    chi, nv_vm, lam_par = np.broadcast_arrays(*(np.asarray(a, float) for a in (chi, nv_vm, lam_par)))
+    g = None if guess is None else logit(guess)
+    return phi_of(phi_constrained_roots_x(chi, nv_vm, lam_par, g))
+
+
+def phi_constrained_roots_x(chi, nv_vm, lam_par, guess=None):
+    """The roots of :func:`phi_constrained_roots` as logits x = ln(phi/(1-phi)); ``guess``
+    is a logit near the root of monotonic cases."""
+    chi, nv_vm, lam_par, guess = np.broadcast_arrays(
+        *(np.asarray(a, float) for a in (chi, nv_vm, lam_par, 0.0 if guess is None else guess)))
     phi_a, phi_b = critical_points(nv_vm, lam_par)
     mono = np.isnan(phi_a)
     out = np.full(chi.shape + (3,), np.nan)
     if mono.any():
-        out[mono, 0] = _roots_monotonic(chi[mono], nv_vm[mono], lam_par[mono])
+        m = mono
+        out[m, 0] = _roots_monotonic(chi[m], nv_vm[m], lam_par[m], guess[m])
     if (~mono).any():
         m = ~mono
-        out[m] = _roots_folded(chi[m], nv_vm[m], lam_par[m], phi_a[m], phi_b[m])
+        out[m] = _roots_folded(chi[m], nv_vm[m], lam_par[m], logit(phi_a[m]), logit(phi_b[m]))
     return out
 
 
-def _g(phi, chi, nv_vm, lam_par):
-    return chi_constrained(phi, nv_vm, lam_par) - chi
-
-
-def _roots_monotonic(chi, nv_vm, lam_par):
-    fun = lambda p: chi_constrained(p, nv_vm, lam_par)  # noqa: E731
-    start = np.full(chi.shape, 0.5)
-    lo, hi = _expand_down(fun, chi, start), _expand_up(fun, chi, start)
-    return bracketed_root(_g, lo, hi, args=(chi, nv_vm, lam_par))
+def _roots_monotonic(chi, nv_vm, lam_par, guess):
+    fun = lambda x: chi_constrained_x(x, nv_vm, lam_par)  # noqa: E731
+    lo, hi = _expand(fun, chi, guess, -1.0), _expand(fun, chi, guess, 1.0)
+    return newton_bracketed(_g_constrained, lo, hi, args=(chi, nv_vm, lam_par), x0=guess)
 
 
 def _roots_folded(chi, nv_vm, lam_par, a, b):
-    """Roots on (0, a], [a, b], [b, 1) where Eq. 6 rises, falls, rises."""
-    fun = lambda p: chi_constrained(p, nv_vm, lam_par)  # noqa: E731
-    args = (chi, nv_vm, lam_par)
+    """Roots on (0, a], [a, b], [b, 1) (as logits) where Eq. 6 rises, falls, rises."""
+    fun = lambda x: chi_constrained_x(x, nv_vm, lam_par)  # noqa: E731
     chi_a, chi_b = fun(a), fun(b)
-    r1 = bracketed_root(_g, _expand_down(fun, chi, a), a, args=args)
-    r2 = bracketed_root(_g, a, b, args=args)
-    r3 = bracketed_root(_g, b, _expand_up(fun, chi, b), args=args)
+    args = (chi, nv_vm, lam_par)
+    r1 = newton_bracketed(_g_constrained, _expand(fun, chi, a, -8.0), a, args=args)
+    r2 = newton_bracketed(_g_constrained, a, b, args=args)
+    r3 = newton_bracketed(_g_constrained, b, _expand(fun, chi, b, 8.0), args=args)
     r1 = np.where(chi <= chi_a, r1, np.nan)
     r2 = np.where((chi <= chi_a) & (chi >= chi_b), r2, np.nan)
     r3 = np.where(chi >= chi_b, r3, np.nan)

@@ -54,8 +54,9 @@ def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
     s_i = fr.chi_free(phi_i, nv_vm)
     s_f = np.where(valid, fr.chi_free(np.where(valid, phi_f, 0.5), nv_vm), np.nan)
     lam_par = fr.lam_par_of(phi_i, eps_par)
-    roots_i = fr.phi_constrained_roots(s_i, nv_vm, lam_par)
-    roots_f = fr.phi_constrained_roots(np.where(valid, s_f, s_i), nv_vm, lam_par)
+    roots_i = fr.phi_constrained_roots(s_i, nv_vm, lam_par, guess=phi_i)
+    roots_f = fr.phi_constrained_roots(np.where(valid, s_f, s_i), nv_vm, lam_par,
+                                       guess=np.where(valid, phi_f, phi_i))
     phi_ci, phi_cf = roots_i[..., 0], roots_f[..., 0]
     multi = _multiple_on_path(nv_vm, phi_i, lam_par) & valid
     if multi.any():
