@@ -125,7 +125,7 @@ def test_coarse_map_snapshot(ndarrays_regression):
 def test_fig3_grid_is_fast():
     generic.amax_grid_generic(PEO, ALPHA0, NV, PHI3, EPS3)  # warm-up
     t = min(_timed(lambda: generic.amax_grid_generic(PEO, ALPHA0, NV, PHI3, EPS3)) for _ in range(3))
-    assert t < 0.6, f"19 x 16 Fig. 3 grid took {t:.3f} s"
+    assert t < 0.8, f"19 x 16 Fig. 3 grid took {t:.3f} s"  # ~0.2 s on an idle core
 
 
 def _timed(f):
