@@ -11,7 +11,7 @@ the exact block factorisation  P^-1 = U diag(M, S^-1) U^T,  M one V-cycle of pya
 aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = K_mm - K_mu Z (n_m x n_m):
 one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (indefinite
 tangent, fe-notes) switches to GMRES with the same preconditioner, then to the direct solver.
-``DirectSolver`` factorises the bordered matrix with SciPy's SuperLU (indefinite is fine).
+``DirectSolver`` factorises K_uu with SciPy's SuperLU and does the same Schur step exactly.
 """
 
 from __future__ import annotations
@@ -109,13 +109,15 @@ def pcg(matvec, b, prec, rtol, maxiter):
 
 
 class DirectSolver:
-    """SciPy SuperLU on the bordered reduced matrix (symmetric-friendly ordering)."""
+    """SciPy SuperLU on K_uu with the macroscopic DOFs by an exact Schur complement
+    (factorising the bordered matrix lets the dense face rows spoil the ordering).
+    Indefinite tangents are fine (LU with partial pivoting)."""
 
     name = "direct"
 
-    def __init__(self, permc_spec: str = "MMD_AT_PLUS_A"):
+    def __init__(self, permc_spec: str = "COLAMD"):
         self.permc_spec = permc_spec
-        self.timings = {"setup": 0.0, "solve": 0.0}
+        self.timings = {"setup": 0.0, "solve": 0.0, "reduce": 0.0}
 
     def new_step(self):
         pass
@@ -124,14 +126,24 @@ class DirectSolver:
         t0 = time.perf_counter()
         A = _Bordered(*reduce_blocks(K, cons))
         t1 = time.perf_counter()
-        lu = spla.splu(A.matrix(), permc_spec=self.permc_spec)
-        x = lu.solve(rhs)
+        lu = spla.splu(A.K_uu.tocsc(), permc_spec=self.permc_spec)
         t2 = time.perf_counter()
-        self.timings["setup"] += t1 - t0
-        self.timings["solve"] += t2 - t1
+        n_u = A.n_u
+        if A.n_m:
+            Z = lu.solve(A.K_um.toarray())
+            S = A.K_mm - A.K_um.T @ Z
+            yu = lu.solve(rhs[:n_u])
+            xm = np.linalg.solve(S, rhs[n_u:] - A.K_um.T @ yu)
+            x = np.concatenate([yu - Z @ xm, xm])
+        else:
+            x = lu.solve(rhs)
+        t3 = time.perf_counter()
+        self.timings["reduce"] += t1 - t0
+        self.timings["setup"] += t2 - t1
+        self.timings["solve"] += t3 - t2
         res = np.linalg.norm(A.matvec(x) - rhs) / max(np.linalg.norm(rhs), 1e-300)
         return x, {"method": "direct", "iterations": 0, "residual": float(res),
-                   "reduce_time": t1 - t0, "solve_time": t2 - t1}
+                   "reduce_time": t1 - t0, "factor_time": t2 - t1, "solve_time": t3 - t2}
 
 
 class AMGSolver:
