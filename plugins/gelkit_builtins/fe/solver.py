@@ -166,7 +166,8 @@ class HexFESolver:
         if run is not None:
             from gelkit_builtins.fe.output import FEOutput
 
-            writer = FEOutput.for_run(run, problem.mesh)
+            writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
+                                     vtu=problem.options.get("vtu", True))
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)

@@ -1,0 +1,86 @@
+"""Scene ``cell``: contraction of the fiber-reinforced unit cell by FE (paper section 4, Figs. 5-7).
+
+The stimulus runs from s_i, where the free gel has phi_i, to s_f, where it has
+phi_f = phi_i / alpha0^3 (Eq. 9): chi_free (Eq. 5) for constant chi, the generic free-gel
+inversion (:func:`gelkit_builtins.theory.generic.free_stimulus`) for any other model (the PEO
+model's stimulus is T). The reference state of the FE model is the free gel at phi_i. An
+optional prestrain eps_par (Eq. 8, relative to the free gel at s_i) holds the cell's length
+along the fiber at (1 + eps_par) times the free length (Fig. S4).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from pydantic import Field
+
+from gelkit.interfaces import CellProblem
+from gelkit.schema import StrictModel
+
+
+class CellContraction:
+    """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
+
+    requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+
+    class Params(StrictModel):
+        phi_i: float = Field(0.125, gt=0, lt=1)
+        """initial polymer fraction (free gel; reference state of the FE model)"""
+        alpha0: float = Field(0.8, gt=0, lt=1)
+        """isotropic contraction ratio of the free gel, phi_f = phi_i / alpha0^3 (Eq. 9)"""
+        nv_vm: float = Field(1e-4, gt=0)
+        """network parameter Nv/V_m"""
+        eps_par: float | None = Field(None, gt=-1)
+        """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
+        None leaves the macroscopic stretch along the fiber free"""
+        name: str = "cell"
+        """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...)"""
+
+    def __init__(self, params: "CellContraction.Params", model, geometry, solver):
+        self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
+
+    def stimulus_path(self) -> tuple[float, float]:
+        """(s_i, s_f) at which the free gel has phi_i and phi_i/alpha0^3."""
+        p = self.params
+        phi = np.array([p.phi_i, p.phi_i / p.alpha0**3])
+        if phi[1] >= 1:
+            raise ValueError(f"phi_f = phi_i/alpha0^3 = {phi[1]:.4g} must be below 1")
+        if getattr(self.model, "chi_bar_is_stimulus", False):  # constant chi: Eq. 5 directly
+            from gelkit_builtins.theory.flory_rehner import chi_free
+
+            s = chi_free(phi, p.nv_vm)
+        else:
+            try:
+                from gelkit_builtins.theory.generic import free_stimulus
+            except ImportError as e:  # pragma: no cover
+                raise NotImplementedError("a model with phi-dependent chi needs "
+                                          "gelkit_builtins.theory.generic.free_stimulus") from e
+            out = free_stimulus(self.model, p.nv_vm, phi)
+            s = np.asarray(out["s"], dtype=float)
+            if not np.all(np.isfinite(s)):
+                raise ValueError(f"no free-gel stimulus for phi = {phi.tolist()}: {list(out.get('reason', []))}")
+        return float(s[0]), float(s[1])
+
+    def problem(self) -> CellProblem:
+        p = self.params
+        mesh = self.geometry.build()
+        lam_par = None if p.eps_par is None else 1.0 + p.eps_par
+        return CellProblem(mesh, self.model, p.nv_vm, p.phi_i, self.stimulus_path(), lam_par=lam_par,
+                           options={"name": p.name})
+
+    def run(self, run=None) -> dict:
+        problem = self.problem()
+        result = self.solver.solve(problem, run)
+        last = result.steps[-1]
+        mesh = result.stats.get("mesh", {})
+        out = {"alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
+               "mean_phi": last["mean_phi"], "stimulus_i": problem.stimulus_path[0],
+               "stimulus_f": problem.stimulus_path[1], "n_steps": len(result.steps) - 1,
+               "n_unknowns": mesh.get("n_unknowns"),
+               "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
+                            "A": f"{last['A']:.8f}"}}
+        if run is not None and hasattr(run, "record"):
+            run.record("cell", {k: v for k, v in out.items() if k != "headline"})
+        self.result = result
+        return out
