@@ -1,0 +1,102 @@
+"""Benchmark of the hex-fe solver (not a test).
+
+Cases: the through-fiber cell at D/d = 3 (d = 10 nm, L = l = 30 nm, Fig. 5) and the capped cell
+at l/d = 20, L/l = 2, D = 40 nm (Fig. 7), phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4. For each
+element / formulation / level it reports DOFs, steps, Newton and CG iterations, wall time split
+into assembly / AMG setup / Krylov (or factorisation) and the same run with SciPy's direct
+solver, measured in the same process, as ratios.
+
+BLAS threads are pinned to one: OMP_NUM_THREADS, OPENBLAS_NUM_THREADS and MKL_NUM_THREADS are
+set to 1 before numpy is imported (threadpoolctl is not installed here). Run:
+
+    PYTHONPATH=.:plugins python bench/bench_fe.py [--quick] [--direct-max 20000] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+
+from gelkit.interfaces import CellProblem  # noqa: E402
+from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
+from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
+from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
+from gelkit_builtins.theory.flory_rehner import chi_free  # noqa: E402
+
+NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
+CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
+CASES = {
+    "through_Dd3": dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0),
+    "capped_ld20": dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0),
+}
+
+
+def run_one(geometry, element, formulation, level, linear):
+    mesh = FiberCell(FiberCell.Params(element=element, level=level, **geometry)).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
+    solver = HexFESolver(HexFESolver.Params(linear=linear, formulation=formulation))
+    t0 = time.perf_counter()
+    res = solver.solve(problem)
+    wall = time.perf_counter() - t0
+    st, last = res.stats, res.steps[-1]
+    tm = st["timings"]
+    return {"element": element, "formulation": formulation if element == "hex8" else "full", "level": level,
+            "linear": linear, "unknowns": st["mesh"]["n_unknowns"], "cells": st["mesh"]["n_cells"],
+            "steps": len(res.steps) - 1, "newton": st["iterations"]["newton"],
+            "krylov": st["iterations"]["krylov"], "wall": wall, "assembly": tm["assembly"],
+            "amg_setup": tm["amg_setup"], "krylov_time": tm["krylov"],
+            "factorisation": tm["factorisation_setup"], "linear_solve": tm["linear_solve"],
+            "reduce": tm["reduce"],
+            "us_per_cell_tangent": 1e6 * tm["tangent"] / max(1, st["iterations"]["n_tangents"]) / st["mesh"]["n_cells"],
+            "alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"]}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="coarsest levels only")
+    ap.add_argument("--direct-max", type=int, default=20000,
+                    help="run the direct solver only up to this many unknowns")
+    ap.add_argument("--json", default=None)
+    ap.add_argument("--cases", nargs="*", default=list(CASES))
+    args = ap.parse_args(argv)
+    plan = {
+        "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2, 3))]
+        + [("hex8", "mixed", lv) for lv in ((0, 1) if args.quick else (1, 2, 3, 4))],
+        "capped_ld20": [("hex8", "mixed", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
+        + [("hex8", "full", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
+        + [("hex27", "full", lv) for lv in ((0,) if args.quick else (0, 1))],
+    }
+    rows = []
+    hdr = ("case", "el", "form", "lv", "unknowns", "steps", "newton", "cg", "wall_amg", "asm", "amg_set",
+           "krylov", "wall_dir", "factor", "dir/amg", "us/cell", "alpha_perp", "alpha_par", "A")
+    print(" ".join(f"{h:>10}" for h in hdr), flush=True)
+    for case in args.cases:
+        for element, formulation, level in plan[case]:
+            amg = run_one(CASES[case], element, formulation, level, "amg")
+            direct = None
+            if amg["unknowns"] <= args.direct_max:
+                direct = run_one(CASES[case], element, formulation, level, "direct")
+            row = {"case": case, "amg": amg, "direct": direct,
+                   "direct_over_amg_wall": direct["wall"] / amg["wall"] if direct else None,
+                   "alpha_diff": abs(direct["alpha_par"] - amg["alpha_par"]) if direct else None}
+            rows.append(row)
+            vals = (case[:10], element, amg["formulation"], level, amg["unknowns"], amg["steps"], amg["newton"],
+                    amg["krylov"], f"{amg['wall']:.2f}", f"{amg['assembly']:.2f}", f"{amg['amg_setup']:.2f}",
+                    f"{amg['krylov_time']:.2f}", f"{direct['wall']:.2f}" if direct else "-",
+                    f"{direct['factorisation']:.2f}" if direct else "-",
+                    f"{row['direct_over_amg_wall']:.2f}" if direct else "-", f"{amg['us_per_cell_tangent']:.1f}",
+                    f"{amg['alpha_perp']:.8f}", f"{amg['alpha_par']:.8f}", f"{amg['A']:.8f}")
+            print(" ".join(f"{str(v):>10}" for v in vals), flush=True)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+
+
+if __name__ == "__main__":
+    main()
