@@ -66,8 +66,8 @@ def main(argv=None):
     ap.add_argument("--cases", nargs="*", default=list(CASES))
     args = ap.parse_args(argv)
     plan = {
-        "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2, 3))]
-        + [("hex8", "mixed", lv) for lv in ((0, 1) if args.quick else (1, 2, 3, 4))],
+        "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2))]
+        + [("hex8", "mixed", lv) for lv in ((0, 1) if args.quick else (1, 2, 3))],
         "capped_ld20": [("hex8", "mixed", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
         + [("hex8", "full", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
         + [("hex27", "full", lv) for lv in ((0,) if args.quick else (0, 1))],

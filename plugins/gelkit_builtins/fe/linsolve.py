@@ -188,7 +188,22 @@ class AMGSolver:
         return time.perf_counter() - t0
 
     def vcycle(self, b):
-        return self.ml.solve(b, maxiter=1, cycle="V", tol=1e-300)
+        """One V-cycle from a zero guess (no residual norms, unlike ``ml.solve``)."""
+        return self._cycle(0, np.asarray(b, dtype=float))
+
+    def _cycle(self, lvl, b):
+        levels = self.ml.levels
+        L = levels[lvl]
+        x = np.zeros_like(b)
+        L.presmoother(L.A, x, b)
+        bc = L.R @ (b - L.A @ x)
+        if lvl == len(levels) - 2:
+            xc = self.ml.coarse_solver(levels[-1].A, bc)
+        else:
+            xc = self._cycle(lvl + 1, bc)
+        x += L.P @ xc
+        L.postsmoother(L.A, x, b)
+        return x
 
     def preconditioner(self, A):
         n_u, n_m = A.n_u, A.n_m

@@ -25,8 +25,12 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
 Stage = str | tuple[str, dict[str, Any]]
 
-#: below this many unknowns "auto" uses the direct solver (measured in bench/bench_fe.py)
-AUTO_DIRECT_MAX_DOFS = 60_000
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_fe.py: on the
+#: capped l/d = 20 cell AMG-CG and SuperLU break even near 6.6k unknowns, AMG is 40x faster at 52k)
+AUTO_DIRECT_MAX_DOFS = 8_000
+#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z), where
+#: SuperLU stays 3-5x faster than AMG-CG over the measured range (0.3k-6k unknowns)
+AUTO_DIRECT_MAX_DOFS_THROUGH = 100_000
 
 
 class AMGParams(StrictModel):
@@ -61,7 +65,8 @@ class HexFESolver:
         max_cutbacks: int = Field(12, ge=0)
         """consecutive halvings of a failing step before giving up"""
         linear: Literal["auto", "amg", "direct"] = "auto"
-        """linear solver: AMG-CG, SciPy SuperLU, or auto (direct below AUTO_DIRECT_MAX_DOFS)"""
+        """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
+        AUTO_DIRECT_MAX_DOFS)"""
         amg: AMGParams = AMGParams()
         krylov_maxiter: int = Field(500, ge=1)
         reuse_hierarchy: bool = True
@@ -120,7 +125,8 @@ class HexFESolver:
         cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
         kind = p.linear
         if kind == "auto":
-            kind = "direct" if cons.n_q <= AUTO_DIRECT_MAX_DOFS else "amg"
+            limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
+            kind = "direct" if cons.n_q <= limit else "amg"
         amg = {k: v for k, v in p.amg.model_dump().items()}
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
