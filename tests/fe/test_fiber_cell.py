@@ -54,3 +54,21 @@ def test_whole_periodic_cell_equals_symmetric_eighth(model, geometry):
     if "capped" in str(geometry) or geometry.get("L_over_l"):
         assert last["alpha_perp"] < ALPHA0 < last["alpha_par"] < 1.0
         assert last["A"] > 1.0
+
+
+def test_prestretched_through_fiber_approaches_its_constrained_limit(model):
+    """Fig. S4: eps_par = 0.2 prestretch (fiber attached to the prestretched free-transverse gel)."""
+    eps = 0.2
+    lam_molten = PHI_I ** (-1 / 3) * (1 + eps)
+    phi_ci = phi_constrained_roots(CHI_I, NV_VM, lam_molten)[0]
+    phi_cf = phi_constrained_roots(CHI_F, NV_VM, lam_molten)[0]
+    limit = np.sqrt(phi_ci / phi_cf)
+    alphas = []
+    for Dd in (3.0, 6.0):
+        mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10.0, l=30.0, L=30.0, D_over_d=Dd,
+                                                                element="hex27")).build()
+        problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F), lam_par=1 + eps)
+        res = HexFESolver(HexFESolver.Params(linear="direct")).solve(problem)
+        assert res.steps[-1]["alpha_par"] == pytest.approx(1.0, abs=1e-12)
+        alphas.append(res.steps[-1]["alpha_perp"])
+    assert limit < alphas[1] < alphas[0]
