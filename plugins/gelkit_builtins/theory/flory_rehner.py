@@ -24,7 +24,7 @@ import numpy as np
 from scipy.special import expit
 
 from gelkit.thermo import minus_log1m_minus_x
-from gelkit_builtins.theory.roots import bracketed_root, newton_bracketed
+from gelkit_builtins.theory.roots import newton_bracketed
 
 #: bounds of the critical-point search in phi
 PHI_MIN, PHI_MAX = 1e-300, 1.0 - 2.0**-52
@@ -194,6 +194,11 @@ def _h(phi, nv_vm, lam_par):
     return _p(phi) + 0.5 * nv_vm * (4 / lam_par - np.asarray(phi, dtype=float))
 
 
+def _h_dh(phi, nv_vm, lam_par):
+    """h and dh/dphi = phi^2/(1-phi)^2 - nv_vm/2."""
+    return _h(phi, nv_vm, lam_par), (phi / (1 - phi)) ** 2 - 0.5 * nv_vm
+
+
 def critical_points(nv_vm, lam_par):
     """(phi_a, phi_b): local max and min of Eq. 6 in phi; NaN where it is monotonic."""
     nv_vm, lam_par = np.broadcast_arrays(np.asarray(nv_vm, float), np.asarray(lam_par, float))
@@ -203,8 +208,8 @@ def critical_points(nv_vm, lam_par):
     n2, l2, ps = nv_vm[two], lam_par[two], phi_star[two]
     phi_a = np.full(nv_vm.shape, np.nan)
     phi_b = np.full(nv_vm.shape, np.nan)
-    phi_a[two] = bracketed_root(_h, np.full(ps.shape, PHI_MIN), ps, args=(n2, l2))
-    phi_b[two] = bracketed_root(_h, ps, np.full(ps.shape, PHI_MAX), args=(n2, l2))
+    phi_a[two] = newton_bracketed(_h_dh, np.full(ps.shape, PHI_MIN), ps, args=(n2, l2))
+    phi_b[two] = newton_bracketed(_h_dh, ps, np.full(ps.shape, PHI_MAX), args=(n2, l2))
     return phi_a, phi_b
 
 

@@ -18,7 +18,7 @@ import numpy as np
 from gelkit_builtins.theory import flory_rehner as fr
 
 #: substeps of the continuation paths where several roots are possible
-CONTINUATION_STEPS = 200
+CONTINUATION_STEPS = 64
 
 
 def _is_constant_chi(model) -> bool:
@@ -35,14 +35,16 @@ def amax_grid(model, alpha0, nv_vm, phi_i, eps_par):
     """
     alpha0, nv_vm, phi_i, eps_par = np.broadcast_arrays(
         *(np.asarray(a, dtype=float) for a in (alpha0, nv_vm, phi_i, eps_par)))
+    shape = phi_i.shape
+    flat = [a.ravel() for a in (alpha0, nv_vm, phi_i, eps_par)]
     if _is_constant_chi(model):
-        out = _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par)
+        out = _amax_constant_chi(*flat)
     else:
         from gelkit_builtins.theory.generic import amax_grid_generic
 
-        out = amax_grid_generic(model, alpha0, nv_vm, phi_i, eps_par)
-    out["bound"] = fr.a_bound(alpha0)
-    return out
+        out = amax_grid_generic(model, *flat)
+    out["bound"] = fr.a_bound(flat[0])
+    return {k: (np.reshape(v, shape) if np.shape(v) == (phi_i.size,) else v) for k, v in out.items()}
 
 
 def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
@@ -54,21 +56,23 @@ def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
     s_i = fr.chi_free(phi_i, nv_vm)
     s_f = np.where(valid, fr.chi_free(np.where(valid, phi_f, 0.5), nv_vm), np.nan)
     lam_par = fr.lam_par_of(phi_i, eps_par)
-    roots_i = fr.phi_constrained_roots(s_i, nv_vm, lam_par, guess=phi_i)
-    roots_f = fr.phi_constrained_roots(np.where(valid, s_f, s_i), nv_vm, lam_par,
-                                       guess=np.where(valid, phi_f, phi_i))
-    phi_ci, phi_cf = roots_i[..., 0], roots_f[..., 0]
+    x_i = fr.logit(phi_i)
+    x_ci = fr.phi_constrained_roots_x(s_i, nv_vm, lam_par, guess=x_i)[..., 0]
+    x_cf = fr.phi_constrained_roots_x(np.where(valid, s_f, s_i), nv_vm, lam_par,
+                                      guess=np.where(valid, fr.logit(np.where(valid, phi_f, 0.5)), x_i))[..., 0]
     multi = _multiple_on_path(nv_vm, phi_i, lam_par) & valid
     if multi.any():
-        ci, cf, jumped = _follow(nv_vm[multi], phi_i[multi], lam_par[multi], s_i[multi], s_f[multi])
-        phi_ci[multi], phi_cf[multi] = ci, cf
+        ci, cf, jumped = _follow(nv_vm[multi], x_i[multi], lam_par[multi], s_i[multi], s_f[multi])
+        x_ci[multi], x_cf[multi] = ci, cf
         note[np.flatnonzero(multi)[jumped]] = "volume transition on the path: branch jump"
-    phi_cf = np.where(valid, phi_cf, np.nan)
+    x_cf = np.where(valid, x_cf, np.nan)
+    phi_ci, phi_cf = fr.phi_of(x_ci), fr.phi_of(x_cf)
     reason[valid & np.isnan(phi_ci)] = "no representable root of Eq. 6 at chi_i (phi rounds to 1)"
     reason[valid & ~np.isnan(phi_ci) & np.isnan(phi_cf)] = "no representable root of Eq. 6 at chi_f"
     return dict(phi_i=phi_i, eps_par=eps_par, nv_vm=nv_vm, alpha0=alpha0, s_i=s_i, s_f=s_f,
                 phi_f=np.where(valid, phi_f, np.nan), lam_par=lam_par, phi_ci=phi_ci,
-                phi_cf=phi_cf, A_max=fr.a_max(phi_ci, phi_cf), reason=reason, note=note)
+                phi_cf=phi_cf, x_ci=x_ci, x_cf=x_cf, A_max=fr.a_max(phi_ci, phi_cf),
+                reason=reason, note=note)
 
 
 def _multiple_on_path(nv_vm, phi_i, lam_par):
@@ -81,29 +85,31 @@ def _multiple_on_path(nv_vm, phi_i, lam_par):
     return ~np.isnan(fr.critical_points(nv_vm, lam_max)[0])
 
 
-def _follow(nv_vm, phi_i, lam_par, s_i, s_f, steps=CONTINUATION_STEPS):
-    """Continuation in lam_par (at s_i) then in the stimulus (at lam_par) on stable branches."""
-    lam0 = phi_i ** (-1 / 3)
-    phi = phi_i.copy()
-    jumped = np.zeros(phi.shape, dtype=bool)
+def _follow(nv_vm, x_i, lam_par, s_i, s_f, steps=CONTINUATION_STEPS):
+    """Continuation in lam_par (at s_i) then in the stimulus (at lam_par) on stable branches;
+    states are logits x of phi."""
+    lam0 = fr.phi_of(x_i) ** (-1 / 3)
+    x = x_i.copy()
+    jumped = np.zeros(x.shape, dtype=bool)
     t = np.linspace(0.0, 1.0, steps + 1)[1:]
-    for tk in t:
-        phi, j = _nearest_stable(phi, fr.phi_constrained_roots(s_i, nv_vm, lam0 + tk * (lam_par - lam0)))
+    for tk in t:  # (1 - t) a + t b: exactly b at t = 1
+        lam = (1 - tk) * lam0 + tk * lam_par
+        x, j = _nearest_stable(x, fr.phi_constrained_roots_x(s_i, nv_vm, lam))
         jumped |= j
-    phi_ci = phi.copy()
+    x_ci = x.copy()
     for tk in t:
-        phi, j = _nearest_stable(phi, fr.phi_constrained_roots(s_i + tk * (s_f - s_i), nv_vm, lam_par))
+        s = (1 - tk) * s_i + tk * s_f
+        x, j = _nearest_stable(x, fr.phi_constrained_roots_x(s, nv_vm, lam_par))
         jumped |= j
-    return phi_ci, phi, jumped
+    return x_ci, x, jumped
 
 
 def _nearest_stable(prev, roots):
-    """Pick the stable root (slot 0 or 2) nearest to ``prev``; flag a jump when the stable
-    branch that ``prev`` was on has disappeared (no stable root within its stretch)."""
+    """Pick the stable root (slot 0 or 2) nearest to ``prev`` (logits); flag a jump where the
+    branch ``prev`` was on has ended, i.e. the nearest stable root is far from it."""
     stable = roots[..., [0, 2]]
-    dist = np.abs(np.log(stable) - np.log(prev)[..., None])
+    dist = np.abs(stable - prev[..., None])
     dist = np.where(np.isnan(dist), np.inf, dist)
     k = np.argmin(dist, axis=-1)
     new = np.take_along_axis(stable, k[..., None], axis=-1)[..., 0]
-    jump = np.abs(np.log(new / prev)) > 0.05
-    return new, jump
+    return new, np.abs(new - prev) > 0.05
