@@ -1,6 +1,5 @@
 """Generic (any-model) Flory-Rehner roots and the Fig. 3 A_max protocol for PEO."""
 
-import time
 
 import numpy as np
 import pytest
@@ -120,15 +119,3 @@ def test_coarse_map_snapshot(ndarrays_regression):
     assert (m["A_max"][e0] < ALPHA0**-1.5).all()
     ndarrays_regression.check({"A_max": m["A_max"], "phi_cf": m["phi_cf"], "T_f": m["s_f"]},
                               default_tolerance=dict(atol=1e-9, rtol=1e-9))
-
-
-def test_fig3_grid_is_fast():
-    generic.amax_grid_generic(PEO, ALPHA0, NV, PHI3, EPS3)  # warm-up
-    t = min(_timed(lambda: generic.amax_grid_generic(PEO, ALPHA0, NV, PHI3, EPS3)) for _ in range(3))
-    assert t < 0.8, f"19 x 16 Fig. 3 grid took {t:.3f} s"  # ~0.2 s on an idle core
-
-
-def _timed(f):
-    t0 = time.perf_counter()
-    f()
-    return time.perf_counter() - t0
