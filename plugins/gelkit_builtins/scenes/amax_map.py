@@ -80,7 +80,7 @@ class AmaxMap:
             run.write_csv("amax_map_constant_chi.csv", _tidy(ref))
         if self.params.plot:
             for k, m in enumerate(maps):
-                fig = plot_map(m, self.model.stimulus, ref[k] if ref else None)
+                fig = plot_map(m, type(self.model).__name__, ref[k] if ref else None)
                 run.save_figure(fig, f"amax_nv_vm_{m['nv_vm'].flat[0]:.0e}.png")
         return summarise(maps, ref)
 
@@ -117,15 +117,17 @@ def summarise(maps: list[dict], ref: list[dict] | None = None) -> dict:
     return out
 
 
-def plot_map(m: dict, stimulus: str = "chi", ref: dict | None = None):
-    """Heat map of A_max with the eps_par = 0 line and the alpha0^-3/2 contour."""
+def plot_map(m: dict, label: str = "model", ref: dict | None = None):
+    """Heat map of A_max with the eps_par = 0 line and the alpha0^-3/2 contour; with ``ref``
+    (the constant-chi map on the same grid) the two side by side."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    panels = [("model", m)] + ([("constant chi", ref)] if ref is not None else [])
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels), 4.2), squeeze=False)
+    panels = [(label, m)] + ([("constant chi", ref)] if ref is not None else [])
+    fig, axes = plt.subplots(1, len(panels), figsize=(5.6 * len(panels), 4.2), squeeze=False,
+                             layout="constrained")
     for ax, (label, mm) in zip(axes[0], panels):
         phi, eps, A = mm["phi_i"], mm["eps_par"], np.ma.masked_invalid(mm["A_max"])
         pc = ax.pcolormesh(phi, eps, A, shading="auto", cmap="viridis")
