@@ -43,11 +43,44 @@ class Case:
         return out
 
     def build(self):
-        """Instantiate the plugins and the scene (which receives the ones it requires)."""
-        instances = {sec: cls(params) for sec, (_n, cls, params) in self.sections.items()
-                     if sec != "scene"}
+        """Instantiate the plugins and the scene (which receives the ones it requires).
+
+        A mixing model is probed once (shapes and finiteness on a few phi) so that a broken
+        plugin is reported by name before any work, not as a NaN deep inside a solver."""
+        instances = {}
+        for sec, (name, cls, params) in self.sections.items():
+            if sec == "scene":
+                continue
+            try:
+                instances[sec] = cls(params)
+            except Exception as exc:
+                raise PluginError(f"{sec} plugin {name!r} ({cls.__module__}.{cls.__qualname__}) "
+                                  f"failed to start: {type(exc).__name__}: {exc}") from exc
+        if "model" in instances:
+            probe_model(self.sections["model"][0], instances["model"])
         _name, scene_cls, scene_params = self.sections["scene"]
         return scene_cls(scene_params, **instances)
+
+
+def probe_model(name: str, model) -> None:
+    """Check a mixing model's output on a few phi at a mid stimulus: shape and finiteness."""
+    import numpy as np
+
+    lo, hi = getattr(model, "stimulus_bounds", (0.0, 1.0))
+    s = getattr(model, "probe_stimulus", 0.5 * (lo + hi))
+    phi = np.array([[1e-3, 0.1], [0.5, 0.9]])
+    where = f"model plugin {name!r} ({type(model).__module__}.{type(model).__qualname__})"
+    try:
+        f = np.asarray(model.f_mix(phi, s))
+    except Exception as exc:
+        raise PluginError(f"{where} raised in f_mix: {type(exc).__name__}: {exc}") from exc
+    if f.shape != phi.shape:
+        raise PluginError(f"{where}: f_mix returned shape {f.shape} for phi of shape {phi.shape}; "
+                          "it must be elementwise (vectorised over phi)")
+    if not np.all(np.isfinite(f)):
+        bad = phi[~np.isfinite(f)].tolist()
+        raise PluginError(f"{where}: f_mix is not finite at phi = {bad} (stimulus {s:g}), inside "
+                          "the domain 0 < phi < 1")
 
 
 def read_toml(path: str | Path) -> dict:

@@ -22,6 +22,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     case = load_case(case_file)  # every point of a sweep is validated here
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
+    scene = case.build()  # plugins start (and a model is probed) before anything is written
     prepare_out_dir(out, str(case_file), keep=("points",) if is_sweep else ())
     resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
     run = RunContext(out, case=resolved, case_file=str(case_file), quiet=quiet)
@@ -30,7 +31,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
         if is_sweep:
             summary = _sweep(data, case, case_file, out, run, quiet)
         else:
-            summary = case.build().run(run) or {}
+            summary = scene.run(run) or {}
     except GelkitError as exc:
         run.finish({}, status="failed", error=str(exc), plugins=used)
         raise

@@ -135,3 +135,57 @@ def test_output_names_cannot_escape_the_run_folder(tmp_path):
         run.path("../evil.txt")
     with pytest.raises(CaseError, match="escapes"):
         run.path("/etc/evil.txt")
+
+
+class _BadShape:
+    """f_mix that ignores its input shape."""
+
+    from gelkit.schema import StrictModel as _S
+
+    class Params(_S):
+        pass
+
+    stimulus = "chi"
+    stimulus_bounds = (0.0, 1.0)
+
+    def __init__(self, params):
+        pass
+
+    def f_mix(self, phi, s):
+        import numpy as np
+
+        return np.zeros(3)
+
+
+class _NaN(_BadShape):
+    def f_mix(self, phi, s):
+        import numpy as np
+
+        return np.where(phi > 0.4, np.nan, 0.0)
+
+
+class _Raises(_BadShape):
+    def __init__(self, params):
+        raise RuntimeError("licence server unreachable")
+
+
+@pytest.mark.parametrize("cls,expect", [(_BadShape, "shape (3,)"), (_NaN, "not finite"),
+                                        (_Raises, "failed to start")])
+def test_a_broken_model_plugin_is_named_and_writes_nothing(tmp_path, cls, expect):
+    from gelkit import registry
+
+    registry.register("model", "broken", cls)
+    try:
+        case = tmp_path / "c.toml"
+        case.write_text(MAP.replace('"constant-chi"', '"broken"'))
+        out = tmp_path / "out"
+        res = CliRunner().invoke(app, ["run", str(case), "--out", str(out)])
+        assert res.exit_code == 1 and "model plugin 'broken'" in res.output and expect in res.output, res.output
+        assert not out.exists()
+        # the other plugins and cases are unaffected
+        ok = CliRunner().invoke(app, ["run", str(tmp_path / "ok.toml"), "--out", str(tmp_path / "o2")]
+                                ) if (tmp_path / "ok.toml").write_text(MAP) else None
+        assert ok.exit_code == 0, ok.output
+        assert CliRunner().invoke(app, ["plugins"]).exit_code == 0
+    finally:
+        registry.unregister("model", "broken")
