@@ -115,3 +115,12 @@ def test_a_volume_transition_is_flagged():
                                  np.array([lam]), np.array([s_i]), np.array([chi_fold + 0.5]))
     assert jumped.all()
     assert fr.phi_of(x_cf)[0] > b   # landed on the collapsed branch
+
+
+def test_root_counts_are_reported():
+    # the CSV says how many roots Eq. 6 has at chi_i and chi_f: 1, or 3 on a folded relation
+    out = amax_grid(CHI, 0.8, np.array([1e-3, 1.0]), 1e-4, 5.0)
+    assert out["n_roots_i"][0] == 1 and out["n_roots_f"][0] == 1
+    assert out["n_roots_i"][1] in (1, 3) and out["n_roots_f"][1] in (1, 3)
+    lam = out["lam_par"][1]
+    assert not np.isnan(fr.critical_points(1.0, lam)[0])   # folded there

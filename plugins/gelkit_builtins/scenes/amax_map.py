@@ -87,8 +87,8 @@ class AmaxMap:
 
 def _tidy(maps: list[dict]) -> dict:
     keys = ["nv_vm", "phi_i", "eps_par", "s_i", "s_f", "phi_f", "lam_par", "phi_ci", "phi_cf",
-            "A_max", "bound", "reason", "note"]
-    return {k: np.concatenate([np.asarray(m[k]).ravel() for m in maps]) for k in keys}
+            "A_max", "bound", "n_roots_i", "n_roots_f", "reason", "note"]
+    return {k: np.concatenate([np.asarray(m[k]).ravel() for m in maps]) for k in keys if k in maps[0]}
 
 
 def _peak(m: dict) -> dict:

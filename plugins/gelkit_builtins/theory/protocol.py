@@ -57,9 +57,10 @@ def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
     s_f = np.where(valid, fr.chi_free(np.where(valid, phi_f, 0.5), nv_vm), np.nan)
     lam_par = fr.lam_par_of(phi_i, eps_par)
     x_i = fr.logit(phi_i)
-    x_ci = fr.phi_constrained_roots_x(s_i, nv_vm, lam_par, guess=x_i)[..., 0]
-    x_cf = fr.phi_constrained_roots_x(np.where(valid, s_f, s_i), nv_vm, lam_par,
-                                      guess=np.where(valid, fr.logit(np.where(valid, phi_f, 0.5)), x_i))[..., 0]
+    roots_i = fr.phi_constrained_roots_x(s_i, nv_vm, lam_par, guess=x_i)
+    roots_f = fr.phi_constrained_roots_x(np.where(valid, s_f, s_i), nv_vm, lam_par,
+                                         guess=np.where(valid, fr.logit(np.where(valid, phi_f, 0.5)), x_i))
+    x_ci, x_cf = roots_i[..., 0].copy(), roots_f[..., 0].copy()
     multi = _multiple_on_path(nv_vm, phi_i, lam_par) & valid
     if multi.any():
         ci, cf, jumped = _follow(nv_vm[multi], x_i[multi], lam_par[multi], s_i[multi], s_f[multi])
@@ -72,6 +73,8 @@ def _amax_constant_chi(alpha0, nv_vm, phi_i, eps_par):
     return dict(phi_i=phi_i, eps_par=eps_par, nv_vm=nv_vm, alpha0=alpha0, s_i=s_i, s_f=s_f,
                 phi_f=np.where(valid, phi_f, np.nan), lam_par=lam_par, phi_ci=phi_ci,
                 phi_cf=phi_cf, x_ci=x_ci, x_cf=x_cf, A_max=fr.a_max(phi_ci, phi_cf),
+                n_roots_i=np.sum(~np.isnan(roots_i), axis=-1),
+                n_roots_f=np.where(valid, np.sum(~np.isnan(roots_f), axis=-1), 0),
                 reason=reason, note=note)
 
 
