@@ -1,7 +1,6 @@
 """Verification 6: AMG-CG convergence factor is mesh independent (within 1.5 in iterations)."""
 
 import numpy as np
-import pytest
 
 from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.box import box_mesh
@@ -53,3 +52,17 @@ def test_amg_reuses_coarse_levels_within_a_step(model):
     amg.new_step()
     amg.solve(K, cons, b, rtol=1e-8)
     assert amg.ml is not ml
+
+
+def test_full_solve_with_amg_equals_direct(model):
+    from .conftest import CHI_F
+
+    mesh = box_mesh((4, 4, 4), size=(20.0, 20.0, 20.0), element="hex8", fiber=(1, 2))
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    amg = HexFESolver(HexFESolver.Params(linear="amg")).solve(problem)
+    direct = HexFESolver(HexFESolver.Params(linear="direct")).solve(problem)
+    assert amg.stats["linear_solver"] == "amg" and amg.stats["iterations"]["krylov"] > 0
+    for key in ("alpha_perp", "alpha_par", "A"):
+        assert abs(amg.steps[-1][key] - direct.steps[-1][key]) < 1e-9
+    t = amg.stats["timings"]
+    assert t["amg_setup"] > 0 and t["krylov"] > 0 and t["assembly"] > 0

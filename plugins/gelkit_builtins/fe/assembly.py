@@ -28,7 +28,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gelkit_builtins.fe.elements import element_for
-from gelkit_builtins.fe.material import inv3
+from gelkit_builtins.fe.material import det3, inv3
 
 FORMULATIONS = ("full", "mixed")
 
@@ -133,7 +133,6 @@ class Assembler:
         jmin, tmin = np.inf, np.inf
         for sl in self._slices:
             _, F_iJqc = self._kinematics(u, sl)
-            from gelkit_builtins.fe.material import det3
             J_qc = det3(F_iJqc)
             jmin = min(jmin, float(J_qc.min()))
             if self.formulation == "mixed":

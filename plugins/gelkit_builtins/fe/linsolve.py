@@ -179,7 +179,8 @@ class AMGSolver:
         import pyamg
 
         t0 = time.perf_counter()
-        if self.ml is not None and self.reuse and self.ml.levels[0].A.shape == K_uu.shape:
+        if (self.ml is not None and self.reuse and len(self.ml.levels) > 1
+                and self.ml.levels[0].A.shape == K_uu.shape):
             self.ml.levels[0].A = K_uu
         else:
             opts = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.opts.items()}
@@ -193,6 +194,8 @@ class AMGSolver:
 
     def _cycle(self, lvl, b):
         levels = self.ml.levels
+        if len(levels) == 1:  # small enough for the coarse solver alone
+            return self.ml.coarse_solver(levels[0].A, b)
         L = levels[lvl]
         x = np.zeros_like(b)
         L.presmoother(L.A, x, b)
