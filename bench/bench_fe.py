@@ -37,6 +37,25 @@ CASES = {
 }
 
 
+def single_solve_ratio(problem, solver, u):
+    """One tangent at the final state u: one AMG-CG solve (fresh hierarchy) against one SuperLU
+    solve of the same system (for meshes where a whole direct run is too long)."""
+    import numpy as np
+
+    from gelkit_builtins.fe.linsolve import AMGSolver, DirectSolver
+
+    asm, cons, *_ = solver.build(problem)
+    _, K = asm.residual(u.ravel(), CHI[1])
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    t0 = time.perf_counter()
+    _, info = AMGSolver().solve(K, cons, b, rtol=1e-8)
+    t_amg = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    DirectSolver().solve(K, cons, b)
+    t_dir = time.perf_counter() - t0
+    return {"amg_s": t_amg, "amg_iterations": info["iterations"], "direct_s": t_dir, "direct_over_amg": t_dir / t_amg}
+
+
 def run_one(geometry, element, formulation, level, linear):
     mesh = FiberCell(FiberCell.Params(element=element, level=level, **geometry)).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
@@ -54,7 +73,8 @@ def run_one(geometry, element, formulation, level, linear):
             "factorisation": tm["factorisation_setup"], "linear_solve": tm["linear_solve"],
             "reduce": tm["reduce"],
             "us_per_cell_tangent": 1e6 * tm["tangent"] / max(1, st["iterations"]["n_tangents"]) / st["mesh"]["n_cells"],
-            "alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"]}
+            "alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
+            "single_solve": None, "_final": (problem, solver, res.fields["displacement"])}
 
 
 def main(argv=None):
@@ -62,7 +82,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="coarsest levels only")
     ap.add_argument("--direct-max", type=int, default=20000,
                     help="run the direct solver only up to this many unknowns")
+    ap.add_argument("--single-max", type=int, default=60000,
+                    help="above --direct-max, compare one final-state linear solve AMG vs direct up to this size")
     ap.add_argument("--json", default=None)
+    ap.add_argument("--levels", type=int, nargs="*", default=None, help="restrict to these levels")
     ap.add_argument("--cases", nargs="*", default=list(CASES))
     args = ap.parse_args(argv)
     plan = {
@@ -78,10 +101,16 @@ def main(argv=None):
     print(" ".join(f"{h:>10}" for h in hdr), flush=True)
     for case in args.cases:
         for element, formulation, level in plan[case]:
+            if args.levels is not None and level not in args.levels:
+                continue
             amg = run_one(CASES[case], element, formulation, level, "amg")
+            final = amg.pop("_final")
             direct = None
             if amg["unknowns"] <= args.direct_max:
                 direct = run_one(CASES[case], element, formulation, level, "direct")
+                direct.pop("_final")
+            elif amg["unknowns"] <= args.single_max:
+                amg["single_solve"] = single_solve_ratio(*final)
             row = {"case": case, "amg": amg, "direct": direct,
                    "direct_over_amg_wall": direct["wall"] / amg["wall"] if direct else None,
                    "alpha_diff": abs(direct["alpha_par"] - amg["alpha_par"]) if direct else None}
@@ -93,6 +122,10 @@ def main(argv=None):
                     f"{row['direct_over_amg_wall']:.2f}" if direct else "-", f"{amg['us_per_cell_tangent']:.1f}",
                     f"{amg['alpha_perp']:.8f}", f"{amg['alpha_par']:.8f}", f"{amg['A']:.8f}")
             print(" ".join(f"{str(v):>10}" for v in vals), flush=True)
+            if amg.get("single_solve"):
+                ss = amg["single_solve"]
+                print(f"{'':>10} one final-state solve: AMG-CG {ss['amg_s']:.2f} s ({ss['amg_iterations']} it), "
+                      f"SuperLU {ss['direct_s']:.2f} s, direct/AMG = {ss['direct_over_amg']:.1f}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)
