@@ -1,0 +1,393 @@
+"""Scene ``convergence``: mesh convergence and error against run time of one FE cell case.
+
+The case's ``[geometry]`` (a generator with ``level`` and ``element`` parameters, e.g.
+``fiber-cell``) and ``[solver]`` (``hex-fe``) sections give the cell; this scene reruns it
+through the ``cell`` scene for every *variant* (element, hex8 formulation, linear solver),
+every mesh ``level`` and every Newton ``tol`` listed, records wall time with the solver's split
+(assembly, AMG setup, Krylov, factorisation), and estimates the discretisation error of
+alpha_perp, alpha_par and A by Richardson extrapolation.
+
+Richardson extrapolation. Each level halves every element (h_k = h_0 / 2^k), so for the last
+three levels of a variant Q_{k-2}, Q_{k-1}, Q_k the observed order is
+
+    p = log2(|Q_{k-1} - Q_{k-2}| / |Q_k - Q_{k-1}|)
+
+and the extrapolated value Q_inf = Q_k + (Q_k - Q_{k-1}) / (2^p - 1). The order is trusted only
+when the two differences have the same sign and 0.5 <= p <= 10; otherwise (or with only two
+levels) the nominal order of the element is used (2 for hex8, 4 for hex27 on these smooth
+fields) and the row is flagged. The uncertainty of Q_inf is taken as the size of its last
+correction, |Q_inf - Q_k|. The reference of every error in the table is the extrapolated value
+of the variant with the smallest uncertainty (``reference = "auto"``), so all variants are
+measured against one number.
+
+Outputs: ``convergence.csv`` (one row per run: variant, level, tol, unknowns, wall time and its
+split, the three quantities and their errors against the reference), ``richardson.csv`` (per
+variant and quantity: the values used, observed orders, extrapolated value, uncertainty) and
+``convergence.png`` (error against wall time, log-log, one panel per quantity).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import Field, field_validator
+
+from gelkit.schema import StrictModel
+
+QUANTITIES = ("alpha_perp", "alpha_par", "A")
+#: nominal convergence order of each quantity per element (used when the observed order is unusable)
+NOMINAL_ORDER = {"hex8": 2.0, "hex27": 4.0}
+
+
+class Variant(StrictModel):
+    """One discretisation: element, hex8 formulation and linear solver."""
+
+    element: Literal["hex8", "hex27"] = "hex27"
+    formulation: Literal["mixed", "full"] = "mixed"
+    """hex8 only: Q1/P0 mixed or full 2x2x2 integration (hex27 is always full)"""
+    linear: Literal["auto", "amg", "direct"] | None = None
+    """linear solver; None keeps the [solver] section's choice"""
+    label: str | None = None
+    """name in the table and legend (default: element-formulation)"""
+
+    def name(self) -> str:
+        if self.label:
+            return self.label
+        base = "hex27" if self.element == "hex27" else f"hex8-{self.formulation}"
+        return base + (f"-{self.linear}" if self.linear else "")
+
+
+def richardson(values, ratio: float = 2.0, nominal: float = 2.0) -> dict:
+    """Richardson extrapolation of a sequence of values on meshes refined by ``ratio``.
+
+    Returns order (observed from the last three values, else ``nominal``), orders (every
+    consecutive triple), the extrapolated value, its uncertainty |Q_inf - Q_last| and a flag
+    ``observed`` (False when the nominal order had to be used). A constant sequence (to 1e-14)
+    is exact: order nan, uncertainty 0.
+    """
+    q = np.asarray(values, dtype=float)
+    out = {"n": int(q.size), "orders": [], "order": math.nan, "observed": False,
+           "value": float(q[-1]) if q.size else math.nan, "uncertainty": math.nan, "note": ""}
+    if q.size == 0:
+        out["note"] = "no values"
+        return out
+    dq = np.diff(q)
+    scale = max(1.0, float(np.abs(q).max()))
+    if q.size >= 2 and np.all(np.abs(dq) <= 1e-14 * scale):
+        out.update(uncertainty=0.0, note="constant on every level (exact)")
+        return out
+    if q.size < 2:
+        out["note"] = "one level: no estimate"
+        return out
+    for a, b in zip(dq[:-1], dq[1:]):
+        out["orders"].append(float(math.log(abs(a) / abs(b)) / math.log(ratio))
+                             if a * b > 0 and abs(b) > 0 else math.nan)
+    p = out["orders"][-1] if out["orders"] else math.nan
+    if math.isfinite(p) and 0.5 <= p <= 10.0:
+        out["observed"] = True
+    else:
+        out["note"] = (f"observed order {p:.3g} unusable; nominal order {nominal:g} used"
+                       if out["orders"] else f"two levels; nominal order {nominal:g} used")
+        p = nominal
+    out["order"] = float(p)
+    corr = dq[-1] / (ratio ** p - 1.0)
+    out["value"] = float(q[-1] + corr)
+    out["uncertainty"] = float(abs(corr))
+    return out
+
+
+class Convergence:
+    """Rerun one cell case over levels x variants x tolerances; Richardson error vs wall time."""
+
+    requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+
+    class Params(StrictModel):
+        phi_i: float = Field(0.125, gt=0, lt=1)
+        """initial polymer fraction (as in scene cell)"""
+        alpha0: float = Field(0.8, gt=0, lt=1)
+        """isotropic contraction ratio of the free gel (as in scene cell)"""
+        nv_vm: float = Field(1e-4, gt=0)
+        """network parameter Nv/V_m (as in scene cell)"""
+        eps_par: float | None = Field(None, gt=-1)
+        """prestrain along the fiber (as in scene cell)"""
+        levels: list[int] = [0, 1, 2, 3]
+        """mesh levels of every variant (each halves every element); at least 3 for an observed order"""
+        variants: list[Variant] = [Variant(element="hex8", formulation="mixed"),
+                                   Variant(element="hex8", formulation="full"),
+                                   Variant(element="hex27")]
+        """discretisations to compare"""
+        tols: list[float] = [1e-10]
+        """Newton tolerances; the extrapolation uses the smallest, the others show its effect"""
+        tol_levels: list[int] | None = None
+        """levels at which tolerances other than the smallest are run (default: every level)"""
+        max_unknowns: int = Field(400_000, ge=1)
+        """skip a run whose mesh would have more unknowns than this (estimated from the nodes)"""
+        max_seconds: float = Field(900.0, gt=0)
+        """skip a variant's next level when its predicted wall time (x8 for 3-D cells, x4 for
+        through-fiber cells, from the last level) exceeds this"""
+        reference: Literal["auto"] | str = "auto"
+        """variant label whose extrapolation is the reference; auto: the smallest uncertainty"""
+        target_A: list[float] = [1e-3, 1e-4]
+        """errors in A for which the cheapest run is reported"""
+        plot: bool = True
+
+        @field_validator("levels")
+        @classmethod
+        def _levels(cls, v):
+            if not v or sorted(set(v)) != v or min(v) < 0:
+                raise ValueError(f"levels must be increasing, distinct and >= 0 (got {v})")
+            return v
+
+        @field_validator("tols")
+        @classmethod
+        def _tols(cls, v):
+            if not v or any(t <= 0 for t in v):
+                raise ValueError(f"tols needs positive tolerances (got {v})")
+            return v
+
+        @field_validator("variants")
+        @classmethod
+        def _variants(cls, v):
+            if not v:
+                raise ValueError("variants needs at least one entry, e.g. [{element = \"hex27\"}]")
+            names = [x.name() for x in v]
+            if len(set(names)) != len(names):
+                raise ValueError(f"variant names must differ (got {names}); give each a label")
+            return v
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        problems = []
+        _n, _c, gp = sections["geometry"]
+        for f in ("level", "element"):
+            if f not in type(gp).model_fields:
+                problems.append(f"geometry.kind: scene 'convergence' needs a geometry with a '{f}' "
+                                f"parameter (e.g. fiber-cell)")
+        _n, _c, sp = sections["solver"]
+        for f in ("tol", "formulation", "linear"):
+            if f not in type(sp).model_fields:
+                problems.append(f"solver.kind: scene 'convergence' needs a solver with a '{f}' "
+                                "parameter (e.g. hex-fe)")
+        _n, _c, p = sections["scene"]
+        if p.reference != "auto" and p.reference not in [v.name() for v in p.variants]:
+            problems.append(f"scene.reference: {p.reference!r} is not a variant; variants: "
+                            + ", ".join(v.name() for v in p.variants))
+        return problems
+
+    def __init__(self, params, model, geometry, solver):
+        self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
+
+    # ------------------------------------------------------------------ one run
+    def _cell(self, variant: Variant, level: int, tol: float):
+        from gelkit_builtins.scenes.cell import CellContraction
+
+        p = self.params
+        geometry = type(self.geometry)(self.geometry.params.model_copy(
+            update={"level": level, "element": variant.element}))
+        upd = {"tol": tol, "formulation": variant.formulation}
+        if variant.linear is not None:
+            upd["linear"] = variant.linear
+        solver = type(self.solver)(self.solver.params.model_copy(update=upd))
+        scene = CellContraction(CellContraction.Params(phi_i=p.phi_i, alpha0=p.alpha0, nv_vm=p.nv_vm,
+                                                       eps_par=p.eps_par), model=self.model,
+                                geometry=geometry, solver=solver)
+        return scene, geometry
+
+    def run_one(self, variant: Variant, level: int, tol: float) -> dict:
+        scene, geometry = self._cell(variant, level, tol)
+        t0 = time.perf_counter()
+        out = scene.run(None)
+        wall = time.perf_counter() - t0
+        st = scene.result.stats
+        tm, it = st["timings"], st["iterations"]
+        return {"variant": variant.name(), "element": variant.element,
+                "formulation": variant.formulation if variant.element == "hex8" else "full",
+                "linear_solver": st["linear_solver"], "level": level, "tol": tol,
+                "n_unknowns": st["mesh"]["n_unknowns"], "n_cells": st["mesh"]["n_cells"],
+                "fiber": st["mesh"].get("fiber"), "wall_s": wall, "assembly_s": tm["assembly"],
+                "amg_setup_s": tm["amg_setup"], "krylov_s": tm["krylov"],
+                "factorisation_s": tm["factorisation_setup"], "linear_solve_s": tm["linear_solve"],
+                "steps": out["n_steps"], "newton": it["newton"], "krylov_iterations": it["krylov"],
+                **{q: out[q] for q in QUANTITIES}}
+
+    def _estimate_unknowns(self, variant: Variant, level: int) -> tuple[int, bool]:
+        geometry = type(self.geometry)(self.geometry.params.model_copy(
+            update={"level": level, "element": variant.element}))
+        mesh = geometry.build()
+        fiber = len(mesh.point_sets.get("fiber", ())) if hasattr(mesh, "point_sets") else 0
+        return 3 * (mesh.n_points - fiber), mesh.info.get("fiber") == "through"
+
+    # ------------------------------------------------------------------ the study
+    def run(self, run=None) -> dict:
+        p = self.params
+        tmin = min(p.tols)
+        plan = []
+        for v in p.variants:
+            for lv in p.levels:
+                for tol in sorted(p.tols, reverse=False):
+                    if tol != tmin and p.tol_levels is not None and lv not in p.tol_levels:
+                        continue
+                    plan.append((v, lv, tol))
+        rows, skipped, last_wall = [], [], {}
+        ctx = run.progress(len(plan), "convergence") if run is not None else _NullBar()
+        with ctx as bar:
+            for v, lv, tol in plan:
+                name = v.name()
+                n_est, through = self._estimate_unknowns(v, lv)
+                growth = 4.0 if through else 8.0
+                reason = None
+                if n_est > p.max_unknowns:
+                    reason = f"~{n_est} unknowns > max_unknowns = {p.max_unknowns}"
+                elif name in last_wall and last_wall[name][0] < lv and \
+                        last_wall[name][1] * growth ** (lv - last_wall[name][0]) > p.max_seconds:
+                    reason = (f"predicted {last_wall[name][1] * growth ** (lv - last_wall[name][0]):.0f} s "
+                              f"> max_seconds = {p.max_seconds:g}")
+                if reason:
+                    skipped.append({"variant": name, "level": lv, "tol": tol, "reason": reason})
+                    if run is not None:
+                        run.log(f"convergence: skip {name} level {lv} tol {tol:g}: {reason}")
+                    bar.advance(1)
+                    continue
+                if run is not None:
+                    run.status(variant=name, level=lv, tol=tol)
+                row = self.run_one(v, lv, tol)
+                rows.append(row)
+                if tol == tmin:
+                    last_wall[name] = (lv, row["wall_s"])
+                bar.advance(1, description=f"{name} level {lv} tol {tol:g}: A {row['A']:.8f} "
+                                            f"({row['wall_s']:.1f} s)")
+        return self.report(rows, skipped, run)
+
+    # ------------------------------------------------------------------ analysis
+    def analyse(self, rows: list[dict]) -> tuple[list[dict], dict[str, float], str | None]:
+        """Richardson per variant and quantity (finest tolerance); the common reference values."""
+        p = self.params
+        tmin = min(p.tols)
+        rich = []
+        for v in p.variants:
+            series = sorted((r for r in rows if r["variant"] == v.name() and r["tol"] == tmin),
+                            key=lambda r: r["level"])
+            if not series:
+                continue
+            for q in QUANTITIES:
+                est = richardson([r[q] for r in series], nominal=NOMINAL_ORDER[v.element])
+                rich.append({"variant": v.name(), "quantity": q,
+                             "levels": " ".join(str(r["level"]) for r in series),
+                             "values": " ".join(f"{r[q]:.10f}" for r in series),
+                             "observed_orders": " ".join(f"{o:.3f}" for o in est["orders"]),
+                             "order": est["order"], "order_observed": est["observed"],
+                             "extrapolated": est["value"], "uncertainty": est["uncertainty"],
+                             "finest_error_estimate": abs(est["value"] - series[-1][q]), "note": est["note"]})
+        ref_name = None
+        if p.reference != "auto":
+            ref_name = p.reference
+        else:
+            best = math.inf
+            for v in p.variants:
+                u = [r["uncertainty"] for r in rich if r["variant"] == v.name() and r["quantity"] == "A"]
+                if u and math.isfinite(u[0]) and u[0] < best:
+                    best, ref_name = u[0], v.name()
+        ref = {r["quantity"]: r["extrapolated"] for r in rich if r["variant"] == ref_name}
+        return rich, ref, ref_name
+
+    def report(self, rows, skipped, run) -> dict:
+        p = self.params
+        rich, ref, ref_name = self.analyse(rows)
+        for r in rows:
+            for q in QUANTITIES:
+                r[f"err_{q}"] = abs(r[q] - ref[q]) if q in ref else math.nan
+        cheapest = {}
+        for target in p.target_A:
+            ok = [r for r in rows if r["err_A"] <= target]
+            if ok:
+                c = min(ok, key=lambda r: r["wall_s"])
+                cheapest[f"{target:g}"] = {k: c[k] for k in ("variant", "level", "tol", "n_unknowns",
+                                                             "wall_s", "err_A", "assembly_s",
+                                                             "amg_setup_s", "krylov_s",
+                                                             "factorisation_s", "linear_solve_s")}
+            else:
+                cheapest[f"{target:g}"] = None
+        if run is not None:
+            if rows:
+                keys = list(rows[0])
+                run.write_csv("convergence.csv", {k: [r[k] for r in rows] for k in keys})
+            if rich:
+                run.write_csv("richardson.csv", {k: [r[k] for r in rich] for k in rich[0]})
+            if skipped:
+                run.write_csv("skipped.csv", {k: [s[k] for s in skipped] for k in skipped[0]})
+            run.record("convergence", {"reference_variant": ref_name, "reference": ref,
+                                       "cheapest": cheapest, "skipped": skipped})
+            if p.plot and rows:
+                run.save_figure(plot_error_vs_time(rows, ref_name, self._title()), "convergence.png")
+        head = {"reference": f"{ref_name}: " + ", ".join(f"{q} = {ref[q]:.9f}" for q in QUANTITIES if q in ref)}
+        for r in rich:
+            if r["quantity"] == "A":
+                head[f"{r['variant']} A"] = (f"order {r['order']:.2f}{'' if r['order_observed'] else ' (nominal)'}, "
+                                             f"finest error {r['finest_error_estimate']:.2e}")
+        for t, c in cheapest.items():
+            head[f"cheapest |dA| <= {t}"] = ("none" if c is None else
+                                          f"{c['variant']} level {c['level']} tol {c['tol']:g}: "
+                                          f"{c['wall_s']:.1f} s, |dA| = {c['err_A']:.1e}")
+        return {"rows": rows, "richardson": rich, "reference_variant": ref_name, "reference": ref,
+                "cheapest": cheapest, "skipped": skipped, "headline": head}
+
+    def _title(self) -> str:
+        g = self.geometry.params
+        try:
+            D, L, d, l = g.lengths()
+            return f"d = {d:g} nm, l = {l:g} nm, D = {D:g} nm, L = {L:g} nm"
+        except Exception:  # noqa: BLE001 - a title only
+            return type(self.geometry).__name__
+
+
+class _NullBar:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def advance(self, *a, **k):
+        pass
+
+
+def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
+    """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
+    tolerance, each point labelled with its level."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    tols = sorted({r["tol"] for r in rows})
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "^", "D", "v", "P"]
+    for ax, q in zip(axes, QUANTITIES):
+        any_line = False
+        for i, v in enumerate(variants):
+            for j, tol in enumerate(tols):
+                sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
+                             key=lambda r: r["level"])
+                pts = [(r["wall_s"], r[f"err_{q}"], r["level"]) for r in sel
+                       if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+                if not pts:
+                    continue
+                any_line = True
+                x, y, lv = zip(*pts)
+                ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
+                          label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
+                for xx, yy, ll in pts:
+                    ax.annotate(str(ll), (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel(f"|{q} - {q}_ref|")
+        ax.set_title(q if any_line else f"{q}: exact on every level")
+        ax.grid(True, which="both", alpha=0.3)
+        if any_line:
+            ax.legend(fontsize=6)
+    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
+    return fig
