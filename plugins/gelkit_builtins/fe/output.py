@@ -41,7 +41,7 @@ class FEOutput:
         if self.pvd is not None:
             fields = state["assembler"].cell_fields(u, record["stimulus"])
             sig = fields["cauchy_stress"]
-            self.pvd.write_step(
+            vtu = self.pvd.write_step(
                 record["stimulus"], self.mesh,
                 point_data={"displacement": u.reshape(-1, 3)},
                 cell_data={"polymer_fraction": fields["polymer_fraction"], "J": fields["J"],
@@ -49,7 +49,10 @@ class FEOutput:
                 field_data={k: record[k] for k in ("step", "alpha_perp", "alpha_par", "A")})
             files = getattr(self.run, "files", None)
             if files is not None:
-                files.extend([f"{self.name}.pvd"])
+                from pathlib import Path
+
+                files.extend([f"{self.name}.pvd", Path(vtu).relative_to(Path(self.run.out).resolve()).as_posix()
+                              if Path(vtu).is_absolute() else str(vtu)])
 
     def finish(self, stats, records):
         if self.run is not None:
