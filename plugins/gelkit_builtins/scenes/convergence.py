@@ -255,6 +255,8 @@ class Convergence:
                     run.status(variant=name, level=lv, tol=tol)
                 row = self.run_one(v, lv, tol)
                 rows.append(row)
+                if run is not None:  # written after every run: an interrupted study keeps its rows
+                    run.write_csv("convergence.csv", {k: [r.get(k, "") for r in rows] for k in rows[0]})
                 if tol == tmin:
                     last_wall[name] = (lv, row["wall_s"])
                 bar.advance(1, description=f"{name} level {lv} tol {tol:g}: A {row['A']:.8f} "

@@ -1,0 +1,119 @@
+"""Scene ``cell-field``: one ``cell`` run plus a PNG slice of a stress field near the fiber end (Fig. S5).
+
+Runs the ``cell`` scene (same parameters; the VTU/PVD files and NAME.csv are written as usual,
+so ParaView shows the whole field) and draws the cell-averaged ``cauchy_stress`` component
+``component`` (default zz) of the final state on the symmetry plane y = 0 of the eighth, in the
+deformed configuration, zoomed on the fiber end: x from 0 to D'/2, z within ``window`` fiber
+diameters of the tip. The fiber outline (cylinder and hemispherical cap) is drawn in white.
+Stresses are shown in units of Nv/V_m kT/v (the network modulus scale).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+import numpy as np
+from pydantic import Field
+
+from gelkit.schema import StrictModel
+
+COMPONENTS = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xz": (0, 2)}
+
+
+class CellField:
+    """A cell run with a PNG slice of sigma_zz (or another component) at the fiber end."""
+
+    requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+
+    class Params(StrictModel):
+        phi_i: float = Field(0.125, gt=0, lt=1)
+        alpha0: float = Field(0.8, gt=0, lt=1)
+        nv_vm: float = Field(1e-4, gt=0)
+        eps_par: float | None = Field(None, gt=-1)
+        name: str = "cell"
+        """base name of the cell scene's output files"""
+        component: Literal["xx", "yy", "zz", "xz"] = "zz"
+        """Cauchy stress component of the slice"""
+        window: float = Field(3.0, gt=0)
+        """half height of the slice window around the fiber tip, in fiber diameters"""
+
+    def __init__(self, params, model, geometry, solver):
+        self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
+
+    def run(self, run=None) -> dict:
+        from gelkit_builtins.scenes.cell import CellContraction
+
+        p = self.params
+        cell = CellContraction(CellContraction.Params(phi_i=p.phi_i, alpha0=p.alpha0, nv_vm=p.nv_vm,
+                                                      eps_par=p.eps_par, name=p.name),
+                               model=self.model, geometry=self.geometry, solver=self.solver)
+        out = cell.run(run)
+        mesh = self.geometry.build()
+        res = cell.result
+        i, j = COMPONENTS[p.component]
+        sig = res.fields["cauchy_stress"][:, i, j] / p.nv_vm
+        x = mesh.points + res.fields["displacement"]
+        polys, vals = slice_y0(mesh, x, sig)
+        info = mesh.info
+        stats = {"max": float(sig.max()), "min": float(sig.min())}
+        if polys:
+            stats.update(slice_max=float(np.max(vals)), slice_min=float(np.min(vals)))
+        if run is not None and polys:
+            run.save_figure(self.figure(polys, vals, info, out), f"{p.name}_sigma_{p.component}.png")
+        out = dict(out)
+        out.update({f"sigma_{p.component}_max_over_nv_vm": stats["max"],
+                    f"sigma_{p.component}_min_over_nv_vm": stats["min"]})
+        out["headline"] = dict(out.get("headline", {}),
+                               **{f"sigma_{p.component}/(Nv/Vm) range": f"{stats['min']:.4g} .. {stats['max']:.4g}"})
+        return out
+
+    def figure(self, polys, vals, info, out):
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        from matplotlib.collections import PolyCollection
+
+        p = self.params
+        d, l, L, D = info.get("d", 10.0), info.get("l", 10.0), info.get("L", 10.0), info.get("D", 10.0)
+        ap, apar = out["alpha_perp"], out["alpha_par"]
+        zt = l / 2                       # tip (the fiber is rigid: it does not move or deform)
+        zlo, zhi = max(0.0, zt - p.window * d), min(L / 2 * apar, zt + p.window * d)
+        keep = [k for k, P in enumerate(polys) if P[:, 1].max() >= zlo and P[:, 1].min() <= zhi]
+        fig, ax = plt.subplots(figsize=(4.6, 5.6), constrained_layout=True)
+        v = np.asarray(vals)[keep]
+        lim = np.abs(v).max() if v.size else 1.0
+        pc = PolyCollection([polys[k] for k in keep], array=v, cmap="RdBu_r", edgecolors="face",
+                            linewidths=0.2)
+        pc.set_clim(-lim, lim)
+        ax.add_collection(pc)
+        r = d / 2
+        zc = (l - d) / 2 if info.get("fiber") == "capped" else L / 2
+        th = np.linspace(0, np.pi / 2, 50)
+        fx = np.r_[0, r, r, r * np.cos(th), 0] if info.get("fiber") == "capped" else np.r_[0, r, r, 0]
+        fz = np.r_[0, 0, zc, zc + r * np.sin(th), zc + r] if info.get("fiber") == "capped" else np.r_[0, 0, zc, zc]
+        ax.fill(fx, fz, color="w", ec="k", lw=0.8)
+        ax.set_xlim(0, D / 2 * ap)
+        ax.set_ylim(zlo, zhi)
+        ax.set_aspect("equal")
+        ax.set_xlabel("x (nm, deformed)")
+        ax.set_ylabel("z (nm, deformed)")
+        fig.colorbar(pc, ax=ax, label=rf"$\sigma_{{{p.component}}}$ / (Nv/V$_m$ kT/v)")
+        ax.set_title(f"slice y = 0 near the fiber end\nA = {out['A']:.5f}", fontsize=8)
+        return fig
+
+
+def slice_y0(mesh, x, values, tol: float = 1e-9):
+    """Faces of the cells on the plane y = 0 as (x, z) polygons (deformed coordinates x) and the
+    cells' values."""
+    corners = mesh.cells[:, :8]
+    y0 = np.abs(mesh.points[corners, 1]) <= tol * max(1.0, float(np.abs(mesh.points).max()))
+    polys, vals = [], []
+    for c in np.nonzero(y0.sum(axis=1) == 4)[0]:
+        nodes = corners[c][y0[c]]
+        P = x[nodes][:, [0, 2]]
+        ctr = P.mean(axis=0)
+        order = np.argsort(np.arctan2(P[:, 1] - ctr[1], P[:, 0] - ctr[0]))
+        polys.append(P[order])
+        vals.append(values[c])
+    return polys, vals

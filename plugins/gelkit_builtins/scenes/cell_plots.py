@@ -1,0 +1,209 @@
+"""Paper-style figures of sweeps of the ``cell`` scene (Figs. 5, 6, 7, S4, S6).
+
+:func:`plot_sweep` (the ``plot_sweep`` hook of :mod:`gelkit.runner`) picks the layout from the
+swept fields:
+
+* ``geometry.l_over_d`` swept: Fig. 7, A against l/d with alpha_perp and alpha_par in an inset;
+* ``geometry.D_over_d`` swept with ``geometry.L_over_l`` (or ``scene.nv_vm``) of more than one
+  value, or any point with alpha_par != 1: Fig. 6 / S6, three panels alpha_perp, alpha_par, A
+  against D/d, one line per value of the other field (L/l = 1 dashed), the refined maxima of A
+  (``refined.csv``) as stars, the uniaxially constrained lower limit on the alpha_perp panel;
+* ``geometry.D_over_d`` swept, through fibers only: Fig. 5 / S4, alpha_perp against D/d with the
+  lower limit alpha_perp = sqrt(phi'_i / phi'_f) (Eq. 6 at the initial and final chi with the
+  longitudinal stretch held; phi'_i = phi_i without prestretch) drawn as a line per group.
+
+The lower limit needs phi_i, Nv/V_m and eps_par. They are taken from the swept fields when
+swept, else the paper's values (phi_i = 0.125, Nv/V_m = 1e-4, eps_par = 0) are checked against
+each row's initial and final stimulus (chi_i = Eq. 5 at phi_i); when they do not match, the
+line is left out and the legend says so. Anything else falls back to the generic sweep plot.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+PAPER = {"phi_i": 0.125, "nv_vm": 1e-4, "eps_par": 0.0, "alpha0": 0.8}
+X_D = "geometry.D_over_d"
+X_L = "geometry.l_over_d"
+
+
+def _ok(rows):
+    return [r for r in rows if r.get("status") == "ok" and isinstance(r.get("A"), (int, float))]
+
+
+def _groups(rows, key):
+    out: dict = {}
+    for r in rows:
+        out.setdefault(r.get(key) if key else None, []).append(r)
+    return dict(sorted(out.items(), key=lambda kv: (kv[0] is None, kv[0] if kv[0] is not None else 0)))
+
+
+def lower_limit(row: dict) -> float | None:
+    """Uniaxially constrained lower limit of alpha_perp for a row's parameters (None if unknown)."""
+    from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
+
+    phi_i = float(row.get("scene.phi_i", PAPER["phi_i"]))
+    nv = float(row.get("scene.nv_vm", PAPER["nv_vm"]))
+    eps = float(row.get("scene.eps_par", PAPER["eps_par"]))
+    chi_i, chi_f = row.get("stimulus_i"), row.get("stimulus_f")
+    if chi_i is None or chi_f is None:
+        return None
+    if not math.isclose(float(chi_free(phi_i, nv)), float(chi_i), rel_tol=0, abs_tol=1e-9):
+        return None  # not the assumed phi_i / nv_vm (or not constant chi)
+    lam = phi_i ** (-1 / 3) * (1 + eps)
+    phi_ci = phi_i if eps == 0 else float(phi_constrained_roots(chi_i, nv, lam)[..., 0])
+    phi_cf = float(phi_constrained_roots(chi_f, nv, lam)[..., 0])
+    return math.sqrt(phi_ci / phi_cf)
+
+
+def _label(key, value):
+    names = {"geometry.L_over_l": "L/l", "scene.nv_vm": "Nv/Vm", "scene.eps_par": "eps_par",
+             "geometry.l_over_d": "l/d", "geometry.D_over_d": "D/d", "scene.alpha0": "alpha0"}
+    if key is None:
+        return None
+    return f"{names.get(key, key)} = {value:g}" if isinstance(value, (int, float)) else f"{key} = {value}"
+
+
+def plot_sweep(rows: list[dict], keys: list[str], refined: list[dict]):
+    """The figure of a ``cell`` sweep, its layout chosen from the swept fields (module doc)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    good = _ok(rows)
+    if not good:
+        return None
+    if X_L in keys:
+        return _fig7(good, keys)
+    if X_D in keys:
+        others = [k for k in keys if k != X_D]
+        group = others[0] if others else None
+        through = all(abs(r["alpha_par"] - 1.0) < 1e-9 for r in good)
+        if through and (group is None or group in ("scene.eps_par", "scene.phi_i", "scene.nv_vm")):
+            return _fig5(good, group)
+        return _fig6(good, group, refined)
+    from gelkit.runner import sweep_plot
+
+    return sweep_plot(rows, keys, refined)
+
+
+def _fig5(rows, group):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 4.0), constrained_layout=True)
+    for i, (g, grp) in enumerate(_groups(rows, group).items()):
+        grp = sorted(grp, key=lambda r: r[X_D])
+        x = [r[X_D] for r in grp]
+        ax.plot(x, [r["alpha_perp"] for r in grp], "o-", color=f"C{i}", ms=4,
+                label="FE" + (f", {_label(group, g)}" if group else ""))
+        lim = lower_limit(grp[0])
+        if lim is not None:
+            ax.axhline(lim, color=f"C{i}", ls="--", lw=1,
+                       label=f"lower limit {lim:.5f} (uniaxially constrained)")
+        else:
+            ax.plot([], [], " ", label="lower limit: parameters unknown")
+    ax.set_xlabel("D/d")
+    ax.set_ylabel(r"$\alpha_\perp$")
+    ax.set_title(r"through fiber (L/l = 1): $\alpha_\perp$ against D/d", fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
+
+
+def _fig6(rows, group, refined):
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4.0), constrained_layout=True)
+    groups = _groups(rows, group)
+    ref_by = {f.get(group) if group else None: f for f in refined or []}
+    for i, (g, grp) in enumerate(groups.items()):
+        grp = sorted(grp, key=lambda r: r[X_D])
+        x = np.array([r[X_D] for r in grp])
+        through = all(abs(r["alpha_par"] - 1.0) < 1e-9 for r in grp)
+        ls = "--" if through else "-"
+        lab = _label(group, g)
+        for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
+            ax.plot(x, [r[q] for r in grp], ls, marker="o", ms=3, color=f"C{i}", label=lab)
+        f = ref_by.get(g)
+        if f is not None and "A" in f and not f.get("on_boundary", False):
+            axes[2].plot([f[X_D]], [f["A"]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
+            axes[2].annotate(f"{f['A']:.4f} @ {f[X_D]:.2f}", (f[X_D], f["A"]), fontsize=6,
+                             xytext=(3, 4), textcoords="offset points")
+    lim = lower_limit(rows[0]) if group != "scene.nv_vm" else None
+    if lim is not None:
+        axes[0].axhline(lim, color="k", ls=":", lw=1, label=f"lower limit {lim:.4f}")
+    names = {"alpha_perp": r"$\alpha_\perp$", "alpha_par": r"$\alpha_\parallel$",
+             "A": r"$A = \alpha_\parallel/\alpha_\perp$"}
+    for ax, q, tag in zip(axes, ("alpha_perp", "alpha_par", "A"), "bcd"):
+        ax.set_xlabel("D/d")
+        ax.set_ylabel(names[q])
+        ax.set_title(f"({tag})", fontsize=9, loc="left")
+        ax.grid(True, alpha=0.3)
+    axes[0].legend(fontsize=7)
+    if refined:
+        axes[2].plot([], [], "*", color="0.4", label="refined maximum of A")
+        axes[2].legend(fontsize=7)
+    return fig
+
+
+def _fig7(rows, keys):
+    import matplotlib.pyplot as plt
+
+    others = [k for k in keys if k != X_L]
+    group = others[0] if others else None
+    fig, ax = plt.subplots(figsize=(5.6, 4.2), constrained_layout=True)
+    ins = ax.inset_axes([0.47, 0.45, 0.48, 0.4])
+    for i, (g, grp) in enumerate(_groups(rows, group).items()):
+        grp = sorted(grp, key=lambda r: r[X_L])
+        x = [r[X_L] for r in grp]
+        ax.plot(x, [r["A"] for r in grp], "o-", ms=4, color=f"C{i}" if group else "k",
+                label=_label(group, g) if group else None)
+        ins.plot(x, [r["alpha_perp"] for r in grp], "o-", ms=2.5, color="tab:green",
+                 label=r"$\alpha_\perp$" if i == 0 else None)
+        ins.plot(x, [r["alpha_par"] for r in grp], "s-", ms=2.5, color="tab:red",
+                 label=r"$\alpha_\parallel$" if i == 0 else None)
+    ins.axhline(PAPER["alpha0"], color="0.5", ls=":", lw=0.8)
+    ins.set_xlabel("l/d", fontsize=7)
+    ins.tick_params(labelsize=6)
+    ins.legend(fontsize=6, loc="center right")
+    ax.set_xlabel("l/d")
+    ax.set_ylabel(r"$A = \alpha_\parallel/\alpha_\perp$")
+    ax.set_title("A against the fiber aspect ratio l/d", fontsize=9)
+    if group:
+        ax.legend(fontsize=7, loc="lower left")
+    return fig
+
+
+def replot(folder: str) -> str:
+    """Redraw ``sweep.png`` of a finished ``cell`` sweep from its sweep.csv and refined.csv."""
+    import csv
+    import json
+    from pathlib import Path
+
+    import matplotlib.pyplot as plt
+
+    folder = Path(folder)
+
+    def num(v):
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            return {"True": True, "False": False}.get(v, v)
+
+    rows = [{k: (v if k in ("point", "status", "error") else num(v)) for k, v in r.items()}
+            for r in csv.DictReader(open(folder / "sweep.csv"))]
+    refined = ([{k: num(v) for k, v in r.items()} for r in csv.DictReader(open(folder / "refined.csv"))]
+               if (folder / "refined.csv").exists() else [])
+    info = json.loads((folder / "run.json").read_text())
+    keys = list(info["case"]["sweep"]["parameters"])
+    fig = plot_sweep(rows, keys, refined)
+    fig.savefig(folder / "sweep.png", dpi=150, bbox_inches="tight")
+    plt.close(fig)
+    return str(folder / "sweep.png")
+
+
+if __name__ == "__main__":  # python -m gelkit_builtins.scenes.cell_plots RUN_FOLDER ...
+    import sys
+
+    for f in sys.argv[1:]:
+        print(replot(f))
