@@ -1,0 +1,42 @@
+"""Coarse variants of the shipped FE study cases: the shipped TOML with fewer points and the
+lowest mesh level, run serially in this process (no worker start-up)."""
+
+import copy
+import tomllib
+from pathlib import Path
+
+import pytest
+
+from gelkit.output import RunContext
+
+CASES = Path(__file__).resolve().parents[2] / "cases"
+
+
+def shipped(name: str) -> dict:
+    return tomllib.loads((CASES / name).read_text())
+
+
+def coarse(name: str, parameters: dict, level: int = 0, refine: bool = False, **sections) -> dict:
+    """The shipped case ``name`` with ``parameters`` as its sweep, ``level``, serial executor."""
+    data = copy.deepcopy(shipped(name))
+    data["geometry"]["level"] = level
+    for sec, upd in sections.items():
+        data[sec].update(upd)
+    data["sweep"]["parameters"] = parameters
+    data["sweep"]["executor"] = "serial"
+    data["sweep"].pop("workers", None)
+    if not refine:
+        data["sweep"].pop("refine", None)
+    return data
+
+
+def run_coarse(data: dict, name: str, out: Path) -> dict:
+    from gelkit import sweep
+
+    out.mkdir(parents=True, exist_ok=True)
+    run = RunContext(out, case={}, case_file=str(CASES / name), quiet=True)
+    return sweep.run_sweep(data, str(CASES / name), out, run)
+
+
+def by(rows, key):
+    return sorted((r for r in rows if r["status"] == "ok"), key=lambda r: r[key])

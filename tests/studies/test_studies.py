@@ -1,0 +1,203 @@
+"""Coarse variants of the paper's FE studies (Figs. 5, 6, 7, S3-S6) and the convergence scene:
+frozen key numbers (explicit tolerances) and the paper's physics beside them.
+
+Each test runs the shipped case file with fewer points at the lowest mesh level, serially; the
+full studies are in test_full_studies.py (marked slow)."""
+
+import math
+
+import numpy as np
+import pytest
+
+from gelkit.output import RunContext
+from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
+
+from .conftest import CASES, by, coarse, run_coarse
+
+NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
+CHI_F = float(chi_free(PHI_I / ALPHA0**3, NV_VM))
+LOWER = math.sqrt(PHI_I / float(phi_constrained_roots(CHI_F, NV_VM, PHI_I ** (-1 / 3))[..., 0]))
+#: FE numbers of these coarse runs are reproducible to round-off; 1e-7 leaves room for BLAS /
+#: ordering differences across machines while catching any change of the discretisation
+TOL = dict(atol=1e-7, rtol=0.0)
+
+
+def test_lower_limit_is_the_papers():
+    assert LOWER == pytest.approx(0.71614, abs=1e-5)
+
+
+def test_fig5_coarse(tmp_path, ndarrays_regression):
+    """Fig. 5: alpha_perp falls monotonically with D/d towards (and above) the lower limit;
+    alpha_par = 1 to 1e-10 for a through fiber."""
+    name = "fig5_through_fiber.toml"
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [1.5, 3.0, 6.0]}), name, tmp_path)
+    rows = by(out["rows"], "geometry.D_over_d")
+    assert len(rows) == 3
+    ap = np.array([r["alpha_perp"] for r in rows])
+    assert np.all(np.diff(ap) < 0) and np.all(ap > LOWER)
+    for r in rows:
+        assert abs(r["alpha_par"] - 1.0) < 1e-10
+    ndarrays_regression.check({"alpha_perp": ap, "A": np.array([r["A"] for r in rows])},
+                              default_tolerance=TOL)
+
+
+def test_fig6_coarse(tmp_path, ndarrays_regression):
+    """Fig. 6 at level 0: A has an interior maximum in D/d at L/l = 1.5 (found by the refine
+    search inside the grid); alpha_par = 1 for L/l = 1 and alpha0 < alpha_par < 1 otherwise."""
+    name = "fig6_capped_fibers.toml"
+    data = coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "geometry.L_over_l": [1.0, 1.5]},
+                  refine=True)
+    data["sweep"]["refine"].update(max_evals=4, xtol=0.2)
+    out = run_coarse(data, name, tmp_path)
+    rows = out["rows"]
+    thr = by([r for r in rows if r["geometry.L_over_l"] == 1.0], "geometry.D_over_d")
+    cap = by([r for r in rows if r["geometry.L_over_l"] == 1.5], "geometry.D_over_d")
+    for r in thr:
+        assert abs(r["alpha_par"] - 1.0) < 1e-10
+    assert np.all(np.diff([r["alpha_perp"] for r in thr]) < 0)
+    assert all(ALPHA0 < r["alpha_par"] < 1.0 and r["A"] > 1.0 for r in cap)
+    A = [r["A"] for r in cap]
+    assert A[1] > A[0] and A[1] > A[2]  # interior maximum on the grid
+    (ref,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.5]
+    assert not ref["on_boundary"] and 2.0 < ref["geometry.D_over_d"] < 6.0
+    # the mesh's element counts change in steps with D, so A(D/d) at a fixed level jumps by about
+    # its discretisation error (~1e-3 at level 0), and sweep.refine reports Brent's last estimate,
+    # not the best point seen: the refined A is within that error of the grid maximum
+    assert abs(ref["A"] - A[1]) < 2e-3
+    (thr_ref,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.0]
+    assert thr_ref["on_boundary"]  # through fiber: A = 1/alpha_perp grows with D/d, no maximum
+    ndarrays_regression.check(
+        {"alpha_perp": np.array([r["alpha_perp"] for r in thr + cap]),
+         "alpha_par": np.array([r["alpha_par"] for r in thr + cap]),
+         "A": np.array([r["A"] for r in thr + cap]),
+         "A_max": np.array([ref["A"]]), "D_over_d_at_max": np.array([ref["geometry.D_over_d"]])},
+        default_tolerance=TOL, tolerances={"D_over_d_at_max": dict(atol=1e-4, rtol=0.0)})
+    from gelkit_builtins.scenes.cell_plots import plot_sweep
+
+    fig = plot_sweep(rows, ["geometry.D_over_d", "geometry.L_over_l"], out["refined"])
+    assert len(fig.axes) == 3
+
+
+def test_fig7_coarse(tmp_path, ndarrays_regression):
+    """Fig. 7 at level 0: longer fibers hold the gel more along their axis (alpha_par rises with
+    l/d, from near alpha0 at l/d = 5) and A rises."""
+    name = "fig7_aspect_ratio.toml"
+    out = run_coarse(coarse(name, {"geometry.l_over_d": [5.0, 20.0]}), name, tmp_path)
+    rows = by(out["rows"], "geometry.l_over_d")
+    apar = np.array([r["alpha_par"] for r in rows])
+    A = np.array([r["A"] for r in rows])
+    assert ALPHA0 < apar[0] < 0.9 and apar[1] > apar[0] and A[1] > A[0]
+    ndarrays_regression.check({"alpha_perp": np.array([r["alpha_perp"] for r in rows]),
+                               "alpha_par": apar, "A": A}, default_tolerance=TOL)
+
+
+def test_figS4_coarse(tmp_path, ndarrays_regression):
+    """Fig. S4: prestretched through fiber, alpha_perp falls with D/d above its own lower limit."""
+    from gelkit_builtins.scenes.cell_plots import lower_limit
+
+    name = "figS4_prestretched.toml"
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [2.0, 6.0], "scene.eps_par": [0.2]}),
+                     name, tmp_path)
+    rows = by(out["rows"], "geometry.D_over_d")
+    lim = lower_limit(rows[0])
+    assert lim is not None and lim < rows[1]["alpha_perp"] < rows[0]["alpha_perp"]
+    assert all(abs(r["alpha_par"] - 1.0) < 1e-10 for r in rows)
+    ndarrays_regression.check({"alpha_perp": np.array([r["alpha_perp"] for r in rows]),
+                               "lower_limit": np.array([lim])}, default_tolerance=TOL)
+
+
+def test_figS6_coarse(tmp_path, ndarrays_regression):
+    """Fig. S6 at level 0: A at three D/d for Nv/Vm = 1e-4 and 1e-2 (snapshot); a stiffer network
+    contracts less anisotropically."""
+    name = "figS6_nv_vm.toml"
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "scene.nv_vm": [1e-4, 1e-2]}),
+                     name, tmp_path)
+    A = {nv: [r["A"] for r in by([r for r in out["rows"] if r["scene.nv_vm"] == nv], "geometry.D_over_d")]
+         for nv in (1e-4, 1e-2)}
+    for nv in A:
+        assert A[nv][1] > A[nv][0] and A[nv][1] > A[nv][2]
+    ndarrays_regression.check({"A_1e-4": np.array(A[1e-4]), "A_1e-2": np.array(A[1e-2])},
+                              default_tolerance=TOL)
+
+
+def test_figS3_case_matches_eq5_6_7(tmp_path):
+    from gelkit.runner import run_case
+
+    info = run_case(CASES / "figS3_homogeneous.toml", out=tmp_path / "o")
+    s = info["summary"]
+    assert s["points"] >= 40
+    assert s["max_abs_d_chi"] < 1e-10 and s["max_abs_d_sigma_over_nv_vm"] < 1e-8
+    assert (tmp_path / "o" / "homogeneous.png").stat().st_size > 10_000
+
+
+def test_figS5_writes_vtu_and_slice(tmp_path):
+    """Fig. S5 at level 0: sigma_zz written to VTU and a PNG slice; the gel along the fiber is in
+    tension near the fiber (it is held from contracting) and the slice is not empty."""
+    import tomllib
+
+    from gelkit.case import validate_case
+
+    data = tomllib.loads((CASES / "figS5_fiber_end_stress.toml").read_text())
+    data["geometry"]["level"] = 0
+    data["geometry"]["l_over_d"] = 5.0
+    case = validate_case(data, "figS5")
+    run = RunContext(tmp_path)
+    out = case.build().run(run)
+    assert out["sigma_zz_max_over_nv_vm"] > 0
+    assert (tmp_path / "cell_sigma_zz.png").stat().st_size > 10_000
+    assert (tmp_path / "cell.pvd").exists() and list((tmp_path / "cell").glob("cell_*.vtu"))
+
+
+def test_richardson_recovers_order_and_limit():
+    from gelkit_builtins.scenes.convergence import richardson
+
+    h = 0.5 ** np.arange(4)
+    est = richardson(2.0 + 0.3 * h**2 - 0.1 * h**3)
+    assert est["observed"] and est["order"] == pytest.approx(2.0, abs=0.2)
+    assert abs(est["value"] - 2.0) < 2e-3 and est["uncertainty"] > 0
+    assert richardson([1.0, 1.0, 1.0])["uncertainty"] == 0.0
+    two = richardson([1.1, 1.025], nominal=2.0)
+    assert not two["observed"] and two["value"] == pytest.approx(1.0, abs=1e-12)
+    osc = richardson([1.0, 1.1, 1.05, 1.06], nominal=4.0)
+    assert not osc["observed"] and osc["order"] == 4.0
+
+
+def test_convergence_scene_on_the_through_fiber(tmp_path):
+    """Convergence scene on the Fig. 5 cell, hex8 mixed levels 0-2: observed order ~2 in alpha_perp
+    and A, alpha_par exact, errors fall with level, files written."""
+    import csv
+    import tomllib
+
+    from gelkit.case import validate_case
+
+    data = tomllib.loads((CASES / "convergence_fig5_Dd3.toml").read_text())
+    data["scene"].update(levels=[0, 1, 2], variants=[{"element": "hex8", "formulation": "mixed"}],
+                         tols=[1e-10, 1e-6], tol_levels=[1])
+    run = RunContext(tmp_path)
+    out = validate_case(data, "conv").build().run(run)
+    rich = {r["quantity"]: r for r in out["richardson"]}
+    assert rich["A"]["order_observed"] and rich["A"]["order"] == pytest.approx(2.0, abs=0.3)
+    assert rich["alpha_par"]["uncertainty"] == 0.0
+    err = [r["err_A"] for r in sorted(out["rows"], key=lambda r: r["level"]) if r["tol"] == 1e-10]
+    assert err[0] > err[1] > err[2]
+    assert abs(out["reference"]["A"] - 1.3416052) < 2e-5  # hex27 Richardson value 1.34160522
+    loose = [r for r in out["rows"] if r["tol"] == 1e-6]
+    assert len(loose) == 1 and abs(loose[0]["A"] - [r for r in out["rows"] if r["level"] == 1
+                                                    and r["tol"] == 1e-10][0]["A"]) < 1e-5
+    assert len(list(csv.DictReader(open(tmp_path / "convergence.csv")))) == 4
+    assert (tmp_path / "convergence.png").stat().st_size > 10_000
+
+
+def test_plot_layouts_from_swept_keys():
+    from gelkit_builtins.scenes.cell_plots import lower_limit, plot_sweep
+
+    chi_i = float(chi_free(PHI_I, NV_VM))
+    base = {"status": "ok", "stimulus_i": chi_i, "stimulus_f": CHI_F}
+    r5 = [dict(base, **{"geometry.D_over_d": x, "alpha_perp": 0.72 + 0.1 / x, "alpha_par": 1.0,
+                        "A": 1 / (0.72 + 0.1 / x)}) for x in (2, 4, 8)]
+    assert lower_limit(r5[0]) == pytest.approx(LOWER, abs=1e-12)
+    assert len(plot_sweep(r5, ["geometry.D_over_d"], []).axes) == 1
+    r7 = [dict(base, **{"geometry.l_over_d": x, "alpha_perp": 0.75, "alpha_par": 0.8 + x / 400,
+                        "A": (0.8 + x / 400) / 0.75}) for x in (5, 50)]
+    fig = plot_sweep(r7, ["geometry.l_over_d"], [])
+    assert len(fig.axes) == 1 and len(fig.axes[0].child_axes) == 1  # main + inset
