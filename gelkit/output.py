@@ -174,7 +174,7 @@ class RunContext:
         return self.write_text(name, csv_text(columns))
 
     def write_json(self, name: str, obj: Any) -> Path | None:
-        return self.write_text(name, json.dumps(obj, indent=2, default=_json_default) + "\n")
+        return self.write_text(name, json.dumps(obj, indent=2, default=json_default) + "\n")
 
     def save_figure(self, fig, name: str, dpi: int = 150) -> Path | None:
         """Save a matplotlib figure as PNG atomically and close it."""
@@ -223,7 +223,7 @@ class RunContext:
             "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         }
         if self.out is not None:
-            atomic_write(self.out / RUN_FILE, json.dumps(info, indent=2, default=_json_default) + "\n")
+            atomic_write(self.out / RUN_FILE, json.dumps(info, indent=2, default=json_default) + "\n")
         return info
 
 
@@ -240,13 +240,12 @@ def versions() -> dict[str, str]:
     return out
 
 
-def _json_default(obj):
+def json_default(obj):
+    """JSON for numpy arrays and scalars, paths; anything else as its text."""
     import numpy as np
 
     if isinstance(obj, np.ndarray):
         return obj.tolist()
     if isinstance(obj, np.generic):
         return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+    return str(obj)

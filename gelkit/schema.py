@@ -37,3 +37,13 @@ class Range(StrictModel):
         if self.log:
             return np.logspace(np.log10(self.start), np.log10(self.stop), self.num)
         return np.linspace(self.start, self.stop, self.num)
+
+
+class FractionRange(Range):
+    """A range of volume fractions: every value strictly inside (0, 1)."""
+
+    @model_validator(mode="after")
+    def _inside_unit_interval(self):
+        if not (0 < min(self.start, self.stop) and max(self.start, self.stop) < 1):
+            raise ValueError(f"values must lie in (0, 1) (got start = {self.start}, stop = {self.stop})")
+        return self

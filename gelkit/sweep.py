@@ -148,7 +148,7 @@ def validate_points(data: dict, file: str, points: list[dict]) -> list[tuple[dic
 def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
     """Run one point's case into ``folder`` (in a worker); returns its result record."""
     from gelkit.case import validate_case
-    from gelkit.output import RunContext, atomic_write, prepare_out_dir
+    from gelkit.output import RunContext, atomic_write, json_default, prepare_out_dir
 
     case = validate_case(raw, file)
     folder = Path(folder)
@@ -163,18 +163,8 @@ def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
     except GelkitError as exc:
         record.update(status="failed", error=str(exc))
     run.finish(record["summary"], status=record["status"], error=record["error"])
-    atomic_write(folder / RESULT, json.dumps(record, default=_jsonable) + "\n")
+    atomic_write(folder / RESULT, json.dumps(record, default=json_default) + "\n")
     return record
-
-
-def _jsonable(obj):
-    import numpy as np
-
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    return str(obj)
 
 
 def finished(folder: Path, h: str) -> dict | None:

@@ -12,7 +12,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field, field_validator
 
-from gelkit.schema import Range, StrictModel
+from gelkit.schema import FractionRange, Range, StrictModel
 from gelkit_builtins.theory.protocol import amax_grid
 
 
@@ -26,7 +26,7 @@ class AmaxMap:
         """prescribed isotropic contraction ratio of the free gel (Eq. 9)"""
         nv_vm: list[float] = [1e-2, 1e-3, 1e-4]
         """network parameters Nv/V_m, one map each (each > 0)"""
-        phi_i: Range = Range(start=0.0025, stop=0.5, num=200)
+        phi_i: FractionRange = FractionRange(start=0.0025, stop=0.5, num=200)
         """initial polymer fraction of the free gel, 0 < phi_i < 1"""
         eps_par: Range = Range(start=-0.5, stop=1.0, num=200)
         """longitudinal prestrain (Eq. 8), > -1"""
@@ -43,13 +43,6 @@ class AmaxMap:
                 raise ValueError("nv_vm needs at least one value (e.g. [1e-2, 1e-3, 1e-4])")
             if any(not (0 < x <= 1e3) for x in v):
                 raise ValueError(f"every nv_vm must satisfy 0 < nv_vm <= 1e3 (got {v})")
-            return v
-
-        @field_validator("phi_i")
-        @classmethod
-        def _phi(cls, v):
-            if not (0 < min(v.start, v.stop) and max(v.start, v.stop) < 1):
-                raise ValueError(f"phi_i must lie in (0, 1) (got start = {v.start}, stop = {v.stop})")
             return v
 
         @field_validator("eps_par")

@@ -11,7 +11,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field, field_validator
 
-from gelkit.schema import Range, StrictModel
+from gelkit.schema import FractionRange, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 
 
@@ -25,7 +25,7 @@ class ChiPhiCurves:
         """network parameter Nv/V_m"""
         phi_c: list[float] = [0.125]
         """volume fractions where each constrained curve meets the free one, lam_par = phi_c^(-1/3)"""
-        phi: Range = Range(start=0.02, stop=0.6, num=400)
+        phi: FractionRange = FractionRange(start=0.02, stop=0.6, num=400)
         """polymer fractions to evaluate, 0 < phi < 1"""
         plot: bool = True
         """write chi_phi.png"""
@@ -35,13 +35,6 @@ class ChiPhiCurves:
         def _phi_c(cls, v):
             if not v or any(not (0 < x < 1) for x in v):
                 raise ValueError(f"phi_c needs one or more values in (0, 1) (got {v})")
-            return v
-
-        @field_validator("phi")
-        @classmethod
-        def _phi(cls, v):
-            if not (0 < min(v.start, v.stop) and max(v.start, v.stop) < 1):
-                raise ValueError(f"phi must lie in (0, 1) (got start = {v.start}, stop = {v.stop})")
             return v
 
     @classmethod

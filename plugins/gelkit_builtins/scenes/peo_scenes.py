@@ -16,19 +16,13 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
-from gelkit.schema import Range, StrictModel
+from gelkit.schema import FractionRange, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
 
 
 def _label(model) -> str:
     return {"T": "T (K)", "chi": r"$\chi$"}.get(model.stimulus, model.stimulus)
-
-
-def _check_phi(v):
-    if not (0 < min(v.start, v.stop) and max(v.start, v.stop) < 1):
-        raise ValueError(f"phi must lie in (0, 1) (got start = {v.start}, stop = {v.stop})")
-    return v
 
 
 class ChiCurves:
@@ -39,7 +33,7 @@ class ChiCurves:
     class Params(StrictModel):
         stimulus: list[float] = [280.0, 300.0, 340.0, 370.0, 400.0]
         """stimulus values, one curve each (kelvin for a T-driven model, chi for constant chi)"""
-        phi: Range = Range(start=0.005, stop=0.8, num=300)
+        phi: FractionRange = FractionRange(start=0.005, stop=0.8, num=300)
         """polymer fractions, 0 < phi < 1"""
         plot: bool = True
         """write chi_curves.png"""
@@ -50,11 +44,6 @@ class ChiCurves:
             if not v:
                 raise ValueError("stimulus needs at least one value (e.g. [300, 340, 370])")
             return v
-
-        @field_validator("phi")
-        @classmethod
-        def _phi(cls, v):
-            return _check_phi(v)
 
     def __init__(self, params: Params, model):
         self.params, self.model = params, model
@@ -116,17 +105,12 @@ class TPhiCurves:
     class Params(StrictModel):
         nv_vm: float = Field(0.002, gt=0, le=1e3)
         """network parameter Nv/V_m"""
-        phi: Range = Range(start=0.02, stop=0.6, num=200)
+        phi: FractionRange = FractionRange(start=0.02, stop=0.6, num=200)
         """polymer fractions, 0 < phi < 1"""
         phi_c: list[float] = [0.05, 0.1, 0.2]
         """each held gel has lam_par = phi_c^(-1/3): it meets the free curve at phi = phi_c"""
         plot: bool = True
         """write t_phi.png"""
-
-        @field_validator("phi")
-        @classmethod
-        def _phi(cls, v):
-            return _check_phi(v)
 
         @field_validator("phi_c")
         @classmethod
