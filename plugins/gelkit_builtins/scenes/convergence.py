@@ -388,6 +388,11 @@ def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"|{q} - {q}_ref|")
         ax.set_title(q if any_line else f"{q}: exact on every level")
+        if not any_line:
+            ax.text(0.5, 0.5, f"{q} is the same on every mesh\n(through fiber: alpha_par = 1)",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
         ax.grid(True, which="both", alpha=0.3)
         if any_line:
             ax.legend(fontsize=6)
