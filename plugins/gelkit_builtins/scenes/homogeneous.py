@@ -118,29 +118,33 @@ class HomogeneousGel:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from gelkit_builtins.theory.flory_rehner import chi_constrained, chi_free, sigma3
+        from gelkit_builtins.theory.flory_rehner import chi_constrained, chi_free, chi_mixing, sigma3
 
         p = self.params
         fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4), constrained_layout=True)
+        # panel (a) shows chi minus its mixing part over Nv/Vm: the elastic part that tells the
+        # free and held gels apart (at Nv/Vm = 1e-4 the chi curves themselves lie on top of each other)
+        el = lambda phi, chi: (np.asarray(chi) - chi_mixing(np.asarray(phi))) / p.nv_vm  # noqa: E731
         phi_all = [t["phi"] for t in table]
         grid = np.linspace(0.9 * min(phi_all), 1.05 * max(phi_all), 300)
-        a.plot(grid, chi_free(grid, p.nv_vm), "k-", lw=1, label="Eq. 5 (free)")
+        a.plot(grid, el(grid, chi_free(grid, p.nv_vm)), "k-", lw=1, label="Eq. 5 (free)")
         fe = [t for t in table if t["path"] == "free"]
-        a.plot([t["phi"] for t in fe], [t["chi"] for t in fe], "ko", mfc="none", label="FE, free")
+        a.plot([t["phi"] for t in fe], el([t["phi"] for t in fe], [t["chi"] for t in fe]), "ko", mfc="none", label="FE, free")
         for i, lam in enumerate(p.lam_par):
             lm = p.phi_i ** (-1 / 3) * lam
             c = f"C{i}"
             fe = [t for t in table if t["lam_par"] == lam]
-            a.plot(grid, chi_constrained(grid, p.nv_vm, lm), "-", color=c, lw=1,
+            a.plot(grid, el(grid, chi_constrained(grid, p.nv_vm, lm)), "-", color=c, lw=1,
                    label=f"Eq. 6, lam_par = {lam:g}")
-            a.plot([t["phi"] for t in fe], [t["chi"] for t in fe], "s", color=c, mfc="none",
+            a.plot([t["phi"] for t in fe], el([t["phi"] for t in fe], [t["chi"] for t in fe]), "s", color=c, mfc="none",
                    label=f"FE, lam_par = {lam:g}")
             b.plot(grid, sigma3(grid, p.nv_vm, lm), "-", color=c, lw=1, label=f"Eq. 7, lam_par = {lam:g}")
             b.plot([t["phi"] for t in fe], [t["sigma_zz"] for t in fe], "s", color=c, mfc="none",
                    label=f"FE sigma_zz, lam_par = {lam:g}")
         a.set_xlabel(r"$\phi$")
-        a.set_ylabel(r"$\chi$")
-        a.set_title("(a) chi ~ phi", fontsize=9, loc="left")
+        a.set_ylabel(r"$(\chi - \chi_{mix}(\phi))\,/\,(N\nu/V_m)$")
+        a.set_title(r"(a) $\chi \sim \phi$, elastic part ($\chi_{mix} = -\ln(1-\phi)/\phi^2 - 1/\phi$)",
+                    fontsize=9, loc="left")
         b.set_xlabel(r"$\phi$")
         b.set_ylabel(r"$\sigma_3$ (kT/v)")
         b.set_title("(b) uniaxial stress of the constrained gel", fontsize=9, loc="left")
