@@ -69,25 +69,34 @@ class ChiPhiCurves:
                 "headline": {f"chi at phi_c={k}": f"{v:.10f}" for k, v in chi_c.items()}}
 
     def plot(self, cols: dict):
+        """chi ~ phi; the elastic part (chi - chi_mix)/(Nv/V_m), where the curves separate
+        visibly; and sigma_3 of Eq. 7, zero at phi_c."""
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 4))
+        n = self.params.nv_vm
+        fig, (ax, ax1, ax2) = plt.subplots(1, 3, figsize=(14, 4), layout="constrained")
         phi = cols["phi"]
-        ax.plot(phi, cols["chi_free"], "b-", label="free (Eq. 5)")
+        mix = fr.chi_mixing(phi)
+        for a, y in ((ax, cols["chi_free"]), (ax1, (cols["chi_free"] - mix) / n)):
+            a.plot(phi, y, "k-", lw=2, label="free (Eq. 5)")
         ax2.axhline(0, color="k", lw=0.8)
-        for pc in self.params.phi_c:
-            ax.plot(phi, cols[f"chi_constrained_phi_c={pc:g}"], "r-",
-                    label=rf"constrained, $\phi_c$ = {pc:g} (Eq. 6)")
-            ax.plot([pc], [fr.chi_free(pc, self.params.nv_vm)], "ko")
-            ax2.plot(phi, cols[f"sigma3_phi_c={pc:g}"], label=rf"$\phi_c$ = {pc:g}")
-        ax.set_xlabel(r"$\phi$")
+        for k, pc in enumerate(self.params.phi_c):
+            c, key = f"C{k}", f"chi_constrained_phi_c={pc:g}"
+            ax.plot(phi, cols[key], color=c, label=rf"held at $\phi_c$ = {pc:g} (Eq. 6)")
+            ax1.plot(phi, (cols[key] - mix) / n, color=c)
+            ax1.plot([pc], [(fr.chi_free(pc, n) - fr.chi_mixing(pc)) / n], "o", color=c)
+            ax2.plot(phi, cols[f"sigma3_phi_c={pc:g}"], color=c)
+            ax2.plot([pc], [0.0], "o", color=c)
         ax.set_ylabel(r"$\chi$")
-        ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
-        ax.legend(fontsize=8)
-        ax2.set_xlabel(r"$\phi$")
+        ax1.set_ylabel(r"$(\chi - \chi_{\rm mix}) / (Nv/V_m)$, elastic part")
+        lo = min((fr.chi_free(pc, n) - fr.chi_mixing(pc)) / n for pc in self.params.phi_c)
+        ax1.set_ylim(2.5 * lo, -0.5 * lo)   # the window around the meeting points
         ax2.set_ylabel(r"$\sigma_3$ (kT/v), Eq. 7")
-        ax2.legend(fontsize=8)
+        for a in (ax, ax1, ax2):
+            a.set_xlabel(r"$\phi$")
+        ax.set_title(f"Nv/V$_m$ = {n:g}", fontsize=9)
+        ax.legend(fontsize=8)
         return fig
