@@ -13,7 +13,7 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, model_validator
 
 from gelkit.interfaces import CellProblem
 from gelkit.schema import StrictModel
@@ -36,6 +36,17 @@ class CellContraction:
         None leaves the macroscopic stretch along the fiber free"""
         name: str = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...)"""
+
+        @model_validator(mode="after")
+        def _final_state_exists(self):
+            """The contracted free gel must have phi_f = phi_i / alpha0^3 < 1 (a case-file error)."""
+            phi_f = self.phi_i / self.alpha0**3
+            if not phi_f < 1:
+                raise ValueError(
+                    f"phi_i/alpha0^3 = {phi_f:.4g} is the final polymer fraction phi_f and must be below 1: "
+                    f"with phi_i = {self.phi_i:g} alpha0 must exceed phi_i^(1/3) = {self.phi_i ** (1 / 3):.6g}, "
+                    f"or with alpha0 = {self.alpha0:g} phi_i must be below alpha0^3 = {self.alpha0**3:.6g}")
+            return self
 
     def __init__(self, params: "CellContraction.Params", model, geometry, solver):
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver

@@ -1,0 +1,63 @@
+"""Physically impossible FE inputs are case-file errors (exit code 2) naming the field and range."""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+from pydantic import ValidationError
+
+from gelkit_builtins.scenes.cell import CellContraction
+
+GELKIT = [sys.executable, "-c", "import sys; from gelkit.cli import main; sys.exit(main())"]
+
+CASE = """\
+[scene]
+kind = "cell"
+{scene}
+[model]
+kind = "constant-chi"
+[geometry]
+kind = "fiber-cell"
+d = 10.0
+l = 30.0
+L = 30.0
+D_over_d = {D_over_d}
+element = "hex27"
+[solver]
+kind = "hex-fe"
+"""
+
+
+def _gelkit(tmp_path, command, scene="", D_over_d=3.0):
+    case = tmp_path / "case.toml"
+    case.write_text(textwrap.dedent(CASE).format(scene=scene, D_over_d=D_over_d))
+    args = [*GELKIT, command, str(case)] + (["--out", str(tmp_path / "out"), "-q"] if command == "run" else [])
+    return subprocess.run(args, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize("phi_i, alpha0", [(0.6, 0.8), (0.125, 0.5), (0.9, 0.95)])
+def test_final_polymer_fraction_at_or_above_one_is_refused_by_the_params(phi_i, alpha0):
+    with pytest.raises(ValidationError, match=r"phi_i/alpha0\^3 = .* must be below 1"):
+        CellContraction.Params(phi_i=phi_i, alpha0=alpha0)
+
+
+def test_final_polymer_fraction_just_below_one_is_accepted():
+    CellContraction.Params(phi_i=0.5, alpha0=0.8)  # phi_f = 0.977
+
+
+@pytest.mark.parametrize("command", ["validate", "run"])
+def test_phi_f_above_one_is_a_case_error_with_exit_code_2(tmp_path, command):
+    proc = _gelkit(tmp_path, command, scene="phi_i = 0.6\nalpha0 = 0.8")
+    assert proc.returncode == 2, proc.stderr
+    assert "scene: phi_i/alpha0^3 = 1.172" in proc.stderr and "alpha0 must exceed" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not (tmp_path / "out").exists()  # refused before anything is written
+
+
+@pytest.mark.parametrize("D_over_d", [1.0, 0.9])
+def test_fiber_cell_refuses_touching_or_overlapping_fibers(tmp_path, D_over_d):
+    proc = _gelkit(tmp_path, "validate", D_over_d=D_over_d)
+    assert proc.returncode == 2, proc.stderr
+    assert "geometry: D must be larger than d" in proc.stderr, proc.stderr
+    assert "Traceback" not in proc.stderr
