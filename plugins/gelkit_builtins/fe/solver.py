@@ -75,6 +75,12 @@ class HexFESolver:
         """hex8 formulation: Q1/P0 mixed (locking-free) or full integration; hex27 is always full"""
         chunk: int | None = None
         """cells per vectorised assembly block (memory bound); default automatic"""
+        check_stability: bool = False
+        """reject a converged step whose reduced tangent is not positive definite (an unstable
+        equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
+        one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
+        skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
+        paths lose stability part-way (issue 6 report)"""
 
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
@@ -124,14 +130,15 @@ class HexFESolver:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
         cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
         kind = p.linear
+        limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
         if kind == "auto":
-            limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
             kind = "direct" if cons.n_q <= limit else "amg"
         amg = {k: v for k, v in p.amg.model_dump().items()}
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
-                             growth=p.growth, max_cutbacks=p.max_cutbacks)
-        newton = Newton(asm, cons, lin, opts)
+                             growth=p.growth, max_cutbacks=p.max_cutbacks,
+                             stability_max_dofs=limit if p.check_stability else 0)
+        newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
 
     # ------------------------------------------------------------------ solve

@@ -1,0 +1,182 @@
+"""Crash safety of FE output: a ``gelkit run`` killed (SIGKILL) at any moment leaves complete files
+or none, and the .pvd lists only complete VTU files.
+
+Each test starts ``gelkit run`` on a small FE case in a subprocess, waits until some step files
+exist (or a random time), kills it with SIGKILL and checks what is left: every VTU the .pvd lists
+reads back with vtk with the full mesh and data, every CSV and JSON present parses (the CSV with
+one complete row per step), and no partially written file carries a final name (temporary files are
+``.NAME.*.part``).
+"""
+
+import csv
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import pytest
+
+vtk = pytest.importorskip("vtk")
+
+GELKIT = [sys.executable, "-c", "import sys; from gelkit.cli import main; sys.exit(main())"]
+
+# 40 accepted steps on a small through-fiber cell (hex27 level 1, one layer): each step is quick,
+# so a kill lands during a VTU, CSV or PVD write often enough
+CASE = """\
+title = "crash-safety test: many small steps"
+[scene]
+kind = "cell"
+[model]
+kind = "constant-chi"
+[geometry]
+kind = "fiber-cell"
+d = 10.0
+l = 30.0
+L = 30.0
+D_over_d = 3.0
+element = "hex27"
+level = 1
+[solver]
+kind = "hex-fe"
+initial_substeps = 40
+growth = 1.0
+"""
+
+
+def _start(case: Path, out: Path) -> subprocess.Popen:
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    return subprocess.Popen([*GELKIT, "run", str(case), "--out", str(out), "--quiet"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+
+
+def _kill(proc: subprocess.Popen) -> None:
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGKILL)
+    proc.communicate(timeout=60)
+
+
+def _wait_for_steps(out: Path, n: int, proc, timeout=120.0) -> None:
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        if len(list((out / "cell").glob("cell_*.vtu"))) >= n or proc.poll() is not None:
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"no {n} step files after {timeout} s")
+
+
+def _read_vtu(path: Path):
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    return reader.GetOutput()
+
+
+def check_run_folder(out: Path) -> dict:
+    """Assert that everything with a final name in ``out`` is complete; return counts."""
+    final = [p for p in out.rglob("*") if p.is_file() and not p.name.endswith(".part")]
+    for p in final:
+        assert not p.name.startswith("."), f"hidden non-temporary file {p}"
+    pvd_rows = []
+    pvd = out / "cell.pvd"
+    if pvd.exists():
+        root = ET.parse(pvd).getroot()  # a torn .pvd would not parse
+        pvd_rows = [ds.attrib["file"] for ds in root.iter("DataSet")]
+        assert pvd_rows == [f"cell/cell_{k:04d}.vtu" for k in range(len(pvd_rows))]
+    n_cells = set()
+    for rel in pvd_rows:
+        path = out / rel
+        assert path.is_file(), f"the .pvd lists {rel}, which does not exist"
+        grid = _read_vtu(path)
+        assert grid.GetNumberOfCells() > 0 and grid.GetNumberOfPoints() > 0, f"{rel} reads back empty"
+        n_cells.add(grid.GetNumberOfCells())
+        for name in ("polymer_fraction", "J", "cauchy_stress", "sigma_zz"):
+            arr = grid.GetCellData().GetArray(name)
+            assert arr is not None and arr.GetNumberOfTuples() == grid.GetNumberOfCells(), f"{rel}: {name}"
+        disp = grid.GetPointData().GetArray("displacement")
+        assert disp is not None and disp.GetNumberOfTuples() == grid.GetNumberOfPoints(), rel
+    assert len(n_cells) <= 1
+    # every VTU with a final name is complete too (one may exist that the .pvd does not list yet)
+    vtus = sorted((out / "cell").glob("cell_*.vtu")) if (out / "cell").is_dir() else []
+    assert len(vtus) - len(pvd_rows) in (0, 1), (len(vtus), len(pvd_rows))
+    for path in vtus:
+        assert _read_vtu(path).GetNumberOfCells() > 0, f"{path.name} is incomplete"
+    rows = []
+    for path in out.rglob("*.csv"):
+        with open(path, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        assert rows, f"{path} has no rows"
+        for r in rows:
+            assert None not in r and all(v not in (None, "") for v in r.values()), f"{path}: torn row {r}"
+            float(r["alpha_perp"]), float(r["stimulus"])
+        assert [int(r["step"]) for r in rows] == list(range(len(rows)))
+    for path in out.rglob("*.json"):
+        json.loads(path.read_text())
+    # the CSV is written before the step's VTU: it has the same number of steps or one more
+    if pvd_rows:
+        assert len(rows) - len(pvd_rows) in (0, 1), (len(rows), len(pvd_rows))
+    return {"pvd": len(pvd_rows), "vtu": len(vtus), "csv_rows": len(rows),
+            "part": len([p for p in out.rglob("*.part")])}
+
+
+@pytest.fixture
+def case(tmp_path):
+    path = tmp_path / "crash.toml"
+    path.write_text(textwrap.dedent(CASE))
+    return path
+
+
+def test_kill_after_a_few_steps_leaves_complete_files(case, tmp_path):
+    out = tmp_path / "run"
+    proc = _start(case, out)
+    try:
+        _wait_for_steps(out, 4, proc)
+    finally:
+        _kill(proc)
+    assert proc.returncode == -signal.SIGKILL, "the run ended before it could be killed"
+    counts = check_run_folder(out)
+    assert counts["pvd"] >= 3
+
+
+def test_kill_at_random_moments_leaves_complete_files(case, tmp_path):
+    """Kill one run at several random moments in a row: the folder is checked after each kill and
+    the next run goes to a fresh folder. Times are drawn (seeded) over the writing phase."""
+    rng = random.Random(20180314)
+    results = []
+    for k in range(3):
+        out = tmp_path / f"run{k}"
+        proc = _start(case, out)
+        try:
+            _wait_for_steps(out, 1, proc)  # past start-up: steps are being written
+            time.sleep(rng.uniform(0.0, 2.5))
+        finally:
+            _kill(proc)
+        results.append(check_run_folder(out))
+    assert any(r["pvd"] >= 1 for r in results), results
+
+
+def test_failed_run_exits_1_keeps_finished_steps_and_records_the_error(tmp_path):
+    """A run that cannot finish: one step over the whole path with no cut-back allowed stagnates
+    (fe-notes). gelkit exits 1 with one paragraph naming step and chi; run.json says failed."""
+    case = tmp_path / "fail.toml"
+    case.write_text(textwrap.dedent(CASE).replace("initial_substeps = 40\ngrowth = 1.0\n",
+                                                  "initial_substeps = 1\nmax_cutbacks = 0\n")
+                    .replace("level = 1", "level = 0"))
+    out = tmp_path / "run"
+    proc = subprocess.run([*GELKIT, "run", str(case), "--out", str(out), "--quiet"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 1, proc.stderr
+    msg = proc.stderr.strip()
+    assert "\n" not in msg and "Traceback" not in msg, msg
+    assert "load step 1 failed" in msg and "chi = 0.543209128" in msg, msg
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "failed" and "load step 1 failed" in info["error"]
+    assert info["records"]["fe"]["iterations"]["cutbacks"] == 1
+    counts = check_run_folder(out)
+    assert counts == {"pvd": 1, "vtu": 1, "csv_rows": 1, "part": 0}
+    assert "cell/cell_0000.vtu" in info["files"]
