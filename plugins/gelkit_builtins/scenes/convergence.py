@@ -398,3 +398,38 @@ def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
             ax.legend(fontsize=6)
     fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
     return fig
+
+
+#: Measured error in A of the meshes the shipped studies use, against the Richardson reference of
+#: the convergence cases (convergence_fig5_Dd3.toml: through fiber D/d = 3, L = l = 30 nm;
+#: convergence_fig7_ld20.toml: capped l/d = 20, L/l = 2, D = 40 nm; issue 5). Keyed by
+#: (fiber, element, formulation, level, n_arc); n_arc None is fiber-cell's default (2).
+MEASURED_ERROR_A = {
+    ("through", "hex27", "full", 0, None): (1.3e-5, "through fiber D/d = 3"),
+    ("through", "hex27", "full", 1, None): (1.0e-6, "through fiber D/d = 3"),
+    ("through", "hex8", "mixed", 1, None): (3.3e-4, "through fiber D/d = 3"),
+    ("through", "hex8", "mixed", 2, None): (8.3e-5, "through fiber D/d = 3"),
+    ("capped", "hex8", "mixed", 0, None): (3.4e-3, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 1, None): (7.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 2, None): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", 0, None): (9.6e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+}
+
+
+def error_note(geometry, solver) -> str:
+    """The measured error in A of a cell's mesh and formulation, as text printed with the result
+    ("not measured" for meshes the convergence cases did not cover: run scene convergence)."""
+    g, s = getattr(geometry, "params", None), getattr(solver, "params", None)
+    try:
+        D, L, d, l = g.lengths()
+        fiber = "through" if math.isclose(L, l, rel_tol=1e-12) else "capped"
+        element = g.element
+        form = "full" if element == "hex27" else s.formulation
+        key = (fiber, element, form, g.level, g.n_arc)
+    except AttributeError:
+        return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
+    if key not in MEASURED_ERROR_A:
+        return (f"not measured for {element}-{form} level {g.level} on a {fiber} cell; "
+                "run scene convergence on it")
+    err, where = MEASURED_ERROR_A[key]
+    return f"|dA| ~ {err:.1e} ({element}-{form} level {g.level}, measured on the {where} cell)"
