@@ -182,6 +182,8 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], prefix
         loc = [str(p) for p in err["loc"]]
         where = ".".join([prefix, *loc]) if loc else prefix
         kind, msg = err["type"], err["msg"].removeprefix("Value error, ")
+        if kind == "value_error":
+            where, msg = _locate_in_message(model, loc, where, msg)
         if kind == "extra_forbidden":
             keys = _field_names(model, loc[:-1])
             msg = (f"unknown key{_close(loc[-1], keys)}; allowed keys: {', '.join(keys)}" if keys
@@ -196,6 +198,16 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], prefix
                 msg = f"{msg} (got {err['input']!r})"
         lines.append(f"{where}: {msg}")
     return lines
+
+
+def _locate_in_message(model, loc, where, msg):
+    """A model-level check whose message starts with a field name ("D must be larger than
+    d ...") is reported at that field: ``geometry.D: must be larger than d ...``."""
+    sub = _sub_model(model, loc) if loc else model
+    head, _, rest = msg.partition(" ")
+    if rest and head in (getattr(sub, "model_fields", None) or {}):
+        return f"{where}.{head}", rest
+    return where, msg
 
 
 def _sub_model(model, loc):

@@ -38,9 +38,13 @@ class ConvergenceError(GelkitError):
     """
 
     def __init__(self, message: str, *, step: int | None = None, stimulus: float | None = None,
-                 reached: float | None = None, history: dict | None = None):
+                 reached: float | None = None, history: dict | None = None, locate: bool = True):
+        """``locate=False`` when ``message`` already says where (step, stimulus reached)."""
         self.step, self.stimulus, self.reached = step, stimulus, reached
         self.history = history or {}
+        if not locate:
+            super().__init__(message)
+            return
         where = []
         if step is not None:
             where.append(f"step {step}")

@@ -33,6 +33,11 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     os.close(fd)
     try:
         yield Path(tmp)
+        fd = os.open(tmp, os.O_RDONLY)  # on disk before it takes the real name
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -205,6 +210,11 @@ class RunContext:
 
     def record(self, key: str, value: Any) -> None:
         self.records[key] = value
+
+    def start(self, plugins: list[dict] | None = None) -> None:
+        """Write run.json with status "running": marks the folder as a gelkit run from the
+        start, so a run killed midway is recognised (and replaced) by the next run."""
+        self.finish({}, status="running", plugins=plugins)
 
     def finish(self, summary: dict, status: str = "ok", error: str | None = None,
                plugins: list[dict] | None = None) -> dict:

@@ -27,6 +27,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
     run = RunContext(out, case=resolved, case_file=str(case_file), quiet=quiet)
     used = _plugins_used(case)
+    run.start(plugins=used)
     try:
         if is_sweep:
             summary = _sweep(data, case, case_file, out, run, quiet)

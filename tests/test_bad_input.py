@@ -73,7 +73,7 @@ CASES = [
     ("sweep-refine-not-swept", MAP + "[sweep.parameters]\n'scene.alpha0' = [0.5]\n[sweep.refine]\nover='scene.x'\nmaximize='A'\n",
      ["sweep.refine.over", "not a swept field"]),
     ("sweep-empty-range", MAP + "[sweep.parameters]\n'scene.alpha0' = {start=0.5, stop=0.9, num=0}\n", ["sweep.parameters", "num"]),
-    ("geometry-D-le-d", sub(CELL, "D = 40", "D = 8"), ["geometry", "D must be larger than d"]),
+    ("geometry-D-le-d", sub(CELL, "D = 40", "D = 8"), ["geometry.D: must be larger than d", "d = 10"]),
     ("geometry-L-lt-l", sub(CELL, "L = 400", "L = 100"), ["geometry", "L"]),
     ("geometry-negative-d", sub(CELL, "d = 10", "d = -10"), ["geometry", "d"]),
     ("geometry-unknown-key", sub(CELL, "d = 10", "d = 10\nradius = 5"), ["geometry.radius: unknown key"]),

@@ -125,3 +125,43 @@ def test_cli_help_does_not_import_numerics():
             "print(sorted(m for m in ('numpy', 'scipy', 'matplotlib', 'vtk', 'pyamg') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert res.stdout.strip() == "[]", res.stdout + res.stderr
+
+
+def test_run_json_marks_a_run_from_its_start(write_case, tmp_path):
+    # a run killed midway leaves run.json (status "running"), so the next run may replace it
+    import json as _json
+    from typing import ClassVar
+
+    from gelkit import registry
+    from gelkit.runner import run_case
+    from gelkit.schema import StrictModel
+
+    seen = {}
+
+    class Peek:
+        requires: ClassVar[tuple] = ()
+
+        class Params(StrictModel):
+            pass
+
+        def __init__(self, params):
+            pass
+
+        def run(self, run):
+            seen.update(_json.loads((run.out / "run.json").read_text()))
+            (run.out / ".half.csv.part").write_text("partial")  # as if killed mid-write
+            return {}
+
+    registry.register("scene", "peek", Peek)
+    try:
+        case = write_case('[scene]\nkind = "peek"\n')
+        out = tmp_path / "o"
+        run_case(case, out=out)
+        assert seen["status"] == "running"
+        assert (out / ".half.csv.part").exists()
+        from gelkit.output import prepare_out_dir
+
+        prepare_out_dir(out, str(case))   # what the next run does first: clears the old run
+        assert list(out.iterdir()) == []
+    finally:
+        registry.unregister("scene", "peek")

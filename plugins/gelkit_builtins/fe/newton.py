@@ -264,8 +264,9 @@ class Newton:
                 raise ConvergenceError(
                     f"non-finite material response in load step {len(steps)} while going from "
                     f"{name} = {stimulus(t):.10g} to {s:.10g}: {e.where}. {len(steps)} finished "
-                    f"step(s) are kept", step=len(steps), stimulus=s, reached=stimulus(t),
-                    history={"failures": failures, "steps": steps, "non_finite": e.where}) from None
+                    f"step(s) are kept.", step=len(steps), stimulus=s, reached=stimulus(t),
+                    history={"failures": failures, "steps": steps, "non_finite": e.where},
+                    locate=False) from None
             except StepFailure as e:
                 cut += 1
                 self.counters["cutbacks"] += 1
@@ -281,9 +282,9 @@ class Newton:
                         f"load step {len(steps)} failed: {e.reason} (relative residual {res[-1]:.3g} after "
                         f"{len(res) - 1} Newton iteration(s)); {why}. Reached {name} = "
                         f"{stimulus(t):.10g} (t = {t:.6g} of the path {stimulus(0.0):.10g} -> {stimulus(1.0):.10g}); "
-                        f"the last attempt aimed at {name} = {s:.10g}. {len(steps)} finished step(s) are kept",
+                        f"the last attempt aimed at {name} = {s:.10g}. {len(steps)} finished step(s) are kept.",
                         step=len(steps), stimulus=s, reached=stimulus(t),
-                        history={"failures": failures, "steps": steps}) from None
+                        history={"failures": failures, "steps": steps}, locate=False) from None
                 continue
             cut = 0
             q_prev, dt_prev = q, t_new - t
