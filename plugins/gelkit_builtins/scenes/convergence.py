@@ -52,6 +52,8 @@ class Variant(StrictModel):
     """linear solver; None keeps the [solver] section's choice"""
     label: str | None = None
     """name in the table and legend (default: element-formulation)"""
+    tols: list[float] | None = None
+    """Newton tolerances of this variant (default: the scene's tols)"""
 
     def name(self) -> str:
         if self.label:
@@ -227,7 +229,7 @@ class Convergence:
         plan = []
         for v in p.variants:
             for lv in p.levels:
-                for tol in sorted(p.tols, reverse=False):
+                for tol in sorted(set(v.tols or p.tols) | {tmin}):
                     if tol != tmin and p.tol_levels is not None and lv not in p.tol_levels:
                         continue
                     plan.append((v, lv, tol))
