@@ -1,6 +1,8 @@
 """The gelkit command line: exit codes, messages, outputs, and what a scene imports."""
 
 import json
+
+import numpy as np
 import subprocess
 import sys
 
@@ -165,3 +167,41 @@ def test_run_json_marks_a_run_from_its_start(write_case, tmp_path):
         assert list(out.iterdir()) == []
     finally:
         registry.unregister("scene", "peek")
+
+
+def test_mesh_command_writes_a_vtu_with_named_sets(write_case, tmp_path):
+    from gelkit.vtkio import read_vtu
+
+    case = write_case("""
+        [scene]
+        kind = "cell"
+        [model]
+        kind = "constant-chi"
+        [geometry]
+        kind = "fiber-cell"
+        d = 10
+        l_over_d = 4
+        D_over_d = 3
+        L_over_l = 1.5
+        element = "hex27"
+        [solver]
+        kind = "hex-fe"
+        """)
+    target = tmp_path / "m.vtu"
+    res, msg = invoke("mesh", case, "--out", target)
+    assert res.exit_code == 0 and "cells" in res.output, msg
+    points, cells, point_data, cell_data = read_vtu(target)
+    assert cells.shape[1] == 27
+    fiber = point_data["set_fiber"].astype(bool)
+    # the fiber nodes lie on the capped cylinder of diameter 10, length 40 (tip to tip)
+    r = np.hypot(points[fiber, 0], points[fiber, 1])
+    z = points[fiber, 2]
+    zc = np.clip(z, 0, 15)   # cylinder part ends at l/2 - d/2 = 15 in the eighth
+    dist = np.sqrt(r**2 + (z - zc) ** 2)
+    np.testing.assert_allclose(dist, 5.0, atol=1e-9)
+    assert {"set_sym_x", "set_face_z"} <= set(point_data)
+
+
+def test_mesh_command_refuses_a_case_without_geometry(write_case):
+    res, msg = invoke("mesh", write_case(SMALL_MAP))
+    assert res.exit_code == 2 and "no [geometry] section" in res.output, msg
