@@ -152,7 +152,7 @@ def _fig7(rows, keys):
     others = [k for k in keys if k != X_L]
     group = others[0] if others else None
     fig, ax = plt.subplots(figsize=(5.6, 4.2), constrained_layout=True)
-    ins = ax.inset_axes([0.47, 0.45, 0.48, 0.4])
+    ins = ax.inset_axes([0.5, 0.09, 0.47, 0.42])
     for i, (g, grp) in enumerate(_groups(rows, group).items()):
         grp = sorted(grp, key=lambda r: r[X_L])
         x = [r[X_L] for r in grp]
@@ -165,7 +165,7 @@ def _fig7(rows, keys):
     ins.axhline(PAPER["alpha0"], color="0.5", ls=":", lw=0.8)
     ins.set_xlabel("l/d", fontsize=7)
     ins.tick_params(labelsize=6)
-    ins.legend(fontsize=6, loc="center right")
+    ins.legend(fontsize=6, loc="center right", framealpha=0.8)
     ax.set_xlabel("l/d")
     ax.set_ylabel(r"$A = \alpha_\parallel/\alpha_\perp$")
     ax.set_title("A against the fiber aspect ratio l/d", fontsize=9)
