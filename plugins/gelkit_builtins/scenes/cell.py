@@ -17,12 +17,14 @@ from pydantic import Field, model_validator
 
 from gelkit.interfaces import CellProblem
 from gelkit.schema import StrictModel
+from gelkit_builtins.scenes import cell_plots
 
 
 class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    plot_sweep = staticmethod(cell_plots.plot_sweep)
 
     class Params(StrictModel):
         phi_i: float = Field(0.125, gt=0, lt=1)
@@ -91,6 +93,9 @@ class CellContraction:
                "n_unknowns": mesh.get("n_unknowns"),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
+        from gelkit_builtins.scenes.convergence import error_note
+
+        out["A_error_estimate"] = out["headline"]["A error estimate"] = error_note(self.geometry, self.solver)
         if run is not None and hasattr(run, "record"):
             run.record("cell", {k: v for k, v in out.items() if k != "headline"})
         self.result = result
