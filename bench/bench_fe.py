@@ -87,6 +87,7 @@ def main(argv=None):
     ap.add_argument("--json", default=None)
     ap.add_argument("--levels", type=int, nargs="*", default=None, help="restrict to these levels")
     ap.add_argument("--cases", nargs="*", default=list(CASES))
+    ap.add_argument("--only", nargs="*", default=None, help="restrict to element:formulation, e.g. hex8:mixed")
     args = ap.parse_args(argv)
     plan = {
         "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2))]
@@ -102,6 +103,8 @@ def main(argv=None):
     for case in args.cases:
         for element, formulation, level in plan[case]:
             if args.levels is not None and level not in args.levels:
+                continue
+            if args.only is not None and f"{element}:{formulation}" not in args.only:
                 continue
             amg = run_one(CASES[case], element, formulation, level, "amg")
             final = amg.pop("_final")

@@ -1,11 +1,13 @@
 """Verification 6: AMG-CG convergence factor is mesh independent (within 1.5 in iterations)."""
 
 import numpy as np
+import pytest
 
 from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.box import box_mesh
 from gelkit_builtins.fe.linsolve import AMGSolver, DirectSolver
 from gelkit_builtins.fe.solver import HexFESolver
+from gelkit_builtins.geometry.fiber_cell import FiberCell
 
 from .conftest import CHI_I, NV_VM, PHI_I
 
@@ -17,6 +19,38 @@ def _tangent(model, n):
     asm, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
     f, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
     return K, cons
+
+
+def _capped_tangent(model, level):
+    """Tangent of the body-fitted capped cell of Fig. 7 (l/d = 20, L/l = 2, D = 40 nm, eighth,
+    hex8 Q1/P0), mid-way into the first step: graded, elements stretched up to 20:1."""
+    mesh = FiberCell(FiberCell.Params(element="hex8", level=level, d=10.0, l_over_d=20.0, L_over_l=2.0,
+                                      D=40.0)).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_I + 0.006))
+    asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
+    f, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
+    return K, cons
+
+
+def _factors(tangents):
+    factors, iters = [], []
+    for K, cons in tangents:
+        b = np.random.default_rng(0).standard_normal(cons.n_q)
+        x, info = AMGSolver().solve(K, cons, b, rtol=1e-8)
+        assert info["method"] == "amg-cg" and info["status"] == "ok"
+        factors.append(info["cg_history"][-1] ** (1 / info["iterations"]))
+        iters.append(info["iterations"])
+    return np.array(factors), iters
+
+
+def test_amg_cg_convergence_factor_is_mesh_independent_on_the_capped_cell(model):
+    """Three levels (0.8k, 6.6k, 52k unknowns) of the real mesh. With algebraic aggregation and
+    translations this gave 24 -> 39 -> 60 iterations (factors 0.46, 0.62, 0.73)."""
+    factors, iters = _factors(_capped_tangent(model, lv) for lv in (0, 1, 2))
+    print("capped cell AMG-CG iterations", iters, "convergence factors", factors.round(3))
+    assert factors.max() < 0.6
+    implied = 1 / -np.log(factors)
+    assert implied.max() / implied.min() < 1.5
 
 
 def test_amg_cg_convergence_factor_is_mesh_independent(model):
@@ -39,6 +73,17 @@ def test_amg_cg_convergence_factor_is_mesh_independent(model):
     # iterations to a fixed tolerance scale as 1/|log factor|: within a factor 1.5 over the levels
     implied = 1 / -np.log(factors)
     assert implied.max() / implied.min() < 1.5
+
+
+def test_amg_falls_back_to_algebraic_aggregation_without_coordinates(model):
+    K, cons = _tangent(model, 8)
+    del K.node_points
+    amg = AMGSolver()
+    b = np.random.default_rng(2).standard_normal(cons.n_q)
+    x, info = amg.solve(K, cons, b, rtol=1e-8)
+    assert info["status"] == "ok" and amg._geo[2] == "standard" and amg._geo[1].shape[1] == 3
+    with pytest.raises(ValueError, match="nullspace"):
+        AMGSolver(nullspace="rotations")
 
 
 def test_amg_reuses_coarse_levels_within_a_step(model):

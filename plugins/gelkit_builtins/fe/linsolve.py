@@ -12,6 +12,24 @@ aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = K_mm - K_mu Z (n_
 one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (indefinite
 tangent, fe-notes) switches to GMRES with the same preconditioner, then to the direct solver.
 ``DirectSolver`` factorises K_uu with SciPy's SuperLU and does the same Schur step exactly.
+
+Aggregation on body-fitted meshes
+---------------------------------
+Strength of connection from matrix entries fails on these meshes: hex8 stencils couple face
+neighbours with nearly zero (or positive) entries, so ``symmetric`` needs theta = 0, which calls
+every neighbour strong. On elements stretched up to 20:1 (above the fiber tip the Cartesian
+grid is fine across and coarse along z) aggregates then straddle the weak direction, the point
+smoother cannot reach the error that varies along it, and CG iterations grow with refinement
+(24 -> 39 -> 60 on the capped l/d = 20 cell; a scalar Laplacian on the same mesh shows the same
+growth, a uniform box does not). ``aggregate = ("geometric", {"beta": b})`` aggregates nodes
+instead by a strength from the node coordinates: j is a strong neighbour of i if
+|x_i - x_j| <= b * (distance from i or j to its nearest neighbour), which coarsens only across
+the short edges of a stretched element (semi-coarsening), and repeats this on the aggregates'
+centroids for every level. Coordinates come from ``points=`` or the ``node_points`` attribute
+the :class:`Assembler` puts on its tangent; without them the algebraic ``standard`` aggregation
+is used. Measured (bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG
+iterations before, 16/20/21 with beta = 1.5, the three translations and two symmetric
+Gauss-Seidel sweeps before and after (one sweep: 22/29/33 at beta = 2).
 """
 
 from __future__ import annotations
@@ -22,13 +40,14 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-#: pyamg configuration that fe-notes measured best on these tangents ((name, {opts}) pairs)
+#: pyamg configuration ((name, {opts}) pairs); "geometric" aggregation is gelkit's own (above),
+#: measured in bench/bench_amg.py on the capped l/d = 20 cell
 DEFAULT_AMG = {
-    "strength": ("symmetric", {"theta": 0.0}),
-    "aggregate": "standard",
+    "strength": ("symmetric", {"theta": 0.0}),  # only used where aggregation is algebraic
+    "aggregate": ("geometric", {"beta": 1.5}),
     "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
-    "presmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
-    "postsmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 1}),
+    "presmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 2}),
+    "postsmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 2}),
     "max_coarse": 300,
     "coarse_solver": "pinv",
     "max_levels": 10,
@@ -51,6 +70,74 @@ def reduce_blocks(K, cons):
     K_mm = (Tm.T @ (K @ Tm)).toarray() if cons.n_m else np.zeros((0, 0))
     K_uu.sort_indices()
     return K_uu, K_um, K_mm
+
+
+def _stage(v):
+    """A pyamg stage from a case file: [name, {opts}] -> (name, {opts}); a list of stages (one
+    per level) stays a list."""
+    if isinstance(v, (list, tuple)) and len(v) == 2 and isinstance(v[0], str) and isinstance(v[1], dict):
+        return (v[0], dict(v[1]))
+    if isinstance(v, list):
+        return [_stage(e) for e in v]
+    return v
+
+
+def _dof_nodes(cons):
+    """Node and component of each local column of T (its first row: the node itself, or the
+    first of a periodic pair)."""
+    Tu = cons.T[:, : cons.n_u].tocsc()
+    row = Tu.indices[Tu.indptr[:-1]]
+    return row // 3, row % 3
+
+
+def rigid_body_modes(X, comp):
+    """Six rigid-body modes (3 translations, 3 rotations about the centroid, scaled to O(1)) at
+    DOFs with node coordinates X (n, 3) and components comp (n,)."""
+    n = len(comp)
+    Y = X - X.mean(axis=0)
+    Y = Y / max(float(np.abs(Y).max()), 1e-300)
+    x, y, z = Y.T
+    B = np.zeros((n, 6))
+    B[np.arange(n), comp] = 1.0
+    B[:, 3] = np.select([comp == 1, comp == 2], [-z, y], 0.0)   # about x: (0, -z, y)
+    B[:, 4] = np.select([comp == 0, comp == 2], [z, -x], 0.0)   # about y: (z, 0, -x)
+    B[:, 5] = np.select([comp == 0, comp == 1], [-y, x], 0.0)   # about z: (-y, x, 0)
+    return B
+
+
+def geometric_strength(G, X, beta):
+    """Strength graph of the node graph G from coordinates X: j is strong for i if
+    |x_i - x_j| <= beta * min(nearest-neighbour distance of i, of j); weights 1/d^2."""
+    G = sp.csr_matrix(G, copy=True)
+    G.setdiag(0)
+    G.eliminate_zeros()
+    r = np.repeat(np.arange(G.shape[0]), np.diff(G.indptr))
+    c = G.indices
+    d = np.linalg.norm(X[r] - X[c], axis=1)
+    dmin = np.full(G.shape[0], np.inf)
+    np.minimum.at(dmin, r, d)
+    keep = (d <= beta * dmin[r]) | (d <= beta * dmin[c])
+    S = sp.csr_matrix((1.0 / np.maximum(d[keep], 1e-300) ** 2, (r[keep], c[keep])), shape=G.shape)
+    return (S + sp.identity(G.shape[0], format="csr")).tocsr()
+
+
+def geometric_aggregates(G, X, beta=2.0, min_nodes=50, max_levels=10):
+    """Node aggregations of every level (csr (n_nodes, n_aggregates), finest first): standard
+    aggregation of the geometric strength graph, then the same on the aggregates' centroids
+    with the graph of aggregates that touch."""
+    from pyamg.aggregation.aggregate import standard_aggregation
+
+    G = sp.csr_matrix((np.ones(len(G.indices)), G.indices, G.indptr), shape=G.shape)
+    out = []
+    while len(out) < max_levels - 1 and G.shape[0] > min_nodes:
+        Agg = standard_aggregation(geometric_strength(G, X, beta))[0].tocsr().astype(float)
+        if Agg.shape[1] >= G.shape[0]:
+            break
+        out.append(Agg)
+        X = (Agg.T @ X) / np.asarray(Agg.sum(axis=0)).ravel()[:, None]
+        G = (Agg.T @ G @ Agg).tocsr()
+        G.data[:] = 1.0
+    return out
 
 
 class _Bordered:
@@ -149,19 +236,27 @@ class DirectSolver:
 class AMGSolver:
     """CG preconditioned by pyamg smoothed aggregation on K_uu with the exact macro Schur step.
 
-    ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape);
+    ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
+    ``aggregate = ("geometric", {"beta": b})`` (module docstring);
     ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
-    tangent on the finest level (fe-notes: same iterations, setup 0.28 s -> 0.05 s).
+    tangent on the finest level (fe-notes: same iterations, setup 0.28 s -> 0.05 s);
+    ``points`` : node coordinates (n_points, 3) of the mesh, else taken from ``K.node_points``;
+    ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
+    coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
     """
 
     name = "amg"
 
     def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
-                 fallback: bool = True):
+                 fallback: bool = True, points=None, nullspace: str = "translations"):
+        if nullspace not in ("rigid", "translations"):
+            raise ValueError(f"nullspace must be 'rigid' or 'translations', got {nullspace!r}")
         self.opts = dict(DEFAULT_AMG)
         self.opts.update(amg or {})
         self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
+        self.points, self.nullspace = points, nullspace
         self.ml = None
+        self._geo = None  # (key, B, pyamg aggregate list) of the last mesh
         self.timings = {"setup": 0.0, "solve": 0.0, "reduce": 0.0}
         self._direct = DirectSolver()
 
@@ -169,13 +264,42 @@ class AMGSolver:
         """Forget the hierarchy: the next solve builds a fresh one."""
         self.ml = None
 
-    def _nullspace(self, cons):
-        comp = cons.T[:, : cons.n_u].tocsc().indices % 3  # component of each local column
+    def _nullspace(self, cons, X=None):
+        node, comp = _dof_nodes(cons)
+        if X is not None and self.nullspace == "rigid":
+            return rigid_body_modes(X[node], comp)
         B = np.zeros((cons.n_u, 3))
         B[np.arange(cons.n_u), comp] = 1.0
         return B
 
-    def setup(self, K_uu, cons):
+    def _geometry(self, K_uu, cons, X):
+        """Near-nullspace and aggregate list for pyamg; cached while the mesh stays the same."""
+        agg = self.opts.get("aggregate")
+        name, kw = (agg if isinstance(agg, (tuple, list)) else (agg, {}))
+        key = (K_uu.shape, K_uu.nnz, id(X), name, tuple(sorted(dict(kw).items())))
+        if self._geo is not None and self._geo[0] == key:
+            return self._geo[1], self._geo[2]
+        B = self._nullspace(cons, X)
+        if name != "geometric":
+            aggregate = _stage(agg)
+        elif X is None:
+            aggregate = "standard"  # no coordinates: algebraic aggregation
+        else:
+            node, _ = _dof_nodes(cons)
+            un, nid = np.unique(node, return_inverse=True)
+            E = sp.csr_matrix((np.ones(len(nid)), (nid, np.arange(len(nid)))), shape=(len(un), len(nid)))
+            pat = sp.csr_matrix((np.ones(len(K_uu.indices)), K_uu.indices, K_uu.indptr), shape=K_uu.shape)
+            G = (E @ pat @ E.T).tocsr()
+            min_nodes = max(1, int(self.opts.get("max_coarse", 300)) // B.shape[1])
+            aggs = geometric_aggregates(G, X[un], beta=float(dict(kw).get("beta", 2.0)), min_nodes=min_nodes,
+                                        max_levels=int(self.opts.get("max_levels", 10)))
+            if aggs:
+                aggs[0] = (E.T @ aggs[0]).tocsr()  # node aggregates -> DOF aggregates
+            aggregate = [("predefined", {"AggOp": a}) for a in aggs] + ["standard"]
+        self._geo = (key, B, aggregate)
+        return B, aggregate
+
+    def setup(self, K_uu, cons, points=None):
         import pyamg
 
         t0 = time.perf_counter()
@@ -183,8 +307,12 @@ class AMGSolver:
                 and self.ml.levels[0].A.shape == K_uu.shape):
             self.ml.levels[0].A = K_uu
         else:
-            opts = {k: (tuple(v) if isinstance(v, list) else v) for k, v in self.opts.items()}
-            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=self._nullspace(cons), **opts)
+            X = self.points if self.points is not None else points
+            B, aggregate = self._geometry(K_uu, cons, None if X is None else np.asarray(X, dtype=float))
+            opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
+            # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
+            opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
+            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
         self.timings["setup"] += time.perf_counter() - t0
         return time.perf_counter() - t0
 
@@ -228,7 +356,7 @@ class AMGSolver:
         A = _Bordered(*reduce_blocks(K, cons))
         t1 = time.perf_counter()
         self.timings["reduce"] += t1 - t0
-        setup = self.setup(A.K_uu, cons)
+        setup = self.setup(A.K_uu, cons, getattr(K, "node_points", None))
         t2 = time.perf_counter()
         prec = self.preconditioner(A)
         x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
@@ -255,10 +383,12 @@ class AMGSolver:
         return x, out
 
 
-def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True):
-    """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU)."""
+def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
+                       points=None):
+    """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU). ``points``: mesh node coordinates
+    for geometric aggregation and rigid-body modes (else read from the tangent's ``node_points``)."""
     if kind == "direct":
         return DirectSolver()
     if kind == "amg":
-        return AMGSolver(amg, maxiter=maxiter, reuse=reuse)
+        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points)
     raise ValueError(f"linear solver must be 'amg' or 'direct', got {kind!r}")
