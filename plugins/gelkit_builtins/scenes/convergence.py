@@ -17,8 +17,8 @@ when the two differences have the same sign and 0.5 <= p <= 10; otherwise (or wi
 levels) the nominal order of the element is used (2 for hex8, 4 for hex27 on these smooth
 fields) and the row is flagged. The uncertainty of Q_inf is taken as the size of its last
 correction, |Q_inf - Q_k|. The reference of every error in the table is the extrapolated value
-of the variant with the smallest uncertainty (``reference = "auto"``), so all variants are
-measured against one number.
+of the variant with the smallest uncertainty among those with an observed order
+(``reference = "auto"``), so all variants are measured against one number.
 
 Outputs: ``convergence.csv`` (one row per run: variant, level, tol, unknowns, wall time and its
 split, the three quantities and their errors against the reference), ``richardson.csv`` (per
@@ -131,7 +131,8 @@ class Convergence:
         """skip a variant's next level when its predicted wall time (x8 for 3-D cells, x4 for
         through-fiber cells, from the last level) exceeds this"""
         reference: Literal["auto"] | str = "auto"
-        """variant label whose extrapolation is the reference; auto: the smallest uncertainty"""
+        """variant label whose extrapolation is the reference; auto: the smallest uncertainty among
+        the variants with an observed order (then the others)"""
         target_A: list[float] = [1e-3, 1e-4]
         """errors in A for which the cheapest run is reported"""
         plot: bool = True
@@ -289,10 +290,13 @@ class Convergence:
         if p.reference != "auto":
             ref_name = p.reference
         else:
-            best = math.inf
+            # an observed order beats a nominal one: a two-level estimate with an assumed order
+            # is not evidence (hex27 on a capped cell does not reach its nominal order)
+            best = (True, math.inf)
             for v in p.variants:
-                u = [r["uncertainty"] for r in rich if r["variant"] == v.name() and r["quantity"] == "A"]
-                if u and math.isfinite(u[0]) and u[0] < best:
+                u = [(not r["order_observed"] and r["uncertainty"] > 0, r["uncertainty"]) for r in rich
+                     if r["variant"] == v.name() and r["quantity"] == "A"]
+                if u and math.isfinite(u[0][1]) and u[0] < best:
                     best, ref_name = u[0], v.name()
         ref = {r["quantity"]: r["extrapolated"] for r in rich if r["variant"] == ref_name}
         return rich, ref, ref_name
