@@ -56,10 +56,10 @@ def single_solve_ratio(problem, solver, u):
     return {"amg_s": t_amg, "amg_iterations": info["iterations"], "direct_s": t_dir, "direct_over_amg": t_dir / t_amg}
 
 
-def run_one(geometry, element, formulation, level, linear):
+def run_one(geometry, element, formulation, level, linear, amg=None):
     mesh = FiberCell(FiberCell.Params(element=element, level=level, **geometry)).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
-    solver = HexFESolver(HexFESolver.Params(linear=linear, formulation=formulation))
+    solver = HexFESolver(HexFESolver.Params(linear=linear, formulation=formulation, **({"amg": amg} if amg else {})))
     t0 = time.perf_counter()
     res = solver.solve(problem)
     wall = time.perf_counter() - t0
@@ -88,6 +88,10 @@ def main(argv=None):
     ap.add_argument("--levels", type=int, nargs="*", default=None, help="restrict to these levels")
     ap.add_argument("--cases", nargs="*", default=list(CASES))
     ap.add_argument("--only", nargs="*", default=None, help="restrict to element:formulation, e.g. hex8:mixed")
+    ap.add_argument("--amg", default=None,
+                    help='solver.amg section as JSON, e.g. the old settings: \'{"aggregate": "standard", "max_coarse": 900, '
+                    '"presmoother": ["gauss_seidel", {"sweep": "symmetric", "iterations": 1}], "postsmoother": '
+                    '["gauss_seidel", {"sweep": "symmetric", "iterations": 1}]}\'')
     args = ap.parse_args(argv)
     plan = {
         "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2))]
@@ -106,7 +110,7 @@ def main(argv=None):
                 continue
             if args.only is not None and f"{element}:{formulation}" not in args.only:
                 continue
-            amg = run_one(CASES[case], element, formulation, level, "amg")
+            amg = run_one(CASES[case], element, formulation, level, "amg", json.loads(args.amg) if args.amg else None)
             final = amg.pop("_final")
             direct = None
             if amg["unknowns"] <= args.direct_max:

@@ -23,9 +23,9 @@ smoother cannot reach the error that varies along it, and CG iterations grow wit
 (24 -> 39 -> 60 on the capped l/d = 20 cell; a scalar Laplacian on the same mesh shows the same
 growth, a uniform box does not). ``aggregate = ("geometric", {"beta": b})`` aggregates nodes
 instead by a strength from the node coordinates: j is a strong neighbour of i if
-|x_i - x_j| <= b * (distance from i or j to its nearest neighbour), which coarsens only across
-the short edges of a stretched element (semi-coarsening), and repeats this on the aggregates'
-centroids for every level. Coordinates come from ``points=`` or the ``node_points`` attribute
+|x_i - x_j| <= b * (distance from i or from j to its nearest neighbour), so aggregates grow along
+the short edges of a stretched element only (semi-coarsening), and repeats this on the
+aggregates' centroids for every level. Coordinates come from ``points=`` or the ``node_points`` attribute
 the :class:`Assembler` puts on its tangent; without them the algebraic ``standard`` aggregation
 is used. Measured (bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG
 iterations before, 16/20/21 with beta = 1.5, the three translations and two symmetric
@@ -106,8 +106,9 @@ def rigid_body_modes(X, comp):
 
 
 def geometric_strength(G, X, beta):
-    """Strength graph of the node graph G from coordinates X: j is strong for i if
-    |x_i - x_j| <= beta * min(nearest-neighbour distance of i, of j); weights 1/d^2."""
+    """Strength graph of the node graph G from coordinates X: i and j are strongly connected if
+    |x_i - x_j| <= beta * (nearest-neighbour distance of i or of j), so every node keeps at least
+    its nearest neighbour; weights 1/d^2, unit diagonal."""
     G = sp.csr_matrix(G, copy=True)
     G.setdiag(0)
     G.eliminate_zeros()
@@ -313,6 +314,13 @@ class AMGSolver:
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
             opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
             self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
+            # pyamg leaves coarse A and P, R as BSR (blocks of B's width): its BSR Gauss-Seidel
+            # and BSR products are 2-6x slower per nonzero than CSR here; point GS on CSR instead
+            for lv in self.ml.levels:
+                for attr in ("A", "P", "R"):
+                    M = getattr(lv, attr, None)
+                    if M is not None and M.format != "csr":
+                        setattr(lv, attr, sp.csr_matrix(M))
         self.timings["setup"] += time.perf_counter() - t0
         return time.perf_counter() - t0
 

@@ -25,12 +25,15 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
 Stage = str | tuple[str, dict[str, Any]]
 
-#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_fe.py: on the
-#: capped l/d = 20 cell AMG-CG and SuperLU break even near 6.6k unknowns, AMG is 40x faster at 52k)
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
+#: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
+#: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
+#: 6-10k, and SuperLU's fill grows fast beyond (fe-notes: 72 s at 24k))
 AUTO_DIRECT_MAX_DOFS = 8_000
-#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z), where
-#: SuperLU stays 3-5x faster than AMG-CG over the measured range (0.3k-6k unknowns)
-AUTO_DIRECT_MAX_DOFS_THROUGH = 100_000
+#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): SuperLU/AMG
+#: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
+#: level (4x unknowns): break-even extrapolated to 40-90k
+AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
 
 
 class AMGParams(StrictModel):
