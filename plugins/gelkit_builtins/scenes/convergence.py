@@ -419,7 +419,12 @@ MEASURED_ERROR_A = {
     ("capped", "hex8", "mixed", 1, None): (7.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex8", "mixed", 2, None): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex27", "full", 0, None): (9.6e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 2, 1): (7.7e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 3, 1): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", 1, 1): (9.6e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
 }
+#: the capped reference: A = 1.255536 (hex8 mixed, four levels n_arc = 1, observed orders 2.10 and
+#: 2.13, last correction 1.8e-4; the n_arc = 2 family's three levels give 1.25554)
 
 
 def error_note(geometry, solver) -> str:
