@@ -334,10 +334,18 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> list[dict]:
             return {**dict(zip(others, group_key)), "on_boundary": True, r.over: good[k][r.over],
                     target: good[k][target], "evaluations": 0}
         lo, hi = good[k - 1][r.over], good[k + 1][r.over]
-        res = minimize_scalar(lambda x: evaluate(group_key, x)[0], bounds=(lo, hi), method="bounded",
+        seen = [(sign * good[k][target], good[k][r.over])]  # the grid's best point counts too
+
+        def objective(x):
+            val = evaluate(group_key, x)[0]
+            seen.append((val, float(x)))
+            return val
+
+        res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
                               options={"xatol": r.xtol, "maxiter": r.max_evals})
-        return {**dict(zip(others, group_key)), "on_boundary": False, r.over: float(res.x),
-                target: sign * float(res.fun), "evaluations": int(res.nfev)}
+        best_val, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
+        return {**dict(zip(others, group_key)), "on_boundary": False, r.over: best_x,
+                target: sign * best_val, "evaluations": int(res.nfev), "converged": bool(res.success)}
 
     with ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
         found = list(pool.map(lambda kv: search(*kv), groups.items()))

@@ -121,3 +121,27 @@ def test_dask_local_cluster_runs_the_same_sweep(write_case, tmp_path):
     assert rows_d == rows_s
     stored = json.loads((tmp_path / "d" / "run.json").read_text())
     assert stored["status"] == "ok"
+
+
+def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path):
+    # with a single evaluation allowed, Brent stops early: the answer must still be the best seen
+    registry.register("scene", "parabola", Parabola)
+    try:
+        case = write_case("""
+            [scene]
+            kind = "parabola"
+            [sweep]
+            executor = "serial"
+            [sweep.parameters]
+            "scene.x" = [0.0, 1.2, 2.4]
+            [sweep.refine]
+            over = "scene.x"
+            maximize = "y"
+            max_evals = 1
+            """)
+        info = run_case(case, out=tmp_path / "o")
+        (found,) = info["summary"]["refined"]
+        grid_best = max(r["y"] for r in info["summary"]["rows"])
+        assert found["y"] >= grid_best and found["converged"] is False
+    finally:
+        registry.unregister("scene", "parabola")
