@@ -76,6 +76,8 @@ CASES = [
     ("geometry-D-le-d", sub(CELL, "D = 40", "D = 8"), ["geometry.D: must be larger than d", "d = 10"]),
     ("geometry-L-lt-l", sub(CELL, "L = 400", "L = 100"), ["geometry", "L"]),
     ("geometry-negative-d", sub(CELL, "d = 10", "d = -10"), ["geometry", "d"]),
+    ("output-name-escapes", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "../../evil"'), ["scene.name", "pattern"]),
+    ("output-name-absolute", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "/tmp/evil"'), ["scene.name"]),
     ("geometry-unknown-key", sub(CELL, "d = 10", "d = 10\nradius = 5"), ["geometry.radius: unknown key"]),
     ("geometry-ambiguous", sub(CELL, "D = 40", "D = 40\nD_over_d = 4"), ["geometry", "D"]),
 ]

@@ -16,8 +16,13 @@ import numpy as np
 from pydantic import Field, model_validator
 
 from gelkit.interfaces import CellProblem
-from gelkit.schema import StrictModel
+from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
+
+
+def cell_params(params) -> "CellContraction.Params":
+    """The ``cell`` part of the parameters of a scene that extends it (cell-field, convergence)."""
+    return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
 
 
 class CellContraction:
@@ -36,8 +41,9 @@ class CellContraction:
         eps_par: float | None = Field(None, gt=-1)
         """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
         None leaves the macroscopic stretch along the fiber free"""
-        name: str = "cell"
-        """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...)"""
+        name: FileStem = "cell"
+        """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
+        digits, '_', '.', '-' only"""
 
         @model_validator(mode="after")
         def _final_state_exists(self):

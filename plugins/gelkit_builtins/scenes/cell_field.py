@@ -15,7 +15,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from gelkit.schema import StrictModel
+from gelkit_builtins.scenes.cell import CellContraction, cell_params
 
 COMPONENTS = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xz": (0, 2)}
 
@@ -25,13 +25,9 @@ class CellField:
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
 
-    class Params(StrictModel):
-        phi_i: float = Field(0.125, gt=0, lt=1)
-        alpha0: float = Field(0.8, gt=0, lt=1)
-        nv_vm: float = Field(1e-4, gt=0)
-        eps_par: float | None = Field(None, gt=-1)
-        name: str = "cell"
-        """base name of the cell scene's output files"""
+    class Params(CellContraction.Params):
+        """The parameters of scene ``cell``, plus the slice."""
+
         component: Literal["xx", "yy", "zz", "xz"] = "zz"
         """Cauchy stress component of the slice"""
         window: float = Field(3.0, gt=0)
@@ -41,11 +37,8 @@ class CellField:
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
 
     def run(self, run=None) -> dict:
-        from gelkit_builtins.scenes.cell import CellContraction
-
         p = self.params
-        cell = CellContraction(CellContraction.Params(phi_i=p.phi_i, alpha0=p.alpha0, nv_vm=p.nv_vm,
-                                                      eps_par=p.eps_par, name=p.name),
+        cell = CellContraction(cell_params(p),
                                model=self.model, geometry=self.geometry, solver=self.solver)
         out = cell.run(run)
         mesh = self.geometry.build()

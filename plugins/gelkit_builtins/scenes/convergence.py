@@ -36,6 +36,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit.schema import StrictModel
+from gelkit_builtins.scenes.cell import CellContraction, cell_params
 
 QUANTITIES = ("alpha_perp", "alpha_par", "A")
 #: nominal convergence order of each quantity per element (used when the observed order is unusable)
@@ -106,15 +107,9 @@ class Convergence:
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
 
-    class Params(StrictModel):
-        phi_i: float = Field(0.125, gt=0, lt=1)
-        """initial polymer fraction (as in scene cell)"""
-        alpha0: float = Field(0.8, gt=0, lt=1)
-        """isotropic contraction ratio of the free gel (as in scene cell)"""
-        nv_vm: float = Field(1e-4, gt=0)
-        """network parameter Nv/V_m (as in scene cell)"""
-        eps_par: float | None = Field(None, gt=-1)
-        """prestrain along the fiber (as in scene cell)"""
+    class Params(CellContraction.Params):
+        """The parameters of scene ``cell``, plus what to vary."""
+
         levels: list[int] = [0, 1, 2, 3]
         """mesh levels of every variant (each halves every element); at least 3 for an observed order"""
         variants: list[Variant] = [Variant(element="hex8", formulation="mixed"),
@@ -185,8 +180,6 @@ class Convergence:
 
     # ------------------------------------------------------------------ one run
     def _cell(self, variant: Variant, level: int, tol: float):
-        from gelkit_builtins.scenes.cell import CellContraction
-
         p = self.params
         geometry = type(self.geometry)(self.geometry.params.model_copy(
             update={"level": level, "element": variant.element}))
@@ -194,8 +187,7 @@ class Convergence:
         if variant.linear is not None:
             upd["linear"] = variant.linear
         solver = type(self.solver)(self.solver.params.model_copy(update=upd))
-        scene = CellContraction(CellContraction.Params(phi_i=p.phi_i, alpha0=p.alpha0, nv_vm=p.nv_vm,
-                                                       eps_par=p.eps_par), model=self.model,
+        scene = CellContraction(cell_params(p), model=self.model,
                                 geometry=geometry, solver=solver)
         return scene, geometry
 
