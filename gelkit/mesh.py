@@ -12,6 +12,18 @@ import numpy as np
 
 VTK_CELL_TYPES = {8: 12, 27: 29}
 
+#: lattice position (a, b, c) of each node in units of half an element, VTK node order:
+#: VTK_HEXAHEDRON (8 corners) and VTK_TRIQUADRATIC_HEXAHEDRON (corners, 12 edge mid-nodes,
+#: 6 face centres in VTK's face order, centre) -- checked against vtk's own cells in the tests
+HEX27_ABC = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0],
+                      [0, 0, 2], [2, 0, 2], [2, 2, 2], [0, 2, 2],
+                      [1, 0, 0], [2, 1, 0], [1, 2, 0], [0, 1, 0],
+                      [1, 0, 2], [2, 1, 2], [1, 2, 2], [0, 1, 2],
+                      [0, 0, 1], [2, 0, 1], [2, 2, 1], [0, 2, 1],
+                      [0, 1, 1], [2, 1, 1], [1, 0, 1], [1, 2, 1],
+                      [1, 1, 0], [1, 1, 2], [1, 1, 1]])
+HEX8_ABC = HEX27_ABC[:8] // 2
+
 
 @dataclass
 class Mesh:

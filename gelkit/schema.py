@@ -6,6 +6,9 @@ from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
+#: one or more volume fractions, each strictly inside (0, 1)
+Fractions = Annotated[list[Annotated[float, Field(gt=0, lt=1)]], Field(min_length=1)]
+
 #: a plain output file name (no folders, no leading dot): outputs cannot escape the run folder
 FileStem = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,99}$")]
 

@@ -9,9 +9,9 @@ from __future__ import annotations
 from typing import ClassVar
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field
 
-from gelkit.schema import FractionRange, StrictModel
+from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 
 
@@ -23,19 +23,12 @@ class ChiPhiCurves:
     class Params(StrictModel):
         nv_vm: float = Field(1e-3, gt=0, le=1e3)
         """network parameter Nv/V_m"""
-        phi_c: list[float] = [0.125]
+        phi_c: Fractions = [0.125]
         """volume fractions where each constrained curve meets the free one, lam_par = phi_c^(-1/3)"""
         phi: FractionRange = FractionRange(start=0.02, stop=0.6, num=400)
         """polymer fractions to evaluate, 0 < phi < 1"""
         plot: bool = True
         """write chi_phi.png"""
-
-        @field_validator("phi_c")
-        @classmethod
-        def _phi_c(cls, v):
-            if not v or any(not (0 < x < 1) for x in v):
-                raise ValueError(f"phi_c needs one or more values in (0, 1) (got {v})")
-            return v
 
     @classmethod
     def check(cls, sections) -> list[str]:

@@ -16,7 +16,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
-from gelkit.schema import FractionRange, StrictModel
+from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
 
@@ -107,17 +107,10 @@ class TPhiCurves:
         """network parameter Nv/V_m"""
         phi: FractionRange = FractionRange(start=0.02, stop=0.6, num=200)
         """polymer fractions, 0 < phi < 1"""
-        phi_c: list[float] = [0.05, 0.1, 0.2]
+        phi_c: Fractions = [0.05, 0.1, 0.2]
         """each held gel has lam_par = phi_c^(-1/3): it meets the free curve at phi = phi_c"""
         plot: bool = True
         """write t_phi.png"""
-
-        @field_validator("phi_c")
-        @classmethod
-        def _phi_c(cls, v):
-            if any(not (0 < x < 1) for x in v):
-                raise ValueError(f"phi_c values must lie in (0, 1) (got {v})")
-            return v
 
     def __init__(self, params: Params, model):
         self.params, self.model = params, model
