@@ -11,15 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Lattice position of each local node in units of half an element (0, 1, 2), VTK order.
-_HEX27_ABC = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0],
-                       [0, 0, 2], [2, 0, 2], [2, 2, 2], [0, 2, 2],
-                       [1, 0, 0], [2, 1, 0], [1, 2, 0], [0, 1, 0],
-                       [1, 0, 2], [2, 1, 2], [1, 2, 2], [0, 1, 2],
-                       [0, 0, 1], [2, 0, 1], [2, 2, 1], [0, 2, 1],
-                       [0, 1, 1], [2, 1, 1], [1, 0, 1], [1, 2, 1],
-                       [1, 1, 0], [1, 1, 2], [1, 1, 1]])
-_HEX8_ABC = _HEX27_ABC[:8] // 2
+from gelkit.mesh import HEX8_ABC as _HEX8_ABC, HEX27_ABC as _HEX27_ABC  # VTK node lattice
 
 
 def _lagrange_1d(order: int, x: np.ndarray):

@@ -15,17 +15,9 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-# Local lattice position (a, b, c) of each node, in units of half an element, VTK order.
-# hex8 = VTK_HEXAHEDRON, hex27 = VTK_TRIQUADRATIC_HEXAHEDRON (checked against vtk in the tests).
-HEX8_ABC = np.array([[0, 0, 0], [1, 0, 0], [1, 1, 0], [0, 1, 0],
-                     [0, 0, 1], [1, 0, 1], [1, 1, 1], [0, 1, 1]])
-HEX27_ABC = np.array([[0, 0, 0], [2, 0, 0], [2, 2, 0], [0, 2, 0],
-                      [0, 0, 2], [2, 0, 2], [2, 2, 2], [0, 2, 2],
-                      [1, 0, 0], [2, 1, 0], [1, 2, 0], [0, 1, 0],
-                      [1, 0, 2], [2, 1, 2], [1, 2, 2], [0, 1, 2],
-                      [0, 0, 1], [2, 0, 1], [2, 2, 1], [0, 2, 1],
-                      [0, 1, 1], [2, 1, 1], [1, 0, 1], [1, 2, 1],
-                      [1, 1, 0], [1, 1, 2], [1, 1, 1]])
+# the local lattice of each node (VTK order) is the core's, shared with the FE elements
+from gelkit.mesh import HEX8_ABC, HEX27_ABC  # noqa: F401  (also used by quality.py, tests)
+
 ORDER = {"hex8": 1, "hex27": 2}
 # VTK hexahedron faces (corner nodes), outward normals -x, +x, -y, +y, -z, +z.
 HEX_FACES = np.array([[0, 4, 7, 3], [1, 2, 6, 5], [0, 1, 5, 4],
