@@ -86,29 +86,32 @@ class Parabola:
         return {"y": 1 - (self.p.x - self.p.x0) ** 2}
 
 
-def test_refine_finds_the_interior_maximum(write_case, tmp_path):
+@pytest.fixture
+def parabola():
     registry.register("scene", "parabola", Parabola)
-    try:
-        case = write_case("""
-            [scene]
-            kind = "parabola"
-            [sweep]
-            executor = "serial"
-            [sweep.parameters]
-            "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
-            "scene.x0" = [1.234, 0.7]
-            [sweep.refine]
-            over = "scene.x"
-            maximize = "y"
-            xtol = 1e-4
-            """)
-        info = run_case(case, out=tmp_path / "o")
-        found = {f["scene.x0"]: f["scene.x"] for f in info["summary"]["refined"]}
-        assert found[1.234] == pytest.approx(1.234, abs=3e-4)
-        assert found[0.7] == pytest.approx(0.7, abs=3e-4)
-        assert (tmp_path / "o" / "refined.csv").is_file()
-    finally:
-        registry.unregister("scene", "parabola")
+    yield
+    registry.unregister("scene", "parabola")
+
+
+def test_refine_finds_the_interior_maximum(write_case, tmp_path, parabola):
+    case = write_case("""
+        [scene]
+        kind = "parabola"
+        [sweep]
+        executor = "serial"
+        [sweep.parameters]
+        "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
+        "scene.x0" = [1.234, 0.7]
+        [sweep.refine]
+        over = "scene.x"
+        maximize = "y"
+        xtol = 1e-4
+        """)
+    info = run_case(case, out=tmp_path / "o")
+    found = {f["scene.x0"]: f["scene.x"] for f in info["summary"]["refined"]}
+    assert found[1.234] == pytest.approx(1.234, abs=3e-4)
+    assert found[0.7] == pytest.approx(0.7, abs=3e-4)
+    assert (tmp_path / "o" / "refined.csv").is_file()
 
 
 def test_dask_local_cluster_runs_the_same_sweep(write_case, tmp_path):
@@ -123,25 +126,21 @@ def test_dask_local_cluster_runs_the_same_sweep(write_case, tmp_path):
     assert stored["status"] == "ok"
 
 
-def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path):
+def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path, parabola):
     # with a single evaluation allowed, Brent stops early: the answer must still be the best seen
-    registry.register("scene", "parabola", Parabola)
-    try:
-        case = write_case("""
-            [scene]
-            kind = "parabola"
-            [sweep]
-            executor = "serial"
-            [sweep.parameters]
-            "scene.x" = [0.0, 1.2, 2.4]
-            [sweep.refine]
-            over = "scene.x"
-            maximize = "y"
-            max_evals = 1
-            """)
-        info = run_case(case, out=tmp_path / "o")
-        (found,) = info["summary"]["refined"]
-        grid_best = max(r["y"] for r in info["summary"]["rows"])
-        assert found["y"] >= grid_best and found["converged"] is False
-    finally:
-        registry.unregister("scene", "parabola")
+    case = write_case("""
+        [scene]
+        kind = "parabola"
+        [sweep]
+        executor = "serial"
+        [sweep.parameters]
+        "scene.x" = [0.0, 1.2, 2.4]
+        [sweep.refine]
+        over = "scene.x"
+        maximize = "y"
+        max_evals = 1
+        """)
+    info = run_case(case, out=tmp_path / "o")
+    (found,) = info["summary"]["refined"]
+    grid_best = max(r["y"] for r in info["summary"]["rows"])
+    assert found["y"] >= grid_best and found["converged"] is False
