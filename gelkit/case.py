@@ -97,16 +97,19 @@ def read_toml(path: str | Path) -> dict:
 
 
 def load_case(path: str | Path) -> Case:
-    """Read and fully validate a case file; raises CaseError listing every problem.
+    """Read and fully validate a case file; raises CaseError listing every problem."""
+    return case_from_data(read_toml(path), str(path))
 
-    For a sweep, every point is validated and the first point's case is returned."""
-    data = read_toml(path)
+
+def case_from_data(data: dict, file: str) -> Case:
+    """Validate a parsed case. For a sweep, every point is validated and the first point's
+    case is returned."""
     if SWEEP_KEY in data:
         from gelkit import sweep
 
-        spec = sweep.parse_spec(data, str(path))
-        return sweep.validate_points(data, str(path), sweep.expand(spec))[0][1]
-    return validate_case(data, str(path))
+        spec = sweep.parse_spec(data, file)
+        return sweep.validate_points(data, file, sweep.expand(spec))[0][1]
+    return validate_case(data, file)
 
 
 def validate_case(data: dict, file: str = "<case>") -> Case:

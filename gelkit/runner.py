@@ -6,7 +6,7 @@ import traceback
 from pathlib import Path
 
 from gelkit import registry
-from gelkit.case import SWEEP_KEY, load_case, read_toml
+from gelkit.case import SWEEP_KEY, case_from_data, read_toml
 from gelkit.errors import GelkitError
 from gelkit.output import RunContext, prepare_out_dir
 
@@ -19,7 +19,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     """
     case_file = Path(case_file)
     data = read_toml(case_file)
-    case = load_case(case_file)  # every point of a sweep is validated here
+    case = case_from_data(data, str(case_file))  # every point of a sweep is validated here
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
     scene = case.build()  # plugins start (and a model is probed) before anything is written
