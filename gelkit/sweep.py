@@ -4,9 +4,11 @@ A ``[sweep]`` section names dotted case fields (``"geometry.D_over_d"``) and the
 Every point is validated before anything runs. Points run in worker processes (default: one
 per core) or on a Dask cluster; each point's result is written as soon as it finishes, in
 ``points/<index>-<hash>/``, so an interrupted sweep loses nothing and a rerun skips finished
-points whose inputs (the hash of the point's resolved case) are unchanged.
+points whose inputs (the hash of the point's resolved case) are unchanged. Folders of points
+whose inputs changed are moved to ``points/stale/``, never deleted.
 ``[sweep.refine]`` then maximises (or minimises) one output over one swept field by a bounded
-scalar search in each group of the other fields, starting from the best grid point.
+scalar search in each group of the other fields, starting from the best grid point; its points
+are ``points/refine-<hash>/`` and are reused by a rerun too.
 """
 
 from __future__ import annotations
@@ -29,6 +31,8 @@ from gelkit.schema import Range, StrictModel
 
 POINTS = "points"
 RESULT = "result.json"
+STALE = "stale"
+REFINE = "refine-"
 
 
 class Refine(StrictModel):
@@ -268,19 +272,44 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
     for i, (point, case) in enumerate(cases):
         h = point_hash(case.resolved())
         jobs.append((point, apply(data, point), pdir / f"{i:04d}-{h}", h))
-    keep = {j[2].name for j in jobs}
-    for stale in pdir.iterdir():
-        if stale.name not in keep:
-            shutil.rmtree(stale, ignore_errors=True)
+    set_aside(pdir, {j[2].name for j in jobs}, run, refine=False)
     executor = Executor(spec)
     try:
         records = _run_jobs(jobs, executor, case_file, run, len(jobs))
         rows = [{"point": j[2].name, **j[0], "status": r["status"], "error": r["error"] or "",
                  **scalars(r["summary"])} for j, r in zip(jobs, records)]
-        refined = refine(spec, data, case_file, rows, executor, pdir, run) if spec.refine else []
+        refined, used = (refine(spec, data, case_file, rows, executor, pdir, run)
+                         if spec.refine else ([], set()))
     finally:
         executor.close()
+    set_aside(pdir, used, run, refine=True)
     return write_sweep_outputs(run, spec, rows, refined)
+
+
+def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:
+    """Move the point folders (grid, or refine-*) this sweep does not use to ``points/stale/``:
+    their inputs changed (a new default, an edited case). Results are never deleted."""
+    unused = [p for p in sorted(pdir.iterdir()) if p.is_dir() and p.name != STALE
+              and p.name not in keep and p.name.startswith(REFINE) == refine]
+    if not unused:
+        return
+    stale = pdir / STALE
+    stale.mkdir(exist_ok=True)
+    moved = [_move_into(p, stale) for p in unused]
+    run.log(f"moved {len(moved)} {'refine ' if refine else ''}point folder(s) this sweep no longer "
+            f"uses (inputs changed) to {stale}")
+    run.record("sweep_stale", {"folder": str(stale),
+                               "moved": run.records.get("sweep_stale", {}).get("moved", []) + moved})
+
+
+def _move_into(folder: Path, target_dir: Path) -> str:
+    """Move ``folder`` into ``target_dir`` under its name (``name.1``, ``name.2``, ... if taken)."""
+    target, k = target_dir / folder.name, 0
+    while target.exists():
+        k += 1
+        target = target_dir / f"{folder.name}.{k}"
+    folder.rename(target)
+    return target.name
 
 
 def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
@@ -301,8 +330,9 @@ def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
     return records
 
 
-def refine(spec, data, case_file, rows, executor, pdir, run) -> list[dict]:
-    """Bounded scalar search around the best grid point of each group of the other fields."""
+def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict], set[str]]:
+    """Bounded scalar search around the best grid point of each group of the other fields.
+    Returns the extrema and the names of the point folders it used."""
     from gelkit.case import validate_case
 
     r = spec.refine
@@ -311,13 +341,14 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> list[dict]:
     groups: dict[tuple, list[dict]] = {}
     for row in rows:
         groups.setdefault(tuple(row[k] for k in others), []).append(row)
-    counter = itertools.count()
+    used: set[str] = set()
 
     def evaluate(group_key, x):
         point = dict(zip(others, group_key)) | {r.over: float(x)}
         raw = apply(data, point)
         h = point_hash(validate_case(raw, case_file).resolved())
-        folder = pdir / f"refine-{next(counter):04d}-{h}"
+        folder = pdir / f"{REFINE}{h}"  # by inputs alone, so that a rerun finds it
+        used.add(folder.name)
         rec = finished(folder, h) or executor.submit(raw, case_file, folder).result()
         val = rec["summary"].get(target) if rec["status"] == "ok" else None
         return math.inf if val is None else sign * float(val), rec
@@ -349,7 +380,7 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> list[dict]:
 
     with ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
         found = list(pool.map(lambda kv: search(*kv), groups.items()))
-    return [f for f in found if f is not None]
+    return [f for f in found if f is not None], used
 
 
 def write_sweep_outputs(run, spec, rows, refined) -> dict:

@@ -67,7 +67,10 @@ def test_parallel_sweep_writes_csv_and_resumes(write_case, tmp_path):
     case2 = write_case(BASE.format(extra="workers = 2").replace("0.9]", "0.95]"), "c2.toml")
     info = run_case(case2, out=out)
     assert info["records"]["sweep_points"] == {"total": 3, "skipped": 2, "run": 1}
-    assert len(list((out / "points").iterdir())) == 3  # the stale point folder is gone
+    # the folder of the changed point is moved aside, not deleted
+    assert len([p for p in (out / "points").iterdir() if p.name != "stale"]) == 3
+    (old,) = (out / "points" / "stale").iterdir()
+    assert old.name.startswith("0002-") and json.loads((old / "result.json").read_text())["status"] == "ok"
 
 
 class Parabola:
@@ -144,3 +147,63 @@ def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_pat
     (found,) = info["summary"]["refined"]
     grid_best = max(r["y"] for r in info["summary"]["rows"])
     assert found["y"] >= grid_best and found["converged"] is False
+
+
+PARABOLA_SWEEP = """
+    [scene]
+    kind = "parabola"
+    [sweep]
+    executor = "serial"
+    [sweep.parameters]
+    "scene.x" = [0.0, 1.0, 2.0]
+    """
+
+
+class ParabolaWithScale(Parabola):
+    """The parabola scene after a new parameter (with a default) was added: every hash changes."""
+
+    class Params(Parabola.Params):
+        scale: float = 1.0
+
+
+def test_points_whose_inputs_changed_are_moved_aside_never_deleted(write_case, tmp_path, parabola, capsys):
+    case, out = write_case(PARABOLA_SWEEP), tmp_path / "o"
+    points, stale = out / "points", out / "points" / "stale"
+    run_case(case, out=out)
+    first = {p.name: (p / "result.json").read_text() for p in points.iterdir()}
+    registry.register("scene", "parabola", ParabolaWithScale)  # a new default parameter
+    capsys.readouterr()
+    info = run_case(case, out=out, quiet=False)
+    assert info["records"]["sweep_points"]["run"] == 3
+    log = capsys.readouterr().err
+    assert f"moved 3 point folder(s) this sweep no longer uses (inputs changed) to {stale}" in log
+    assert info["records"]["sweep_stale"] == {"folder": str(stale), "moved": sorted(first)}
+    assert {p.name: (p / "result.json").read_text() for p in stale.iterdir()} == first
+    # back and forth: nothing is overwritten; a name already in stale/ gets a suffix
+    registry.register("scene", "parabola", Parabola)
+    run_case(case, out=out)
+    registry.register("scene", "parabola", ParabolaWithScale)
+    info = run_case(case, out=out)
+    assert sorted(info["records"]["sweep_stale"]["moved"]) == sorted(f"{n}.1" for n in first)
+    assert len(list(stale.iterdir())) == 9 and all((p / "result.json").is_file() for p in stale.iterdir())
+    assert len([p for p in points.iterdir() if p.name != "stale"]) == 3
+
+
+def test_a_rerun_reuses_refine_points(write_case, tmp_path, parabola):
+    case = write_case(PARABOLA_SWEEP.replace("[0.0, 1.0, 2.0]", "[0.0, 0.5, 1.0, 1.5, 2.0]")
+                      + '"scene.x0" = [1.234, 0.7]\n[sweep.refine]\nover = "scene.x"\nmaximize = "y"\n')
+    out = tmp_path / "o"
+    first = run_case(case, out=out)["summary"]["refined"]
+
+    def refine_results():
+        return {p.parent.name: p.stat().st_mtime_ns for p in (out / "points").glob("refine-*/result.json")}
+
+    before = refine_results()
+    assert before
+    again = run_case(case, out=out)["summary"]["refined"]
+    assert again == first and refine_results() == before  # found again, not recomputed
+    assert not (out / "points" / "stale").exists()
+    # without [sweep.refine] its points are no longer used: moved aside
+    info = run_case(write_case(PARABOLA_SWEEP.replace("[0.0, 1.0, 2.0]", "[0.0, 0.5, 1.0, 1.5, 2.0]")
+                               + '"scene.x0" = [1.234, 0.7]\n', "plain.toml"), out=out)
+    assert sorted(info["records"]["sweep_stale"]["moved"]) == sorted(before)
