@@ -9,6 +9,12 @@ whose inputs changed are moved to ``points/stale/``, never deleted.
 ``[sweep.refine]`` then maximises (or minimises) one output over one swept field by a bounded
 scalar search in each group of the other fields, starting from the best grid point; its points
 are ``points/refine-<hash>/`` and are reused by a rerun too.
+
+Worker processes get ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` =
+cores // workers (1 at the default of one worker per core), so the workers' BLAS threads do not
+oversubscribe the cores. They are set in this process's environment while the pool exists (a
+spawned worker has them from its first instruction, before numpy is imported) and removed
+afterwards. If the environment already sets any of the three, none is set: the user's choice wins.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ POINTS = "points"
 RESULT = "result.json"
 STALE = "stale"
 REFINE = "refine-"
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class Refine(StrictModel):
@@ -60,7 +67,8 @@ class SweepSpec(StrictModel):
     executor: Literal["processes", "serial", "dask"] = "processes"
     """where points run: local worker processes, this process, or a Dask cluster"""
     workers: int | None = Field(None, ge=1)
-    """local worker processes (default: the machine's cores)"""
+    """local worker processes (default: the machine's cores); each gets cores // workers
+    BLAS/OpenMP threads unless OMP_NUM_THREADS, OPENBLAS_NUM_THREADS or MKL_NUM_THREADS is set"""
     scheduler: str | None = None
     """Dask scheduler address (tcp://host:port); none starts a LocalCluster"""
     refine: Refine | None = None
@@ -183,19 +191,31 @@ def finished(folder: Path, h: str) -> dict | None:
     return rec if rec.get("hash") == h and rec.get("status") == "ok" else None
 
 
+def worker_thread_env(workers: int) -> dict[str, str]:
+    """BLAS/OpenMP thread variables for ``workers`` worker processes: cores // workers threads
+    each (at least 1), so together they use at most the cores. Nothing when the environment
+    already sets any of them (then the user decides, oversubscription included)."""
+    if any(os.environ.get(v) for v in THREAD_VARS):
+        return {}
+    return dict.fromkeys(THREAD_VARS, str(max(1, (os.cpu_count() or 1) // workers)))
+
+
 class Executor:
     """Submits run_point calls to local processes, this process, or Dask."""
 
     def __init__(self, spec: SweepSpec):
         self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
+        self.workers, self.thread_env = spec.workers or os.cpu_count() or 1, {}
         if self.kind == "processes":
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
             self.manager = ctx.Manager()
             self.queue = self.manager.Queue()
-            self.pool = ProcessPoolExecutor(max_workers=spec.workers or os.cpu_count() or 1,
-                                            mp_context=ctx)
+            # workers are spawned lazily (on submit) and inherit the environment when they start
+            self.thread_env = worker_thread_env(self.workers)
+            os.environ.update(self.thread_env)
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
         elif self.kind == "dask":
             try:
                 from dask.distributed import Client, LocalCluster
@@ -205,7 +225,7 @@ class Executor:
             if spec.scheduler:
                 self.client = Client(spec.scheduler)
             else:
-                self.client = Client(LocalCluster(n_workers=spec.workers or os.cpu_count() or 1,
+                self.client = Client(LocalCluster(n_workers=self.workers,
                                                   threads_per_worker=1, processes=True))
 
     def submit(self, raw: dict, file: str, folder: Path) -> Future:
@@ -227,15 +247,23 @@ class Executor:
         return out
 
     def close(self):
-        if self.pool is not None:
-            self.pool.shutdown(cancel_futures=True)
-        if self.manager is not None:
-            self.manager.shutdown()
-        if self.client is not None:
-            cluster = self.client.cluster if hasattr(self.client, "cluster") else None
-            self.client.close()
-            if cluster is not None:
-                cluster.close()
+        """Shut everything down (pool, Manager, Dask); may be called again."""
+        pool, manager, client = self.pool, self.manager, self.client
+        self.pool = self.manager = self.client = self.queue = None
+        try:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+            if manager is not None:
+                manager.shutdown()
+            if client is not None:
+                cluster = client.cluster if hasattr(client, "cluster") else None
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        finally:
+            for var in self.thread_env:
+                os.environ.pop(var, None)
+            self.thread_env = {}
 
 
 def _wait(futures: list, executor: Executor, progress) -> None:
@@ -275,6 +303,7 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
     set_aside(pdir, {j[2].name for j in jobs}, run, refine=False)
     executor = Executor(spec)
     try:
+        _record_executor(run, executor)
         records = _run_jobs(jobs, executor, case_file, run, len(jobs))
         rows = [{"point": j[2].name, **j[0], "status": r["status"], "error": r["error"] or "",
                  **scalars(r["summary"])} for j, r in zip(jobs, records)]
@@ -284,6 +313,15 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
         executor.close()
     set_aside(pdir, used, run, refine=True)
     return write_sweep_outputs(run, spec, rows, refined)
+
+
+def _record_executor(run, executor: Executor) -> None:
+    info: dict[str, Any] = {"executor": executor.kind}
+    if executor.kind == "processes":
+        info |= {"workers": executor.workers, "thread_env": {v: os.environ.get(v) for v in THREAD_VARS}}
+        run.log(f"{executor.workers} worker processes; BLAS/OpenMP threads per worker: "
+                + ", ".join(f"{k}={v}" for k, v in info["thread_env"].items()))
+    run.record("sweep_executor", info)
 
 
 def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:

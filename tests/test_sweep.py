@@ -1,6 +1,7 @@
 """Sweeps: expansion, validation of every point, parallel runs, resume, refine, Dask."""
 
 import json
+import os
 from typing import ClassVar
 
 import pytest
@@ -207,3 +208,34 @@ def test_a_rerun_reuses_refine_points(write_case, tmp_path, parabola):
     info = run_case(write_case(PARABOLA_SWEEP.replace("[0.0, 1.0, 2.0]", "[0.0, 0.5, 1.0, 1.5, 2.0]")
                                + '"scene.x0" = [1.234, 0.7]\n', "plain.toml"), out=out)
     assert sorted(info["records"]["sweep_stale"]["moved"]) == sorted(before)
+
+
+def test_worker_thread_env_leaves_a_user_setting_alone(monkeypatch):
+    for var in sweep.THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)
+    cores = os.cpu_count() or 1
+    assert sweep.worker_thread_env(cores) == dict.fromkeys(sweep.THREAD_VARS, "1")
+    assert sweep.worker_thread_env(1) == dict.fromkeys(sweep.THREAD_VARS, str(cores))
+    assert sweep.worker_thread_env(4 * cores) == dict.fromkeys(sweep.THREAD_VARS, "1")
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    assert sweep.worker_thread_env(cores) == {}
+
+
+@pytest.mark.parametrize("user", [None, "3"])
+def test_worker_processes_have_the_thread_variables(monkeypatch, user):
+    """Inside a worker: the pinned values (or the user's); afterwards this process's environment
+    is as before."""
+    for var in sweep.THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)
+    if user:
+        monkeypatch.setenv("OMP_NUM_THREADS", user)
+    before = dict(os.environ)
+    ex = sweep.Executor(sweep.SweepSpec(parameters={"scene.x": [1]}, workers=1))
+    try:
+        seen = {v: ex.pool.submit(os.getenv, v).result(timeout=60) for v in sweep.THREAD_VARS}
+    finally:
+        ex.close()
+    cores = str(os.cpu_count() or 1)
+    assert seen == ({"OMP_NUM_THREADS": "3", "OPENBLAS_NUM_THREADS": None, "MKL_NUM_THREADS": None}
+                    if user else dict.fromkeys(sweep.THREAD_VARS, cores))
+    assert dict(os.environ) == before
