@@ -8,7 +8,8 @@ to a whole face). The reduced matrix is kept as blocks
 
 so AMG only ever sees K_uu. ``AMGSolver`` preconditions CG on the whole bordered system with
 the exact block factorisation  P^-1 = U diag(M, S^-1) U^T,  M one V-cycle of pyamg smoothed
-aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = K_mm - K_mu Z (n_m x n_m):
+aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = W^T A W with W = [-Z; I] (n_m x n_m,
+the Galerkin form of K_mm - K_mu K_uu^-1 K_um, SPD for any Z):
 one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (indefinite
 tangent, fe-notes) switches to GMRES with the same preconditioner, then to the direct solver.
 ``DirectSolver`` factorises K_uu with SciPy's SuperLU and does the same Schur step exactly.
@@ -349,7 +350,14 @@ class AMGSolver:
         if not n_m:
             return self.vcycle
         Z = np.column_stack([self.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(n_m)])
-        S = A.K_mm - A.K_um.T @ Z
+        # Galerkin S = W^T A W, W = [-Z; I]; with the exact Z it is K_mm - K_mu K_uu^-1 K_um.
+        # Not K_mm - K_mu Z: S ~ 1e-3 K_mm (the cell's soft uniform stretches), so the V-cycle's
+        # error in Z spoils that form to first order and can make it indefinite (capped cell,
+        # hex27 Q2/P1, first load step: eigenvalues [-8e-4, 0.048, 0.50] against the exact
+        # [9e-4, 0.021, 0.48]; CG broke down, GMRES needed 100-500 iterations). W^T A W is SPD
+        # for any Z, and its error is quadratic in that of Z.
+        KZ = A.K_um.T @ Z
+        S = A.K_mm - KZ - KZ.T + Z.T @ (A.K_uu @ Z)
         S_inv = np.linalg.inv(S)
 
         def apply(r):
