@@ -111,3 +111,34 @@ def test_full_solve_with_amg_equals_direct(model):
         assert abs(amg.steps[-1][key] - direct.steps[-1][key]) < 1e-9
     t = amg.stats["timings"]
     assert t["amg_setup"] > 0 and t["krylov"] > 0 and t["assembly"] > 0
+
+
+def test_preconditioner_is_spd_where_the_plain_schur_form_was_indefinite(model):
+    """Capped cell, hex27 Q2/P1, after one Newton iteration of the first load step, with the
+    step's first hierarchy reused (as the solver does): the macro Schur complement
+    K_mm - K_mu Z (Z = one V-cycle on K_um) is indefinite there, because S is ~1e-3 of K_mm.
+    The Galerkin form W^T A W keeps the preconditioner SPD, and CG converges."""
+    from gelkit_builtins.fe.linsolve import _Bordered, reduce_blocks
+
+    mesh = FiberCell(FiberCell.Params(element="hex27", level=0, n_arc=1, d=10.0, l_over_d=20.0,
+                                      L_over_l=2.0, D=40.0)).build()
+    s = CHI_I + 0.0056
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, s))
+    asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation="mixed")).build(problem)
+    amg = AMGSolver()
+    f, K = asm.residual(np.zeros(asm.n_dof), s)
+    amg.setup(reduce_blocks(K, cons)[0], cons, mesh.points)  # the step's first tangent
+    q = DirectSolver().solve(K, cons, -(cons.T.T @ f))[0]  # one full Newton step
+    f, K = asm.residual(cons.expand(q), s)
+    R = cons.T.T @ f
+    A = _Bordered(*reduce_blocks(K, cons))
+    amg.setup(A.K_uu, cons, mesh.points)  # reuse: the new tangent on the finest level
+    Z = np.column_stack([amg.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(A.n_m)])
+    assert np.linalg.eigvalsh(A.K_mm - A.K_um.T @ Z).min() < 0  # the plain form fails here
+    apply = amg.preconditioner(A)
+    n = A.n_u + A.n_m
+    P = np.column_stack([apply(e) for e in np.eye(n)])
+    assert np.abs(P - P.T).max() < 1e-9 * np.abs(P).max()
+    assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > 0
+    x, info = amg.solve(K, cons, -R, rtol=1e-8)
+    assert info["method"] == "amg-cg" and info["status"] == "ok"

@@ -11,7 +11,7 @@ from gelkit_builtins.theory.network import GaussianNetwork
 
 from .conftest import NV_VM, PHI_I
 
-CASES = [("hex8", "full"), ("hex8", "mixed"), ("hex27", "full")]
+CASES = [("hex8", "full"), ("hex8", "mixed"), ("hex27", "full"), ("hex27", "mixed")]
 
 
 def test_vtk_node_order_matches_vtk():
@@ -32,25 +32,38 @@ def test_shape_functions_interpolate_and_partition_unity(el):
     np.testing.assert_allclose(dN.sum(0), 0, atol=1e-13)
 
 
+def _projected(J, X, dV, degree):
+    """theta = L2(dV) projection of J onto polynomials of degree 0 or 1 in X, cell by cell
+    (weighted least squares, independent of the assembler's orthonormal basis)."""
+    theta = np.empty_like(J)
+    for c in range(J.shape[1]):
+        A = np.ones((J.shape[0], 1)) if degree == 0 else np.column_stack([np.ones(J.shape[0]), X[:, :, c].T])
+        w = dV[:, c]
+        coef = np.linalg.solve(A.T @ (w[:, None] * A), A.T @ (w * J[:, c]))
+        theta[:, c] = A @ coef
+    return theta
+
+
 def _energy(asm, u, s):
-    """Total energy (full: int W dV; mixed: int c1-part + V_c U(theta_c))."""
+    """Total energy (full: int W(F) dV; mixed: int [c1-part + U(Pi J)] dV)."""
+    from gelkit.thermo import mixing_density
+    from gelkit_builtins.fe.material import det3
+
     mat = asm.material
     tot = 0.0
+    X = np.einsum("aIc,aq->Iqc", np.transpose(asm.mesh.points[asm.mesh.cells], (1, 2, 0)), asm.N_aq)
     for sl in asm._slices:
         _, F = asm._kinematics(u, sl)
         dV = asm.dV_qc[:, sl]
         if asm.formulation == "full":
             tot += float((mat.energy(F, s) * dV).sum())
-        else:
-            from gelkit.thermo import mixing_density
-            from gelkit_builtins.fe.material import det3
-
-            I1 = np.einsum("iJqc,iJqc->qc", F, F)
-            theta = (det3(F) * dV).sum(0) / asm.V_c[sl]
-            p0 = mat.phi0
-            el = 0.5 * NV_VM * p0 * (p0 ** (-2 / 3) * I1 - 3)
-            vol = -0.5 * NV_VM * p0 * np.log(theta / p0) + mixing_density(mat.mixing, theta, p0, s)[0]
-            tot += float((el * dV).sum() + (vol * asm.V_c[sl]).sum())
+            continue
+        I1 = np.einsum("iJqc,iJqc->qc", F, F)
+        theta = _projected(det3(F), X[..., sl], dV, asm.element.order - 1)
+        p0 = mat.phi0
+        el = 0.5 * NV_VM * p0 * (p0 ** (-2 / 3) * I1 - 3)
+        vol = -0.5 * NV_VM * p0 * np.log(theta / p0) + mixing_density(mat.mixing, theta, p0, s)[0]
+        tot += float(((el + vol) * dV).sum())
     return tot
 
 
@@ -79,3 +92,29 @@ def test_unit_translation_has_no_force_and_volume(model):
     u = np.tile([0.3, -0.2, 0.1], mesh.n_points)
     f, K = asm.residual(u, 0.5432091280)
     assert np.abs(K @ u).max() < 1e-12 * abs(K).max()
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+def test_mixed_equals_full_for_homogeneous_deformation(model, element):
+    """Pi J = J when J is constant: the mixed and full forces agree under a uniform stretch."""
+    mesh = box_mesh((2, 1, 2), size=(1.0, 1.3, 0.8), element=element)
+    mat = GelMaterial(model, GaussianNetwork(NV_VM), PHI_I)
+    Fm = np.array([[1.05, 0.02, 0.0], [0.0, 0.93, 0.01], [0.03, 0.0, 1.1]])
+    u = ((mesh.points @ Fm.T) - mesh.points).ravel()
+    f_full = Assembler(mesh, mat, "full").residual(u, 0.56, False)
+    f_mixed = Assembler(mesh, mat, "mixed").residual(u, 0.56, False)
+    np.testing.assert_allclose(f_mixed, f_full, atol=1e-12 * np.abs(f_full).max())
+
+
+def test_pressure_basis_is_orthonormal_and_reproduces_linear_fields(rng):
+    """Q2/P1: the basis is L2(dV)-orthonormal and the projection keeps linear fields exactly."""
+    mesh = box_mesh((2, 2, 1), size=(1.0, 1.3, 0.8), element="hex27")
+    mesh.points[:] += 0.03 * rng.standard_normal(mesh.points.shape)
+    asm = Assembler(mesh, GelMaterial(None, GaussianNetwork(NV_VM), PHI_I), "mixed")
+    Q, dV = asm.Q_qkc, asm.dV_qc
+    np.testing.assert_allclose(np.einsum("qkc,qlc,qc->klc", Q, Q, dV), np.eye(4)[:, :, None] * np.ones(mesh.n_cells), atol=1e-12)
+    X = np.einsum("aIc,aq->Iqc", np.transpose(mesh.points[mesh.cells], (1, 2, 0)), asm.N_aq)
+    lin = 0.3 + X[0] - 2 * X[1] + 0.5 * X[2]
+    np.testing.assert_allclose(asm._project(lin, slice(None)), lin, atol=1e-12)
+    quad = X[0] ** 2
+    assert np.abs(asm._project(quad, slice(None)) - quad).max() > 1e-4  # a proper projection

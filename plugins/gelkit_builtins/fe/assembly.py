@@ -9,15 +9,21 @@ and one ``np.bincount``.
 Formulations
 ------------
 ``full``  the energy of :mod:`material` at every Gauss point (hex8 2^3, hex27 3^3).
-``mixed`` hex8 Q1/P0 three-field (u, p, theta) with p and theta condensed per element
-          (mean dilatation): the J-dependent energy is evaluated at the element's volume ratio
-          theta_c = (1/V_c) int J dV, which removes volumetric locking. The condensed energy is
-          sum_c [ int c1 I1 dV + V_c U(theta_c) ], so its tangent is exact and symmetric.
+``mixed`` three-field (u, p, theta) with p and theta discontinuous and condensed per element:
+          Q1/P0 on hex8 (mean dilatation), Q2/P1-disc on hex27 (the inf-sup stable pair; P1 in
+          physical coordinates, which keeps its order on curved elements). The J-dependent energy
+          U is evaluated at theta = Pi J, the L2(dV) projection of J onto the element's pressure
+          space, which removes volumetric locking. The condensed energy is
+          sum_c int [c1 I1 + U(Pi J)] dV; Pi is self-adjoint, so its residual is the full one
+          with p replaced by p_bar = Pi U'(theta), and its tangent is exact and symmetric.
 
 With g_ai = dN_a/dx_i = dN_a/dX_J Fi_Ji (spatial gradients) the consistent tangent reads
     K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + J (p + J p') g_ai g_bk - p J g_ak g_bi ]   (full)
-    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + p J (g_ai g_bk - g_ak g_bi) ]
-             + V_c p'(theta) b_ai b_bk,   b_ai = (1/V_c) sum_q dV J g_ai           (mixed)
+    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + p_bar J (g_ai g_bk - g_ak g_bi) ]
+             + sum_kl c_k,ai H_kl c_l,bk                                                (mixed)
+with Q_qk the pressure basis orthonormal in L2(dV) on the cell, c_k,ai = sum_q dV Q_qk J g_ai
+(the projected variation of J) and H_kl = sum_q dV U''(theta) Q_qk Q_ql. For P0 (one basis
+function 1/sqrt(V_c)) this is V_c U''(theta_c) b_ai b_bk with b = c / sqrt(V_c).
 """
 
 from __future__ import annotations
@@ -40,7 +46,7 @@ class Assembler:
     ----------
     mesh : :class:`gelkit.mesh.Mesh` (hex8 or hex27, VTK order).
     material : :class:`gelkit_builtins.fe.material.GelMaterial`.
-    formulation : "full" or "mixed" ("mixed" is for hex8 only).
+    formulation : "full" or "mixed" (Q1/P0 on hex8, Q2/P1-disc on hex27).
     chunk : cells per vectorised block (bounds the memory of one ``K_aibkc`` block).
     """
 
@@ -49,8 +55,6 @@ class Assembler:
             raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
         self.mesh, self.material, self.formulation = mesh, material, formulation
         self.element = element_for(mesh.nodes_per_cell)
-        if formulation == "mixed" and self.element.order != 1:
-            raise ValueError("formulation 'mixed' (Q1/P0) is for hex8; use 'full' with hex27")
         xi_Jq, w_q = self.element.default_quadrature()
         self.N_aq, dNdxi_aJq = self.element.shape(xi_Jq)
         cells = mesh.cells
@@ -67,6 +71,9 @@ class Assembler:
         self.dV_qc = detJ_qc * w_q[:, None]
         self.V_c = self.dV_qc.sum(axis=0)
         self.volume = float(self.V_c.sum())
+        if formulation == "mixed":
+            X_Iqc = np.einsum("aIc,aq->Iqc", X_aIc, self.N_aq)
+            self.Q_qkc = pressure_basis(X_Iqc, self.dV_qc, self.element.order - 1)
         # chunks of cells: keep one K_aibkc block below ~40 MB
         nk = (3 * n_a) ** 2
         self.chunk = int(chunk or max(64, 150_000 // nk))
@@ -113,20 +120,23 @@ class Assembler:
         F_iJqc[2, 2] += 1.0
         return dNdX_aJqc, F_iJqc
 
+    def _project(self, f_qc, sl):
+        """Pi f: L2(dV) projection of a Gauss-point field onto each cell's pressure space."""
+        Q_qkc = self.Q_qkc[..., sl]
+        return np.einsum("qkc,kc->qc", Q_qkc, np.einsum("qkc,qc->kc", Q_qkc, f_qc * self.dV_qc[:, sl]))
+
     def _stress_terms(self, F_iJqc, s, sl):
-        """c1, (p, dp) and J per point (full) or per cell (mixed), plus spatial gradients."""
+        """Fi, J, I1, c1 and (p, dp) per Gauss point; theta = Pi J (mixed) or None (full).
+        Mixed: p is p_bar = Pi U'(theta), dp is U''(theta) (for H of the tangent)."""
         Fi_JiQc, J_qc = inv3(F_iJqc)
         I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
         c1_qc = self.material.c1(I1_qc, J_qc)
-        dV_qc = self.dV_qc[:, sl]
         if self.formulation == "full":
             p, dp = self.material.pressure_terms(I1_qc, J_qc, s)
-            theta_c = None
-        else:
-            theta_c = (J_qc * dV_qc).sum(axis=0) / self.V_c[sl]
-            I1_c = (I1_qc * dV_qc).sum(axis=0) / self.V_c[sl]
-            p, dp = self.material.pressure_terms(I1_c, theta_c, s)
-        return Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, theta_c
+            return Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, None
+        theta_qc = self._project(J_qc, sl)
+        U1, dp = self.material.pressure_terms(I1_qc, theta_qc, s)
+        return Fi_JiQc, J_qc, I1_qc, c1_qc, self._project(U1, sl), dp, theta_qc
 
     def min_volume_ratio(self, u):
         """Smallest J (full) or theta (mixed) and smallest Gauss-point J: admissibility checks."""
@@ -136,8 +146,7 @@ class Assembler:
             J_qc = det3(F_iJqc)
             jmin = min(jmin, float(J_qc.min()))
             if self.formulation == "mixed":
-                theta = (J_qc * self.dV_qc[:, sl]).sum(axis=0) / self.V_c[sl]
-                tmin = min(tmin, float(theta.min()))
+                tmin = min(tmin, float(self._project(J_qc, sl).min()))
         return (jmin if self.formulation == "full" else tmin), jmin
 
     def admissible(self, u, margin: float = 0.0) -> bool:
@@ -174,7 +183,7 @@ class Assembler:
         Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, theta_c = self._stress_terms(F_iJqc, s, sl)
         dV_qc = self.dV_qc[:, sl]
         g_aiqc = np.einsum("aJqc,Jiqc->aiqc", dNdX_aJqc, Fi_JiQc)
-        pJdV_qc = p * J_qc * dV_qc  # p broadcasts: (q,c) full, (c,) mixed
+        pJdV_qc = p * J_qc * dV_qc
         f_aic = np.einsum("iJqc,aJqc,qc->aic", F_iJqc, dNdX_aJqc, 2 * c1_qc * dV_qc, optimize=True)
         f_aic += np.einsum("aiqc,qc->aic", g_aiqc, pJdV_qc)
         if not tangent:
@@ -186,7 +195,7 @@ class Assembler:
         dN_cqJa = np.ascontiguousarray(dNdX_aJqc.transpose(3, 2, 1, 0)).reshape(n_c, n_q * 3, n_a)
         w_cq = np.ascontiguousarray((2 * c1_qc * dV_qc).T)
         M_cab = np.matmul((dN_cqJa * np.repeat(w_cq, 3, axis=1)[:, :, None]).transpose(0, 2, 1), dN_cqJa)
-        pJdV_cq = np.ascontiguousarray(np.broadcast_to(pJdV_qc, (n_q, n_c)).T)
+        pJdV_cq = np.ascontiguousarray(pJdV_qc.T)
         # -p J g_ak g_bi: the (i, k)-swapped copy of sum_q pJdV g_ai g_bk
         G_cAB = np.matmul((g_cqA * pJdV_cq[:, :, None]).transpose(0, 2, 1), g_cqA)
         K_caibk = -G_cAB.reshape(n_c, n_a, 3, n_a, 3).transpose(0, 1, 4, 3, 2)
@@ -195,9 +204,10 @@ class Assembler:
             K_caibk = K_caibk + np.matmul((g_cqA * wg_cq[:, :, None]).transpose(0, 2, 1),
                                           g_cqA).reshape(n_c, n_a, 3, n_a, 3)
         else:
-            V_c = self.V_c[sl]
-            b_cA = np.einsum("cqA,cq->cA", g_cqA, np.ascontiguousarray((J_qc * dV_qc).T)) / V_c[:, None]
-            K_caibk = K_caibk + (G_cAB + (V_c * dp)[:, None, None] * b_cA[:, :, None] * b_cA[:, None, :]
+            Q_ckq = np.ascontiguousarray(self.Q_qkc[..., sl].transpose(2, 1, 0))
+            c_ckA = np.matmul(Q_ckq * (J_qc * dV_qc).T[:, None, :], g_cqA)
+            H_ckl = np.matmul(Q_ckq * (dp * dV_qc).T[:, None, :], Q_ckq.transpose(0, 2, 1))
+            K_caibk = K_caibk + (G_cAB + np.matmul(c_ckA.transpose(0, 2, 1), np.matmul(H_ckl, c_ckA))
                                  ).reshape(n_c, n_a, 3, n_a, 3)
         for i in range(3):
             K_caibk[:, :, i, :, i] += M_cab
@@ -216,11 +226,10 @@ class Assembler:
             # Cauchy: 2 c1 F F^T / J + p I
             B_ijqc = np.einsum("iKqc,jKqc->ijqc", F_iJqc, F_iJqc)
             sig_ijqc = 2 * c1_qc * B_ijqc / J_qc
-            pq = np.broadcast_to(p, J_qc.shape)
             for i in range(3):
-                sig_ijqc[i, i] += pq
+                sig_ijqc[i, i] += p
             sig_cij[sl] = (np.einsum("ijqc,qc->cij", sig_ijqc, dV_qc) / V_c[:, None, None])
-            J_c[sl] = theta_c if theta_c is not None else (J_qc * dV_qc).sum(axis=0) / V_c
+            J_c[sl] = (J_qc * dV_qc).sum(axis=0) / V_c  # = the mean of theta (Pi keeps means)
         return {"J": J_c, "polymer_fraction": self.material.phi0 / J_c, "cauchy_stress": sig_cij}
 
     def force_scale(self):
@@ -230,3 +239,18 @@ class Assembler:
         w_ac = np.einsum("aqc,qc->ac", w_aqc, self.dV_qc)
         nodal = np.bincount(self.mesh.cells.T.ravel(), weights=w_ac.ravel(), minlength=self.mesh.n_points)
         return self.material.shear_modulus * float(np.linalg.norm(np.repeat(nodal, 3)))
+
+
+def pressure_basis(X_Iqc, dV_qc, degree: int):
+    """Q_qkc: a basis of the polynomials of total degree <= ``degree`` (0 or 1) in the physical
+    coordinates of each cell, at its Gauss points, orthonormal in L2(dV) on the cell."""
+    V_c = dV_qc.sum(axis=0)
+    if degree == 0:
+        return (1.0 / np.sqrt(V_c))[None, None, :] * np.ones((dV_qc.shape[0], 1, 1))
+    Xc_Ic = np.einsum("Iqc,qc->Ic", X_Iqc, dV_qc) / V_c
+    Y_Iqc = (X_Iqc - Xc_Ic[:, None, :]) / np.cbrt(V_c)  # centred, O(1)
+    P_cqk = np.concatenate([np.ones((1,) + dV_qc.shape), Y_Iqc]).transpose(2, 1, 0)
+    G_ckl = np.matmul(P_cqk.transpose(0, 2, 1) * dV_qc.T[:, None, :], P_cqk)
+    L_ckl = np.linalg.cholesky(G_ckl)
+    Q_cqk = np.linalg.solve(L_ckl, P_cqk.transpose(0, 2, 1)).transpose(0, 2, 1)  # P L^-T
+    return np.ascontiguousarray(Q_cqk.transpose(1, 2, 0))

@@ -44,6 +44,9 @@ class NewtonOptions:
     #: check that each converged step is a stable equilibrium (reduced tangent positive definite,
     #: by the inertia of a diagonal-pivoted LU) up to this many unknowns; 0 switches it off
     stability_max_dofs: int = 0
+    #: largest relative tolerance of an iterative linear solve (the forcing term of inexact
+    #: Newton, min(forcing_max, 0.1 tol / |R|)); a direct solve is exact anyway
+    forcing_max: float = 1e-4
 
 
 @dataclass
@@ -175,7 +178,7 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, 1e-4))
+            rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, opt.forcing_max))
             try:
                 dq, info = self.lin.solve(K, self.cons, -R, rtol=rtol)
             except (RuntimeError, np.linalg.LinAlgError) as exc:  # e.g. SuperLU: exactly singular

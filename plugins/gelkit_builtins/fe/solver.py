@@ -75,9 +75,12 @@ class HexFESolver:
         reuse_hierarchy: bool = True
         """keep a load step's AMG coarse levels for its later Newton iterations"""
         formulation: Literal["mixed", "full"] = "mixed"
-        """hex8 formulation: Q1/P0 mixed (locking-free) or full integration; hex27 is always full"""
+        """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27) or full integration"""
         chunk: int | None = None
         """cells per vectorised assembly block (memory bound); default automatic"""
+        forcing_max: float = Field(1e-4, gt=0, lt=1)
+        """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
+        each solve goes to min(forcing_max, 0.1 tol / |R|))"""
         check_stability: bool = False
         """reject a converged step whose reduced tangent is not positive definite (an unstable
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
@@ -125,8 +128,7 @@ class HexFESolver:
         p = self.params
         mesh = problem.mesh
         mat = self.material(problem)
-        formulation = p.formulation if mesh.nodes_per_cell == 8 else "full"
-        asm = Assembler(mesh, mat, formulation, chunk=p.chunk)
+        asm = Assembler(mesh, mat, p.formulation, chunk=p.chunk)
         s0 = problem.stimulus_path[0]
         lam_g = np.ones(3)
         if problem.lam_par is not None and problem.lam_par != 1.0:
@@ -140,7 +142,8 @@ class HexFESolver:
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability_max_dofs=limit if p.check_stability else 0)
+                             stability_max_dofs=limit if p.check_stability else 0,
+                             forcing_max=p.forcing_max)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
 

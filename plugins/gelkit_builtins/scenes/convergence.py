@@ -44,11 +44,11 @@ NOMINAL_ORDER = {"hex8": 2.0, "hex27": 4.0}
 
 
 class Variant(StrictModel):
-    """One discretisation: element, hex8 formulation and linear solver."""
+    """One discretisation: element, formulation and linear solver."""
 
     element: Literal["hex8", "hex27"] = "hex27"
     formulation: Literal["mixed", "full"] = "mixed"
-    """hex8 only: Q1/P0 mixed or full 2x2x2 integration (hex27 is always full)"""
+    """mixed (Q1/P0 on hex8, Q2/P1-disc on hex27) or full integration (2^3 / 3^3 points)"""
     linear: Literal["auto", "amg", "direct"] | None = None
     """linear solver; None keeps the [solver] section's choice"""
     label: str | None = None
@@ -59,8 +59,7 @@ class Variant(StrictModel):
     def name(self) -> str:
         if self.label:
             return self.label
-        base = "hex27" if self.element == "hex27" else f"hex8-{self.formulation}"
-        return base + (f"-{self.linear}" if self.linear else "")
+        return f"{self.element}-{self.formulation}" + (f"-{self.linear}" if self.linear else "")
 
 
 def richardson(values, ratio: float = 2.0, nominal: float = 2.0) -> dict:
@@ -199,7 +198,7 @@ class Convergence:
         st = scene.result.stats
         tm, it = st["timings"], st["iterations"]
         return {"variant": variant.name(), "element": variant.element,
-                "formulation": variant.formulation if variant.element == "hex8" else "full",
+                "formulation": variant.formulation,
                 "linear_solver": st["linear_solver"], "level": level, "tol": tol,
                 "n_unknowns": st["mesh"]["n_unknowns"], "n_cells": st["mesh"]["n_cells"],
                 "fiber": st["mesh"].get("fiber"), "wall_s": wall, "assembly_s": tm["assembly"],
@@ -427,7 +426,7 @@ def error_note(geometry, solver) -> str:
         D, L, d, l = g.lengths()
         fiber = "through" if math.isclose(L, l, rel_tol=1e-12) else "capped"
         element = g.element
-        form = "full" if element == "hex27" else s.formulation
+        form = s.formulation
         key = (fiber, element, form, g.level, g.n_arc)
     except AttributeError:
         return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
