@@ -211,7 +211,7 @@ class DirectSolver:
     def new_step(self):
         pass
 
-    def solve(self, K, cons, rhs, rtol=None):
+    def solve(self, K, cons, rhs, rtol=None, indefinite_ok=True):
         t0 = time.perf_counter()
         A = _Bordered(*reduce_blocks(K, cons))
         t1 = time.perf_counter()
@@ -367,7 +367,9 @@ class AMGSolver:
 
         return apply
 
-    def solve(self, K, cons, rhs, rtol=1e-8):
+    def solve(self, K, cons, rhs, rtol=1e-8, indefinite_ok=True):
+        """``indefinite_ok=False``: return at once with status 'indefinite' when CG meets
+        negative curvature (no GMRES or direct fallback; the caller cuts the load step)."""
         t0 = time.perf_counter()
         A = _Bordered(*reduce_blocks(K, cons))
         t1 = time.perf_counter()
@@ -377,6 +379,10 @@ class AMGSolver:
         prec = self.preconditioner(A)
         x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
         method = "amg-cg"
+        if status == "indefinite" and not indefinite_ok:
+            self.timings["solve"] += time.perf_counter() - t2
+            return x, {"method": method, "iterations": it, "status": status, "setup_time": setup,
+                       "solve_time": time.perf_counter() - t2, "reduce_time": t1 - t0}
         if status != "ok":
             op = spla.LinearOperator((len(rhs),) * 2, matvec=A.matvec)
             Mop = spla.LinearOperator((len(rhs),) * 2, matvec=prec)

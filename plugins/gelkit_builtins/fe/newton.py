@@ -47,6 +47,12 @@ class NewtonOptions:
     #: largest relative tolerance of an iterative linear solve (the forcing term of inexact
     #: Newton, min(forcing_max, 0.1 tol / |R|)); a direct solve is exact anyway
     forcing_max: float = 1e-4
+    #: give up a step that was grown (longer than the last accepted one) at the first sign that
+    #: its predictor lies outside Newton's basin: an indefinite tangent in its first iteration
+    #: (CG negative curvature) or a line-search step below 1/4. Halving it is cheaper than
+    #: damped Newton with GMRES (capped hex27 cell: 7 iterations and 95 s, against 4 iterations
+    #: and 9 s after the cut-back). Steps that were not grown keep the patient path.
+    fail_fast: bool = True
 
 
 @dataclass
@@ -149,9 +155,9 @@ class Newton:
             parts.append(f"(mixing model {model_name}; no single cell's stress is non-finite)")
         return "; ".join(parts)
 
-    def solve_at(self, q0, s):
+    def solve_at(self, q0, s, grown: bool = False):
         """Newton at fixed stimulus from q0. Returns (q, history); raises StepFailure."""
-        q, hist = self._newton(q0, s)
+        q, hist = self._newton(q0, s, grown)
         opt = self.opt
         if opt.stability_max_dofs and self.cons.n_q <= opt.stability_max_dofs:
             _, _, K = self.residual_q(q, s, hist=hist)
@@ -163,7 +169,7 @@ class Newton:
                                   "eigenvalue(s) of the tangent)", hist)
         return q, hist
 
-    def _newton(self, q0, s):
+    def _newton(self, q0, s, grown: bool = False):
         opt = self.opt
         q = q0.copy()
         hist = {"residual": [], "krylov": [], "line_search": [], "linear": []}
@@ -171,6 +177,7 @@ class Newton:
         r = np.linalg.norm(R) / self.scale
         hist["residual"].append(r)
         r0 = max(r, 1e-300)
+        fail_fast = grown and opt.fail_fast
         for it in range(opt.max_iter + 1):
             if r < opt.tol:
                 return q, hist
@@ -180,7 +187,8 @@ class Newton:
                 raise StepFailure("residual diverged", hist)
             rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, opt.forcing_max))
             try:
-                dq, info = self.lin.solve(K, self.cons, -R, rtol=rtol)
+                dq, info = self.lin.solve(K, self.cons, -R, rtol=rtol,
+                                          indefinite_ok=not (fail_fast and it == 0))
             except (RuntimeError, np.linalg.LinAlgError) as exc:  # e.g. SuperLU: exactly singular
                 raise StepFailure(f"linear solve failed ({exc})", hist) from None
             if not np.all(np.isfinite(dq)):
@@ -189,6 +197,8 @@ class Newton:
             self.counters["krylov"] += info.get("iterations", 0)
             hist["krylov"].append(info.get("iterations", 0))
             hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
+            if info.get("status") == "indefinite":  # only with indefinite_ok=False
+                raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
             alpha, accepted = 1.0, False
             for _ in range(opt.max_line_search):
                 qt = q + alpha * dq
@@ -204,6 +214,8 @@ class Newton:
             hist["line_search"].append(alpha if accepted else 0.0)
             if not accepted:
                 raise StepFailure("line search found no admissible decrease", hist)
+            if fail_fast and alpha < 0.25:
+                raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
             q = qt
             self.counters["newton"] += 1
             self._call("after_iteration", {"iteration": it + 1, "residual": rt, "alpha": alpha,
@@ -261,7 +273,7 @@ class Newton:
             self.lin.new_step()
             ts = time.perf_counter()
             try:
-                q_new, hist = self.solve_at(q_start, s)
+                q_new, hist = self.solve_at(q_start, s, grown=dt_prev is not None and dt > dt_prev * (1 + 1e-9))
             except NonFinite as e:
                 failures.append({"t": t_new, "stimulus": s, "reason": "non-finite", "where": e.where, **e.history})
                 raise ConvergenceError(

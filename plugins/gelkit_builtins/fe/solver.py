@@ -74,13 +74,20 @@ class HexFESolver:
         krylov_maxiter: int = Field(500, ge=1)
         reuse_hierarchy: bool = True
         """keep a load step's AMG coarse levels for its later Newton iterations"""
-        formulation: Literal["mixed", "full"] = "mixed"
-        """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27) or full integration"""
+        formulation: Literal["auto", "mixed", "full"] = "auto"
+        """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
+        mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
+        0.25 nm gel layer of a through-fiber cell at D/d = 1.05; choose it for capped cells, where
+        full hex27 locks: issue 5)"""
         chunk: int | None = None
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
         each solve goes to min(forcing_max, 0.1 tol / |R|))"""
+        fail_fast: bool = True
+        """cut a grown load step back at once when its predictor is outside Newton's basin (an
+        indefinite tangent in the first iteration, or a line-search step below 1/4), instead of
+        damped Newton (NewtonOptions.fail_fast)"""
         check_stability: bool = False
         """reject a converged step whose reduced tangent is not positive definite (an unstable
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
@@ -128,7 +135,7 @@ class HexFESolver:
         p = self.params
         mesh = problem.mesh
         mat = self.material(problem)
-        asm = Assembler(mesh, mat, p.formulation, chunk=p.chunk)
+        asm = Assembler(mesh, mat, resolve_formulation(p.formulation, mesh.nodes_per_cell), chunk=p.chunk)
         s0 = problem.stimulus_path[0]
         lam_g = np.ones(3)
         if problem.lam_par is not None and problem.lam_par != 1.0:
@@ -143,7 +150,7 @@ class HexFESolver:
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability_max_dofs=limit if p.check_stability else 0,
-                             forcing_max=p.forcing_max)
+                             forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
 
@@ -221,3 +228,10 @@ class HexFESolver:
                         "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
             "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},
         }
+
+
+def resolve_formulation(formulation: str, nodes_per_cell: int) -> str:
+    """"auto" -> "mixed" on hex8, "full" on hex27; "mixed" and "full" stay."""
+    if formulation != "auto":
+        return formulation
+    return "mixed" if nodes_per_cell == 8 else "full"

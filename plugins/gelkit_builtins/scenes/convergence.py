@@ -426,7 +426,9 @@ def error_note(geometry, solver) -> str:
         D, L, d, l = g.lengths()
         fiber = "through" if math.isclose(L, l, rel_tol=1e-12) else "capped"
         element = g.element
-        form = s.formulation
+        from gelkit_builtins.fe.solver import resolve_formulation
+
+        form = resolve_formulation(s.formulation, 27 if element == "hex27" else 8)
         key = (fiber, element, form, g.level, g.n_arc)
     except AttributeError:
         return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
