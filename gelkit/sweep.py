@@ -10,6 +10,11 @@ whose inputs changed are moved to ``points/stale/``, never deleted.
 scalar search in each group of the other fields, starting from the best grid point; its points
 are ``points/refine-<hash>/`` and are reused by a rerun too.
 
+SIGTERM or Ctrl-C (SIGINT) while a sweep runs terminates its worker processes and the status
+queue's Manager and ends the run with :class:`SweepInterrupted` (one line: how many points
+finished; a rerun resumes). Worker processes ignore SIGINT: Ctrl-C reaches the whole process
+group, and the parent decides.
+
 Worker processes get ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` =
 cores // workers (1 at the default of one worker per core), so the workers' BLAS threads do not
 oversubscribe the cores. They are set in this process's environment while the pool exists (a
@@ -26,6 +31,8 @@ import json
 import math
 import os
 import shutil
+import signal
+import threading
 from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, Literal
@@ -40,6 +47,20 @@ RESULT = "result.json"
 STALE = "stale"
 REFINE = "refine-"
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class SweepInterrupted(GelkitError):
+    """SIGTERM or SIGINT stopped a sweep; its finished points are kept and a rerun resumes."""
+
+
+class _Stop(BaseException):
+    """Unwinds a sweep after SIGTERM or SIGINT. A BaseException, like KeyboardInterrupt, so that
+    no ``except Exception`` in a scene (serial executor) swallows it; run_sweep turns it into
+    SweepInterrupted."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
 
 
 class Refine(StrictModel):
@@ -200,12 +221,18 @@ def worker_thread_env(workers: int) -> dict[str, str]:
     return dict.fromkeys(THREAD_VARS, str(max(1, (os.cpu_count() or 1) // workers)))
 
 
+def _init_worker() -> None:
+    """Worker start-up: Ctrl-C reaches the whole process group; the parent alone handles it
+    (and terminates the workers), so a worker does not die halfway through a point on its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
 class Executor:
     """Submits run_point calls to local processes, this process, or Dask."""
 
     def __init__(self, spec: SweepSpec):
         self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
-        self.workers, self.thread_env = spec.workers or os.cpu_count() or 1, {}
+        self.workers, self.thread_env, self.stopped = spec.workers or os.cpu_count() or 1, {}, 0
         if self.kind == "processes":
             import multiprocessing as mp
 
@@ -215,7 +242,8 @@ class Executor:
             # workers are spawned lazily (on submit) and inherit the environment when they start
             self.thread_env = worker_thread_env(self.workers)
             os.environ.update(self.thread_env)
-            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx)
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                            initializer=_init_worker)
         elif self.kind == "dask":
             try:
                 from dask.distributed import Client, LocalCluster
@@ -229,6 +257,8 @@ class Executor:
                                                   threads_per_worker=1, processes=True))
 
     def submit(self, raw: dict, file: str, folder: Path) -> Future:
+        if self.stopped:
+            raise _Stop(self.stopped)
         if self.kind == "processes":
             return self.pool.submit(run_point, raw, file, str(folder), self.queue)
         if self.kind == "dask":
@@ -236,6 +266,8 @@ class Executor:
         fut: Future = Future()
         try:
             fut.set_result(run_point(raw, file, str(folder)))
+        except _Stop:
+            raise
         except BaseException as exc:  # noqa: BLE001 - delivered through the future
             fut.set_exception(exc)
         return fut
@@ -245,6 +277,14 @@ class Executor:
         while self.queue is not None and not self.queue.empty():
             out.append(self.queue.get_nowait())
         return out
+
+    def stop(self, signum: int) -> None:
+        """No more points; terminate the worker processes now. Safe in a signal handler: takes
+        no lock (the pool sees its workers die, fails their futures and is joined by close)."""
+        self.stopped = signum
+        workers = getattr(self.pool, "_processes", None) or {}  # CPython's pid -> Process map
+        for proc in list(workers.values()):
+            proc.terminate()
 
     def close(self):
         """Shut everything down (pool, Manager, Dask); may be called again."""
@@ -264,6 +304,43 @@ class Executor:
             for var in self.thread_env:
                 os.environ.pop(var, None)
             self.thread_env = {}
+
+
+class _StopOnSignal:
+    """While a sweep runs (in the main thread), SIGTERM and SIGINT stop its executor (set as
+    ``.executor`` once made) and raise _Stop. On exit the executor is closed and the previous
+    handlers come back; a signal during closing only stops the workers and is raised after."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self):
+        self.executor: Executor | None = None
+        self.signum, self.closing, self.old = 0, False, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum, _frame):
+        if self.executor is not None:
+            self.executor.stop(signum)
+        if not self.signum:
+            self.signum = signum
+            if not self.closing:
+                raise _Stop(signum)
+
+    def __exit__(self, exc_type, *_):
+        self.closing = True
+        try:
+            if self.executor is not None:
+                self.executor.close()
+        finally:
+            for s, handler in self.old.items():
+                signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        if exc_type is None and self.signum:
+            raise _Stop(self.signum)
+        return False
 
 
 def _wait(futures: list, executor: Executor, progress) -> None:
@@ -292,8 +369,7 @@ def scalars(summary: dict) -> dict[str, Any]:
 def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) -> dict:
     """Run every point (skipping finished ones), refine, write sweep.csv and a figure."""
     spec = parse_spec(data, case_file)
-    points = expand(spec)
-    cases = validate_points(data, case_file, points)
+    cases = validate_points(data, case_file, expand(spec))
     pdir = out / POINTS
     pdir.mkdir(exist_ok=True)
     jobs = []
@@ -301,18 +377,26 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
         h = point_hash(case.resolved())
         jobs.append((point, apply(data, point), pdir / f"{i:04d}-{h}", h))
     set_aside(pdir, {j[2].name for j in jobs}, run, refine=False)
-    executor = Executor(spec)
     try:
+        rows, refined, used = _run_all(spec, data, case_file, jobs, pdir, run)
+    except _Stop as stop:
+        raise _interrupted(stop.signum, jobs, pdir) from None
+    set_aside(pdir, used, run, refine=True)
+    return write_sweep_outputs(run, spec, rows, refined)
+
+
+def _run_all(spec, data, case_file, jobs, pdir, run) -> tuple[list[dict], list[dict], set[str]]:
+    """The grid points, then refine, with SIGTERM/SIGINT stopping everything; the executor is
+    closed on the way out. Returns the rows, the extrema and the refine folders used."""
+    with _StopOnSignal() as guard:
+        executor = guard.executor = Executor(spec)
         _record_executor(run, executor)
         records = _run_jobs(jobs, executor, case_file, run, len(jobs))
         rows = [{"point": j[2].name, **j[0], "status": r["status"], "error": r["error"] or "",
                  **scalars(r["summary"])} for j, r in zip(jobs, records)]
-        refined, used = (refine(spec, data, case_file, rows, executor, pdir, run)
-                         if spec.refine else ([], set()))
-    finally:
-        executor.close()
-    set_aside(pdir, used, run, refine=True)
-    return write_sweep_outputs(run, spec, rows, refined)
+        if not spec.refine:
+            return rows, [], set()
+        return rows, *refine(spec, data, case_file, rows, executor, pdir, run)
 
 
 def _record_executor(run, executor: Executor) -> None:
@@ -322,6 +406,13 @@ def _record_executor(run, executor: Executor) -> None:
         run.log(f"{executor.workers} worker processes; BLAS/OpenMP threads per worker: "
                 + ", ".join(f"{k}={v}" for k, v in info["thread_env"].items()))
     run.record("sweep_executor", info)
+
+
+def _interrupted(signum: int, jobs: list, pdir: Path) -> SweepInterrupted:
+    done = sum(finished(folder, h) is not None for _p, _raw, folder, h in jobs)
+    return SweepInterrupted(f"sweep interrupted by {signal.Signals(signum).name}: {done} of "
+                            f"{len(jobs)} points finished (kept in {pdir}); run the same command "
+                            "again to resume")
 
 
 def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:

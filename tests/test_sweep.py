@@ -2,6 +2,8 @@
 
 import json
 import os
+import signal
+import time
 from typing import ClassVar
 
 import pytest
@@ -239,3 +241,36 @@ def test_worker_processes_have_the_thread_variables(monkeypatch, user):
     assert seen == ({"OMP_NUM_THREADS": "3", "OPENBLAS_NUM_THREADS": None, "MKL_NUM_THREADS": None}
                     if user else dict.fromkeys(sweep.THREAD_VARS, cores))
     assert dict(os.environ) == before
+
+
+class SelfTerm(Parabola):
+    """Parabola that sends SIGTERM to its own process at x = 1 (behind an ``except Exception``)."""
+
+    def run(self, run):
+        if self.p.x == 1.0:
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(5)
+            except Exception:  # noqa: BLE001 - must not swallow the interrupt
+                pass
+        return super().run(run)
+
+
+def test_sigterm_in_a_serial_sweep_stops_it_and_restores_the_handler(write_case, tmp_path):
+    def outer(signum, frame):  # this test's own handler (the default one would end pytest)
+        raise RuntimeError("SIGTERM reached the handler outside the sweep")
+
+    registry.register("scene", "selfterm", SelfTerm)
+    before = signal.signal(signal.SIGTERM, outer)
+    try:
+        case, out = write_case(PARABOLA_SWEEP.replace("parabola", "selfterm")), tmp_path / "o"
+        t0 = time.monotonic()
+        with pytest.raises(sweep.SweepInterrupted, match=r"SIGTERM: 1 of 3 points finished .*resume"):
+            run_case(case, out=out)
+        assert time.monotonic() - t0 < 4 and signal.getsignal(signal.SIGTERM) is outer
+        assert [sweep.finished(p, p.name.split("-")[1]) is not None
+                for p in sorted((out / "points").iterdir())] == [True, False]
+        assert json.loads((out / "run.json").read_text())["status"] == "failed"
+    finally:
+        signal.signal(signal.SIGTERM, before)
+        registry.unregister("scene", "selfterm")

@@ -1,5 +1,6 @@
-"""Sweeps in a real ``gelkit run`` subprocess with worker processes: the workers' BLAS/OpenMP
-threads are pinned to cores // workers.
+"""Sweeps in a real ``gelkit run`` subprocess with worker processes: SIGTERM and Ctrl-C stop the
+workers and the Manager and keep finished points; the workers' BLAS/OpenMP threads are pinned to
+cores // workers.
 
 The subprocess runs the CLI through a driver file that registers a test scene ``nap``; spawned
 workers import that file too, so they know the scene. ``nap`` points with ``wait = true`` block
@@ -14,6 +15,12 @@ import sys
 import time
 
 import pytest
+
+try:
+    import psutil  # comes with dask[distributed] (the test extra)
+except ImportError:
+    psutil = None
+needs_psutil = pytest.mark.skipif(psutil is None, reason="needs psutil to list child processes")
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -122,6 +129,86 @@ def gelkit_run(tmp_path):
             os.killpg(pid, signal.SIGKILL)
         except ProcessLookupError:
             pass
+
+
+def _alive(procs) -> list:
+    """Those of ``procs`` still running (a zombie is dead: only its exit status is left)."""
+    out = []
+    for p in procs:
+        try:
+            if p.is_running() and p.status() != psutil.STATUS_ZOMBIE:
+                out.append(p)
+        except psutil.NoSuchProcess:
+            pass
+    return out
+
+
+def _stop(proc, sig) -> tuple[list, str]:
+    """Send ``sig`` (SIGINT to the whole process group, as Ctrl-C does); returns the children
+    the run had and its stderr."""
+    children = psutil.Process(proc.pid).children(recursive=True)
+    if sig == signal.SIGINT:
+        os.killpg(proc.pid, sig)
+    else:
+        os.kill(proc.pid, sig)
+    proc.wait(timeout=30)
+    t0 = time.monotonic()
+    while _alive(children) and time.monotonic() - t0 < 5:
+        time.sleep(0.05)
+    return children, proc.stderr_file.read_text()
+
+
+def _first_result(out, proc):
+    """The folder of the first point, once its result is written."""
+    t0 = time.monotonic()
+    while True:
+        found = sorted((out / "points").glob("0000-*/result.json"))
+        if found:
+            return found[0].parent
+        assert proc.poll() is None, proc.stderr_file.read_text()
+        assert time.monotonic() - t0 < 60, "the first point did not finish in 60 s"
+        time.sleep(0.02)
+
+
+def _interrupt(gelkit_run, case, out, sig):
+    """Start the sweep, send ``sig`` once the first point has finished, check that the run ends
+    at once with the one-line message and leaves no process behind; returns the first point's
+    folder."""
+    proc = gelkit_run(case, out)
+    done = _first_result(out, proc)
+    children, err = _stop(proc, sig)
+    assert len(children) >= 3, children  # two workers and the Manager at least
+    assert not _alive(children), [p.pid for p in _alive(children)]
+    assert proc.returncode == 1, (proc.returncode, err)
+    msg = err.strip()
+    assert "\n" not in msg and "Traceback" not in msg, msg
+    assert f"interrupted by {sig.name}: 1 of 6 points finished" in msg and "resume" in msg, msg
+    info = json.loads((out / "run.json").read_text())
+    assert info["status"] == "failed" and "interrupted" in info["error"], info["error"]
+    # the finished point is intact; the points the workers had started are not marked finished
+    assert json.loads((done / "result.json").read_text())["status"] == "ok"
+    with_result = [p.name for p in (out / "points").iterdir() if (p / "result.json").exists()]
+    assert with_result == [done.name], with_result
+    return done
+
+
+@needs_psutil
+def test_ctrl_c_stops_workers_and_manager(gelkit_run, write_case, tmp_path):
+    _interrupt(gelkit_run, write_case(CASE), tmp_path / "o", signal.SIGINT)
+
+
+@needs_psutil
+def test_sigterm_stops_workers_and_manager_and_a_rerun_resumes(gelkit_run, write_case, tmp_path):
+    case, out = write_case(CASE), tmp_path / "o"
+    done = _interrupt(gelkit_run, case, out, signal.SIGTERM)
+    rec = json.loads((done / "result.json").read_text())
+    # a rerun (the gate open) keeps the finished point and runs the rest
+    (tmp_path / "gate").touch()
+    again = gelkit_run(case, out)
+    assert again.wait(timeout=120) == 0, again.stderr_file.read_text()
+    info = json.loads((out / "run.json").read_text())
+    assert info["records"]["sweep_points"] == {"total": 6, "skipped": 1, "run": 5}
+    assert json.loads((done / "result.json").read_text()) == rec
 
 
 def test_workers_get_one_blas_thread_per_core(gelkit_run, write_case, tmp_path):
