@@ -85,6 +85,6 @@ def test_convergence_studies(tmp_path, case):
     info = run_case(CASES / case, out=tmp_path / "o")
     s = info["summary"]
     orders = {r["variant"]: r for r in s["richardson"] if r["quantity"] == "A"}
-    assert set(orders) == {"hex8-mixed", "hex8-full", "hex27"}
+    assert set(orders) == {"hex8-mixed", "hex8-full", "hex27-full", "hex27-mixed"}
     assert all(math.isfinite(r["order"]) for r in orders.values())
     assert s["cheapest"]["0.001"] is not None

@@ -55,6 +55,8 @@ class Variant(StrictModel):
     """name in the table and legend (default: element-formulation)"""
     tols: list[float] | None = None
     """Newton tolerances of this variant (default: the scene's tols)"""
+    levels: list[int] | None = None
+    """mesh levels of this variant (default: the scene's levels)"""
 
     def name(self) -> str:
         if self.label:
@@ -220,7 +222,7 @@ class Convergence:
         tmin = min(p.tols)
         plan = []
         for v in p.variants:
-            for lv in p.levels:
+            for lv in v.levels or p.levels:
                 for tol in sorted(set(v.tols or p.tols) | {tmin}):
                     if tol != tmin and p.tol_levels is not None and lv not in p.tol_levels:
                         continue
@@ -404,18 +406,27 @@ def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
 MEASURED_ERROR_A = {
     ("through", "hex27", "full", 0, None): (1.3e-5, "through fiber D/d = 3"),
     ("through", "hex27", "full", 1, None): (1.0e-6, "through fiber D/d = 3"),
+    ("through", "hex27", "mixed", 0, None): (2.4e-6, "through fiber D/d = 3"),
+    ("through", "hex27", "mixed", 1, None): (1.5e-7, "through fiber D/d = 3"),
     ("through", "hex8", "mixed", 1, None): (3.3e-4, "through fiber D/d = 3"),
     ("through", "hex8", "mixed", 2, None): (8.3e-5, "through fiber D/d = 3"),
     ("capped", "hex8", "mixed", 0, None): (3.4e-3, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex8", "mixed", 1, None): (7.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex8", "mixed", 2, None): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", 0, None): (9.6e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 2, 1): (7.7e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 3, 1): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", 1, 1): (9.6e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", 0, None): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 0, None): (2.7e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 2, 1): (7.9e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 3, 1): (2.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", 1, 1): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 0, 1): (7.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 1, 1): (2.6e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 2, 1): (1.0e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
 }
-#: the capped reference: A = 1.255536 (hex8 mixed, four levels n_arc = 1, observed orders 2.10 and
-#: 2.13, last correction 1.8e-4; the n_arc = 2 family's three levels give 1.25554)
+#: the capped reference: A = 1.2555172 +- 1e-6 (hex27 Q2/P1, three levels n_arc = 1: 1.2562204,
+#: 1.2555430, 1.2555182, observed order 4.8, Richardson correction 9e-7; nominal order 4 gives
+#: 1.2555165). The hex8 Q1/P0 family (four levels, orders 2.10 and 2.13) extrapolates to
+#: 1.255536 +- 1.8e-4, consistent. The entries of the default n_arc = 2 meshes are single runs
+#: against this reference.
 
 
 def error_note(geometry, solver) -> str:
