@@ -35,6 +35,9 @@ CASES = {
     "through_Dd3": dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0),
     "capped_ld20": dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0),
 }
+#: Richardson references of A (convergence cases, issue 5): through fiber from hex27 (orders
+#: 3.75 / 4.0), capped from hex27 Q2/P1 over three levels (order 4.8)
+A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555172}
 
 
 def single_solve_ratio(problem, solver, u):
@@ -65,7 +68,7 @@ def run_one(geometry, element, formulation, level, linear, amg=None):
     wall = time.perf_counter() - t0
     st, last = res.stats, res.steps[-1]
     tm = st["timings"]
-    return {"element": element, "formulation": formulation if element == "hex8" else "full", "level": level,
+    return {"element": element, "formulation": formulation, "level": level,
             "linear": linear, "unknowns": st["mesh"]["n_unknowns"], "cells": st["mesh"]["n_cells"],
             "steps": len(res.steps) - 1, "newton": st["iterations"]["newton"],
             "krylov": st["iterations"]["krylov"], "wall": wall, "assembly": tm["assembly"],
@@ -98,11 +101,12 @@ def main(argv=None):
         + [("hex8", "mixed", lv) for lv in ((0, 1) if args.quick else (1, 2, 3))],
         "capped_ld20": [("hex8", "mixed", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
         + [("hex8", "full", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
-        + [("hex27", "full", lv) for lv in ((0,) if args.quick else (0, 1))],
+        + [("hex27", "full", lv) for lv in ((0,) if args.quick else (0, 1))]
+        + [("hex27", "mixed", lv) for lv in ((0,) if args.quick else (0, 1))],
     }
     rows = []
     hdr = ("case", "el", "form", "lv", "unknowns", "steps", "newton", "cg", "wall_amg", "asm", "amg_set",
-           "krylov", "wall_dir", "factor", "dir/amg", "us/cell", "alpha_perp", "alpha_par", "A")
+           "krylov", "wall_dir", "factor", "dir/amg", "us/cell", "alpha_perp", "alpha_par", "A", "|dA|")
     print(" ".join(f"{h:>10}" for h in hdr), flush=True)
     for case in args.cases:
         for element, formulation, level in plan[case]:
@@ -127,7 +131,8 @@ def main(argv=None):
                     f"{amg['krylov_time']:.2f}", f"{direct['wall']:.2f}" if direct else "-",
                     f"{direct['factorisation']:.2f}" if direct else "-",
                     f"{row['direct_over_amg_wall']:.2f}" if direct else "-", f"{amg['us_per_cell_tangent']:.1f}",
-                    f"{amg['alpha_perp']:.8f}", f"{amg['alpha_par']:.8f}", f"{amg['A']:.8f}")
+                    f"{amg['alpha_perp']:.8f}", f"{amg['alpha_par']:.8f}", f"{amg['A']:.8f}",
+                    f"{abs(amg['A'] - A_REF[case]):.1e}")
             print(" ".join(f"{str(v):>10}" for v in vals), flush=True)
             if amg.get("single_solve"):
                 ss = amg["single_solve"]
