@@ -42,11 +42,12 @@ def test_fig5_coarse(tmp_path, ndarrays_regression):
 
 
 def test_fig6_coarse(tmp_path, ndarrays_regression):
-    """Fig. 6 at level 0: A has an interior maximum in D/d at L/l = 1.5 (found by the refine
-    search inside the grid); alpha_par = 1 for L/l = 1 and alpha0 < alpha_par < 1 otherwise."""
+    """Fig. 6 at level 0 with n_arc = 1 (hex27 Q2/P1, ~1.3k unknowns): A has an interior maximum
+    in D/d at L/l = 1.5 (found by the refine search inside the grid); alpha_par = 1 for L/l = 1
+    and alpha0 < alpha_par < 1 otherwise."""
     name = "fig6_capped_fibers.toml"
     data = coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "geometry.L_over_l": [1.0, 1.5]},
-                  refine=True)
+                  refine=True, geometry={"n_arc": 1})
     data["sweep"]["refine"].update(max_evals=4, xtol=0.2)
     out = run_coarse(data, name, tmp_path)
     rows = out["rows"]
@@ -79,10 +80,10 @@ def test_fig6_coarse(tmp_path, ndarrays_regression):
 
 
 def test_fig7_coarse(tmp_path, ndarrays_regression):
-    """Fig. 7 at level 0: longer fibers hold the gel more along their axis (alpha_par rises with
-    l/d, from near alpha0 at l/d = 5) and A rises."""
+    """Fig. 7 at level 0 with n_arc = 1: longer fibers hold the gel more along their axis
+    (alpha_par rises with l/d, from near alpha0 at l/d = 5) and A rises."""
     name = "fig7_aspect_ratio.toml"
-    out = run_coarse(coarse(name, {"geometry.l_over_d": [5.0, 20.0]}), name, tmp_path)
+    out = run_coarse(coarse(name, {"geometry.l_over_d": [5.0, 20.0]}, geometry={"n_arc": 1}), name, tmp_path)
     rows = by(out["rows"], "geometry.l_over_d")
     apar = np.array([r["alpha_par"] for r in rows])
     A = np.array([r["A"] for r in rows])
