@@ -172,11 +172,16 @@ def test_convergence_scene_on_the_through_fiber(tmp_path):
     from gelkit.case import validate_case
 
     data = tomllib.loads((CASES / "convergence_fig5_Dd3.toml").read_text())
-    data["scene"].update(levels=[0, 1, 2], variants=[{"element": "hex8", "formulation": "mixed"}],
-                         tols=[1e-10, 1e-6], tol_levels=[1])
+    data["scene"].update(levels=[0, 1, 2], variants=[{"element": "hex8", "formulation": "mixed"},
+                                                     {"element": "hex27", "formulation": "mixed",
+                                                      "levels": [0], "tols": [1e-10]}],
+                         tols=[1e-10, 1e-6], tol_levels=[1], reference="hex8-mixed")
     run = RunContext(tmp_path)
     out = validate_case(data, "conv").build().run(run)
-    rich = {r["quantity"]: r for r in out["richardson"]}
+    q2 = [r for r in out["rows"] if r["variant"] == "hex27-mixed"]
+    assert [r["level"] for r in q2] == [0]  # the variant's own levels
+    out["rows"] = [r for r in out["rows"] if r["variant"] == "hex8-mixed"]
+    rich = {r["quantity"]: r for r in out["richardson"] if r["variant"] == "hex8-mixed"}
     assert rich["A"]["order_observed"] and rich["A"]["order"] == pytest.approx(2.0, abs=0.3)
     assert rich["alpha_par"]["uncertainty"] == 0.0
     err = [r["err_A"] for r in sorted(out["rows"], key=lambda r: r["level"]) if r["tol"] == 1e-10]
@@ -185,7 +190,7 @@ def test_convergence_scene_on_the_through_fiber(tmp_path):
     loose = [r for r in out["rows"] if r["tol"] == 1e-6]
     assert len(loose) == 1 and abs(loose[0]["A"] - [r for r in out["rows"] if r["level"] == 1
                                                     and r["tol"] == 1e-10][0]["A"]) < 1e-5
-    assert len(list(csv.DictReader(open(tmp_path / "convergence.csv")))) == 4
+    assert len(list(csv.DictReader(open(tmp_path / "convergence.csv")))) == 5
     assert (tmp_path / "convergence.png").stat().st_size > 10_000
 
 
