@@ -197,7 +197,7 @@ class Newton:
             self.counters["krylov"] += info.get("iterations", 0)
             hist["krylov"].append(info.get("iterations", 0))
             hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
-            if info.get("status") == "indefinite":  # only with indefinite_ok=False
+            if fail_fast and it == 0 and info.get("status") == "indefinite":
                 raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
             alpha, accepted = 1.0, False
             for _ in range(opt.max_line_search):
