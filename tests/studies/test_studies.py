@@ -108,11 +108,11 @@ def test_figS4_coarse(tmp_path, ndarrays_regression):
 
 
 def test_figS6_coarse(tmp_path, ndarrays_regression):
-    """Fig. S6 at level 0: A at three D/d for Nv/Vm = 1e-4 and 1e-2 (snapshot); a stiffer network
+    """Fig. S6 at level 0 with n_arc = 1: A at three D/d for Nv/Vm = 1e-4 and 1e-2 (snapshot); a stiffer network
     contracts less anisotropically."""
     name = "figS6_nv_vm.toml"
-    out = run_coarse(coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "scene.nv_vm": [1e-4, 1e-2]}),
-                     name, tmp_path)
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "scene.nv_vm": [1e-4, 1e-2]},
+                            geometry={"n_arc": 1}), name, tmp_path)
     A = {nv: [r["A"] for r in by([r for r in out["rows"] if r["scene.nv_vm"] == nv], "geometry.D_over_d")]
          for nv in (1e-4, 1e-2)}
     for nv in A:
