@@ -44,15 +44,21 @@ class _ScriptedLinear:
         return x, info
 
 
+def _direct_newton(model):
+    """(constraints, SuperLU solver, Newton) of the hex8 through-fiber cell at D/d = 3."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10, l=30, L=30, D_over_d=3, element="hex8")).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    _, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="direct")).build(problem)
+    return cons, lin, newton
+
+
 @pytest.mark.parametrize("grown", [True, False])
 def test_a_grown_step_with_an_indefinite_predictor_is_cut_at_once(model, grown):
     """fail_fast: the first iteration of a grown step may not fall back to GMRES; an indefinite
     tangent there is a StepFailure (cut back), while a step that was not grown goes on."""
     from gelkit_builtins.fe.newton import StepFailure
 
-    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10, l=30, L=30, D_over_d=3, element="hex8")).build()
-    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
-    asm, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="direct")).build(problem)
+    cons, lin, newton = _direct_newton(model)
     newton.lin = scripted = _ScriptedLinear(lin, indefinite=True)
     q0 = np.zeros(cons.n_q)
     if grown:
@@ -69,9 +75,7 @@ def test_fail_fast_cuts_a_grown_step_whose_line_search_stalls(model):
     stepper) rather than ground through; without fail_fast the same step is ground through."""
     from gelkit_builtins.fe.newton import StepFailure
 
-    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10, l=30, L=30, D_over_d=3, element="hex8")).build()
-    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
-    asm, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="direct")).build(problem)
+    cons, lin, newton = _direct_newton(model)
     q0 = np.zeros(cons.n_q)
     with pytest.raises(StepFailure, match="line search cut"):
         newton.solve_at(q0, CHI_F, grown=True)  # chi_i -> chi_f at once: damped Newton needed
