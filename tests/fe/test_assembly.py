@@ -45,7 +45,8 @@ def _projected(J, X, dV, degree):
 
 
 def _energy(asm, u, s):
-    """Total energy (full: int W(F) dV; mixed: int [c1-part + U(Pi J)] dV)."""
+    """Total energy (full: int W(F) dV; mixed: int [c1 I1 + U_net(J) + U_mix(Pi J)] dV, the
+    network's -ln J at the Gauss points and only the mixing energy projected)."""
     from gelkit.thermo import mixing_density
     from gelkit_builtins.fe.material import det3
 
@@ -62,7 +63,7 @@ def _energy(asm, u, s):
         theta = _projected(det3(F), X[..., sl], dV, asm.element.order - 1)
         p0 = mat.phi0
         el = 0.5 * NV_VM * p0 * (p0 ** (-2 / 3) * I1 - 3)
-        vol = -0.5 * NV_VM * p0 * np.log(theta / p0) + mixing_density(mat.mixing, theta, p0, s)[0]
+        vol = -0.5 * NV_VM * p0 * np.log(det3(F) / p0) + mixing_density(mat.mixing, theta, p0, s)[0]
         tot += float(((el + vol) * dV).sum())
     return tot
 

@@ -72,3 +72,23 @@ def test_prestretched_through_fiber_approaches_its_constrained_limit(model):
         assert res.steps[-1]["alpha_par"] == pytest.approx(1.0, abs=1e-12)
         alphas.append(res.steps[-1]["alpha_perp"])
     assert limit < alphas[1] < alphas[0]
+
+
+def test_gel_squeezed_at_the_fiber_tip_keeps_every_gauss_point_open(model):
+    """Fig. 6 at D/d = 8, L/l = 1.1: the gel between the fiber tips is squeezed towards phi = 1.
+    The mixed element projects only the mixing energy; the network's -ln J (Eq. 2) stays at the
+    Gauss points as a barrier, so no single point collapses and the path reaches chi_f. (With
+    the whole J-dependent energy projected, one Gauss point went to J -> 0 and this cell failed
+    at chi = 0.5874.)"""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10.0, l=200.0, L_over_l=1.1, D_over_d=8.0,
+                                                            element="hex8", level=0)).build()
+    solver = HexFESolver(HexFESolver.Params(linear="direct"))
+    j_min = []
+    solver.hooks["after_step"].append(
+        lambda rec, u, state: j_min.append(state["assembler"].min_volume_ratio(u)[1]))
+    res = solver.solve(CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F)))
+    last = res.steps[-1]
+    assert last["stimulus"] == pytest.approx(CHI_F, abs=1e-12)
+    assert res.stats["mesh"]["formulation"] == "mixed"
+    assert 0 < min(j_min) < PHI_I  # squeezed past the molten state at a point, yet open
+    assert last["alpha_perp"] < ALPHA0 < last["alpha_par"] < 1.0

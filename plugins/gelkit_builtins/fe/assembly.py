@@ -11,19 +11,23 @@ Formulations
 ``full``  the energy of :mod:`material` at every Gauss point (hex8 2^3, hex27 3^3).
 ``mixed`` three-field (u, p, theta) with p and theta discontinuous and condensed per element:
           Q1/P0 on hex8 (mean dilatation), Q2/P1-disc on hex27 (the inf-sup stable pair; P1 in
-          physical coordinates, which keeps its order on curved elements). The J-dependent energy
-          U is evaluated at theta = Pi J, the L2(dV) projection of J onto the element's pressure
-          space, which removes volumetric locking. The condensed energy is
-          sum_c int [c1 I1 + U(Pi J)] dV; Pi is self-adjoint, so its residual is the full one
-          with p replaced by p_bar = Pi U'(theta), and its tangent is exact and symmetric.
+          physical coordinates, which keeps its order on curved elements). The mixing energy
+          U_mix (the stiff, nearly incompressible part) is evaluated at theta = Pi J, the L2(dV)
+          projection of J onto the element's pressure space, which removes volumetric locking.
+          The network's -ln J term (Eq. 2) stays at the Gauss points: it is soft (Nv/Vm), so it
+          does not lock, and it is a barrier that keeps every Gauss point at J > 0 where the
+          gel is squeezed towards phi = 1 (a projected energy alone lets single points collapse).
+          The condensed energy is sum_c int [c1 I1 + U_net(J) + U_mix(Pi J)] dV; Pi is
+          self-adjoint, so its residual is the full one with p = U_net'(J) + Pi U_mix'(theta),
+          and its tangent is exact and symmetric.
 
 With g_ai = dN_a/dx_i = dN_a/dX_J Fi_Ji (spatial gradients) the consistent tangent reads
-    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + J (p + J p') g_ai g_bk - p J g_ak g_bi ]   (full)
-    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + p_bar J (g_ai g_bk - g_ak g_bi) ]
-             + sum_kl c_k,ai H_kl c_l,bk                                                (mixed)
-with Q_qk the pressure basis orthonormal in L2(dV) on the cell, c_k,ai = sum_q dV Q_qk J g_ai
-(the projected variation of J) and H_kl = sum_q dV U''(theta) Q_qk Q_ql. For P0 (one basis
-function 1/sqrt(V_c)) this is V_c U''(theta_c) b_ai b_bk with b = c / sqrt(V_c).
+    K_aibk = sum_q dV [ 2 c1 d_ik dN_a.dN_b + J (p + J p'_q) g_ai g_bk - p J g_ak g_bi ]
+             + sum_kl c_k,ai H_kl c_l,bk                                    (mixed only)
+with p'_q the Gauss-point part of dp/dJ (full: all of it; mixed: the network's), Q_qk the
+pressure basis orthonormal in L2(dV) on the cell, c_k,ai = sum_q dV Q_qk J g_ai (the projected
+variation of J) and H_kl = sum_q dV U_mix''(theta) Q_qk Q_ql. For P0 (one basis function
+1/sqrt(V_c)) the last term is V_c U_mix''(theta_c) b_ai b_bk with b = c / sqrt(V_c).
 """
 
 from __future__ import annotations
@@ -126,17 +130,18 @@ class Assembler:
         return np.einsum("qkc,kc->qc", Q_qkc, np.einsum("qkc,qc->kc", Q_qkc, f_qc * self.dV_qc[:, sl]))
 
     def _stress_terms(self, F_iJqc, s, sl):
-        """Fi, J, I1, c1 and (p, dp) per Gauss point; theta = Pi J (mixed) or None (full).
-        Mixed: p is p_bar = Pi U'(theta), dp is U''(theta) (for H of the tangent)."""
+        """Fi, J, c1, p and the two parts of dp/dJ per Gauss point: (dp_q, dp_theta).
+        Full: dp_q is all of dp/dJ, dp_theta None. Mixed: p = U_net'(J) + Pi U_mix'(theta),
+        dp_q = U_net''(J) at the Gauss points, dp_theta = U_mix''(theta) (for H of the tangent)."""
         Fi_JiQc, J_qc = inv3(F_iJqc)
         I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
         c1_qc = self.material.c1(I1_qc, J_qc)
         if self.formulation == "full":
             p, dp = self.material.pressure_terms(I1_qc, J_qc, s)
-            return Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, None
-        theta_qc = self._project(J_qc, sl)
-        U1, dp = self.material.pressure_terms(I1_qc, theta_qc, s)
-        return Fi_JiQc, J_qc, I1_qc, c1_qc, self._project(U1, sl), dp, theta_qc
+            return Fi_JiQc, J_qc, c1_qc, p, dp, None
+        p_net, dp_net = self.material.network_pressure(I1_qc, J_qc)
+        p_mix, dp_mix = self.material.mixing_pressure(self._project(J_qc, sl), s)
+        return Fi_JiQc, J_qc, c1_qc, p_net + self._project(p_mix, sl), dp_net, dp_mix
 
     def min_volume_ratio(self, u):
         """Smallest J (full) or theta (mixed) and smallest Gauss-point J: admissibility checks."""
@@ -180,7 +185,7 @@ class Assembler:
 
     def _cell_arrays(self, u, s, sl, tangent):
         dNdX_aJqc, F_iJqc = self._kinematics(u, sl)
-        Fi_JiQc, J_qc, I1_qc, c1_qc, p, dp, theta_c = self._stress_terms(F_iJqc, s, sl)
+        Fi_JiQc, J_qc, c1_qc, p, dp_q, dp_theta = self._stress_terms(F_iJqc, s, sl)
         dV_qc = self.dV_qc[:, sl]
         g_aiqc = np.einsum("aJqc,Jiqc->aiqc", dNdX_aJqc, Fi_JiQc)
         pJdV_qc = p * J_qc * dV_qc
@@ -199,16 +204,14 @@ class Assembler:
         # -p J g_ak g_bi: the (i, k)-swapped copy of sum_q pJdV g_ai g_bk
         G_cAB = np.matmul((g_cqA * pJdV_cq[:, :, None]).transpose(0, 2, 1), g_cqA)
         K_caibk = -G_cAB.reshape(n_c, n_a, 3, n_a, 3).transpose(0, 1, 4, 3, 2)
-        if self.formulation == "full":
-            wg_cq = np.ascontiguousarray((J_qc * (p + J_qc * dp) * dV_qc).T)
-            K_caibk = K_caibk + np.matmul((g_cqA * wg_cq[:, :, None]).transpose(0, 2, 1),
-                                          g_cqA).reshape(n_c, n_a, 3, n_a, 3)
-        else:
+        wg_cq = np.ascontiguousarray((J_qc * (p + J_qc * dp_q) * dV_qc).T)
+        K_cAB = np.matmul((g_cqA * wg_cq[:, :, None]).transpose(0, 2, 1), g_cqA)
+        if self.formulation == "mixed":
             Q_ckq = np.ascontiguousarray(self.Q_qkc[..., sl].transpose(2, 1, 0))
             c_ckA = np.matmul(Q_ckq * (J_qc * dV_qc).T[:, None, :], g_cqA)
-            H_ckl = np.matmul(Q_ckq * (dp * dV_qc).T[:, None, :], Q_ckq.transpose(0, 2, 1))
-            K_caibk = K_caibk + (G_cAB + np.matmul(c_ckA.transpose(0, 2, 1), np.matmul(H_ckl, c_ckA))
-                                 ).reshape(n_c, n_a, 3, n_a, 3)
+            H_ckl = np.matmul(Q_ckq * (dp_theta * dV_qc).T[:, None, :], Q_ckq.transpose(0, 2, 1))
+            K_cAB += np.matmul(c_ckA.transpose(0, 2, 1), np.matmul(H_ckl, c_ckA))
+        K_caibk = K_caibk + K_cAB.reshape(n_c, n_a, 3, n_a, 3)
         for i in range(3):
             K_caibk[:, :, i, :, i] += M_cab
         return f_aic, K_caibk
@@ -220,7 +223,7 @@ class Assembler:
         sig_cij = np.empty((self.mesh.n_cells, 3, 3))
         for sl in self._slices:
             _, F_iJqc = self._kinematics(u, sl)
-            Fi, J_qc, I1_qc, c1_qc, p, dp, theta_c = self._stress_terms(F_iJqc, s, sl)
+            _, J_qc, c1_qc, p, _, _ = self._stress_terms(F_iJqc, s, sl)
             dV_qc = self.dV_qc[:, sl]
             V_c = self.V_c[sl]
             # Cauchy: 2 c1 F F^T / J + p I

@@ -76,15 +76,23 @@ class GelMaterial:
         phi0 = self.phi0
         return phi0 ** (1 / 3) * self.network.dW_dI1(phi0 ** (-2 / 3) * I1, J / phi0)
 
+    def network_pressure(self, I1, J):
+        """(p, dp/dJ) of the network's J-dependent part, dW_net/dJ at fixed I1 (Eq. 2: the
+        -ln J term, a barrier that keeps J > 0)."""
+        phi0 = self.phi0
+        Jm, I1m = J / phi0, phi0 ** (-2 / 3) * I1
+        return self.network.dW_dJ(I1m, Jm), self.network.d2W_dJ2(I1m, Jm) / phi0
+
+    def mixing_pressure(self, J, s):
+        """(p, dp/dJ) of the mixing energy J f_mix(phi0/J, s) (Eq. 1/14 through the model)."""
+        _, dw, d2w = mixing_density(self.mixing, J, self.phi0, s)
+        return dw, d2w
+
     def pressure_terms(self, I1, J, s):
         """(p, dp/dJ) of the J-dependent part: p = dW/dJ at fixed I1 (network + mixing)."""
-        phi0 = self.phi0
-        _, dw, d2w = mixing_density(self.mixing, J, phi0, s)
-        Jm = J / phi0
-        I1m = phi0 ** (-2 / 3) * I1
-        p = self.network.dW_dJ(I1m, Jm) + dw
-        dp = self.network.d2W_dJ2(I1m, Jm) / phi0 + d2w
-        return p, dp
+        p_net, dp_net = self.network_pressure(I1, J)
+        p_mix, dp_mix = self.mixing_pressure(J, s)
+        return p_net + p_mix, dp_net + dp_mix
 
     # ------------------------------------------------------------------ tensors
     def energy(self, F, s):
