@@ -16,7 +16,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 # the local lattice of each node (VTK order) is the core's, shared with the FE elements
-from gelkit.mesh import HEX8_ABC, HEX27_ABC  # noqa: F401  (also used by quality.py, tests)
+from gelkit.mesh import HEX8_ABC, HEX27_ABC  # noqa: F401  (also used by tests)
 
 ORDER = {"hex8": 1, "hex27": 2}
 # VTK hexahedron faces (corner nodes), outward normals -x, +x, -y, +y, -z, +z.

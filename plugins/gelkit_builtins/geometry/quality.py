@@ -10,36 +10,21 @@ from __future__ import annotations
 
 import numpy as np
 
-from .blocks import HEX8_ABC, HEX27_ABC
-
-
-def _lagrange_1d(t: np.ndarray, order: int):
-    """Values and derivatives (n_points, order + 1) of the 1-D Lagrange basis on {0, 1/p, .., 1}."""
-    if order == 1:
-        return np.stack([1 - t, t], -1), np.stack([-np.ones_like(t), np.ones_like(t)], -1)
-    n = np.stack([2 * (t - 0.5) * (t - 1), -4 * t * (t - 1), 2 * t * (t - 0.5)], -1)
-    dn = np.stack([4 * t - 3, -8 * t + 4, 4 * t - 1], -1)
-    return n, dn
+from gelkit.mesh import HEX8_ABC
+from gelkit_builtins.fe.elements import element_for, gauss_hex  # the one Lagrange hexahedron
 
 
 def shape_functions(xi: np.ndarray, nodes_per_cell: int):
-    """N (q, a) and dN/dxi (q, a, 3) at parametric points ``xi`` (q, 3), VTK node order."""
-    order, abc = (1, HEX8_ABC) if nodes_per_cell == 8 else (2, HEX27_ABC)
-    vals, ders = zip(*(_lagrange_1d(xi[:, i], order) for i in range(3)))
-    v = [vals[i][:, abc[:, i]] for i in range(3)]
-    d = [ders[i][:, abc[:, i]] for i in range(3)]
-    n = v[0] * v[1] * v[2]
-    dn = np.stack([d[0] * v[1] * v[2], v[0] * d[1] * v[2], v[0] * v[1] * d[2]], -1)
-    return n, dn
+    """N (q, a) and dN/dxi (q, a, 3) at parametric points ``xi`` (q, 3) in [0, 1]^3, VTK order
+    (the element of :mod:`gelkit_builtins.fe.elements`, whose reference cell is [-1, 1]^3)."""
+    N_aq, dNdxi_aJq = element_for(nodes_per_cell).shape(2.0 * np.asarray(xi, dtype=float).T - 1.0)
+    return N_aq.T, 2.0 * dNdxi_aJq.transpose(2, 0, 1)
 
 
 def gauss_points(n: int):
     """Tensor Gauss-Legendre rule with ``n`` points per axis on [0, 1]^3: points, weights."""
-    x, w = np.polynomial.legendre.leggauss(n)
-    x, w = 0.5 * (x + 1), 0.5 * w
-    g = np.stack(np.meshgrid(x, x, x, indexing="ij"), -1).reshape(-1, 3)
-    wg = (w[:, None, None] * w[None, :, None] * w[None, None, :]).ravel()
-    return g, wg
+    xi_Jq, w_q = gauss_hex(n)
+    return 0.5 * (xi_Jq.T + 1.0), w_q / 8.0
 
 
 def jacobians(points: np.ndarray, cells: np.ndarray, xi: np.ndarray) -> np.ndarray:
