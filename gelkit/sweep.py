@@ -88,7 +88,7 @@ class SweepSpec(StrictModel):
     executor: Literal["processes", "serial", "dask"] = "processes"
     """where points run: local worker processes, this process, or a Dask cluster"""
     workers: int | None = Field(None, ge=1)
-    """local worker processes (default: the machine's cores); each gets cores // workers
+    """local worker processes (default: the cores this process may use); each gets cores // workers
     BLAS/OpenMP threads unless OMP_NUM_THREADS, OPENBLAS_NUM_THREADS or MKL_NUM_THREADS is set"""
     scheduler: str | None = None
     """Dask scheduler address (tcp://host:port); none starts a LocalCluster"""
@@ -212,13 +212,22 @@ def finished(folder: Path, h: str) -> dict | None:
     return rec if rec.get("hash") == h and rec.get("status") == "ok" else None
 
 
+def usable_cores() -> int:
+    """CPUs this process may run on (its affinity mask, e.g. under taskset or a batch scheduler's
+    cgroup), falling back to the machine's count where the platform has no affinity call."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def worker_thread_env(workers: int) -> dict[str, str]:
     """BLAS/OpenMP thread variables for ``workers`` worker processes: cores // workers threads
     each (at least 1), so together they use at most the cores. Nothing when the environment
     already sets any of them (then the user decides, oversubscription included)."""
     if any(os.environ.get(v) for v in THREAD_VARS):
         return {}
-    return dict.fromkeys(THREAD_VARS, str(max(1, (os.cpu_count() or 1) // workers)))
+    return dict.fromkeys(THREAD_VARS, str(max(1, usable_cores() // workers)))
 
 
 def _init_worker() -> None:
@@ -232,7 +241,7 @@ class Executor:
 
     def __init__(self, spec: SweepSpec):
         self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
-        self.workers, self.thread_env, self.stopped = spec.workers or os.cpu_count() or 1, {}, 0
+        self.workers, self.thread_env, self.stopped = spec.workers or usable_cores(), {}, 0
         if self.kind == "processes":
             import multiprocessing as mp
 

@@ -215,12 +215,27 @@ def test_a_rerun_reuses_refine_points(write_case, tmp_path, parabola):
 def test_worker_thread_env_leaves_a_user_setting_alone(monkeypatch):
     for var in sweep.THREAD_VARS:
         monkeypatch.delenv(var, raising=False)
-    cores = os.cpu_count() or 1
+    cores = sweep.usable_cores()
     assert sweep.worker_thread_env(cores) == dict.fromkeys(sweep.THREAD_VARS, "1")
     assert sweep.worker_thread_env(1) == dict.fromkeys(sweep.THREAD_VARS, str(cores))
     assert sweep.worker_thread_env(4 * cores) == dict.fromkeys(sweep.THREAD_VARS, "1")
     monkeypatch.setenv("OMP_NUM_THREADS", "3")
     assert sweep.worker_thread_env(cores) == {}
+
+
+def test_cores_are_the_ones_this_process_may_use(monkeypatch):
+    """Under taskset or a scheduler's CPU mask the default workers and threads follow the mask,
+    not the machine's core count."""
+    if not hasattr(os, "sched_getaffinity"):
+        pytest.skip("no CPU affinity on this platform")
+    for var in sweep.THREAD_VARS:
+        monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(os, "cpu_count", lambda: 64)
+    monkeypatch.setattr(os, "sched_getaffinity", lambda pid: {3})
+    assert sweep.usable_cores() == 1
+    assert sweep.worker_thread_env(1) == dict.fromkeys(sweep.THREAD_VARS, "1")
+    ex = sweep.Executor(sweep.SweepSpec(parameters={"scene.x": [1]}, executor="serial"))
+    assert ex.workers == 1
 
 
 @pytest.mark.parametrize("user", [None, "3"])
@@ -237,7 +252,7 @@ def test_worker_processes_have_the_thread_variables(monkeypatch, user):
         seen = {v: ex.pool.submit(os.getenv, v).result(timeout=60) for v in sweep.THREAD_VARS}
     finally:
         ex.close()
-    cores = str(os.cpu_count() or 1)
+    cores = str(sweep.usable_cores())
     assert seen == ({"OMP_NUM_THREADS": "3", "OPENBLAS_NUM_THREADS": None, "MKL_NUM_THREADS": None}
                     if user else dict.fromkeys(sweep.THREAD_VARS, cores))
     assert dict(os.environ) == before
