@@ -1,6 +1,7 @@
 """The ``gelkit`` command line: run, validate, plugins, mesh.
 
-Exit codes: 0 success, 2 bad input (case file, options, missing plugin), 1 failure.
+Exit codes: 0 success, 2 bad input (case file, options, missing plugin), 1 failure,
+128 + signal number for a sweep stopped by a signal (130 Ctrl-C, 143 SIGTERM).
 Only this module maps errors to exit codes; the library raises.
 """
 
@@ -75,7 +76,7 @@ def run(case: CaseArg,
     except CaseError as exc:
         raise _fail(exc, 2) from None
     except GelkitError as exc:
-        raise _fail(exc, 1) from None
+        raise _fail(exc, 128 + exc.signum if hasattr(exc, "signum") else 1) from None
     typer.echo(f"{case}: done in {info['wall_time_s']:.2f} s -> {info['out']}")
     for key, val in info["summary"].get("headline", {}).items():
         typer.echo(f"  {key}: {val}")

@@ -15,7 +15,8 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     """Validate ``case_file`` (CaseError before anything is written), then run it.
 
     Returns the run.json content plus ``out``. A failing scene still writes run.json with
-    status "failed" and the error, keeping whatever files it finished.
+    status "failed" and the error, keeping whatever files it finished; an interrupted sweep
+    (SIGTERM, Ctrl-C) writes status "interrupted".
     """
     case_file = Path(case_file)
     data = read_toml(case_file)
@@ -34,7 +35,8 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
         else:
             summary = scene.run(run) or {}
     except GelkitError as exc:
-        run.finish({}, status="failed", error=str(exc), plugins=used)
+        status = "interrupted" if hasattr(exc, "signum") else "failed"
+        run.finish({}, status=status, error=str(exc), plugins=used)
         raise
     except Exception as exc:
         run.finish({}, status="failed", error="".join(traceback.format_exception(exc)), plugins=used)

@@ -50,7 +50,12 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 class SweepInterrupted(GelkitError):
-    """SIGTERM or SIGINT stopped a sweep; its finished points are kept and a rerun resumes."""
+    """SIGTERM or SIGINT stopped a sweep; its finished points are kept and a rerun resumes.
+    ``signum`` is the signal (the CLI exits with 128 + signum, the shell's convention)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
 
 
 class _Stop(BaseException):
@@ -421,7 +426,7 @@ def _interrupted(signum: int, jobs: list, pdir: Path) -> SweepInterrupted:
     done = sum(finished(folder, h) is not None for _p, _raw, folder, h in jobs)
     return SweepInterrupted(f"sweep interrupted by {signal.Signals(signum).name}: {done} of "
                             f"{len(jobs)} points finished (kept in {pdir}); run the same command "
-                            "again to resume")
+                            "again to resume", signum)
 
 
 def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:

@@ -280,12 +280,13 @@ def test_sigterm_in_a_serial_sweep_stops_it_and_restores_the_handler(write_case,
     try:
         case, out = write_case(PARABOLA_SWEEP.replace("parabola", "selfterm")), tmp_path / "o"
         t0 = time.monotonic()
-        with pytest.raises(sweep.SweepInterrupted, match=r"SIGTERM: 1 of 3 points finished .*resume"):
+        with pytest.raises(sweep.SweepInterrupted, match=r"SIGTERM: 1 of 3 points finished .*resume") as exc:
             run_case(case, out=out)
+        assert exc.value.signum == signal.SIGTERM
         assert time.monotonic() - t0 < 4 and signal.getsignal(signal.SIGTERM) is outer
         assert [sweep.finished(p, p.name.split("-")[1]) is not None
                 for p in sorted((out / "points").iterdir())] == [True, False]
-        assert json.loads((out / "run.json").read_text())["status"] == "failed"
+        assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
     finally:
         signal.signal(signal.SIGTERM, before)
         registry.unregister("scene", "selfterm")

@@ -179,12 +179,12 @@ def _interrupt(gelkit_run, case, out, sig):
     children, err = _stop(proc, sig)
     assert len(children) >= 3, children  # two workers and the Manager at least
     assert not _alive(children), [p.pid for p in _alive(children)]
-    assert proc.returncode == 1, (proc.returncode, err)
+    assert proc.returncode == 128 + sig, (proc.returncode, err)  # 130 Ctrl-C, 143 SIGTERM
     msg = err.strip()
     assert "\n" not in msg and "Traceback" not in msg, msg
     assert f"interrupted by {sig.name}: 1 of 6 points finished" in msg and "resume" in msg, msg
     info = json.loads((out / "run.json").read_text())
-    assert info["status"] == "failed" and "interrupted" in info["error"], info["error"]
+    assert info["status"] == "interrupted" and "interrupted" in info["error"], info["error"]
     # the finished point is intact; the points the workers had started are not marked finished
     assert json.loads((done / "result.json").read_text())["status"] == "ok"
     with_result = [p.name for p in (out / "points").iterdir() if (p / "result.json").exists()]
