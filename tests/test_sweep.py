@@ -132,6 +132,30 @@ def test_dask_local_cluster_runs_the_same_sweep(write_case, tmp_path):
     assert stored["status"] == "ok"
 
 
+def test_a_stopped_dask_sweep_leaves_nothing_on_a_shared_scheduler():
+    """After SIGTERM/Ctrl-C the points still queued on a shared cluster are dropped with the
+    sweep's client (the scheduler forgets tasks no client wants), so the cluster does not go on
+    computing them for nobody."""
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False) as cluster:
+        ex = sweep.Executor(sweep.SweepSpec(parameters={"scene.x": [1]}, executor="dask",
+                                            scheduler=cluster.scheduler_address))
+        try:
+            futures = [ex.client.submit(time.sleep, 0.5 + i, pure=False) for i in range(4)]
+            t0 = time.monotonic()
+            while len(cluster.scheduler.tasks) < 4 and time.monotonic() - t0 < 10:
+                time.sleep(0.02)
+            assert len(cluster.scheduler.tasks) == 4
+            ex.stop(signal.SIGTERM)
+        finally:
+            ex.close()
+        t0 = time.monotonic()
+        while cluster.scheduler.tasks and time.monotonic() - t0 < 10:
+            time.sleep(0.05)
+        assert not cluster.scheduler.tasks, list(cluster.scheduler.tasks)
+        assert not any(f.status == "finished" for f in futures)
+
+
 def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path, parabola):
     # with a single evaluation allowed, Brent stops early: the answer must still be the best seen
     case = write_case("""
