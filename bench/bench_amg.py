@@ -68,11 +68,11 @@ def tangent(geometry, element, formulation, level):
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
     asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation=formulation)).build(problem)
     _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI[0] + 0.004)
-    return K, cons
+    return K, cons, mesh.points
 
 
-def run_amg(K, cons, b, amg, nullspace):
-    solver = AMGSolver(amg, nullspace=nullspace)
+def run_amg(K, cons, b, amg, nullspace, points):
+    solver = AMGSolver(amg, nullspace=nullspace, points=points)
     _, info = solver.solve(K, cons, b, rtol=1e-8)
     it = info["iterations"]
     return {"iterations": it, "factor": info["cg_history"][-1] ** (1 / max(it, 1)), "status": info["status"],
@@ -96,7 +96,7 @@ def main(argv=None):
     for case in args.cases:
         geometry, plan = CASES[case]
         for element, formulation, level in plan:
-            K, cons = tangent(geometry, element, formulation, level)
+            K, cons, X = tangent(geometry, element, formulation, level)
             if cons.n_q > args.max_unknowns:
                 continue
             b = np.random.default_rng(0).standard_normal(cons.n_q)
@@ -108,7 +108,7 @@ def main(argv=None):
             best = {}
             for _ in range(args.repeat):  # interleaved, minimum of each
                 for name in args.configs:
-                    r = run_amg(K, cons, b, *CONFIGS[name])
+                    r = run_amg(K, cons, b, *CONFIGS[name], X)
                     if name in best:
                         r["setup"], r["krylov"] = min(r["setup"], best[name]["setup"]), min(r["krylov"], best[name]["krylov"])
                     best[name] = r

@@ -51,7 +51,7 @@ def single_solve_ratio(problem, solver, u):
     _, K = asm.residual(u.ravel(), CHI[1])
     b = np.random.default_rng(0).standard_normal(cons.n_q)
     t0 = time.perf_counter()
-    _, info = AMGSolver().solve(K, cons, b, rtol=1e-8)
+    _, info = AMGSolver(points=problem.mesh.points).solve(K, cons, b, rtol=1e-8)
     t_amg = time.perf_counter() - t0
     t0 = time.perf_counter()
     DirectSolver().solve(K, cons, b)

@@ -18,7 +18,7 @@ def _tangent(model, n):
     problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_I + 0.006))
     asm, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
     f, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
-    return K, cons
+    return K, cons, mesh.points
 
 
 def _capped_tangent(model, level):
@@ -29,14 +29,14 @@ def _capped_tangent(model, level):
     problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_I + 0.006))
     asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
     f, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
-    return K, cons
+    return K, cons, mesh.points
 
 
 def _factors(tangents):
     factors, iters = [], []
-    for K, cons in tangents:
+    for K, cons, X in tangents:
         b = np.random.default_rng(0).standard_normal(cons.n_q)
-        x, info = AMGSolver().solve(K, cons, b, rtol=1e-8)
+        x, info = AMGSolver(points=X).solve(K, cons, b, rtol=1e-8)
         assert info["method"] == "amg-cg" and info["status"] == "ok"
         factors.append(info["cg_history"][-1] ** (1 / info["iterations"]))
         iters.append(info["iterations"])
@@ -56,9 +56,9 @@ def test_amg_cg_convergence_factor_is_mesh_independent_on_the_capped_cell(model)
 def test_amg_cg_convergence_factor_is_mesh_independent(model):
     factors, iters = [], []
     for n in (8, 12, 16):
-        K, cons = _tangent(model, n)
+        K, cons, X = _tangent(model, n)
         b = np.random.default_rng(0).standard_normal(cons.n_q)
-        amg = AMGSolver()
+        amg = AMGSolver(points=X)
         x, info = amg.solve(K, cons, b, rtol=1e-8)
         assert info["method"] == "amg-cg" and info["status"] == "ok"
         hist = info["cg_history"]
@@ -76,9 +76,8 @@ def test_amg_cg_convergence_factor_is_mesh_independent(model):
 
 
 def test_amg_falls_back_to_algebraic_aggregation_without_coordinates(model):
-    K, cons = _tangent(model, 8)
-    del K.node_points
-    amg = AMGSolver()
+    K, cons, _ = _tangent(model, 8)
+    amg = AMGSolver()  # no points
     b = np.random.default_rng(2).standard_normal(cons.n_q)
     x, info = amg.solve(K, cons, b, rtol=1e-8)
     assert info["status"] == "ok" and amg._geo[2] == "standard" and amg._geo[1].shape[1] == 3
@@ -87,8 +86,8 @@ def test_amg_falls_back_to_algebraic_aggregation_without_coordinates(model):
 
 
 def test_amg_reuses_coarse_levels_within_a_step(model):
-    K, cons = _tangent(model, 8)
-    amg = AMGSolver()
+    K, cons, X = _tangent(model, 8)
+    amg = AMGSolver(points=X)
     b = np.random.default_rng(1).standard_normal(cons.n_q)
     amg.solve(K, cons, b, rtol=1e-8)
     ml = amg.ml
@@ -125,14 +124,14 @@ def test_preconditioner_is_spd_where_the_plain_schur_form_was_indefinite(model):
     s = CHI_I + 0.0056
     problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, s))
     asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation="mixed")).build(problem)
-    amg = AMGSolver()
+    amg = AMGSolver(points=mesh.points)
     f, K = asm.residual(np.zeros(asm.n_dof), s)
-    amg.setup(reduce_blocks(K, cons)[0], cons, mesh.points)  # the step's first tangent
+    amg.setup(reduce_blocks(K, cons)[0], cons)  # the step's first tangent
     q = DirectSolver().solve(K, cons, -(cons.T.T @ f))[0]  # one full Newton step
     f, K = asm.residual(cons.expand(q), s)
     R = cons.T.T @ f
     A = _Bordered(*reduce_blocks(K, cons))
-    amg.setup(A.K_uu, cons, mesh.points)  # reuse: the new tangent on the finest level
+    amg.setup(A.K_uu, cons)  # reuse: the new tangent on the finest level
     Z = np.column_stack([amg.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(A.n_m)])
     assert np.linalg.eigvalsh(A.K_mm - A.K_um.T @ Z).min() < 0  # the plain form fails here
     apply = amg.preconditioner(A)

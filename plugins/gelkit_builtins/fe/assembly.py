@@ -177,7 +177,6 @@ class Assembler:
             self.timings["tangent"] += dt
             self.timings["n_tangent"] += 1
             K = sp.csr_matrix((data, self.indices, self.indptr), shape=(self.n_dof, self.n_dof))
-            K.node_points = self.mesh.points  # for the AMG's geometric aggregation (linsolve)
             return f, K
         self.timings["residual"] += dt
         self.timings["n_residual"] += 1

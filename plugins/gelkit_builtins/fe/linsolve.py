@@ -26,9 +26,8 @@ growth, a uniform box does not). ``aggregate = ("geometric", {"beta": b})`` aggr
 instead by a strength from the node coordinates: j is a strong neighbour of i if
 |x_i - x_j| <= b * (distance from i or from j to its nearest neighbour), so aggregates grow along
 the short edges of a stretched element only (semi-coarsening), and repeats this on the
-aggregates' centroids for every level. Coordinates come from ``points=`` or the ``node_points`` attribute
-the :class:`Assembler` puts on its tangent; without them the algebraic ``standard`` aggregation
-is used. Measured (bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG
+aggregates' centroids for every level. Coordinates are the mesh's node points, given to the
+solver as ``points=``; without them the algebraic ``standard`` aggregation is used. Measured (bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG
 iterations before, 16/20/21 with beta = 1.5, the three translations and two symmetric
 Gauss-Seidel sweeps before and after (one sweep: 22/29/33 at beta = 2).
 """
@@ -242,7 +241,7 @@ class AMGSolver:
     ``aggregate = ("geometric", {"beta": b})`` (module docstring);
     ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
     tangent on the finest level (fe-notes: same iterations, setup 0.28 s -> 0.05 s);
-    ``points`` : node coordinates (n_points, 3) of the mesh, else taken from ``K.node_points``;
+    ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
     ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
     coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
     """
@@ -301,7 +300,7 @@ class AMGSolver:
         self._geo = (key, B, aggregate)
         return B, aggregate
 
-    def setup(self, K_uu, cons, points=None):
+    def setup(self, K_uu, cons):
         import pyamg
 
         t0 = time.perf_counter()
@@ -309,7 +308,7 @@ class AMGSolver:
                 and self.ml.levels[0].A.shape == K_uu.shape):
             self.ml.levels[0].A = K_uu
         else:
-            X = self.points if self.points is not None else points
+            X = self.points
             B, aggregate = self._geometry(K_uu, cons, None if X is None else np.asarray(X, dtype=float))
             opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
@@ -374,7 +373,7 @@ class AMGSolver:
         A = _Bordered(*reduce_blocks(K, cons))
         t1 = time.perf_counter()
         self.timings["reduce"] += t1 - t0
-        setup = self.setup(A.K_uu, cons, getattr(K, "node_points", None))
+        setup = self.setup(A.K_uu, cons)
         t2 = time.perf_counter()
         prec = self.preconditioner(A)
         x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
@@ -408,7 +407,7 @@ class AMGSolver:
 def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
                        points=None):
     """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU). ``points``: mesh node coordinates
-    for geometric aggregation and rigid-body modes (else read from the tangent's ``node_points``)."""
+    for geometric aggregation and rigid-body modes (without them, algebraic aggregation)."""
     if kind == "direct":
         return DirectSolver()
     if kind == "amg":
