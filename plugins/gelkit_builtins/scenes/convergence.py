@@ -409,24 +409,24 @@ MEASURED_ERROR_A = {
     ("through", "hex27", "mixed", 0, None): (2.4e-6, "through fiber D/d = 3"),
     ("through", "hex27", "mixed", 1, None): (1.5e-7, "through fiber D/d = 3"),
     ("through", "hex8", "mixed", 1, None): (3.3e-4, "through fiber D/d = 3"),
-    ("through", "hex8", "mixed", 2, None): (8.3e-5, "through fiber D/d = 3"),
-    ("capped", "hex8", "mixed", 0, None): (3.4e-3, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 1, None): (7.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 2, None): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("through", "hex8", "mixed", 2, None): (8.2e-5, "through fiber D/d = 3"),
+    ("capped", "hex8", "mixed", 0, None): (3.5e-3, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 1, None): (8.2e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 2, None): (2.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex27", "full", 0, None): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 0, None): (2.7e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 2, 1): (7.9e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 0, None): (3.3e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex8", "mixed", 2, 1): (8.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex8", "mixed", 3, 1): (2.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex27", "full", 1, 1): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 0, 1): (7.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 1, 1): (2.6e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 2, 1): (1.0e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 0, 1): (7.3e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 1, 1): (3.1e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 2, 1): (1.3e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
 }
-#: the capped reference: A = 1.2555172 +- 1e-6 (hex27 Q2/P1, three levels n_arc = 1: 1.2562204,
-#: 1.2555430, 1.2555182, observed order 4.8, Richardson correction 9e-7; nominal order 4 gives
-#: 1.2555165). The hex8 Q1/P0 family (four levels, orders 2.10 and 2.13) extrapolates to
-#: 1.255536 +- 1.8e-4, consistent. The entries of the default n_arc = 2 meshes are single runs
-#: against this reference.
+#: the capped reference: A = 1.2555178 +- 1.3e-6 (hex27 Q2/P1, three levels n_arc = 1: 1.2562494,
+#: 1.2555491, 1.2555191, observed order 4.55). The hex8 Q1/P0 family (four levels, orders 2.09
+#: and 2.13) extrapolates to 1.255536 +- 1.8e-4, consistent. The entries of the default n_arc = 2
+#: meshes are single runs against this reference (mixed elements with the network's -ln J at the
+#: Gauss points; the full-integration entries did not change with it).
 
 
 def error_note(geometry, solver) -> str:
