@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import difflib
 import tomllib
+import typing
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -214,13 +215,22 @@ def _locate_in_message(model, loc, where, msg):
 
 
 def _sub_model(model, loc):
-    """Follow a location through nested pydantic models; None if it leaves them."""
+    """Follow a location through nested pydantic models (and lists of them: ``refine.0``);
+    None if it leaves them."""
+    item = None
     for part in loc:
+        if item is not None and str(part).isdigit():
+            model, item = item, None
+            continue
         fields = getattr(model, "model_fields", None)
         if fields is None or part not in fields:
             return None
         ann = fields[part].annotation
-        model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
+        args = typing.get_args(ann)
+        if typing.get_origin(ann) is list and args and isinstance(args[0], type) and issubclass(args[0], BaseModel):
+            model, item = None, args[0]
+        else:
+            model = ann if isinstance(ann, type) and issubclass(ann, BaseModel) else None
     return model
 
 

@@ -8,7 +8,8 @@ points whose inputs (the hash of the point's resolved case) are unchanged. Folde
 whose inputs changed are moved to ``points/stale/``, never deleted.
 ``[sweep.refine]`` then maximises (or minimises) one output over one swept field by a bounded
 scalar search in each group of the other fields, starting from the best grid point; its points
-are ``points/refine-<hash>/`` and are reused by a rerun too.
+are ``points/refine-<hash>/`` and are reused by a rerun too. Several searches (the maximum of A
+and the minimum of alpha_perp, say) are ``[[sweep.refine]]`` tables; they run side by side.
 
 SIGTERM or Ctrl-C (SIGINT) while a sweep runs terminates its worker processes and the status
 queue's Manager and ends the run with :class:`SweepInterrupted` (one line: how many points
@@ -82,6 +83,11 @@ class Refine(StrictModel):
     max_evals: int = Field(12, ge=1, le=200)
     """evaluations per group at most"""
 
+    @property
+    def label(self) -> str:
+        """"max A" or "min alpha_perp": the ``extremum`` column of refined.csv."""
+        return f"max {self.maximize}" if self.maximize else f"min {self.minimize}"
+
 
 class SweepSpec(StrictModel):
     """The ``[sweep]`` section."""
@@ -97,7 +103,13 @@ class SweepSpec(StrictModel):
     BLAS/OpenMP threads unless OMP_NUM_THREADS, OPENBLAS_NUM_THREADS or MKL_NUM_THREADS is set"""
     scheduler: str | None = None
     """Dask scheduler address (tcp://host:port); none starts a LocalCluster"""
-    refine: Refine | None = None
+    refine: list[Refine] = []
+    """bounded searches: one table [sweep.refine] or several [[sweep.refine]]"""
+
+    @field_validator("refine", mode="before")
+    @classmethod
+    def _one_or_several(cls, v):
+        return [v] if isinstance(v, dict) else v
 
     @field_validator("parameters")
     @classmethod
@@ -157,11 +169,12 @@ def parse_spec(data: dict, file: str) -> SweepSpec:
         spec = SweepSpec(**raw)
     except ValidationError as exc:
         raise CaseError(format_validation_error(exc, SweepSpec, "sweep"), file=file) from None
-    if spec.refine is not None and spec.refine.over not in spec.parameters:
-        raise CaseError(f"sweep.refine.over: {spec.refine.over!r} is not a swept field; swept: "
-                        + ", ".join(spec.parameters), file=file)
-    if spec.refine is not None and (spec.refine.maximize is None) == (spec.refine.minimize is None):
-        raise CaseError("sweep.refine: give exactly one of maximize or minimize", file=file)
+    for r in spec.refine:
+        if r.over not in spec.parameters:
+            raise CaseError(f"sweep.refine.over: {r.over!r} is not a swept field; swept: "
+                            + ", ".join(spec.parameters), file=file)
+        if (r.maximize is None) == (r.minimize is None):
+            raise CaseError("sweep.refine: give exactly one of maximize or minimize", file=file)
     return spec
 
 
@@ -474,55 +487,55 @@ def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
 
 
 def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict], set[str]]:
-    """Bounded scalar search around the best grid point of each group of the other fields.
-    Returns the extrema and the names of the point folders it used."""
+    """Bounded scalar search around the best grid point of each group of the other fields, for
+    every [[sweep.refine]] at once. Returns the extrema (``extremum`` = "max A", ...) and the
+    names of the point folders it used."""
     from gelkit.case import validate_case
 
-    r = spec.refine
-    target, sign = (r.maximize, -1.0) if r.maximize else (r.minimize, 1.0)
-    others = [k for k in spec.parameters if k != r.over]
-    groups: dict[tuple, list[dict]] = {}
-    for row in rows:
-        groups.setdefault(tuple(row[k] for k in others), []).append(row)
     used: set[str] = set()
 
-    def evaluate(group_key, x):
-        point = dict(zip(others, group_key)) | {r.over: float(x)}
+    def evaluate(point, target, sign):
         raw = apply(data, point)
         h = point_hash(validate_case(raw, case_file).resolved())
         folder = pdir / f"{REFINE}{h}"  # by inputs alone, so that a rerun finds it
         used.add(folder.name)
         rec = finished(folder, h) or executor.submit(raw, case_file, folder).result()
         val = rec["summary"].get(target) if rec["status"] == "ok" else None
-        return math.inf if val is None else sign * float(val), rec
+        return math.inf if val is None else sign * float(val)
 
-    def search(group_key, group_rows):
+    def search(r, group, group_rows):
         from scipy.optimize import minimize_scalar
 
-        good = [g for g in group_rows if g["status"] == "ok" and target in g]
+        target, sign = (r.maximize, -1.0) if r.maximize else (r.minimize, 1.0)
+        head = {"extremum": r.label, **group}
+        good = sorted((g for g in group_rows if g["status"] == "ok" and target in g), key=lambda g: g[r.over])
         if len(good) < 3:
             return None
-        good.sort(key=lambda g: g[r.over])
         k = min(range(len(good)), key=lambda i: sign * good[i][target])
         if k in (0, len(good) - 1):
-            return {**dict(zip(others, group_key)), "on_boundary": True, r.over: good[k][r.over],
-                    target: good[k][target], "evaluations": 0}
-        lo, hi = good[k - 1][r.over], good[k + 1][r.over]
+            return {**head, "on_boundary": True, r.over: good[k][r.over], target: good[k][target],
+                    "evaluations": 0}
         seen = [(sign * good[k][target], good[k][r.over])]  # the grid's best point counts too
 
         def objective(x):
-            val = evaluate(group_key, x)[0]
-            seen.append((val, float(x)))
-            return val
+            seen.append((evaluate(group | {r.over: float(x)}, target, sign), float(x)))
+            return seen[-1][0]
 
-        res = minimize_scalar(objective, bounds=(lo, hi), method="bounded",
-                              options={"xatol": r.xtol, "maxiter": r.max_evals})
+        res = minimize_scalar(objective, bounds=(good[k - 1][r.over], good[k + 1][r.over]),
+                              method="bounded", options={"xatol": r.xtol, "maxiter": r.max_evals})
         best_val, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
-        return {**dict(zip(others, group_key)), "on_boundary": False, r.over: best_x,
-                target: sign * best_val, "evaluations": int(res.nfev), "converged": bool(res.success)}
+        return {**head, "on_boundary": False, r.over: best_x, target: sign * best_val,
+                "evaluations": int(res.nfev), "converged": bool(res.success)}
 
-    with ThreadPoolExecutor(max_workers=max(1, len(groups))) as pool:
-        found = list(pool.map(lambda kv: search(*kv), groups.items()))
+    tasks = []
+    for r in spec.refine:
+        others = [k for k in spec.parameters if k != r.over]
+        groups: dict[tuple, list[dict]] = {}
+        for row in rows:
+            groups.setdefault(tuple(row[k] for k in others), []).append(row)
+        tasks += [(r, dict(zip(others, key)), grp) for key, grp in groups.items()]
+    with ThreadPoolExecutor(max_workers=max(1, len(tasks))) as pool:
+        found = list(pool.map(lambda t: search(*t), tasks))
     return [f for f in found if f is not None], used
 
 
@@ -532,7 +545,7 @@ def write_sweep_outputs(run, spec, rows, refined) -> dict:
     keys = list(dict.fromkeys(k for row in rows for k in row))
     run.write_text("sweep.csv", csv_text({k: [row.get(k, "") for row in rows] for k in keys}))
     if refined:
-        rk = list(refined[0])
+        rk = list(dict.fromkeys(k for f in refined for k in f))
         run.write_text("refined.csv", csv_text({k: [f.get(k, "") for f in refined] for k in rk}))
     failed = [row["point"] for row in rows if row["status"] != "ok"]
     return {"points": len(rows), "failed": failed, "refined": refined, "rows": rows,

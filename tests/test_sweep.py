@@ -77,7 +77,8 @@ def test_parallel_sweep_writes_csv_and_resumes(write_case, tmp_path):
 
 
 class Parabola:
-    """Test scene: y = 1 - (x - x0)^2, an interior maximum at x0."""
+    """Test scene: y = 1 - (x - x0)^2, an interior maximum at x0; z = (x - 2 x0)^2, a minimum
+    at 2 x0."""
 
     requires: ClassVar[tuple[str, ...]] = ()
 
@@ -89,7 +90,7 @@ class Parabola:
         self.p = params
 
     def run(self, run):
-        return {"y": 1 - (self.p.x - self.p.x0) ** 2}
+        return {"y": 1 - (self.p.x - self.p.x0) ** 2, "z": (self.p.x - 2 * self.p.x0) ** 2}
 
 
 @pytest.fixture
@@ -154,6 +155,36 @@ def test_a_stopped_dask_sweep_leaves_nothing_on_a_shared_scheduler():
             time.sleep(0.05)
         assert not cluster.scheduler.tasks, list(cluster.scheduler.tasks)
         assert not any(f.status == "finished" for f in futures)
+
+
+def test_several_refine_tables_search_side_by_side(write_case, tmp_path, parabola):
+    """[[sweep.refine]]: the maximum of y and the minimum of z in every group, one refined.csv
+    with an ``extremum`` column naming each search."""
+    case = write_case("""
+        [scene]
+        kind = "parabola"
+        [sweep]
+        executor = "serial"
+        [sweep.parameters]
+        "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
+        "scene.x0" = [0.7, 0.6]
+        [[sweep.refine]]
+        over = "scene.x"
+        maximize = "y"
+        xtol = 1e-4
+        [[sweep.refine]]
+        over = "scene.x"
+        minimize = "z"
+        xtol = 1e-4
+        """)
+    info = run_case(case, out=tmp_path / "o")
+    found = {(f["extremum"], f["scene.x0"]): f["scene.x"] for f in info["summary"]["refined"]}
+    assert sorted(found) == [("max y", 0.6), ("max y", 0.7), ("min z", 0.6), ("min z", 0.7)]
+    for x0 in (0.6, 0.7):
+        assert found["max y", x0] == pytest.approx(x0, abs=3e-4)
+        assert found["min z", x0] == pytest.approx(2 * x0, abs=3e-4)
+    header = (tmp_path / "o" / "refined.csv").read_text().splitlines()[0].split(",")
+    assert {"extremum", "y", "z", "converged"} <= set(header)
 
 
 def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path, parabola):

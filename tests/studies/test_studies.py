@@ -48,7 +48,8 @@ def test_fig6_coarse(tmp_path, ndarrays_regression):
     name = "fig6_capped_fibers.toml"
     data = coarse(name, {"geometry.D_over_d": [2.0, 3.5, 6.0], "geometry.L_over_l": [1.0, 1.5]},
                   refine=True, geometry={"n_arc": 1})
-    data["sweep"]["refine"].update(max_evals=4, xtol=0.2)
+    for r in data["sweep"]["refine"]:
+        r.update(max_evals=4, xtol=0.2)
     out = run_coarse(data, name, tmp_path)
     rows = out["rows"]
     thr = by([r for r in rows if r["geometry.L_over_l"] == 1.0], "geometry.D_over_d")
@@ -59,24 +60,32 @@ def test_fig6_coarse(tmp_path, ndarrays_regression):
     assert all(ALPHA0 < r["alpha_par"] < 1.0 and r["A"] > 1.0 for r in cap)
     A = [r["A"] for r in cap]
     assert A[1] > A[0] and A[1] > A[2]  # interior maximum on the grid
-    (ref,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.5]
+    (ref,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.5 and f["extremum"] == "max A"]
     assert not ref["on_boundary"] and 2.0 < ref["geometry.D_over_d"] < 6.0
-    # the mesh's element counts change in steps with D, so A(D/d) at a fixed level jumps by about
-    # its discretisation error (~1e-3 at level 0), and sweep.refine reports Brent's last estimate,
-    # not the best point seen: the refined A is within that error of the grid maximum
-    assert abs(ref["A"] - A[1]) < 2e-3
-    (thr_ref,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.0]
-    assert thr_ref["on_boundary"]  # through fiber: A = 1/alpha_perp grows with D/d, no maximum
+    # sweep.refine returns the best point it saw, the grid's included; the mesh's element counts
+    # change in steps with D, so A(D/d) at a fixed level jumps by about its discretisation error
+    # (~1e-3 at this level): the refined maximum is at least the grid's and within that error
+    assert A[1] <= ref["A"] < A[1] + 2e-3
+    thr_ref = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.0]
+    assert len(thr_ref) == 2 and all(f["on_boundary"] for f in thr_ref)  # through: monotone in D/d
+    (ap_min,) = [f for f in out["refined"] if f["geometry.L_over_l"] == 1.5 and f["extremum"] == "min alpha_perp"]
+    # alpha_par falls with D/d beyond the maximum of A, so alpha_perp has its minimum further out
+    assert not ap_min["on_boundary"] and ref["geometry.D_over_d"] < ap_min["geometry.D_over_d"] < 6.0
+    assert ap_min["alpha_perp"] <= min(r["alpha_perp"] for r in cap)
     ndarrays_regression.check(
         {"alpha_perp": np.array([r["alpha_perp"] for r in thr + cap]),
          "alpha_par": np.array([r["alpha_par"] for r in thr + cap]),
          "A": np.array([r["A"] for r in thr + cap]),
-         "A_max": np.array([ref["A"]]), "D_over_d_at_max": np.array([ref["geometry.D_over_d"]])},
-        default_tolerance=TOL, tolerances={"D_over_d_at_max": dict(atol=1e-4, rtol=0.0)})
+         "A_max": np.array([ref["A"]]), "D_over_d_at_max": np.array([ref["geometry.D_over_d"]]),
+         "alpha_perp_min": np.array([ap_min["alpha_perp"]]),
+         "D_over_d_at_alpha_perp_min": np.array([ap_min["geometry.D_over_d"]])},
+        default_tolerance=TOL, tolerances={"D_over_d_at_max": dict(atol=1e-4, rtol=0.0),
+                                           "D_over_d_at_alpha_perp_min": dict(atol=1e-4, rtol=0.0)})
     from gelkit_builtins.scenes.cell_plots import plot_sweep
 
     fig = plot_sweep(rows, ["geometry.D_over_d", "geometry.L_over_l"], out["refined"])
     assert len(fig.axes) == 3
+    assert [len(ax.get_legend().get_texts()) > 0 for ax in (fig.axes[0], fig.axes[2])] == [True, True]
 
 
 def test_fig7_coarse(tmp_path, ndarrays_regression):

@@ -6,8 +6,9 @@ swept fields:
 * ``geometry.l_over_d`` swept: Fig. 7, A against l/d with alpha_perp and alpha_par in an inset;
 * ``geometry.D_over_d`` swept with ``geometry.L_over_l`` (or ``scene.nv_vm``) of more than one
   value, or any point with alpha_par != 1: Fig. 6 / S6, three panels alpha_perp, alpha_par, A
-  against D/d, one line per value of the other field (L/l = 1 dashed), the refined maxima of A
-  (``refined.csv``) as stars, the uniaxially constrained lower limit on the alpha_perp panel;
+  against D/d, one line per value of the other field (L/l = 1 dashed), the refined extrema
+  (``refined.csv``: the maximum of A, the minimum of alpha_perp, ...) as stars on their panels,
+  the uniaxially constrained lower limit on the alpha_perp panel;
 * ``geometry.D_over_d`` swept, through fibers only: Fig. 5 / S4, alpha_perp against D/d with the
   lower limit alpha_perp = sqrt(phi'_i / phi'_f) (Eq. 6 at the initial and final chi with the
   longitudinal stretch held; phi'_i = phi_i without prestretch) drawn as a line per group.
@@ -115,7 +116,7 @@ def _fig6(rows, group, refined):
 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.0), constrained_layout=True)
     groups = _groups(rows, group)
-    ref_by = {f.get(group) if group else None: f for f in refined or []}
+    panels = ("alpha_perp", "alpha_par", "A")
     for i, (g, grp) in enumerate(groups.items()):
         grp = sorted(grp, key=lambda r: r[X_D])
         x = np.array([r[X_D] for r in grp])
@@ -124,11 +125,14 @@ def _fig6(rows, group, refined):
         lab = _label(group, g)
         for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
             ax.plot(x, [r[q] for r in grp], ls, marker="o", ms=3, color=f"C{i}", label=lab)
-        f = ref_by.get(g)
-        if f is not None and "A" in f and not f.get("on_boundary", False):
-            axes[2].plot([f[X_D]], [f["A"]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
-            axes[2].annotate(f"{f['A']:.4f} @ {f[X_D]:.2f}", (f[X_D], f["A"]), fontsize=6,
-                             xytext=(3, 4), textcoords="offset points")
+        for f in refined or []:
+            q = str(f.get("extremum", "max A")).split()[-1]  # refined.csv before [[sweep.refine]]
+            if (f.get(group) if group else None) != g or q not in panels or f.get("on_boundary", False):
+                continue
+            ax = axes[panels.index(q)]
+            ax.plot([f[X_D]], [f[q]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
+            ax.annotate(f"{f[q]:.4f} @ {f[X_D]:.2f}", (f[X_D], f[q]), fontsize=6,
+                        xytext=(3, 4), textcoords="offset points")
     lim = lower_limit(rows[0]) if group != "scene.nv_vm" else None
     if lim is not None:
         axes[0].axhline(lim, color="k", ls=":", lw=1, label=f"lower limit {lim:.4f}")
@@ -140,9 +144,12 @@ def _fig6(rows, group, refined):
         ax.set_title(f"({tag})", fontsize=9, loc="left")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7)
-    if refined:
-        axes[2].plot([], [], "*", color="0.4", label="refined maximum of A")
-        axes[2].legend(fontsize=7)
+    for f in {str(f.get("extremum", "max A")): f for f in refined or []}:
+        q = f.split()[-1]
+        if q in panels:
+            what = "maximum" if f.startswith("max") else "minimum"
+            axes[panels.index(q)].plot([], [], "*", color="0.4", label=f"refined {what}")
+            axes[panels.index(q)].legend(fontsize=7)
     return fig
 
 
