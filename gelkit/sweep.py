@@ -504,6 +504,7 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
         return math.inf if val is None else sign * float(val)
 
     def search(r, group, group_rows):
+        import numpy as np
         from scipy.optimize import minimize_scalar
 
         target, sign = (r.maximize, -1.0) if r.maximize else (r.minimize, 1.0)
@@ -521,8 +522,9 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
             seen.append((evaluate(group | {r.over: float(x)}, target, sign), float(x)))
             return seen[-1][0]
 
-        res = minimize_scalar(objective, bounds=(good[k - 1][r.over], good[k + 1][r.over]),
-                              method="bounded", options={"xatol": r.xtol, "maxiter": r.max_evals})
+        with np.errstate(invalid="ignore"):  # a failed point is +inf: no parabolic step from it
+            res = minimize_scalar(objective, bounds=(good[k - 1][r.over], good[k + 1][r.over]),
+                                  method="bounded", options={"xatol": r.xtol, "maxiter": r.max_evals})
         best_val, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
         return {**head, "on_boundary": False, r.over: best_x, target: sign * best_val,
                 "evaluations": int(res.nfev), "converged": bool(res.success)}

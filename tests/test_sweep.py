@@ -4,12 +4,13 @@ import json
 import os
 import signal
 import time
+import warnings
 from typing import ClassVar
 
 import pytest
 
 from gelkit import registry, sweep
-from gelkit.errors import CaseError
+from gelkit.errors import CaseError, ConvergenceError
 from gelkit.runner import run_case
 from gelkit.schema import StrictModel
 
@@ -85,11 +86,15 @@ class Parabola:
     class Params(StrictModel):
         x: float = 0.0
         x0: float = 1.234
+        fail_between: tuple[float, float] | None = None  # a ConvergenceError for x inside
 
     def __init__(self, params):
         self.p = params
 
     def run(self, run):
+        lo, hi = self.p.fail_between or (0.0, 0.0)
+        if lo < self.p.x < hi:
+            raise ConvergenceError(f"no convergence at x = {self.p.x}")
         return {"y": 1 - (self.p.x - self.p.x0) ** 2, "z": (self.p.x - 2 * self.p.x0) ** 2}
 
 
@@ -185,6 +190,32 @@ def test_several_refine_tables_search_side_by_side(write_case, tmp_path, parabol
         assert found["min z", x0] == pytest.approx(2 * x0, abs=3e-4)
     header = (tmp_path / "o" / "refined.csv").read_text().splitlines()[0].split(",")
     assert {"extremum", "y", "z", "converged"} <= set(header)
+
+
+def test_refine_steps_around_failed_points_quietly(write_case, tmp_path, parabola):
+    """A point that fails inside the search counts as the worst value: the search goes on, returns
+    the best point that ran, and numpy's nan warnings of Brent's step from +inf stay quiet."""
+    case = write_case("""
+        [scene]
+        kind = "parabola"
+        fail_between = [0.85, 0.9]
+        [sweep]
+        executor = "serial"
+        [sweep.parameters]
+        "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
+        [sweep.refine]
+        over = "scene.x"
+        maximize = "y"
+        xtol = 1e-3
+        """)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RuntimeWarning)
+        info = run_case(case, out=tmp_path / "o")
+    (found,) = info["summary"]["refined"]
+    x = found["scene.x"]
+    assert abs(x - 1.234) < 0.1 and found["y"] == pytest.approx(1 - (x - 1.234) ** 2)
+    failed = [json.loads(p.read_text()) for p in (tmp_path / "o" / "points").glob("refine-*/result.json")]
+    assert any(r["status"] == "failed" for r in failed)  # the search did step into the band
 
 
 def test_refine_never_returns_worse_than_the_best_grid_point(write_case, tmp_path, parabola):
