@@ -33,26 +33,40 @@ def test_fig5_full(tmp_path):
 
 
 def test_fig6_full(tmp_path):
-    """A has an interior maximum for every L/l > 1; the maximum rises as L/l falls; alpha_par -> 1
-    as L/l -> 1."""
+    """Every point converges; A has an interior maximum for every L/l > 1 and it rises as L/l
+    falls; alpha_par -> 1 as L/l -> 1; the minimum of alpha_perp moves to larger D/d as L/l falls
+    (the paper's Fig. 6b arrow)."""
     info = run_case(CASES / "fig6_capped_fibers.toml", out=tmp_path / "o")
     s = info["summary"]
-    rows = [r for r in s["rows"] if r["status"] == "ok"]
-    # the one known failure (issue 5): at D/d = 8, L/l = 1.1 the gel at the fiber tip is squeezed
-    # towards phi = 1 and single Gauss points of the mixed element collapse (a clean ConvergenceError)
-    failed = {(r["geometry.D_over_d"], r["geometry.L_over_l"]) for r in s["rows"] if r["status"] != "ok"}
-    assert failed <= {(8.0, 1.1)}, failed
-    ref = {f["geometry.L_over_l"]: f for f in s["refined"]}
+    rows = s["rows"]
+    assert [r["point"] for r in rows if r["status"] != "ok"] == []
+    ref = {f["geometry.L_over_l"]: f for f in s["refined"] if f["extremum"] == "max A"}
+    ap_min = {f["geometry.L_over_l"]: f for f in s["refined"] if f["extremum"] == "min alpha_perp"}
     capped = sorted(k for k in ref if k > 1.0)
-    assert ref[1.0]["on_boundary"]
+    assert ref[1.0]["on_boundary"] and ap_min[1.0]["on_boundary"]
     for k in capped:
-        assert not ref[k]["on_boundary"]
+        assert not ref[k]["on_boundary"] and not ap_min[k]["on_boundary"]
+        assert ref[k]["converged"] and ap_min[k]["converged"]
     amax = [ref[k]["A"] for k in capped]
     assert all(a > b for a, b in zip(amax, amax[1:]))       # rises as L/l falls
+    at_min = [ap_min[k]["geometry.D_over_d"] for k in capped]
+    assert all(a > b for a, b in zip(at_min, at_min[1:]))   # moves out as L/l falls
     g = _groups(rows, "geometry.L_over_l")
     mean_par = [np.mean([r["alpha_par"] for r in g[k]]) for k in capped]
     assert all(a > b for a, b in zip(mean_par, mean_par[1:]))  # alpha_par -> 1 as L/l -> 1
     assert all(abs(r["alpha_par"] - 1) < 1e-10 for r in g[1.0])
+
+
+def test_fig6_near_through_full(tmp_path):
+    """Between L/l = 1.05 and 1.02 the maximum of A leaves D/d ~ 3.5 for larger D/d."""
+    info = run_case(CASES / "fig6_near_through.toml", out=tmp_path / "o")
+    s = info["summary"]
+    assert [r["point"] for r in s["rows"] if r["status"] != "ok"] == []
+    ref = {f["geometry.L_over_l"]: f for f in s["refined"] if f["extremum"] == "max A"}
+    assert not ref[1.05]["on_boundary"] and not ref[1.02]["on_boundary"]
+    assert 3.0 < ref[1.05]["geometry.D_over_d"] < 4.0
+    assert ref[1.02]["geometry.D_over_d"] > ref[1.05]["geometry.D_over_d"] + 0.5
+    assert ref[1.02]["A"] > ref[1.05]["A"]
 
 
 def test_fig7_full(tmp_path):

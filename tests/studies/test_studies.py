@@ -88,6 +88,21 @@ def test_fig6_coarse(tmp_path, ndarrays_regression):
     assert [len(ax.get_legend().get_texts()) > 0 for ax in (fig.axes[0], fig.axes[2])] == [True, True]
 
 
+def test_fig6_near_through_coarse(tmp_path, ndarrays_regression):
+    """Towards the through fiber the maximum of A leaves for large D/d (at L/l = 1, A = 1/alpha_perp
+    grows with D/d): at L/l = 1.05 A still falls from D/d = 3.5 to 5, at L/l = 1.02 it rises."""
+    name = "fig6_near_through.toml"
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [3.5, 5.0], "geometry.L_over_l": [1.02, 1.05]},
+                            geometry={"n_arc": 1}), name, tmp_path)
+    A = {L: [r["A"] for r in by([r for r in out["rows"] if r["geometry.L_over_l"] == L], "geometry.D_over_d")]
+         for L in (1.02, 1.05)}
+    assert len(A[1.02]) == len(A[1.05]) == 2
+    assert A[1.02][1] > A[1.02][0] and A[1.05][1] < A[1.05][0]
+    assert all(ALPHA0 < r["alpha_par"] < 1.0 for r in out["rows"])
+    ndarrays_regression.check({"A_1.02": np.array(A[1.02]), "A_1.05": np.array(A[1.05])},
+                              default_tolerance=TOL)
+
+
 def test_fig7_coarse(tmp_path, ndarrays_regression):
     """Fig. 7 at level 0 with n_arc = 1: longer fibers hold the gel more along their axis
     (alpha_par rises with l/d, from near alpha0 at l/d = 5) and A rises."""
