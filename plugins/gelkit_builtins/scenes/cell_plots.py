@@ -131,8 +131,9 @@ def _fig6(rows, group, refined):
                 continue
             ax = axes[panels.index(q)]
             ax.plot([f[X_D]], [f[q]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
-            ax.annotate(f"{f[q]:.4f} @ {f[X_D]:.2f}", (f[X_D], f[q]), fontsize=6,
-                        xytext=(3, 4), textcoords="offset points")
+            if q == "A":  # the alpha_perp minima sit too close together for labels (refined.csv)
+                ax.annotate(f"{f[q]:.4f} @ {f[X_D]:.2f}", (f[X_D], f[q]), fontsize=6,
+                            xytext=(3, 4), textcoords="offset points")
     lim = lower_limit(rows[0]) if group != "scene.nv_vm" else None
     if lim is not None:
         axes[0].axhline(lim, color="k", ls=":", lw=1, label=f"lower limit {lim:.4f}")
