@@ -27,9 +27,10 @@ instead by a strength from the node coordinates: j is a strong neighbour of i if
 |x_i - x_j| <= b * (distance from i or from j to its nearest neighbour), so aggregates grow along
 the short edges of a stretched element only (semi-coarsening), and repeats this on the
 aggregates' centroids for every level. Coordinates are the mesh's node points, given to the
-solver as ``points=``; without them the algebraic ``standard`` aggregation is used. Measured (bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG
-iterations before, 16/20/21 with beta = 1.5, the three translations and two symmetric
-Gauss-Seidel sweeps before and after (one sweep: 22/29/33 at beta = 2).
+solver as ``points=``; without them the algebraic ``standard`` aggregation is used. Measured
+(bench/bench_amg.py, capped cell hex8 Q1/P0 levels 0-2): 24/39/60 CG iterations before,
+16/20/21 with beta = 1.5, the three translations and two symmetric Gauss-Seidel sweeps before
+and after (one sweep: 22/29/33 at beta = 2).
 """
 
 from __future__ import annotations
@@ -308,8 +309,8 @@ class AMGSolver:
                 and self.ml.levels[0].A.shape == K_uu.shape):
             self.ml.levels[0].A = K_uu
         else:
-            X = self.points
-            B, aggregate = self._geometry(K_uu, cons, None if X is None else np.asarray(X, dtype=float))
+            X = None if self.points is None else np.asarray(self.points, dtype=float)
+            B, aggregate = self._geometry(K_uu, cons, X)
             opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
             opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])

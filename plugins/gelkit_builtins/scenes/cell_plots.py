@@ -111,22 +111,30 @@ def _fig5(rows, group):
     return fig
 
 
+def _extremum(f: dict) -> tuple[str, str]:
+    """("max", "A") or ("min", "alpha_perp") of a refined.csv row (before [[sweep.refine]] the
+    file had no ``extremum`` column and held maxima of A only)."""
+    kind, _, q = str(f.get("extremum", "max A")).partition(" ")
+    return kind, q
+
+
 def _fig6(rows, group, refined):
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.0), constrained_layout=True)
     groups = _groups(rows, group)
     panels = ("alpha_perp", "alpha_par", "A")
+    refined = refined or []
     for i, (g, grp) in enumerate(groups.items()):
         grp = sorted(grp, key=lambda r: r[X_D])
         x = np.array([r[X_D] for r in grp])
         through = all(abs(r["alpha_par"] - 1.0) < 1e-9 for r in grp)
         ls = "--" if through else "-"
         lab = _label(group, g)
-        for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
+        for ax, q in zip(axes, panels):
             ax.plot(x, [r[q] for r in grp], ls, marker="o", ms=3, color=f"C{i}", label=lab)
-        for f in refined or []:
-            q = str(f.get("extremum", "max A")).split()[-1]  # refined.csv before [[sweep.refine]]
+        for f in refined:
+            q = _extremum(f)[1]
             if (f.get(group) if group else None) != g or q not in panels or f.get("on_boundary", False):
                 continue
             ax = axes[panels.index(q)]
@@ -139,16 +147,15 @@ def _fig6(rows, group, refined):
         axes[0].axhline(lim, color="k", ls=":", lw=1, label=f"lower limit {lim:.4f}")
     names = {"alpha_perp": r"$\alpha_\perp$", "alpha_par": r"$\alpha_\parallel$",
              "A": r"$A = \alpha_\parallel/\alpha_\perp$"}
-    for ax, q, tag in zip(axes, ("alpha_perp", "alpha_par", "A"), "bcd"):
+    for ax, q, tag in zip(axes, panels, "bcd"):
         ax.set_xlabel("D/d")
         ax.set_ylabel(names[q])
         ax.set_title(f"({tag})", fontsize=9, loc="left")
         ax.grid(True, alpha=0.3)
     axes[0].legend(fontsize=7)
-    for f in {str(f.get("extremum", "max A")): f for f in refined or []}:
-        q = f.split()[-1]
+    for kind, q in dict.fromkeys(_extremum(f) for f in refined):
         if q in panels:
-            what = "maximum" if f.startswith("max") else "minimum"
+            what = "maximum" if kind == "max" else "minimum"
             axes[panels.index(q)].plot([], [], "*", color="0.4", label=f"refined {what}")
             axes[panels.index(q)].legend(fontsize=7)
     return fig
