@@ -493,13 +493,22 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
     from gelkit.case import validate_case
 
     used: set[str] = set()
+    # one entry per point folder: its record, or the future of its run. Searches side by side
+    # ask for the same point at once (equal brackets start at the same golden-section point);
+    # the second waits for the first's run instead of running it again into the same folder.
+    shared: dict[str, object] = {}
+    lock = threading.Lock()
 
     def evaluate(point, target, sign):
         raw = apply(data, point)
         h = point_hash(validate_case(raw, case_file).resolved())
         folder = pdir / f"{REFINE}{h}"  # by inputs alone, so that a rerun finds it
-        used.add(folder.name)
-        rec = finished(folder, h) or executor.submit(raw, case_file, folder).result()
+        with lock:  # a serial executor runs the point inside submit: searches then take turns
+            used.add(folder.name)
+            if folder.name not in shared:
+                shared[folder.name] = finished(folder, h) or executor.submit(raw, case_file, folder)
+            entry = shared[folder.name]
+        rec = entry if isinstance(entry, dict) else entry.result()
         val = rec["summary"].get(target) if rec["status"] == "ok" else None
         return math.inf if val is None else sign * float(val)
 

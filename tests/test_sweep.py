@@ -192,6 +192,50 @@ def test_several_refine_tables_search_side_by_side(write_case, tmp_path, parabol
     assert {"extremum", "y", "z", "converged"} <= set(header)
 
 
+class CountingParabola(Parabola):
+    """Parabola that takes a moment and counts its runs per x; w = -y has its minimum where y
+    has its maximum, so two searches for them ask for the same points at the same time."""
+
+    runs: ClassVar[dict[float, int]] = {}
+
+    def run(self, run):
+        type(self).runs[self.p.x] = type(self).runs.get(self.p.x, 0) + 1
+        time.sleep(0.05)
+        out = super().run(run)
+        return out | {"w": -out["y"]}
+
+
+def test_searches_asking_for_one_point_run_it_once(write_case, tmp_path):
+    """Two refine searches that need the same point at once share one run of it (before, both
+    ran it into the same folder, and one's atomic write could lose its file to the other)."""
+    registry.register("scene", "counting", CountingParabola)
+    CountingParabola.runs.clear()
+    try:
+        case = write_case("""
+            [scene]
+            kind = "counting"
+            [sweep]
+            executor = "serial"
+            [sweep.parameters]
+            "scene.x" = [0.0, 1.0, 2.0]
+            [[sweep.refine]]
+            over = "scene.x"
+            maximize = "y"
+            xtol = 1e-3
+            [[sweep.refine]]
+            over = "scene.x"
+            minimize = "w"
+            xtol = 1e-3
+            """)
+        info = run_case(case, out=tmp_path / "o")
+    finally:
+        registry.unregister("scene", "counting")
+    found = info["summary"]["refined"]
+    assert [f["scene.x"] for f in found] == [pytest.approx(1.234, abs=2e-3)] * 2
+    assert found[0]["scene.x"] == found[1]["scene.x"]
+    assert max(CountingParabola.runs.values()) == 1, CountingParabola.runs
+
+
 def test_refine_steps_around_failed_points_quietly(write_case, tmp_path, parabola):
     """A point that fails inside the search counts as the worst value: the search goes on, returns
     the best point that ran, and numpy's nan warnings of Brent's step from +inf stay quiet."""
