@@ -54,6 +54,8 @@ def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
 
 
 def _cell(v) -> str:
+    if v is None:  # a missing value is an empty field, as pandas and spreadsheets read it
+        return ""
     if isinstance(v, float):
         return repr(v)
     return str(v)

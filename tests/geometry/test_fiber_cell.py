@@ -216,6 +216,44 @@ def test_each_level_halves_the_elements():
     assert np.isin(np.round(m0.points, 9), np.round(m1.points, 9)).all()
 
 
+def _contains_rows(fine, coarse, tol=1e-9):
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(fine).query(coarse)
+    return bool(dist.max() < tol)
+
+
+def test_refine_splits_every_level_0_element_m_ways():
+    """refine = 2**k is level k exactly; refine = 3 has 27x the cells and its nodes contain the
+    level-0 nodes (geometric gradings refined by their m-th root nest), but not level 1's."""
+    m0, m1, m3 = (build(**CAPPED, element="hex8", **kw)
+                  for kw in ({}, dict(level=1), dict(refine=3)))
+    r2 = build(**CAPPED, element="hex8", refine=2)
+    np.testing.assert_array_equal(r2.points, m1.points)
+    np.testing.assert_array_equal(r2.cells, m1.cells)
+    assert m3.n_cells == 27 * m0.n_cells and m3.info["refine"] == 3 and m1.info["refine"] == 2
+    assert _contains_rows(m3.points, m0.points) and _contains_rows(m1.points, m0.points)
+    assert not _contains_rows(m3.points, m1.points)
+    t0, t3 = (build(**THROUGH, element="hex8", **kw) for kw in ({}, dict(refine=3)))
+    assert t3.n_cells == 9 * t0.n_cells                  # one layer along z at every refinement
+
+
+def test_refine_factors_converge_the_volume_at_the_element_order():
+    errors = []
+    for m in (1, 2, 3):
+        mesh = build(**CAPPED, element="hex8", refine=m)
+        errors.append(abs(cell_volumes(mesh.points, mesh.cells).sum() / mesh.info["gel_volume_exact"] - 1))
+    orders = np.diff(np.log(errors)) / np.diff(np.log([1, 1 / 2, 1 / 3]))
+    assert orders == pytest.approx(2, abs=0.15)
+
+
+def test_level_and_refine_together_are_refused():
+    with pytest.raises(ValidationError, match="give level or refine, not both"):
+        Params(**THROUGH, level=1, refine=3)
+    with pytest.raises(ValidationError):
+        Params(**THROUGH, refine=0)
+
+
 def test_overrides_change_the_counts():
     base = build(**CAPPED, element="hex8")
     more = build(**CAPPED, element="hex8", n_gap=4, n_fiber=5, n_arc=3, grading=3.0)

@@ -4,11 +4,13 @@ frozen key numbers (explicit tolerances) and the paper's physics beside them.
 Each test runs the shipped case file with fewer points at the lowest mesh level, serially; the
 full studies are in test_full_studies.py (marked slow)."""
 
+import copy
 import math
 
 import numpy as np
 import pytest
 
+from gelkit.errors import CaseError
 from gelkit.output import RunContext
 from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
 
@@ -185,6 +187,50 @@ def test_richardson_recovers_order_and_limit():
     assert not two["observed"] and two["value"] == pytest.approx(1.0, abs=1e-12)
     osc = richardson([1.0, 1.1, 1.05, 1.06], nominal=4.0)
     assert not osc["observed"] and osc["order"] == 4.0
+
+
+def test_richardson_on_any_decreasing_mesh_sizes():
+    """h = 1/m for m = 1, 2, 3, 4: the order and limit of an exact power law come back to
+    round-off; with halving sizes the general root equals the closed form log2 of the ratio."""
+    from gelkit_builtins.scenes.convergence import observed_order, richardson
+
+    h = 1.0 / np.arange(1, 5)
+    est = richardson(2.0 + 0.3 * h**2.5, h)
+    assert est["observed"] and est["orders"] == pytest.approx([2.5, 2.5], abs=1e-9)
+    assert est["value"] == pytest.approx(2.0, abs=1e-12)
+    q = 1.0 + np.array([0.4, 0.1, 0.0])          # differences 0.3, 0.1: ratio 3
+    assert observed_order(q, [1.0, 0.5, 0.25]) == pytest.approx(np.log2(3.0), abs=1e-12)
+    assert observed_order(q, [1.0, 0.5, 0.25 * (1 + 1e-6)]) == pytest.approx(np.log2(3.0), abs=1e-4)
+    assert np.isnan(observed_order([1.0, 1.1, 1.05], [1.0, 0.5, 1 / 3]))   # oscillating
+    # a negative order (diverging differences) is found, and not trusted
+    div = richardson(2.0 + 0.3 * h**-0.5, h)
+    assert div["orders"][-1] == pytest.approx(-0.5, abs=1e-9) and not div["observed"]
+    with pytest.raises(ValueError, match="decreasing mesh size"):
+        richardson([1.0, 2.0], [0.5, 1.0])
+
+
+def test_convergence_scene_with_subdivision_factors(tmp_path):
+    """refine = [1, 2, 3] on the Fig. 5 cell: three hex8 Q1/P0 meshes h0/m; the observed order in
+    A is second, the extrapolation agrees with the hex27 Richardson value, CSV marks the factor."""
+    import csv
+    import tomllib
+
+    from gelkit.case import validate_case
+
+    data = tomllib.loads((CASES / "convergence_fig5_Dd3.toml").read_text())
+    data["scene"].update(levels=[0], tols=[1e-10], tol_levels=None, reference="hex8-mixed",
+                         variants=[{"element": "hex8", "formulation": "mixed", "refine": [1, 2, 3]}])
+    out = validate_case(data, "conv").build().run(RunContext(tmp_path))
+    rich = {r["quantity"]: r for r in out["richardson"]}
+    assert rich["A"]["refine"] == "1 2 3" and rich["A"]["levels"] == ""
+    assert rich["A"]["order_observed"] and rich["A"]["order"] == pytest.approx(2.0, abs=0.1)
+    assert abs(out["reference"]["A"] - 1.3416052) < 2e-6  # hex27 Richardson value 1.34160522
+    rows = list(csv.DictReader(open(tmp_path / "convergence.csv")))
+    assert [(r["level"], r["refine"]) for r in rows] == [("", "1"), ("", "2"), ("", "3")]
+    bad = copy.deepcopy(data)
+    bad["scene"]["variants"] = [{"element": "hex8", "levels": [0, 1], "refine": [1, 2]}]
+    with pytest.raises(CaseError, match="levels or refine, not both"):
+        validate_case(bad, "conv")
 
 
 def test_convergence_scene_on_the_through_fiber(tmp_path):

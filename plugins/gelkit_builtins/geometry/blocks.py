@@ -72,9 +72,13 @@ def fit_grading(length: float, first: float, max_ratio: float = 1.5, n: int | No
     return n, brentq(total, 1.0 + 1e-12, hi, xtol=1e-14)
 
 
-def refine_level(n0: int, ratio0: float, level: int) -> tuple[int, float]:
-    """Level-``level`` count and ratio: each level halves every element, nodes nest."""
-    return n0 * 2 ** level, ratio0 ** (0.5 ** level)
+def refine_level(n0: int, ratio0: float, m: int) -> tuple[int, float]:
+    """Count and geometric ratio of a level-0 distribution with every element split ``m`` ways.
+
+    Level k is m = 2**k. The nodes of the level-0 distribution are every m-th node of the refined
+    one, so a mesh nests in every mesh whose factor is a multiple of its own.
+    """
+    return n0 * m, ratio0 ** (1.0 / m)
 
 
 def with_midpoints(nodes: np.ndarray, order: int) -> np.ndarray:

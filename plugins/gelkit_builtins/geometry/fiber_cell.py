@@ -27,7 +27,9 @@ Blocks are merged by a KD-tree on their boundary nodes; the whole cell is the ei
 eight times (exact reflections, so periodic partners coincide bit for bit).
 
 Each ``level`` halves every element: counts are level-0 counts times 2**level and geometric
-ratios their 2**level-th roots, so the nodes of coarser levels nest in the finer ones.
+ratios their 2**level-th roots, so the nodes of coarser levels nest in the finer ones. ``refine = m``
+instead splits every level-0 element m ways along each axis (level k is m = 2**k); m = 1, 2, 3, 4
+gives a convergence study four systematically refined meshes (h = h0/m) at the cost of level 2.
 
 Point sets: ``fiber``; eighth ``sym_x`` (x = 0), ``sym_y``, ``sym_z`` (z = 0), ``face_x``
 (x = D/2), ``face_y``, ``face_z`` (z = L/2); whole cell ``face_x-``, ``face_x+``, ... ``face_z+``.
@@ -77,6 +79,9 @@ class Params(StrictModel):
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
     level: int = Field(0, ge=0, le=8)
     """refinement level; each level halves every element"""
+    refine: int | None = Field(None, ge=1, le=64)
+    """split every level-0 element this many ways along each axis, instead of ``level``
+    (level k is refine = 2**k); h = h0 / refine"""
     n_arc: int | None = Field(None, ge=1)
     """elements per 45 degrees of the fiber section at level 0 (default 2)"""
     n_gap: int | None = Field(None, ge=1)
@@ -90,7 +95,14 @@ class Params(StrictModel):
     @model_validator(mode="after")
     def _check_geometry(self):
         self.lengths()
+        if self.refine is not None and self.level != 0:
+            raise ValueError(f"give level or refine, not both (got level = {self.level}, "
+                             f"refine = {self.refine}); level k is refine = 2**k")
         return self
+
+    def factor(self) -> int:
+        """Subdivision factor m of every level-0 element: ``refine``, else 2**level."""
+        return self.refine if self.refine is not None else 2 ** self.level
 
     def lengths(self) -> tuple[float, float, float, float]:
         """(D, L, d, l) in nm, checked: D > d, L >= l >= d."""
@@ -131,7 +143,7 @@ class FiberCell:
         q = quality(mesh.points, mesh.cells)
         mesh.info.update(
             D=lay.D, L=lay.L, d=lay.d, l=lay.l, part="whole" if p.part == "whole" else "eighth",
-            fiber=lay.fiber, element=p.element, level=p.level,
+            fiber=lay.fiber, element=p.element, level=p.level, refine=p.factor(),
             min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
             max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
             gel_volume_exact=gel_volume_exact(lay.D, lay.L, lay.d, lay.l)
@@ -160,9 +172,9 @@ class Layout:
         self.fiber = "through" if math.isclose(self.L, self.l, rel_tol=1e-12) else "capped"
         r = self.r = self.d / 2
         self.w = self.D / 2 if self.D / 2 <= 2.5 * r else INNER_BOX * r
-        lev = p.level
+        m = p.factor()
         n_arc0 = p.n_arc or 2
-        self.n_arc = n_arc0 * 2 ** lev
+        self.n_arc = n_arc0 * m
         # radial O-grid distribution (level 0: conformal spacing, first element ~ r * dtheta)
         dtheta = math.pi / 4 / n_arc0
         n_gap0 = p.n_gap or max(1, round(math.log(self.w / r) / math.log1p(dtheta)))
@@ -170,12 +182,12 @@ class Layout:
             q0 = p.grading ** (1 / (n_gap0 - 1))
         else:
             q0 = (self.w / r) ** (1 / n_gap0) if p.grading is None else 1.0
-        self.n_gap, self.q_gap = bk.refine_level(n_gap0, q0, lev)
+        self.n_gap, self.q_gap = bk.refine_level(n_gap0, q0, m)
         h_arc0 = self.w / n_arc0               # level-0 spacing on the inner box's faces
         # outside the inner box in x and y
         gap_x = self.D / 2 - self.w
         self.n_out, self.q_out = (0, 1.0) if gap_x <= 1e-9 * self.D else bk.refine_level(
-            *bk.fit_grading(gap_x, h_arc0, MAX_RATIO), lev)
+            *bk.fit_grading(gap_x, h_arc0, MAX_RATIO), m)
         # along z
         if self.fiber == "through":
             self.z_c, self.h = self.L / 2, 0.0
@@ -186,10 +198,10 @@ class Layout:
             self.h = min(self.w, self.L / 2 - self.z_c)
             hz0 = self.h / n_arc0
             self.n_cyl, self.q_cyl = (0, 1.0) if self.z_c <= 1e-9 * self.L else bk.refine_level(
-                *bk.fit_grading(self.z_c, hz0, MAX_RATIO, p.n_fiber), lev)
+                *bk.fit_grading(self.z_c, hz0, MAX_RATIO, p.n_fiber), m)
             gap_z = self.L / 2 - self.z_c - self.h
             self.n_top, self.q_top = (0, 1.0) if gap_z <= 1e-9 * self.L else bk.refine_level(
-                *bk.fit_grading(gap_z, hz0, MAX_RATIO), lev)
+                *bk.fit_grading(gap_z, hz0, MAX_RATIO), m)
         self.counts = dict(n_arc=self.n_arc, n_gap=self.n_gap, n_out=self.n_out,
                            n_cyl=self.n_cyl, n_top=self.n_top, grading_ratio=self.q_gap)
 

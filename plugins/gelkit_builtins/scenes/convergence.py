@@ -7,20 +7,23 @@ every mesh ``level`` and every Newton ``tol`` listed, records wall time with the
 (assembly, AMG setup, Krylov, factorisation), and estimates the discretisation error of
 alpha_perp, alpha_par and A by Richardson extrapolation.
 
-Richardson extrapolation. Each level halves every element (h_k = h_0 / 2^k), so for the last
-three levels of a variant Q_{k-2}, Q_{k-1}, Q_k the observed order is
+Richardson extrapolation. Each level halves every element (h_k = h_0 / 2^k); a ``refine`` list
+instead gives subdivision factors m (h = h_0 / m, e.g. m = 1, 2, 3, 4: four meshes for the cost of
+level 2). For the last three meshes of a variant Q_0, Q_1, Q_2 on h_0 > h_1 > h_2 the observed
+order p solves
 
-    p = log2(|Q_{k-1} - Q_{k-2}| / |Q_k - Q_{k-1}|)
+    (Q_0 - Q_1) / (Q_1 - Q_2) = (h_0^p - h_1^p) / (h_1^p - h_2^p)
 
-and the extrapolated value Q_inf = Q_k + (Q_k - Q_{k-1}) / (2^p - 1). The order is trusted only
-when the two differences have the same sign and 0.5 <= p <= 10; otherwise (or with only two
-levels) the nominal order of the element is used (2 for hex8, 4 for hex27 on these smooth
-fields) and the row is flagged. The uncertainty of Q_inf is taken as the size of its last
-correction, |Q_inf - Q_k|. The reference of every error in the table is the extrapolated value
+(p = log2 of the left side when every level halves the elements), and the extrapolated value
+is Q_inf = Q_2 + (Q_2 - Q_1) / ((h_1/h_2)^p - 1). The order is trusted only when the two
+differences have the same sign and 0.5 <= p <= 10; otherwise (or with only two levels) the
+nominal order of the element is used (2 for hex8, 4 for hex27 on these smooth fields) and the
+row is flagged. The uncertainty of Q_inf is taken as the size of its last correction,
+|Q_inf - Q_2|. The reference of every error in the table is the extrapolated value
 of the variant with the smallest uncertainty among those with an observed order
 (``reference = "auto"``), so all variants are measured against one number.
 
-Outputs: ``convergence.csv`` (one row per run: variant, level, tol, unknowns, wall time and its
+Outputs: ``convergence.csv`` (one row per run: variant, level or refine, tol, unknowns, wall time and its
 split, the three quantities and their errors against the reference), ``richardson.csv`` (per
 variant and quantity: the values used, observed orders, extrapolated value, uncertainty) and
 ``convergence.png`` (error against wall time, log-log, one panel per quantity).
@@ -33,7 +36,7 @@ import time
 from typing import ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from gelkit.schema import StrictModel
 from gelkit_builtins.scenes.cell import CellContraction, cell_params
@@ -57,6 +60,16 @@ class Variant(StrictModel):
     """Newton tolerances of this variant (default: the scene's tols)"""
     levels: list[int] | None = None
     """mesh levels of this variant (default: the scene's levels)"""
+    refine: list[int] | None = None
+    """subdivision factors of this variant instead of levels, e.g. [1, 2, 3, 4] (h = h0/m)"""
+
+    @model_validator(mode="after")
+    def _one_sequence(self):
+        if self.levels is not None and self.refine is not None:
+            raise ValueError("give a variant levels or refine, not both")
+        for name, seq, low in (("levels", self.levels, 0), ("refine", self.refine, 1)):
+            _check_increasing(name, seq, low)
+        return self
 
     def name(self) -> str:
         if self.label:
@@ -64,15 +77,64 @@ class Variant(StrictModel):
         return f"{self.element}-{self.formulation}" + (f"-{self.linear}" if self.linear else "")
 
 
-def richardson(values, ratio: float = 2.0, nominal: float = 2.0) -> dict:
-    """Richardson extrapolation of a sequence of values on meshes refined by ``ratio``.
+def _check_increasing(name: str, seq: list[int] | None, low: int) -> None:
+    if seq is not None and (not seq or sorted(set(seq)) != seq or min(seq) < low):
+        raise ValueError(f"{name} must be increasing, distinct and >= {low} (got {seq})")
 
-    Returns order (observed from the last three values, else ``nominal``), orders (every
-    consecutive triple), the extrapolated value, its uncertainty |Q_inf - Q_last| and a flag
-    ``observed`` (False when the nominal order had to be used). A constant sequence (to 1e-14)
-    is exact: order nan, uncertainty 0.
+
+def mesh_label(level: int | None, refine: int) -> str:
+    """'level k' for a level-based mesh, 'refine m' for a subdivision factor."""
+    return f"level {level}" if level is not None else f"refine {refine}"
+
+
+def observed_order(q, h) -> float:
+    """Order p of Q(h) = Q_inf + C h**p through three values on meshes h[0] > h[1] > h[2].
+
+    Solves (Q0 - Q1) / (Q1 - Q2) = (h0**p - h1**p) / (h1**p - h2**p); the right side increases
+    monotonically from 0 to infinity over all real p, so the root is unique. With a constant ratio
+    r = h0/h1 = h1/h2 it is p = log((Q0 - Q1) / (Q1 - Q2)) / log(r). nan when the two differences
+    differ in sign or one vanishes (no such p exists).
+    """
+    (q0, q1, q2), (h0, h1, h2) = q, h
+    a, b = q0 - q1, q1 - q2
+    if not (a * b > 0):
+        return math.nan
+    r0, r1 = h0 / h1, h1 / h2
+    if math.isclose(r0, r1, rel_tol=1e-12):
+        return math.log(a / b) / math.log(r1)
+    from scipy.optimize import brentq
+
+    # dividing by h2**p: the right side is r1**p (r0**p - 1) / (r1**p - 1); its log is increasing
+    def log_ratio_minus_target(p):
+        if p == 0.0:
+            return math.log(math.log(r0) / math.log(r1)) - math.log(a / b)
+        return (p * math.log(r1) + math.log(math.expm1(p * math.log(r0)) / math.expm1(p * math.log(r1)))
+                - math.log(a / b))
+
+    lo, hi = -1.0, 1.0
+    while log_ratio_minus_target(lo) > 0 and lo > -100:
+        lo *= 2.0
+    while log_ratio_minus_target(hi) < 0 and hi < 100:
+        hi *= 2.0
+    if log_ratio_minus_target(lo) > 0 or log_ratio_minus_target(hi) < 0:
+        return math.nan
+    return float(brentq(log_ratio_minus_target, lo, hi, xtol=1e-12))
+
+
+def richardson(values, h=None, nominal: float = 2.0) -> dict:
+    """Richardson extrapolation of values on a sequence of refined meshes of sizes ``h``.
+
+    ``h`` defaults to 1, 1/2, 1/4, ... (each level halves every element); any decreasing sizes
+    work, e.g. h = 1/m for subdivision factors m = 1, 2, 3, 4. Returns order (observed from the
+    last three values, else ``nominal``), orders (every consecutive triple), the extrapolated
+    value, its uncertainty |Q_inf - Q_last| and a flag ``observed`` (False when the nominal order
+    had to be used). A constant sequence (to 1e-14) is exact: order nan, uncertainty 0.
     """
     q = np.asarray(values, dtype=float)
+    h = 0.5 ** np.arange(q.size) if h is None else np.asarray(h, dtype=float)
+    if h.shape != q.shape or np.any(np.diff(h) >= 0) or np.any(h <= 0):
+        raise ValueError(f"richardson needs one positive, decreasing mesh size per value "
+                         f"(got h = {h.tolist()} for {q.size} values)")
     out = {"n": int(q.size), "orders": [], "order": math.nan, "observed": False,
            "value": float(q[-1]) if q.size else math.nan, "uncertainty": math.nan, "note": ""}
     if q.size == 0:
@@ -86,9 +148,7 @@ def richardson(values, ratio: float = 2.0, nominal: float = 2.0) -> dict:
     if q.size < 2:
         out["note"] = "one level: no estimate"
         return out
-    for a, b in zip(dq[:-1], dq[1:]):
-        out["orders"].append(float(math.log(abs(a) / abs(b)) / math.log(ratio))
-                             if a * b > 0 and abs(b) > 0 else math.nan)
+    out["orders"] = [observed_order(q[i:i + 3], h[i:i + 3]) for i in range(q.size - 2)]
     p = out["orders"][-1] if out["orders"] else math.nan
     if math.isfinite(p) and 0.5 <= p <= 10.0:
         out["observed"] = True
@@ -97,7 +157,7 @@ def richardson(values, ratio: float = 2.0, nominal: float = 2.0) -> dict:
                        if out["orders"] else f"two levels; nominal order {nominal:g} used")
         p = nominal
     out["order"] = float(p)
-    corr = dq[-1] / (ratio ** p - 1.0)
+    corr = dq[-1] / ((h[-2] / h[-1]) ** p - 1.0)
     out["value"] = float(q[-1] + corr)
     out["uncertainty"] = float(abs(corr))
     return out
@@ -113,6 +173,9 @@ class Convergence:
 
         levels: list[int] = [0, 1, 2, 3]
         """mesh levels of every variant (each halves every element); at least 3 for an observed order"""
+        refine: list[int] | None = None
+        """subdivision factors of every variant instead of levels, e.g. [1, 2, 3, 4]: the geometry's
+        ``refine`` (h = h0/m), four meshes for the cost of level 2"""
         variants: list[Variant] = [Variant(element="hex8", formulation="mixed"),
                                    Variant(element="hex8", formulation="full"),
                                    Variant(element="hex27")]
@@ -120,7 +183,8 @@ class Convergence:
         tols: list[float] = [1e-10]
         """Newton tolerances; the extrapolation uses the smallest, the others show its effect"""
         tol_levels: list[int] | None = None
-        """levels at which tolerances other than the smallest are run (default: every level)"""
+        """levels at which tolerances other than the smallest are run (default: every level);
+        level k also selects the subdivision factor refine = 2**k"""
         max_unknowns: int = Field(400_000, ge=1)
         """skip a run whose mesh would have more unknowns than this (estimated from the nodes)"""
         max_seconds: float = Field(900.0, gt=0)
@@ -136,8 +200,13 @@ class Convergence:
         @field_validator("levels")
         @classmethod
         def _levels(cls, v):
-            if not v or sorted(set(v)) != v or min(v) < 0:
-                raise ValueError(f"levels must be increasing, distinct and >= 0 (got {v})")
+            _check_increasing("levels", v, 0)
+            return v
+
+        @field_validator("refine")
+        @classmethod
+        def _refine(cls, v):
+            _check_increasing("refine", v, 1)
             return v
 
         @field_validator("tols")
@@ -161,7 +230,11 @@ class Convergence:
     def check(cls, sections) -> list[str]:
         problems = []
         _n, _c, gp = sections["geometry"]
-        for f in ("level", "element"):
+        _n, _c, p = sections["scene"]
+        needs = ["level", "element"]
+        if p.refine is not None or any(v.refine is not None for v in p.variants):
+            needs.append("refine")
+        for f in needs:
             if f not in type(gp).model_fields:
                 problems.append(f"geometry.kind: scene 'convergence' needs a geometry with a '{f}' "
                                 f"parameter (e.g. fiber-cell)")
@@ -170,7 +243,6 @@ class Convergence:
             if f not in type(sp).model_fields:
                 problems.append(f"solver.kind: scene 'convergence' needs a solver with a '{f}' "
                                 "parameter (e.g. hex-fe)")
-        _n, _c, p = sections["scene"]
         if p.reference != "auto" and p.reference not in [v.name() for v in p.variants]:
             problems.append(f"scene.reference: {p.reference!r} is not a variant; variants: "
                             + ", ".join(v.name() for v in p.variants))
@@ -180,10 +252,27 @@ class Convergence:
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
 
     # ------------------------------------------------------------------ one run
-    def _cell(self, variant: Variant, level: int, tol: float):
+    def meshes(self, variant: Variant) -> list[tuple[int | None, int]]:
+        """(level, subdivision factor) of every mesh of a variant, coarse to fine; level None for
+        a ``refine`` factor. The variant's own sequence wins, then the scene's refine, then levels."""
         p = self.params
-        geometry = type(self.geometry)(self.geometry.params.model_copy(
-            update={"level": level, "element": variant.element}))
+        if variant.refine is not None:
+            return [(None, m) for m in variant.refine]
+        if variant.levels is not None:
+            return [(k, 2 ** k) for k in variant.levels]
+        if p.refine is not None:
+            return [(None, m) for m in p.refine]
+        return [(k, 2 ** k) for k in p.levels]
+
+    def _geometry(self, variant: Variant, level: int | None, refine: int):
+        upd = {"element": variant.element, "level": 0 if level is None else level}
+        if "refine" in type(self.geometry.params).model_fields:
+            upd["refine"] = refine if level is None else None
+        return type(self.geometry)(self.geometry.params.model_copy(update=upd))
+
+    def _cell(self, variant: Variant, level: int | None, refine: int, tol: float):
+        p = self.params
+        geometry = self._geometry(variant, level, refine)
         upd = {"tol": tol, "formulation": variant.formulation}
         if variant.linear is not None:
             upd["linear"] = variant.linear
@@ -192,8 +281,8 @@ class Convergence:
                                 geometry=geometry, solver=solver)
         return scene, geometry
 
-    def run_one(self, variant: Variant, level: int, tol: float) -> dict:
-        scene, geometry = self._cell(variant, level, tol)
+    def run_one(self, variant: Variant, level: int | None, refine: int, tol: float) -> dict:
+        scene, geometry = self._cell(variant, level, refine, tol)
         t0 = time.perf_counter()
         out = scene.run(None)
         wall = time.perf_counter() - t0
@@ -201,7 +290,8 @@ class Convergence:
         tm, it = st["timings"], st["iterations"]
         return {"variant": variant.name(), "element": variant.element,
                 "formulation": variant.formulation,
-                "linear_solver": st["linear_solver"], "level": level, "tol": tol,
+                "linear_solver": st["linear_solver"], "level": level, "refine": refine,
+                "tol": tol,
                 "n_unknowns": st["mesh"]["n_unknowns"], "n_cells": st["mesh"]["n_cells"],
                 "fiber": st["mesh"].get("fiber"), "wall_s": wall, "assembly_s": tm["assembly"],
                 "amg_setup_s": tm["amg_setup"], "krylov_s": tm["krylov"],
@@ -209,10 +299,8 @@ class Convergence:
                 "steps": out["n_steps"], "newton": it["newton"], "krylov_iterations": it["krylov"],
                 **{q: out[q] for q in QUANTITIES}}
 
-    def _estimate_unknowns(self, variant: Variant, level: int) -> tuple[int, bool]:
-        geometry = type(self.geometry)(self.geometry.params.model_copy(
-            update={"level": level, "element": variant.element}))
-        mesh = geometry.build()
+    def _estimate_unknowns(self, variant: Variant, level: int | None, refine: int) -> tuple[int, bool]:
+        mesh = self._geometry(variant, level, refine).build()
         fiber = len(mesh.point_sets.get("fiber", ())) if hasattr(mesh, "point_sets") else 0
         return 3 * (mesh.n_points - fiber), mesh.info.get("fiber") == "through"
 
@@ -220,44 +308,51 @@ class Convergence:
     def run(self, run=None) -> dict:
         p = self.params
         tmin = min(p.tols)
+        tol_factors = None if p.tol_levels is None else {2 ** k for k in p.tol_levels}
         plan = []
         for v in p.variants:
-            for lv in v.levels or p.levels:
+            for lv, m in self.meshes(v):
                 for tol in sorted(set(v.tols or p.tols) | {tmin}):
-                    if tol != tmin and p.tol_levels is not None and lv not in p.tol_levels:
+                    if tol != tmin and tol_factors is not None and m not in tol_factors:
                         continue
-                    plan.append((v, lv, tol))
+                    plan.append((v, lv, m, tol))
         rows, skipped, last_wall = [], [], {}
         ctx = run.progress(len(plan), "convergence") if run is not None else _NullBar()
         with ctx as bar:
-            for v, lv, tol in plan:
-                name = v.name()
-                n_est, through = self._estimate_unknowns(v, lv)
-                growth = 4.0 if through else 8.0
-                reason = None
-                if n_est > p.max_unknowns:
-                    reason = f"~{n_est} unknowns > max_unknowns = {p.max_unknowns}"
-                elif name in last_wall and last_wall[name][0] < lv and \
-                        last_wall[name][1] * growth ** (lv - last_wall[name][0]) > p.max_seconds:
-                    reason = (f"predicted {last_wall[name][1] * growth ** (lv - last_wall[name][0]):.0f} s "
-                              f"> max_seconds = {p.max_seconds:g}")
+            for v, lv, m, tol in plan:
+                name, where = v.name(), mesh_label(lv, m)
+                reason = self._skip_reason(v, lv, m, last_wall.get(name))
                 if reason:
-                    skipped.append({"variant": name, "level": lv, "tol": tol, "reason": reason})
+                    skipped.append({"variant": name, "level": lv, "refine": m, "tol": tol,
+                                    "reason": reason})
                     if run is not None:
-                        run.log(f"convergence: skip {name} level {lv} tol {tol:g}: {reason}")
+                        run.log(f"convergence: skip {name} {where} tol {tol:g}: {reason}")
                     bar.advance(1)
                     continue
                 if run is not None:
-                    run.status(variant=name, level=lv, tol=tol)
-                row = self.run_one(v, lv, tol)
+                    run.status(variant=name, level=lv, refine=m, tol=tol)
+                row = self.run_one(v, lv, m, tol)
                 rows.append(row)
                 if run is not None:  # written after every run: an interrupted study keeps its rows
                     run.write_csv("convergence.csv", {k: [r.get(k, "") for r in rows] for k in rows[0]})
                 if tol == tmin:
-                    last_wall[name] = (lv, row["wall_s"])
-                bar.advance(1, description=f"{name} level {lv} tol {tol:g}: A {row['A']:.8f} "
+                    last_wall[name] = (m, row["wall_s"])
+                bar.advance(1, description=f"{name} {where} tol {tol:g}: A {row['A']:.8f} "
                                             f"({row['wall_s']:.1f} s)")
         return self.report(rows, skipped, run)
+
+    def _skip_reason(self, v: Variant, level: int | None, m: int, last) -> str | None:
+        """Why a run is skipped: too many unknowns, or a predicted wall time (the last finished
+        run of the variant times (m / m_last)**3, **2 for a through fiber) over max_seconds."""
+        p = self.params
+        n_est, through = self._estimate_unknowns(v, level, m)
+        if n_est > p.max_unknowns:
+            return f"~{n_est} unknowns > max_unknowns = {p.max_unknowns}"
+        if last is not None and last[0] < m:
+            predicted = last[1] * (m / last[0]) ** (2 if through else 3)
+            if predicted > p.max_seconds:
+                return f"predicted {predicted:.0f} s > max_seconds = {p.max_seconds:g}"
+        return None
 
     # ------------------------------------------------------------------ analysis
     def analyse(self, rows: list[dict]) -> tuple[list[dict], dict[str, float], str | None]:
@@ -267,13 +362,16 @@ class Convergence:
         rich = []
         for v in p.variants:
             series = sorted((r for r in rows if r["variant"] == v.name() and r["tol"] == tmin),
-                            key=lambda r: r["level"])
+                            key=lambda r: r["refine"])
             if not series:
                 continue
+            h = [1.0 / r["refine"] for r in series]
             for q in QUANTITIES:
-                est = richardson([r[q] for r in series], nominal=NOMINAL_ORDER[v.element])
+                est = richardson([r[q] for r in series], h, nominal=NOMINAL_ORDER[v.element])
                 rich.append({"variant": v.name(), "quantity": q,
-                             "levels": " ".join(str(r["level"]) for r in series),
+                             "levels": " ".join("" if r["level"] is None else str(r["level"])
+                                                for r in series).strip(),
+                             "refine": " ".join(str(r["refine"]) for r in series),
                              "values": " ".join(f"{r[q]:.10f}" for r in series),
                              "observed_orders": " ".join(f"{o:.3f}" for o in est["orders"]),
                              "order": est["order"], "order_observed": est["observed"],
@@ -305,7 +403,7 @@ class Convergence:
             ok = [r for r in rows if r["err_A"] <= target]
             if ok:
                 c = min(ok, key=lambda r: r["wall_s"])
-                cheapest[f"{target:g}"] = {k: c[k] for k in ("variant", "level", "tol", "n_unknowns",
+                cheapest[f"{target:g}"] = {k: c[k] for k in ("variant", "level", "refine", "tol", "n_unknowns",
                                                              "wall_s", "err_A", "assembly_s",
                                                              "amg_setup_s", "krylov_s",
                                                              "factorisation_s", "linear_solve_s")}
@@ -330,7 +428,7 @@ class Convergence:
                                              f"finest error {r['finest_error_estimate']:.2e}")
         for t, c in cheapest.items():
             head[f"cheapest |dA| <= {t}"] = ("none" if c is None else
-                                          f"{c['variant']} level {c['level']} tol {c['tol']:g}: "
+                                          f"{c['variant']} {mesh_label(c['level'], c['refine'])} tol {c['tol']:g}: "
                                           f"{c['wall_s']:.1f} s, |dA| = {c['err_A']:.1e}")
         return {"rows": rows, "richardson": rich, "reference_variant": ref_name, "reference": ref,
                 "cheapest": cheapest, "skipped": skipped, "headline": head}
@@ -357,7 +455,7 @@ class _NullBar:
 
 def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
     """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
-    tolerance, each point labelled with its level."""
+    tolerance, each point labelled with its level (or xm for a subdivision factor m)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -373,8 +471,9 @@ def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
         for i, v in enumerate(variants):
             for j, tol in enumerate(tols):
                 sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
-                             key=lambda r: r["level"])
-                pts = [(r["wall_s"], r[f"err_{q}"], r["level"]) for r in sel
+                             key=lambda r: r["refine"])
+                pts = [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None
+                        else f"x{r['refine']}") for r in sel
                        if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
                 if not pts:
                     continue
@@ -383,7 +482,7 @@ def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
                 ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
                           label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
                 for xx, yy, ll in pts:
-                    ax.annotate(str(ll), (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
+                    ax.annotate(ll, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"|{q} - {q}_ref|")
         ax.set_title(q if any_line else f"{q}: exact on every level")
