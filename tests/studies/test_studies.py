@@ -175,6 +175,22 @@ def test_figS5_writes_vtu_and_slice(tmp_path):
     assert (tmp_path / "cell.pvd").exists() and list((tmp_path / "cell").glob("cell_*.vtu"))
 
 
+def test_slice_y0_tiles_the_gel_on_the_plane():
+    """The y = 0 faces of a through-fiber cell tile the gel strip r <= x <= D/2, 0 <= z <= L/2
+    exactly (its edges are straight), counter-clockwise, one value per face."""
+    from gelkit_builtins.geometry.fiber_cell import FiberCell
+    from gelkit_builtins.scenes.cell_field import slice_y0
+
+    mesh = FiberCell(FiberCell.Params(d=10.0, l=30.0, L=30.0, D=40.0, element="hex8", level=1,
+                                      n_fiber=3)).build()
+    polys, vals = slice_y0(mesh, mesh.points, np.arange(mesh.n_cells, dtype=float))
+    x, z = polys[..., 0], polys[..., 1]
+    area = 0.5 * (x * np.roll(z, -1, axis=1) - np.roll(x, -1, axis=1) * z).sum(axis=1)
+    assert polys.shape[1:] == (4, 2) and np.all(area > 0)
+    assert area.sum() == pytest.approx((20.0 - 5.0) * 15.0, rel=1e-12)
+    assert len(set(vals.tolist())) == len(vals) and vals.shape == (len(polys),)
+
+
 def test_richardson_recovers_order_and_limit():
     from gelkit_builtins.scenes.convergence import richardson
 

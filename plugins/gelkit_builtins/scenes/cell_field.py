@@ -49,9 +49,9 @@ class CellField:
         polys, vals = slice_y0(mesh, x, sig)
         info = mesh.info
         stats = {"max": float(sig.max()), "min": float(sig.min())}
-        if polys:
+        if len(polys):
             stats.update(slice_max=float(np.max(vals)), slice_min=float(np.min(vals)))
-        if run is not None and polys:
+        if run is not None and len(polys):
             run.save_figure(self.figure(polys, vals, info, out), f"{p.name}_sigma_{p.component}.png")
         out = dict(out)
         out.update({f"sigma_{p.component}_max_over_nv_vm": stats["max"],
@@ -72,11 +72,11 @@ class CellField:
         ap, apar = out["alpha_perp"], out["alpha_par"]
         zt = l / 2                       # tip (the fiber is rigid: it does not move or deform)
         zlo, zhi = max(0.0, zt - p.window * d), min(L / 2 * apar, zt + p.window * d)
-        keep = [k for k, P in enumerate(polys) if P[:, 1].max() >= zlo and P[:, 1].min() <= zhi]
+        keep = (polys[..., 1].max(axis=1) >= zlo) & (polys[..., 1].min(axis=1) <= zhi)
         fig, ax = plt.subplots(figsize=(4.6, 5.6), constrained_layout=True)
-        v = np.asarray(vals)[keep]
+        v = vals[keep]
         lim = np.abs(v).max() if v.size else 1.0
-        pc = PolyCollection([polys[k] for k in keep], array=v, cmap="RdBu_r", edgecolors="face",
+        pc = PolyCollection(polys[keep], array=v, cmap="RdBu_r", edgecolors="face",
                             linewidths=0.2)
         pc.set_clim(-lim, lim)
         ax.add_collection(pc)
@@ -97,16 +97,13 @@ class CellField:
 
 
 def slice_y0(mesh, x, values, tol: float = 1e-9):
-    """Faces of the cells on the plane y = 0 as (x, z) polygons (deformed coordinates x) and the
-    cells' values."""
+    """Faces of the cells on the plane y = 0 as (n, 4, 2) (x, z) quadrilaterals in deformed
+    coordinates ``x`` (corners in counter-clockwise order) and the cells' values (n,)."""
     corners = mesh.cells[:, :8]
     y0 = np.abs(mesh.points[corners, 1]) <= tol * max(1.0, float(np.abs(mesh.points).max()))
-    polys, vals = [], []
-    for c in np.nonzero(y0.sum(axis=1) == 4)[0]:
-        nodes = corners[c][y0[c]]
-        P = x[nodes][:, [0, 2]]
-        ctr = P.mean(axis=0)
-        order = np.argsort(np.arctan2(P[:, 1] - ctr[1], P[:, 0] - ctr[0]))
-        polys.append(P[order])
-        vals.append(values[c])
-    return polys, vals
+    on = np.flatnonzero(y0.sum(axis=1) == 4)
+    nodes = corners[on][y0[on]].reshape(-1, 4)          # the four corners of each cell on y = 0
+    P = x[nodes][..., [0, 2]]
+    d = P - P.mean(axis=1, keepdims=True)
+    order = np.argsort(np.arctan2(d[..., 1], d[..., 0]), axis=1)
+    return np.take_along_axis(P, order[..., None], axis=1), np.asarray(values)[on]
