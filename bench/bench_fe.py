@@ -37,7 +37,7 @@ CASES = {
 }
 #: Richardson references of A (convergence cases, issue 5): through fiber from hex27 (orders
 #: 3.75 / 4.0), capped from hex27 Q2/P1 over three levels (order 4.8)
-A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555178}
+A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555179}
 
 
 def single_solve_ratio(problem, solver, u):

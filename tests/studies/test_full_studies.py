@@ -105,3 +105,8 @@ def test_convergence_studies(tmp_path, case):
     assert set(orders) == {"hex8-mixed", "hex8-full", "hex27-full", "hex27-mixed"}
     assert all(math.isfinite(r["order"]) for r in orders.values())
     assert s["cheapest"]["0.001"] is not None
+    # at least four meshes per variant, and the locking-free variants agree on the limit
+    assert all(len(r["values"].split()) >= 4 for r in orders.values()), orders
+    q2, q1 = orders["hex27-mixed"], orders["hex8-mixed"]
+    assert q2["order_observed"] and q1["order_observed"]
+    assert abs(q2["extrapolated"] - q1["extrapolated"]) <= 3 * (q2["uncertainty"] + q1["uncertainty"])

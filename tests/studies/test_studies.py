@@ -249,6 +249,27 @@ def test_convergence_scene_with_subdivision_factors(tmp_path):
         validate_case(bad, "conv")
 
 
+def test_error_note_names_the_mesh_it_was_measured_on():
+    """The error printed with a result follows the mesh: refine = 2 is level 1, refine = 3 has
+    its own entry, and a mesh no convergence case ran says so instead of borrowing a number."""
+    from gelkit_builtins.fe.solver import HexFESolver
+    from gelkit_builtins.geometry.fiber_cell import FiberCell
+    from gelkit_builtins.scenes.convergence import MEASURED_ERROR_A, error_note
+
+    fig7 = dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0, element="hex27")
+    mixed = HexFESolver(HexFESolver.Params(formulation="mixed"))
+
+    def note(**kw):
+        return error_note(FiberCell(FiberCell.Params(**fig7, **kw)), mixed)
+
+    assert note() == note(refine=1)
+    assert f"{MEASURED_ERROR_A['capped', 'hex27', 'mixed', 0, None][0]:.1e}" in note()
+    assert note(n_arc=1, refine=2) == note(n_arc=1, level=1) and "level 1" in note(n_arc=1, refine=2)
+    three = note(n_arc=1, refine=3)
+    assert "refine 3" in three and "measured on the capped" in three
+    assert note(refine=3).startswith("not measured for hex27-mixed refine 3 on a capped cell")
+
+
 def test_convergence_scene_on_the_through_fiber(tmp_path):
     """Convergence scene on the Fig. 5 cell, hex8 mixed levels 0-2: observed order ~2 in alpha_perp
     and A, alpha_par exact, errors fall with level, files written."""

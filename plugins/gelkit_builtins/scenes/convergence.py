@@ -519,13 +519,18 @@ MEASURED_ERROR_A = {
     ("capped", "hex27", "full", 1, 1): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex27", "mixed", 0, 1): (7.3e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
     ("capped", "hex27", "mixed", 1, 1): (3.1e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 2, 1): (1.3e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", 2, 1): (1.2e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "mixed", "refine 3", 1): (4.7e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", "refine 3", 1): (3.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
+    ("capped", "hex27", "full", 2, 1): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
 }
-#: the capped reference: A = 1.2555178 +- 1.3e-6 (hex27 Q2/P1, three levels n_arc = 1: 1.2562494,
-#: 1.2555491, 1.2555191, observed order 4.55). The hex8 Q1/P0 family (four levels, orders 2.09
-#: and 2.13) extrapolates to 1.255536 +- 1.8e-4, consistent. The entries of the default n_arc = 2
-#: meshes are single runs against this reference (mixed elements with the network's -ln J at the
-#: Gauss points; the full-integration entries did not change with it).
+#: the capped reference: A = 1.2555179 +- 1.2e-6 (hex27 Q2/P1, n_arc = 1, refine 1, 2, 3, 4:
+#: 1.2562494, 1.2555491, 1.2555226, 1.2555191, observed orders 4.54 and 4.66). The hex8 Q1/P0
+#: family (levels 0-3, orders 2.09 and 2.13) extrapolates to 1.255536 +- 1.8e-4 and full hex27
+#: (refine 1-4, orders 1.00 and 2.07: not yet asymptotic) to 1.25545 +- 2.5e-4, both consistent.
+#: The entries of the default n_arc = 2 meshes are single runs against this reference (mixed
+#: elements with the network's -ln J at the Gauss points; the full-integration entries did not
+#: change with it).
 
 
 def error_note(geometry, solver) -> str:
@@ -539,11 +544,13 @@ def error_note(geometry, solver) -> str:
         from gelkit_builtins.fe.solver import resolve_formulation
 
         form = resolve_formulation(s.formulation, 27 if element == "hex27" else 8)
-        key = (fiber, element, form, g.level, g.n_arc)
+        m = g.refine if getattr(g, "refine", None) is not None else 2 ** g.level
+        level = m.bit_length() - 1 if m & (m - 1) == 0 else None   # refine 2**k is level k
+        key = (fiber, element, form, level if level is not None else f"refine {m}", g.n_arc)
     except AttributeError:
         return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
+    where_mesh = f"{element}-{form} {mesh_label(level, m)}"
     if key not in MEASURED_ERROR_A:
-        return (f"not measured for {element}-{form} level {g.level} on a {fiber} cell; "
-                "run scene convergence on it")
+        return f"not measured for {where_mesh} on a {fiber} cell; run scene convergence on it"
     err, where = MEASURED_ERROR_A[key]
-    return f"|dA| ~ {err:.1e} ({element}-{form} level {g.level}, measured on the {where} cell)"
+    return f"|dA| ~ {err:.1e} ({where_mesh}, measured on the {where} cell)"
