@@ -182,16 +182,26 @@ def validate_points(data: dict, file: str, points: list[dict]) -> list[tuple[dic
     """Validate every point's case before anything runs; all problems at once."""
     from gelkit.case import validate_case
 
-    cases, problems = [], []
+    cases, seen = [], {}  # problem text -> the points that have it, in order
     for i, point in enumerate(points):
         try:
             cases.append((point, validate_case(apply(data, point), file)))
         except CaseError as exc:
-            where = ", ".join(f"{k} = {v!r}" for k, v in point.items())
-            problems += [f"{p.removeprefix(file + ': ')} [sweep point {i}: {where}]" for p in exc.problems]
-    if problems:
-        raise CaseError(problems, file=file)
+            for p in exc.problems:
+                seen.setdefault(p.removeprefix(file + ": "), []).append(i)
+    if seen:
+        raise CaseError([f"{p} [{_which_points(at, points)}]" for p, at in seen.items()], file=file)
     return cases
+
+
+def _which_points(at: list[int], points: list[dict]) -> str:
+    """'sweep point 3: x = 1.0' for one point; one line for a problem that many points share."""
+    if len(at) == 1:
+        return f"sweep point {at[0]}: " + ", ".join(f"{k} = {v!r}" for k, v in points[at[0]].items())
+    if len(at) == len(points):
+        return f"every sweep point ({len(at)})"
+    shown = ", ".join(map(str, at[:6])) + (f", ... ({len(at)} of {len(points)})" if len(at) > 6 else "")
+    return f"sweep points {shown}"
 
 
 # ------------------------------------------------------------------------ running points

@@ -46,6 +46,22 @@ def test_every_point_is_validated_before_anything_runs(write_case, tmp_path):
     assert not (tmp_path / "o").exists()
 
 
+def test_a_problem_every_point_shares_is_reported_once(write_case, tmp_path):
+    """A bad key outside the swept fields fails every point the same way: one line, not one per
+    point; problems that differ per point keep their own lines."""
+    case = write_case(BASE.format(extra="").replace("plot = false", "plot = false\n    nope = 1")
+                      .replace("[0.7, 0.8, 0.9]", "[0.7, 0.8, 1.5, 2.0]"))
+    with pytest.raises(CaseError) as err:
+        run_case(case, out=tmp_path / "o")
+    problems = err.value.problems
+    shared = [p for p in problems if "nope" in p]
+    assert len(shared) == 1 and shared[0].endswith("[every sweep point (4)]"), problems
+    own = [p for p in problems if "scene.alpha0:" in p]
+    assert [p.split("[")[-1] for p in own] == ["sweep point 2: scene.alpha0 = 1.5]",
+                                               "sweep point 3: scene.alpha0 = 2.0]"]
+    assert sweep._which_points([0, 2, 4, 5, 6, 7, 8], [{}] * 9) == "sweep points 0, 2, 4, 5, 6, 7, ... (7 of 9)"
+
+
 def test_empty_values_are_refused(write_case, tmp_path):
     case = write_case(BASE.format(extra="").replace("[0.7, 0.8, 0.9]", "[]"))
     with pytest.raises(CaseError, match="empty list"):
