@@ -247,6 +247,22 @@ def test_refine_factors_converge_the_volume_at_the_element_order():
     assert orders == pytest.approx(2, abs=0.15)
 
 
+def test_a_fixed_n_out_keeps_one_layout_across_a_D_sweep():
+    """By default the outer layer gains an element where it passes 1.5 inner-box spacings
+    (D/d = 3.5 for d = 10 nm): A(D) jumps there by the discretisation error. n_out fixes the
+    count, and the mesh then moves continuously with D."""
+    def mesh(D_over_d, **kw):
+        return build(d=10, l=200, L_over_l=1.5, D_over_d=D_over_d, element="hex8", **kw)
+
+    assert [mesh(x).info["counts"]["n_out"] for x in (3.49, 3.51)] == [1, 2]
+    a, b = (mesh(x, n_out=2) for x in (3.5, 3.5 + 1e-6))
+    assert a.info["counts"]["n_out"] == b.info["counts"]["n_out"] == 2
+    assert a.points.shape == b.points.shape and np.abs(a.points - b.points).max() < 1e-4
+    assert mesh(2.0, n_out=2).info["counts"]["n_out"] == 0     # no outer layer at D <= 2.5 d
+    with pytest.raises(ValidationError):
+        Params(**THROUGH, n_out=0)
+
+
 def test_level_and_refine_together_are_refused():
     with pytest.raises(ValidationError, match="give level or refine, not both"):
         Params(**THROUGH, level=1, refine=3)

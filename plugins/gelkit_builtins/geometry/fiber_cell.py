@@ -86,6 +86,10 @@ class Params(StrictModel):
     """elements per 45 degrees of the fiber section at level 0 (default 2)"""
     n_gap: int | None = Field(None, ge=1)
     """radial elements from the fiber to the inner box at level 0 (default: conformal)"""
+    n_out: int | None = Field(None, ge=1)
+    """elements from the inner box to the faces x, y = D/2 at level 0 (default: the fewest that
+    grow by at most 1.5 per element). Fixed, A(D) has no jumps where that count would change;
+    there is no such layer when D <= 2.5 d"""
     n_fiber: int | None = Field(None, ge=1)
     """elements along the half cylinder 0 <= z <= (l - d)/2 at level 0; through fiber: layers
     along z at every level (default 1)"""
@@ -187,7 +191,7 @@ class Layout:
         # outside the inner box in x and y
         gap_x = self.D / 2 - self.w
         self.n_out, self.q_out = (0, 1.0) if gap_x <= 1e-9 * self.D else bk.refine_level(
-            *bk.fit_grading(gap_x, h_arc0, MAX_RATIO), m)
+            *bk.fit_grading(gap_x, h_arc0, MAX_RATIO, p.n_out), m)
         # along z
         if self.fiber == "through":
             self.z_c, self.h = self.L / 2, 0.0
