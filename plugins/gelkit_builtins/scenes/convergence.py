@@ -23,10 +23,10 @@ row is flagged. The uncertainty of Q_inf is taken as the size of its last correc
 of the variant with the smallest uncertainty among those with an observed order
 (``reference = "auto"``), so all variants are measured against one number.
 
-Outputs: ``convergence.csv`` (one row per run: variant, level or refine, tol, unknowns, wall time and its
-split, the three quantities and their errors against the reference), ``richardson.csv`` (per
-variant and quantity: the values used, observed orders, extrapolated value, uncertainty) and
-``convergence.png`` (error against wall time, log-log, one panel per quantity).
+Outputs: ``convergence.csv`` (one row per run: variant, level or refine, tol, unknowns, wall time
+and its split, the three quantities and their errors against the reference), ``richardson.csv``
+(per variant and quantity: the meshes and values used, observed orders, extrapolated value,
+uncertainty) and ``convergence.png`` (error against wall time, log-log, one panel per quantity).
 """
 
 from __future__ import annotations
@@ -99,26 +99,24 @@ def observed_order(q, h) -> float:
     a, b = q0 - q1, q1 - q2
     if not (a * b > 0):
         return math.nan
-    r0, r1 = h0 / h1, h1 / h2
-    if math.isclose(r0, r1, rel_tol=1e-12):
-        return math.log(a / b) / math.log(r1)
+    target = math.log(a / b)
+    s0, s1 = math.log(h0 / h1), math.log(h1 / h2)
+    if math.isclose(s0, s1, rel_tol=1e-12):
+        return target / s1
     from scipy.optimize import brentq
 
-    # dividing by h2**p: the right side is r1**p (r0**p - 1) / (r1**p - 1); its log is increasing
-    def log_ratio_minus_target(p):
-        if p == 0.0:
-            return math.log(math.log(r0) / math.log(r1)) - math.log(a / b)
-        return (p * math.log(r1) + math.log(math.expm1(p * math.log(r0)) / math.expm1(p * math.log(r1)))
-                - math.log(a / b))
+    def excess(p):  # log of the right side (divided by h2**p) minus the target; increasing in p
+        ratio = s0 / s1 if p == 0.0 else math.expm1(p * s0) / math.expm1(p * s1)
+        return p * s1 + math.log(ratio) - target
 
     lo, hi = -1.0, 1.0
-    while log_ratio_minus_target(lo) > 0 and lo > -100:
+    while excess(lo) > 0 and lo > -100:
         lo *= 2.0
-    while log_ratio_minus_target(hi) < 0 and hi < 100:
+    while excess(hi) < 0 and hi < 100:
         hi *= 2.0
-    if log_ratio_minus_target(lo) > 0 or log_ratio_minus_target(hi) < 0:
+    if excess(lo) > 0 or excess(hi) < 0:
         return math.nan
-    return float(brentq(log_ratio_minus_target, lo, hi, xtol=1e-12))
+    return float(brentq(excess, lo, hi, xtol=1e-12))
 
 
 def richardson(values, h=None, nominal: float = 2.0) -> dict:
