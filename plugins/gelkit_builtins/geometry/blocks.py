@@ -72,7 +72,7 @@ def fit_grading(length: float, first: float, max_ratio: float = 1.5, n: int | No
     return n, brentq(total, 1.0 + 1e-12, hi, xtol=1e-14)
 
 
-def refine_level(n0: int, ratio0: float, m: int) -> tuple[int, float]:
+def subdivide(n0: int, ratio0: float, m: int) -> tuple[int, float]:
     """Count and geometric ratio of a level-0 distribution with every element split ``m`` ways.
 
     Level k is m = 2**k. The nodes of the level-0 distribution are every m-th node of the refined

@@ -186,11 +186,11 @@ class Layout:
             q0 = p.grading ** (1 / (n_gap0 - 1))
         else:
             q0 = (self.w / r) ** (1 / n_gap0) if p.grading is None else 1.0
-        self.n_gap, self.q_gap = bk.refine_level(n_gap0, q0, m)
+        self.n_gap, self.q_gap = bk.subdivide(n_gap0, q0, m)
         h_arc0 = self.w / n_arc0               # level-0 spacing on the inner box's faces
         # outside the inner box in x and y
         gap_x = self.D / 2 - self.w
-        self.n_out, self.q_out = (0, 1.0) if gap_x <= 1e-9 * self.D else bk.refine_level(
+        self.n_out, self.q_out = (0, 1.0) if gap_x <= 1e-9 * self.D else bk.subdivide(
             *bk.fit_grading(gap_x, h_arc0, MAX_RATIO, p.n_out), m)
         # along z
         if self.fiber == "through":
@@ -201,10 +201,10 @@ class Layout:
             self.z_c = (self.l - self.d) / 2
             self.h = min(self.w, self.L / 2 - self.z_c)
             hz0 = self.h / n_arc0
-            self.n_cyl, self.q_cyl = (0, 1.0) if self.z_c <= 1e-9 * self.L else bk.refine_level(
+            self.n_cyl, self.q_cyl = (0, 1.0) if self.z_c <= 1e-9 * self.L else bk.subdivide(
                 *bk.fit_grading(self.z_c, hz0, MAX_RATIO, p.n_fiber), m)
             gap_z = self.L / 2 - self.z_c - self.h
-            self.n_top, self.q_top = (0, 1.0) if gap_z <= 1e-9 * self.L else bk.refine_level(
+            self.n_top, self.q_top = (0, 1.0) if gap_z <= 1e-9 * self.L else bk.subdivide(
                 *bk.fit_grading(gap_z, hz0, MAX_RATIO), m)
         self.counts = dict(n_arc=self.n_arc, n_gap=self.n_gap, n_out=self.n_out,
                            n_cyl=self.n_cyl, n_top=self.n_top, grading_ratio=self.q_gap)

@@ -542,7 +542,7 @@ def error_note(geometry, solver) -> str:
         from gelkit_builtins.fe.solver import resolve_formulation
 
         form = resolve_formulation(s.formulation, 27 if element == "hex27" else 8)
-        m = g.refine if getattr(g, "refine", None) is not None else 2 ** g.level
+        m = g.factor()
         level = m.bit_length() - 1 if m & (m - 1) == 0 else None   # refine 2**k is level k
         key = (fiber, element, form, level if level is not None else f"refine {m}", g.n_arc)
     except AttributeError:
