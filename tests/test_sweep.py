@@ -178,26 +178,20 @@ def test_a_stopped_dask_sweep_leaves_nothing_on_a_shared_scheduler():
         assert not any(f.status == "finished" for f in futures)
 
 
+def two_searches(kind: str, xs: list[float], minimize: str, xtol: float, extra: str = "") -> str:
+    """A serial sweep of scene ``kind`` over scene.x = ``xs`` (plus ``extra`` swept fields) with
+    two [[sweep.refine]] searches over x: the maximum of y and the minimum of ``minimize``."""
+    searches = "".join(f'[[sweep.refine]]\nover = "scene.x"\n{goal}\nxtol = {xtol}\n'
+                       for goal in ('maximize = "y"', f'minimize = "{minimize}"'))
+    return (f'[scene]\nkind = "{kind}"\n[sweep]\nexecutor = "serial"\n[sweep.parameters]\n'
+            f'"scene.x" = {xs}\n{extra}\n{searches}')
+
+
 def test_several_refine_tables_search_side_by_side(write_case, tmp_path, parabola):
     """[[sweep.refine]]: the maximum of y and the minimum of z in every group, one refined.csv
     with an ``extremum`` column naming each search."""
-    case = write_case("""
-        [scene]
-        kind = "parabola"
-        [sweep]
-        executor = "serial"
-        [sweep.parameters]
-        "scene.x" = [0.0, 0.5, 1.0, 1.5, 2.0]
-        "scene.x0" = [0.7, 0.6]
-        [[sweep.refine]]
-        over = "scene.x"
-        maximize = "y"
-        xtol = 1e-4
-        [[sweep.refine]]
-        over = "scene.x"
-        minimize = "z"
-        xtol = 1e-4
-        """)
+    case = write_case(two_searches("parabola", [0.0, 0.5, 1.0, 1.5, 2.0], "z", xtol=1e-4,
+                                   extra='"scene.x0" = [0.7, 0.6]'))
     info = run_case(case, out=tmp_path / "o")
     found = {(f["extremum"], f["scene.x0"]): f["scene.x"] for f in info["summary"]["refined"]}
     assert sorted(found) == [("max y", 0.6), ("max y", 0.7), ("min z", 0.6), ("min z", 0.7)]
@@ -227,22 +221,7 @@ def test_searches_asking_for_one_point_run_it_once(write_case, tmp_path):
     registry.register("scene", "counting", CountingParabola)
     CountingParabola.runs.clear()
     try:
-        case = write_case("""
-            [scene]
-            kind = "counting"
-            [sweep]
-            executor = "serial"
-            [sweep.parameters]
-            "scene.x" = [0.0, 1.0, 2.0]
-            [[sweep.refine]]
-            over = "scene.x"
-            maximize = "y"
-            xtol = 1e-3
-            [[sweep.refine]]
-            over = "scene.x"
-            minimize = "w"
-            xtol = 1e-3
-            """)
+        case = write_case(two_searches("counting", [0.0, 1.0, 2.0], "w", xtol=1e-3))
         info = run_case(case, out=tmp_path / "o")
     finally:
         registry.unregister("scene", "counting")
