@@ -53,7 +53,7 @@ CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: case-
 @app.command()
 def validate(case: CaseArg):
     """Check a case file without running it: every problem is listed, one per line."""
-    from gelkit.case import load_case
+    from gelkit.runner import load_case
 
     try:
         c = load_case(case)
@@ -98,7 +98,7 @@ def mesh(case: CaseArg,
          out: Annotated[Optional[Path], typer.Option(
              "--out", "-o", help="VTU file to write (default: <case name>_mesh.vtu).")] = None):
     """Build the mesh of a case's [geometry] section and write it as VTU for ParaView."""
-    from gelkit.case import load_case
+    from gelkit.runner import load_case
 
     try:
         c = load_case(case)

@@ -6,9 +6,25 @@ import traceback
 from pathlib import Path
 
 from gelkit import registry
-from gelkit.case import SWEEP_KEY, case_from_data, read_toml
+from gelkit.case import SWEEP_KEY, Case, read_toml, validate_case
 from gelkit.errors import GelkitError
 from gelkit.output import RunContext, prepare_out_dir
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and fully validate a case file; raises CaseError listing every problem."""
+    return case_of(read_toml(path), str(path))
+
+
+def case_of(data: dict, file: str) -> Case:
+    """Validate a parsed case. For a sweep, every point is validated and the first point's
+    case is returned."""
+    if SWEEP_KEY in data:
+        from gelkit import sweep
+
+        spec = sweep.parse_spec(data, file)
+        return sweep.validate_points(data, file, sweep.expand(spec))[0][1]
+    return validate_case(data, file)
 
 
 def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool = True) -> dict:
@@ -20,7 +36,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     """
     case_file = Path(case_file)
     data = read_toml(case_file)
-    case = case_from_data(data, str(case_file))  # every point of a sweep is validated here
+    case = case_of(data, str(case_file))  # every point of a sweep is validated here
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
     scene = case.build()  # plugins start (and a model is probed) before anything is written

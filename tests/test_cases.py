@@ -4,7 +4,7 @@ from pathlib import Path
 
 import pytest
 
-from gelkit.case import load_case
+from gelkit.runner import load_case
 from gelkit.runner import run_case
 
 CASES = Path(__file__).resolve().parents[1] / "cases"

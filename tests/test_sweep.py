@@ -13,6 +13,7 @@ from gelkit import registry, sweep
 from gelkit.errors import CaseError, ConvergenceError
 from gelkit.runner import run_case
 from gelkit.schema import StrictModel
+from gelkit.sweep.spec import _which_points
 
 BASE = """
     [scene]
@@ -59,7 +60,7 @@ def test_a_problem_every_point_shares_is_reported_once(write_case, tmp_path):
     own = [p for p in problems if "scene.alpha0:" in p]
     assert [p.split("[")[-1] for p in own] == ["sweep point 2: scene.alpha0 = 1.5]",
                                                "sweep point 3: scene.alpha0 = 2.0]"]
-    assert sweep._which_points([0, 2, 4, 5, 6, 7, 8], [{}] * 9) == "sweep points 0, 2, 4, 5, 6, 7, ... (7 of 9)"
+    assert _which_points([0, 2, 4, 5, 6, 7, 8], [{}] * 9) == "sweep points 0, 2, 4, 5, 6, 7, ... (7 of 9)"
 
 
 def test_empty_values_are_refused(write_case, tmp_path):

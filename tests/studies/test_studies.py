@@ -192,7 +192,7 @@ def test_slice_y0_tiles_the_gel_on_the_plane():
 
 
 def test_richardson_recovers_order_and_limit():
-    from gelkit_builtins.scenes.convergence import richardson
+    from gelkit_builtins.richardson import richardson
 
     h = 0.5 ** np.arange(4)
     est = richardson(2.0 + 0.3 * h**2 - 0.1 * h**3)
@@ -208,7 +208,7 @@ def test_richardson_recovers_order_and_limit():
 def test_richardson_on_any_decreasing_mesh_sizes():
     """h = 1/m for m = 1, 2, 3, 4: the order and limit of an exact power law come back to
     round-off; with halving sizes the general root equals the closed form log2 of the ratio."""
-    from gelkit_builtins.scenes.convergence import observed_order, richardson
+    from gelkit_builtins.richardson import observed_order, richardson
 
     h = 1.0 / np.arange(1, 5)
     est = richardson(2.0 + 0.3 * h**2.5, h)
@@ -254,7 +254,7 @@ def test_error_note_names_the_mesh_it_was_measured_on():
     its own entry, and a mesh no convergence case ran says so instead of borrowing a number."""
     from gelkit_builtins.fe.solver import HexFESolver
     from gelkit_builtins.geometry.fiber_cell import FiberCell
-    from gelkit_builtins.scenes.convergence import MEASURED_ERROR_A, error_note
+    from gelkit_builtins.scenes.measured_errors import MEASURED_ERROR_A, error_note
 
     fig7 = dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0, element="hex27")
     mixed = HexFESolver(HexFESolver.Params(formulation="mixed"))

@@ -99,7 +99,7 @@ class CellContraction:
                "n_unknowns": mesh.get("n_unknowns"),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
-        from gelkit_builtins.scenes.convergence import error_note
+        from gelkit_builtins.scenes.measured_errors import error_note
 
         out["A_error_estimate"] = out["headline"]["A error estimate"] = error_note(self.geometry, self.solver)
         if run is not None and hasattr(run, "record"):

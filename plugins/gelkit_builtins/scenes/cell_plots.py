@@ -222,3 +222,48 @@ if __name__ == "__main__":  # python -m gelkit_builtins.scenes.cell_plots RUN_FO
 
     for f in sys.argv[1:]:
         print(replot(f))
+
+
+def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
+    """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
+    tolerance, each point labelled with its level (or xm for a subdivision factor m)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
+    variants = list(dict.fromkeys(r["variant"] for r in rows))
+    tols = sorted({r["tol"] for r in rows})
+    styles = ["-", "--", ":", "-."]
+    markers = ["o", "s", "^", "D", "v", "P"]
+    for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
+        any_line = False
+        for i, v in enumerate(variants):
+            for j, tol in enumerate(tols):
+                sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
+                             key=lambda r: r["refine"])
+                pts = [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None
+                        else f"x{r['refine']}") for r in sel
+                       if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+                if not pts:
+                    continue
+                any_line = True
+                x, y, lv = zip(*pts)
+                ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
+                          label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
+                for xx, yy, ll in pts:
+                    ax.annotate(ll, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
+        ax.set_xlabel("wall time (s)")
+        ax.set_ylabel(f"|{q} - {q}_ref|")
+        ax.set_title(q if any_line else f"{q}: exact on every level")
+        if not any_line:
+            ax.text(0.5, 0.5, f"{q} is the same on every mesh\n(through fiber: alpha_par = 1)",
+                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
+            ax.set_xticks([])
+            ax.set_yticks([])
+        ax.grid(True, which="both", alpha=0.3)
+        if any_line:
+            ax.legend(fontsize=6)
+    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
+    return fig

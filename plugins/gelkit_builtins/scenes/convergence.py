@@ -7,21 +7,10 @@ every mesh ``level`` and every Newton ``tol`` listed, records wall time with the
 (assembly, AMG setup, Krylov, factorisation), and estimates the discretisation error of
 alpha_perp, alpha_par and A by Richardson extrapolation.
 
-Richardson extrapolation. Each level halves every element (h_k = h_0 / 2^k); a ``refine`` list
-instead gives subdivision factors m (h = h_0 / m, e.g. m = 1, 2, 3, 4: four meshes for the cost of
-level 2). For the last three meshes of a variant Q_0, Q_1, Q_2 on h_0 > h_1 > h_2 the observed
-order p solves
-
-    (Q_0 - Q_1) / (Q_1 - Q_2) = (h_0^p - h_1^p) / (h_1^p - h_2^p)
-
-(p = log2 of the left side when every level halves the elements), and the extrapolated value
-is Q_inf = Q_2 + (Q_2 - Q_1) / ((h_1/h_2)^p - 1). The order is trusted only when the two
-differences have the same sign and 0.5 <= p <= 10; otherwise (or with only two levels) the
-nominal order of the element is used (2 for hex8, 4 for hex27 on these smooth fields) and the
-row is flagged. The uncertainty of Q_inf is taken as the size of its last correction,
-|Q_inf - Q_2|. The reference of every error in the table is the extrapolated value
-of the variant with the smallest uncertainty among those with an observed order
-(``reference = "auto"``), so all variants are measured against one number.
+Richardson extrapolation (gelkit_builtins.richardson) on the last three meshes of each variant
+gives the observed order and the extrapolated value; the reference of every error in the table is
+the extrapolated value of the variant with the smallest uncertainty among those with an observed
+order (``reference = "auto"``), so all variants are measured against one number.
 
 Outputs: ``convergence.csv`` (one row per run: variant, level or refine, tol, unknowns, wall time
 and its split, the three quantities and their errors against the reference), ``richardson.csv``
@@ -35,11 +24,12 @@ import math
 import time
 from typing import ClassVar, Literal
 
-import numpy as np
 from pydantic import Field, field_validator, model_validator
 
 from gelkit.schema import StrictModel
+from gelkit_builtins.richardson import richardson
 from gelkit_builtins.scenes.cell import CellContraction, cell_params
+from gelkit_builtins.scenes.cell_plots import plot_error_vs_time
 
 QUANTITIES = ("alpha_perp", "alpha_par", "A")
 #: nominal convergence order of each quantity per element (used when the observed order is unusable)
@@ -85,80 +75,6 @@ def _check_increasing(name: str, seq: list[int] | None, low: int) -> None:
 def mesh_label(level: int | None, refine: int) -> str:
     """'level k' for a level-based mesh, 'refine m' for a subdivision factor."""
     return f"level {level}" if level is not None else f"refine {refine}"
-
-
-def observed_order(q, h) -> float:
-    """Order p of Q(h) = Q_inf + C h**p through three values on meshes h[0] > h[1] > h[2].
-
-    Solves (Q0 - Q1) / (Q1 - Q2) = (h0**p - h1**p) / (h1**p - h2**p); the right side increases
-    monotonically from 0 to infinity over all real p, so the root is unique. With a constant ratio
-    r = h0/h1 = h1/h2 it is p = log((Q0 - Q1) / (Q1 - Q2)) / log(r). nan when the two differences
-    differ in sign or one vanishes (no such p exists).
-    """
-    (q0, q1, q2), (h0, h1, h2) = q, h
-    a, b = q0 - q1, q1 - q2
-    if not (a * b > 0):
-        return math.nan
-    target = math.log(a / b)
-    s0, s1 = math.log(h0 / h1), math.log(h1 / h2)
-    if math.isclose(s0, s1, rel_tol=1e-12):
-        return target / s1
-    from scipy.optimize import brentq
-
-    def excess(p):  # log of the right side (divided by h2**p) minus the target; increasing in p
-        ratio = s0 / s1 if p == 0.0 else math.expm1(p * s0) / math.expm1(p * s1)
-        return p * s1 + math.log(ratio) - target
-
-    lo, hi = -1.0, 1.0
-    while excess(lo) > 0 and lo > -100:
-        lo *= 2.0
-    while excess(hi) < 0 and hi < 100:
-        hi *= 2.0
-    if excess(lo) > 0 or excess(hi) < 0:
-        return math.nan
-    return float(brentq(excess, lo, hi, xtol=1e-12))
-
-
-def richardson(values, h=None, nominal: float = 2.0) -> dict:
-    """Richardson extrapolation of values on a sequence of refined meshes of sizes ``h``.
-
-    ``h`` defaults to 1, 1/2, 1/4, ... (each level halves every element); any decreasing sizes
-    work, e.g. h = 1/m for subdivision factors m = 1, 2, 3, 4. Returns order (observed from the
-    last three values, else ``nominal``), orders (every consecutive triple), the extrapolated
-    value, its uncertainty |Q_inf - Q_last| and a flag ``observed`` (False when the nominal order
-    had to be used). A constant sequence (to 1e-14) is exact: order nan, uncertainty 0.
-    """
-    q = np.asarray(values, dtype=float)
-    h = 0.5 ** np.arange(q.size) if h is None else np.asarray(h, dtype=float)
-    if h.shape != q.shape or np.any(np.diff(h) >= 0) or np.any(h <= 0):
-        raise ValueError(f"richardson needs one positive, decreasing mesh size per value "
-                         f"(got h = {h.tolist()} for {q.size} values)")
-    out = {"n": int(q.size), "orders": [], "order": math.nan, "observed": False,
-           "value": float(q[-1]) if q.size else math.nan, "uncertainty": math.nan, "note": ""}
-    if q.size == 0:
-        out["note"] = "no values"
-        return out
-    dq = np.diff(q)
-    scale = max(1.0, float(np.abs(q).max()))
-    if q.size >= 2 and np.all(np.abs(dq) <= 1e-14 * scale):
-        out.update(uncertainty=0.0, note="constant on every level (exact)")
-        return out
-    if q.size < 2:
-        out["note"] = "one level: no estimate"
-        return out
-    out["orders"] = [observed_order(q[i:i + 3], h[i:i + 3]) for i in range(q.size - 2)]
-    p = out["orders"][-1] if out["orders"] else math.nan
-    if math.isfinite(p) and 0.5 <= p <= 10.0:
-        out["observed"] = True
-    else:
-        out["note"] = (f"observed order {p:.3g} unusable; nominal order {nominal:g} used"
-                       if out["orders"] else f"two levels; nominal order {nominal:g} used")
-        p = nominal
-    out["order"] = float(p)
-    corr = dq[-1] / ((h[-2] / h[-1]) ** p - 1.0)
-    out["value"] = float(q[-1] + corr)
-    out["uncertainty"] = float(abs(corr))
-    return out
 
 
 class Convergence:
@@ -449,106 +365,3 @@ class _NullBar:
 
     def advance(self, *a, **k):
         pass
-
-
-def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
-    """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
-    tolerance, each point labelled with its level (or xm for a subdivision factor m)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
-    variants = list(dict.fromkeys(r["variant"] for r in rows))
-    tols = sorted({r["tol"] for r in rows})
-    styles = ["-", "--", ":", "-."]
-    markers = ["o", "s", "^", "D", "v", "P"]
-    for ax, q in zip(axes, QUANTITIES):
-        any_line = False
-        for i, v in enumerate(variants):
-            for j, tol in enumerate(tols):
-                sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
-                             key=lambda r: r["refine"])
-                pts = [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None
-                        else f"x{r['refine']}") for r in sel
-                       if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
-                if not pts:
-                    continue
-                any_line = True
-                x, y, lv = zip(*pts)
-                ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
-                          label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
-                for xx, yy, ll in pts:
-                    ax.annotate(ll, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
-        ax.set_xlabel("wall time (s)")
-        ax.set_ylabel(f"|{q} - {q}_ref|")
-        ax.set_title(q if any_line else f"{q}: exact on every level")
-        if not any_line:
-            ax.text(0.5, 0.5, f"{q} is the same on every mesh\n(through fiber: alpha_par = 1)",
-                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
-        ax.grid(True, which="both", alpha=0.3)
-        if any_line:
-            ax.legend(fontsize=6)
-    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
-    return fig
-
-
-#: Measured error in A of the meshes the shipped studies use, against the Richardson reference of
-#: the convergence cases (convergence_fig5_Dd3.toml: through fiber D/d = 3, L = l = 30 nm;
-#: convergence_fig7_ld20.toml: capped l/d = 20, L/l = 2, D = 40 nm; issue 5). Keyed by
-#: (fiber, element, formulation, level, n_arc); n_arc None is fiber-cell's default (2).
-MEASURED_ERROR_A = {
-    ("through", "hex27", "full", 0, None): (1.3e-5, "through fiber D/d = 3"),
-    ("through", "hex27", "full", 1, None): (1.0e-6, "through fiber D/d = 3"),
-    ("through", "hex27", "mixed", 0, None): (2.4e-6, "through fiber D/d = 3"),
-    ("through", "hex27", "mixed", 1, None): (1.5e-7, "through fiber D/d = 3"),
-    ("through", "hex8", "mixed", 1, None): (3.3e-4, "through fiber D/d = 3"),
-    ("through", "hex8", "mixed", 2, None): (8.2e-5, "through fiber D/d = 3"),
-    ("capped", "hex8", "mixed", 0, None): (3.5e-3, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 1, None): (8.2e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 2, None): (2.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", 0, None): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 0, None): (3.3e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 2, 1): (8.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex8", "mixed", 3, 1): (2.0e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", 1, 1): (9.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 0, 1): (7.3e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 1, 1): (3.1e-5, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", 2, 1): (1.2e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "mixed", "refine 3", 1): (4.7e-6, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", "refine 3", 1): (3.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-    ("capped", "hex27", "full", 2, 1): (1.8e-4, "capped l/d = 20, L/l = 2, D = 40 nm"),
-}
-#: the capped reference: A = 1.2555179 +- 1.2e-6 (hex27 Q2/P1, n_arc = 1, refine 1, 2, 3, 4:
-#: 1.2562494, 1.2555491, 1.2555226, 1.2555191, observed orders 4.54 and 4.66). The hex8 Q1/P0
-#: family (levels 0-3, orders 2.09 and 2.13) extrapolates to 1.255536 +- 1.8e-4 and full hex27
-#: (refine 1-4, orders 1.00 and 2.07: not yet asymptotic) to 1.25545 +- 2.5e-4, both consistent.
-#: The entries of the default n_arc = 2 meshes are single runs against this reference (mixed
-#: elements with the network's -ln J at the Gauss points; the full-integration entries did not
-#: change with it).
-
-
-def error_note(geometry, solver) -> str:
-    """The measured error in A of a cell's mesh and formulation, as text printed with the result
-    ("not measured" for meshes the convergence cases did not cover: run scene convergence)."""
-    g, s = getattr(geometry, "params", None), getattr(solver, "params", None)
-    try:
-        D, L, d, l = g.lengths()
-        fiber = "through" if math.isclose(L, l, rel_tol=1e-12) else "capped"
-        element = g.element
-        from gelkit_builtins.fe.solver import resolve_formulation
-
-        form = resolve_formulation(s.formulation, 27 if element == "hex27" else 8)
-        m = g.factor()
-        level = m.bit_length() - 1 if m & (m - 1) == 0 else None   # refine 2**k is level k
-        key = (fiber, element, form, level if level is not None else f"refine {m}", g.n_arc)
-    except AttributeError:
-        return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
-    where_mesh = f"{element}-{form} {mesh_label(level, m)}"
-    if key not in MEASURED_ERROR_A:
-        return f"not measured for {where_mesh} on a {fiber} cell; run scene convergence on it"
-    err, where = MEASURED_ERROR_A[key]
-    return f"|dA| ~ {err:.1e} ({where_mesh}, measured on the {where} cell)"

@@ -1,0 +1,187 @@
+"""Where sweep points run: local worker processes, this process, or a Dask cluster.
+
+SIGTERM or Ctrl-C (SIGINT) while a sweep runs terminates its worker processes and the status
+queue's Manager (:class:`StopOnSignal`). Worker processes ignore SIGINT: Ctrl-C reaches the whole
+process group, and the parent decides.
+
+Worker processes get ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` =
+cores // workers (1 at the default of one worker per core), so the workers' BLAS threads do not
+oversubscribe the cores. They are set in this process's environment while the pool exists (a
+spawned worker has them from its first instruction, before numpy is imported) and removed
+afterwards. If the environment already sets any of the three, none is set: the user's choice wins.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+from concurrent.futures import Future, ProcessPoolExecutor
+from pathlib import Path
+
+from gelkit.errors import CaseError, GelkitError
+from gelkit.sweep.spec import SweepSpec
+from gelkit.sweep.store import run_point
+
+THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class SweepInterrupted(GelkitError):
+    """SIGTERM or SIGINT stopped a sweep; its finished points are kept and a rerun resumes.
+    ``signum`` is the signal (the CLI exits with 128 + signum, the shell's convention)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+class Stop(BaseException):
+    """Unwinds a sweep after SIGTERM or SIGINT. A BaseException, like KeyboardInterrupt, so that
+    no ``except Exception`` in a scene (serial executor) swallows it; the orchestration turns it into
+    SweepInterrupted."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def usable_cores() -> int:
+    """CPUs this process may run on (its affinity mask, e.g. under taskset or a batch scheduler's
+    cgroup), falling back to the machine's count where the platform has no affinity call."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def worker_thread_env(workers: int) -> dict[str, str]:
+    """BLAS/OpenMP thread variables for ``workers`` worker processes: cores // workers threads
+    each (at least 1), so together they use at most the cores. Nothing when the environment
+    already sets any of them (then the user decides, oversubscription included)."""
+    if any(os.environ.get(v) for v in THREAD_VARS):
+        return {}
+    return dict.fromkeys(THREAD_VARS, str(max(1, usable_cores() // workers)))
+
+
+def _init_worker() -> None:
+    """Worker start-up: Ctrl-C reaches the whole process group; the parent alone handles it
+    (and terminates the workers), so a worker does not die halfway through a point on its own."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+class Executor:
+    """Submits run_point calls to local processes, this process, or Dask."""
+
+    def __init__(self, spec: SweepSpec):
+        self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
+        self.workers, self.thread_env, self.stopped = spec.workers or usable_cores(), {}, 0
+        if self.kind == "processes":
+            import multiprocessing as mp
+
+            ctx = mp.get_context("spawn")
+            self.manager = ctx.Manager()
+            self.queue = self.manager.Queue()
+            # workers are spawned lazily (on submit) and inherit the environment when they start
+            self.thread_env = worker_thread_env(self.workers)
+            os.environ.update(self.thread_env)
+            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                            initializer=_init_worker)
+        elif self.kind == "dask":
+            try:
+                from dask.distributed import Client, LocalCluster
+            except ImportError:
+                raise CaseError("sweep.executor: 'dask' needs dask.distributed; install the extra: "
+                                "pip install -e \".[dask]\"") from None
+            if spec.scheduler:
+                self.client = Client(spec.scheduler)
+            else:
+                self.client = Client(LocalCluster(n_workers=self.workers,
+                                                  threads_per_worker=1, processes=True))
+
+    def submit(self, raw: dict, file: str, folder: Path) -> Future:
+        if self.stopped:
+            raise Stop(self.stopped)
+        if self.kind == "processes":
+            return self.pool.submit(run_point, raw, file, str(folder), self.queue)
+        if self.kind == "dask":
+            return self.client.submit(run_point, raw, file, str(folder), pure=False)
+        fut: Future = Future()
+        try:
+            fut.set_result(run_point(raw, file, str(folder)))
+        except Stop:
+            raise
+        except BaseException as exc:  # noqa: BLE001 - delivered through the future
+            fut.set_exception(exc)
+        return fut
+
+    def poll_status(self) -> list:
+        out = []
+        while self.queue is not None and not self.queue.empty():
+            out.append(self.queue.get_nowait())
+        return out
+
+    def stop(self, signum: int) -> None:
+        """No more points; terminate the worker processes now. Safe in a signal handler: takes
+        no lock (the pool sees its workers die, fails their futures and is joined by close)."""
+        self.stopped = signum
+        workers = getattr(self.pool, "_processes", None) or {}  # CPython's pid -> Process map
+        for proc in list(workers.values()):
+            proc.terminate()
+
+    def close(self):
+        """Shut everything down (pool, Manager, Dask); may be called again."""
+        pool, manager, client = self.pool, self.manager, self.client
+        self.pool = self.manager = self.client = self.queue = None
+        try:
+            if pool is not None:
+                pool.shutdown(cancel_futures=True)
+            if manager is not None:
+                manager.shutdown()
+            if client is not None:
+                cluster = client.cluster if hasattr(client, "cluster") else None
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+        finally:
+            for var in self.thread_env:
+                os.environ.pop(var, None)
+            self.thread_env = {}
+
+
+class StopOnSignal:
+    """While a sweep runs (in the main thread), SIGTERM and SIGINT stop its executor (set as
+    ``.executor`` once made) and raise Stop. On exit the executor is closed and the previous
+    handlers come back; a signal during closing only stops the workers and is raised after."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self):
+        self.executor: Executor | None = None
+        self.signum, self.closing, self.old = 0, False, {}
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum, _frame):
+        if self.executor is not None:
+            self.executor.stop(signum)
+        if not self.signum:
+            self.signum = signum
+            if not self.closing:
+                raise Stop(signum)
+
+    def __exit__(self, exc_type, *_):
+        self.closing = True
+        try:
+            if self.executor is not None:
+                self.executor.close()
+        finally:
+            for s, handler in self.old.items():
+                signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        if exc_type is None and self.signum:
+            raise Stop(self.signum)
+        return False
+
+

@@ -1,0 +1,82 @@
+"""The point store: one folder per point, ``points/<index>-<hash>/`` (grid) or
+``points/refine-<hash>/`` (refine searches), each with its own run.json and ``result.json``.
+
+A point whose folder holds a result with the same input hash is finished and is not run again;
+folders a sweep no longer uses (its inputs changed) are moved to ``points/stale/``, never deleted.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+from gelkit.case import validate_case
+from gelkit.errors import GelkitError
+from gelkit.sweep.spec import point_hash
+
+POINTS = "points"
+RESULT = "result.json"
+STALE = "stale"
+REFINE = "refine-"
+
+
+def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
+    """Run one point's case into ``folder`` (in a worker); returns its result record."""
+    from gelkit.output import RunContext, atomic_write, json_default, prepare_out_dir
+
+    case = validate_case(raw, file)
+    folder = Path(folder)
+    if folder.exists():
+        shutil.rmtree(folder)
+    prepare_out_dir(folder, file)
+    cb = (lambda info: status_queue.put((folder.name, info))) if status_queue is not None else None
+    run = RunContext(folder, case=case.resolved(), case_file=file, quiet=True, status_callback=cb)
+    record = {"hash": point_hash(case.resolved()), "status": "ok", "error": None, "summary": {}}
+    try:
+        record["summary"] = case.build().run(run) or {}
+    except GelkitError as exc:
+        record.update(status="failed", error=str(exc))
+    run.finish(record["summary"], status=record["status"], error=record["error"])
+    atomic_write(folder / RESULT, json.dumps(record, default=json_default) + "\n")
+    return record
+
+
+def finished(folder: Path, h: str) -> dict | None:
+    """The stored result of a point if it finished with the same inputs."""
+    f = folder / RESULT
+    if not f.is_file():
+        return None
+    try:
+        rec = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return rec if rec.get("hash") == h and rec.get("status") == "ok" else None
+
+
+def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:
+    """Move the point folders (grid, or refine-*) this sweep does not use to ``points/stale/``:
+    their inputs changed (a new default, an edited case). Results are never deleted."""
+    unused = [p for p in sorted(pdir.iterdir()) if p.is_dir() and p.name != STALE
+              and p.name not in keep and p.name.startswith(REFINE) == refine]
+    if not unused:
+        return
+    stale = pdir / STALE
+    stale.mkdir(exist_ok=True)
+    moved = [_move_into(p, stale) for p in unused]
+    run.log(f"moved {len(moved)} {'refine ' if refine else ''}point folder(s) this sweep no longer "
+            f"uses (inputs changed) to {stale}")
+    run.record("sweep_stale", {"folder": str(stale),
+                               "moved": run.records.get("sweep_stale", {}).get("moved", []) + moved})
+
+
+def _move_into(folder: Path, target_dir: Path) -> str:
+    """Move ``folder`` into ``target_dir`` under its name (``name.1``, ``name.2``, ... if taken)."""
+    target, k = target_dir / folder.name, 0
+    while target.exists():
+        k += 1
+        target = target_dir / f"{folder.name}.{k}"
+    folder.rename(target)
+    return target.name
+
+
