@@ -1,7 +1,8 @@
 """The ``gelkit`` command line: run, validate, plugins, mesh.
 
-Exit codes: 0 success, 2 bad input (case file, options, missing plugin), 1 failure,
-128 + signal number for a sweep stopped by a signal (130 Ctrl-C, 143 SIGTERM).
+Exit codes: 0 success, 2 bad input (case file, options, missing plugin, an output folder that
+holds files gelkit did not write or that another run is using), 1 failure (including a sweep
+with failed points), 128 + signal number for a run stopped by a signal (130 Ctrl-C, 143 SIGTERM).
 Only this module maps errors to exit codes; the library raises.
 """
 
@@ -15,7 +16,7 @@ from typing import Annotated, Optional
 import typer
 
 from gelkit import __version__
-from gelkit.errors import CaseError, GelkitError
+from gelkit.errors import CaseError, GelkitError, Interrupted
 
 app = typer.Typer(
     name="gelkit",
@@ -42,7 +43,7 @@ def _main(version: Annotated[Optional[bool], typer.Option(
 
 
 def _fail(exc: Exception, code: int) -> typer.Exit:
-    typer.echo(str(exc), err=True)
+    typer.echo("\n".join([str(exc), *getattr(exc, "__notes__", ())]), err=True)
     return typer.Exit(code)
 
 
@@ -66,7 +67,8 @@ def validate(case: CaseArg):
 def run(case: CaseArg,
         out: Annotated[Optional[Path], typer.Option(
             "--out", "-o", help="Output folder (default: runs/<case name>). An earlier gelkit "
-                                "run there is replaced.")] = None,
+                                "run there is replaced; a folder holding anything else is "
+                                "refused.")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False):
     """Run a case file; results, plots and run.json go into one folder."""
     from gelkit.runner import run_case
@@ -76,10 +78,14 @@ def run(case: CaseArg,
     except CaseError as exc:
         raise _fail(exc, 2) from None
     except GelkitError as exc:
-        raise _fail(exc, 128 + exc.signum if hasattr(exc, "signum") else 1) from None
-    typer.echo(f"{case}: done in {info['wall_time_s']:.2f} s -> {info['out']}")
+        raise _fail(exc, 128 + exc.signum if isinstance(exc, Interrupted) else 1) from None
+    done = "done" if info["status"] == "ok" else info["status"]
+    typer.echo(f"{case}: {done} in {info['wall_time_s']:.2f} s -> {info['out']}")
     for key, val in info["summary"].get("headline", {}).items():
         typer.echo(f"  {key}: {val}")
+    if info["status"] != "ok":  # a sweep with failed points: its results are written
+        typer.echo(f"{case}: {info['error']}", err=True)
+        raise typer.Exit(1)
 
 
 @app.command()

@@ -1,6 +1,7 @@
 """Exceptions shared by the core and plugins.
 
-Only the CLI maps these to exit codes: `CaseError` (bad input) -> 2, anything else -> 1.
+Only the CLI maps these to exit codes: `CaseError` (bad input) -> 2, `Interrupted` -> 128 +
+signal number, anything else -> 1.
 """
 
 from __future__ import annotations
@@ -53,3 +54,31 @@ class ConvergenceError(GelkitError):
         if reached is not None:
             where.append(f"last converged {reached:.10g}")
         super().__init__(message + (f" ({', '.join(where)})" if where else ""))
+
+
+class OutputError(GelkitError):
+    """A result file could not be written (disk full, read-only or vanished folder); names the
+    file and the system's reason."""
+
+
+class ComputationError(GelkitError):
+    """A run finished without a usable result (for example every point of a map is missing);
+    the message gives the reasons."""
+
+
+class Interrupted(GelkitError):
+    """SIGTERM or SIGINT stopped a run. ``signum`` is the signal: the CLI exits with
+    128 + signum, the shell's convention (130 Ctrl-C, 143 SIGTERM)."""
+
+    def __init__(self, message: str, signum: int):
+        super().__init__(message)
+        self.signum = signum
+
+
+class Stop(BaseException):
+    """Unwinds a run after SIGTERM or SIGINT. A BaseException, like KeyboardInterrupt, so that no
+    ``except Exception`` in a scene swallows it; the runner turns it into :class:`Interrupted`."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum

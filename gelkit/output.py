@@ -1,47 +1,204 @@
-"""Run folders: atomic file writes, CSV/JSON/PNG output, progress, and run.json.
+"""Run folders: who owns which file, atomic writes, CSV/JSON/PNG output, progress, run.json.
 
 Every file is written to a temporary name in its folder and renamed into place, so a run
-killed at any moment leaves complete files or none. A run folder is recognised by its
-``run.json``; a rerun into the same folder clears it first, so no stale files mix in.
+killed at any moment leaves complete files or none.
+
+gelkit clears only what it can prove it wrote. A run folder holds a manifest, ``.gelkit-run``
+(JSON with the marker ``"gelkit-run": 1`` and the run's id) listing every file the run wrote
+there with its size and hash, recorded before the file takes its final name, and the folders
+that hold them. A rerun into the folder removes exactly the listed files whose content is
+unchanged, that run's own temporary files (``.NAME.gelkit-<run id>.*.part``) and the folders they
+leave empty. Anything else (a ``run.json`` another tool wrote, a file added or edited since)
+makes the run refuse, with a list of what is there; then nothing is deleted. Empty folders
+gelkit did not make are kept as they are. Point folders of a sweep are runs of their own, with
+their own manifests, inside the sweep's ``points/``.
+
+run.json is strict JSON: a non-finite number (NaN, Infinity) is written as null and its field
+is named under ``nonfinite``; ``files`` names only files that exist.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import hashlib
 import io
 import json
+import math
 import os
 import platform
-import shutil
+import re
+import socket
 import sys
 import tempfile
+import threading
 import time
+import uuid
 from pathlib import Path
 from typing import Any, Iterator
 
-from gelkit.errors import CaseError
+from gelkit.errors import CaseError, GelkitError, OutputError, PluginError
 
 RUN_FILE = "run.json"
+MANIFEST = ".gelkit-run"
+MARKER = "gelkit-run"
+LOCK_FILE = ".gelkit-lock"  # gelkit.lock's file; never cleared here, never foreign
+
+_UMASK = os.umask(0o022)
+os.umask(_UMASK)
+_FILE_MODE = 0o666 & ~_UMASK  # mkstemp makes 0600 files; results are as readable as any file
+
+
+def file_digest(path: str | os.PathLike) -> str:
+    """Content hash of a file (BLAKE2b, 128 bits, hex)."""
+    h = hashlib.blake2b(digest_size=16)
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+class Manifest:
+    """The files and folders one run wrote into its folder (``.gelkit-run``)."""
+
+    def __init__(self, root: Path, run_id: str | None = None, files: dict | None = None,
+                 dirs: list | None = None, started: str | None = None):
+        self.root = Path(root)
+        self.run_id = run_id or uuid.uuid4().hex[:12]
+        self.files: dict[str, dict] = files or {}
+        self.dirs: set[str] = set(dirs or ())
+        self.started = started or time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        self._lock = threading.Lock()
+
+    def __repr__(self) -> str:
+        return (f"Manifest({str(self.root)!r}, run {self.run_id}, {len(self.files)} files, "
+                f"{len(self.dirs)} folders)")
+
+    @classmethod
+    def load(cls, root: Path) -> "Manifest | None":
+        """The manifest of ``root``, or None if there is none or it is not gelkit's."""
+        path = Path(root) / MANIFEST
+        if path.is_symlink() or not path.is_file():
+            return None
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return None
+        if not (isinstance(data, dict) and data.get(MARKER) == 1 and isinstance(data.get("run_id"), str)
+                and isinstance(data.get("files"), dict) and isinstance(data.get("dirs"), list)):
+            return None
+        return cls(root, data["run_id"], data["files"], data["dirs"], data.get("started"))
+
+    def temp_prefix(self, name: str) -> str:
+        return f".{name}.gelkit-{self.run_id}."
+
+    def is_temp(self, name: str) -> bool:
+        return name.startswith(".") and name.endswith(".part") and f".gelkit-{self.run_id}." in name
+
+    def add_dir(self, rel: str) -> None:
+        with self._lock:
+            parts = Path(rel).parts
+            new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
+            if new:
+                self.dirs |= new
+                self.save()
+
+    def register(self, path: Path, content: Path) -> None:
+        """Record that ``content`` (a complete temporary file) becomes ``path``; called before the
+        rename, so every file with a final name is listed (the previous version too, for a run
+        killed between the two)."""
+        rel = Path(os.path.abspath(path)).relative_to(self.root).as_posix()
+        entry = {"size": os.path.getsize(content), "hash": file_digest(content)}
+        with self._lock:
+            old = self.files.get(rel)
+            if old is not None and old != entry:
+                entry["prev"] = {"size": old["size"], "hash": old["hash"]}
+            self.files[rel] = entry
+            parts = Path(rel).parts[:-1]
+            self.dirs |= {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)}
+            self.save()
+
+    def owns(self, rel: str, path: Path) -> str | None:
+        """None if the file at ``path`` is one this run wrote, unchanged; else why not."""
+        entry = self.files.get(rel)
+        if entry is None:
+            return "not written by gelkit"
+        try:
+            size = path.stat().st_size
+            versions = [entry] + ([entry["prev"]] if "prev" in entry else [])
+            if any(v["size"] == size for v in versions):
+                digest = file_digest(path)
+                if any(v["size"] == size and v["hash"] == digest for v in versions):
+                    return None
+        except (OSError, KeyError, TypeError):
+            pass
+        return "changed since gelkit wrote it"
+
+    def save(self) -> None:
+        data = {MARKER: 1, "run_id": self.run_id, "started": self.started, "pid": os.getpid(),
+                "files": self.files, "dirs": sorted(self.dirs)}
+        text = json.dumps(data, indent=1, sort_keys=True) + "\n"
+        path = self.root / MANIFEST
+        fd, tmp = tempfile.mkstemp(prefix=self.temp_prefix(MANIFEST), suffix=".part", dir=self.root)
+        try:
+            with os.fdopen(fd, "w") as fh:
+                fh.write(text)
+                fh.flush()
+                os.fsync(fh.fileno())
+            os.chmod(tmp, _FILE_MODE)
+            os.replace(tmp, path)
+        except BaseException as exc:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(tmp)
+            if isinstance(exc, OSError):
+                raise OutputError(f"cannot write {path}: {exc.strerror}") from None
+            raise
+
+
+_ACTIVE: dict[Path, Manifest] = {}  # run folder -> the manifest of the run writing there
+
+
+def _owner_of(path: Path) -> Manifest | None:
+    """The manifest of the innermost active run folder holding ``path``."""
+    if not _ACTIVE:
+        return None
+    parent = Path(os.path.abspath(path)).parent
+    best = None
+    for root, m in list(_ACTIVE.items()):
+        if (parent == root or root in parent.parents) and (best is None or len(root.parts) > len(best.root.parts)):
+            best = m
+    return best
 
 
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
-    """Yield a temporary path beside ``path``; on success rename it onto ``path``."""
+    """Yield a temporary path beside ``path``; on success rename it onto ``path``. Inside a
+    run folder the file is entered in the run's manifest before it takes its name. A failing
+    write (disk full, read-only folder) raises OutputError naming ``path``."""
     path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    os.close(fd)
+    owner = _owner_of(path)
+    prefix = owner.temp_prefix(path.name) if owner is not None else f".{path.name}."
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".part", dir=path.parent)
+        os.close(fd)
+    except OSError as exc:
+        raise OutputError(f"cannot write {path}: {exc.strerror}") from None
     try:
         yield Path(tmp)
+        os.chmod(tmp, _FILE_MODE)
         fd = os.open(tmp, os.O_RDONLY)  # on disk before it takes the real name
         try:
             os.fsync(fd)
         finally:
             os.close(fd)
+        if owner is not None:
+            owner.register(path, Path(tmp))
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
         raise
 
 
@@ -78,37 +235,162 @@ def csv_text(columns: dict[str, Any]) -> str:
     return buf.getvalue()
 
 
-def prepare_out_dir(out: Path, case_file: str, keep: tuple[str, ...] = ()) -> Path:
-    """Make ``out`` an empty run folder. An earlier gelkit run there is cleared (except the
-    entries named in ``keep``, e.g. a sweep's finished points); a folder with other content is
-    refused, so a user's files are never deleted."""
+class ClearPlan:
+    """What clearing a run folder would do: the files and folders gelkit provably wrote (to be
+    removed), and the entries it did not write (``foreign``: relative path and why)."""
+
+    def __init__(self, root: Path):
+        self.root = root
+        self.files: list[Path] = []
+        self.dirs: list[Path] = []
+        self.foreign: list[tuple[str, str]] = []
+
+    def __repr__(self) -> str:
+        return (f"ClearPlan({str(self.root)!r}: remove {len(self.files)} files, {len(self.dirs)} "
+                f"folders; {len(self.foreign)} entries not gelkit's)")
+
+    def problem(self, case_file: str | None, what: str = "--out") -> CaseError:
+        shown = ", ".join(f"{rel} ({why})" for rel, why in self.foreign[:8])
+        more = f" and {len(self.foreign) - 8} more" if len(self.foreign) > 8 else ""
+        return CaseError(f"{what}: {self.root} holds {len(self.foreign)} entr"
+                         f"{'y' if len(self.foreign) == 1 else 'ies'} that gelkit did not write or "
+                         f"that changed since: {shown}{more}; refusing to clear it (nothing was "
+                         "deleted). Move them elsewhere, or choose another output folder", file=case_file)
+
+    def execute(self) -> None:
+        """Remove the planned files, then the folders left empty (deepest first), the
+        manifests last."""
+        for f in sorted(self.files, key=lambda p: p.name == MANIFEST):
+            with contextlib.suppress(FileNotFoundError):
+                f.unlink()
+        for d in sorted(self.dirs, key=lambda p: len(p.parts), reverse=True):
+            with contextlib.suppress(FileNotFoundError, OSError):
+                d.rmdir()
+
+
+def plan_clear(root: Path, keep: tuple[str, ...] = ()) -> ClearPlan:
+    """Plan the clearing of run folder ``root`` by its manifest (top-level entries named in
+    ``keep`` are left alone); nothing is touched."""
+    plan = ClearPlan(Path(root))
+    _plan_into(plan, Path(root), Manifest.load(root), "", keep)
+    return plan
+
+
+def _plan_into(plan: ClearPlan, root: Path, manifest: Manifest | None, prefix: str,
+               keep: tuple[str, ...] = (), sub: str = "") -> bool:
+    """Plan ``root/sub`` under ``manifest``; True if everything in it is gelkit's."""
+    folder = root / sub if sub else root
+    clean = True
+    try:
+        entries = sorted(os.scandir(folder), key=lambda e: e.name)
+    except OSError as exc:
+        plan.foreign.append((prefix + (sub or "."), f"cannot be read: {exc.strerror}"))
+        return False
+    for e in entries:
+        rel = f"{sub}/{e.name}" if sub else e.name
+        shown = prefix + rel
+        if not sub and e.name in keep:
+            continue
+        if not sub and e.name == LOCK_FILE:
+            continue
+        if e.is_symlink():
+            plan.foreign.append((shown, "a symbolic link"))
+            clean = False
+        elif e.is_dir():
+            ok = _plan_dir(plan, root, manifest, prefix, sub, rel, Path(e.path))
+            if ok:
+                plan.dirs.append(Path(e.path))
+            clean &= bool(ok)
+        elif not sub and e.name == MANIFEST and manifest is not None:
+            plan.files.append(Path(e.path))
+        elif manifest is not None and manifest.is_temp(e.name):
+            plan.files.append(Path(e.path))
+        else:
+            why = manifest.owns(rel, Path(e.path)) if manifest is not None else (
+                "no gelkit manifest (.gelkit-run) lists it")
+            if why is None:
+                plan.files.append(Path(e.path))
+            else:
+                plan.foreign.append((shown, why))
+                clean = False
+    return clean
+
+
+def _plan_dir(plan, root, manifest, prefix, sub, rel, path: Path) -> bool:
+    """Plan a folder inside ``root/sub``; True if it can go (everything in it is gelkit's)."""
+    owned = manifest is not None and rel in manifest.dirs
+    nested = Manifest.load(path) if owned or sub else None
+    if nested is not None:  # a run of its own inside an owned folder (a sweep point)
+        return _plan_into(plan, path, nested, prefix + rel + "/")
+    if owned:
+        return _plan_into(plan, root, manifest, prefix, (), rel)
+    if any(os.scandir(path)):
+        plan.foreign.append((prefix + rel + "/", "a folder gelkit did not make"))
+    return False  # an empty folder gelkit did not make is kept as it is
+
+
+def prepare_out_dir(out: Path, case_file: str | None, keep: tuple[str, ...] = (),
+                    what: str = "--out") -> Path:
+    """Make ``out`` a run folder ready for a new run: an earlier gelkit run there is cleared by
+    its manifest (except the entries named in ``keep``, e.g. a sweep's finished points). A
+    folder holding anything gelkit did not write is refused (CaseError, nothing deleted), so a
+    user's files are never lost. A symbolic link is followed: the rule holds for its target.
+    Returns the resolved folder."""
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
+        raise CaseError(f"{what}: {out} exists and is not a folder; choose another output folder",
                         file=case_file)
-    if out.is_dir() and any(out.iterdir()):
-        if not (out / RUN_FILE).exists():
-            raise CaseError(f"--out: {out} is not empty and holds no gelkit run ({RUN_FILE}); "
-                            "refusing to clear it. Choose an empty or new folder", file=case_file)
-        for entry in out.iterdir():
-            if entry.name in keep:
-                continue
-            if entry.is_dir() and not entry.is_symlink():
-                shutil.rmtree(entry)
-            else:
-                entry.unlink()
-    parent = out.parent if out.parent != Path("") else Path(".")
-    probe = parent
+    out = out.resolve()
+    if out.is_dir():
+        plan = plan_clear(out, keep)
+        if plan.foreign:
+            raise plan.problem(case_file, what)
+        plan.execute()
+    probe = out
     while not probe.exists():
         probe = probe.parent
     if not os.access(probe, os.W_OK):
-        raise CaseError(f"--out: cannot write to {probe} (permission denied); choose a writable "
+        raise CaseError(f"{what}: cannot write to {probe} (permission denied); choose a writable "
                         "output folder", file=case_file)
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise CaseError(f"--out: cannot create {out}: {exc.strerror}", file=case_file) from None
+        raise CaseError(f"{what}: cannot create {out}: {exc.strerror}", file=case_file) from None
     return out
+
+
+def strict_json(obj: Any) -> tuple[Any, list[str]]:
+    """``obj`` as plain JSON data: numpy values unwrapped, non-finite numbers replaced by None.
+    Returns the data and the dotted paths of the replaced numbers."""
+    bad: list[str] = []
+
+    def walk(v, at):
+        if isinstance(v, bool) or v is None or isinstance(v, (int, str)):
+            return v
+        if isinstance(v, float):
+            if math.isfinite(v):
+                return v
+            bad.append(at)
+            return None
+        if isinstance(v, dict):
+            return {str(k): walk(x, f"{at}.{k}" if at else str(k)) for k, x in v.items()}
+        if isinstance(v, (list, tuple, set, frozenset)):
+            return [walk(x, f"{at}[{i}]") for i, x in enumerate(v)]
+        if type(v).__module__ == "numpy":
+            return walk(v.tolist() if hasattr(v, "tolist") else v.item(), at)
+        return str(v)
+
+    return walk(obj, ""), bad
+
+
+def json_text(obj: Any) -> str:
+    """Strict JSON text of ``obj`` (non-finite numbers as null, listed under ``nonfinite``
+    when ``obj`` is a dict)."""
+    data, bad = strict_json(obj)
+    if bad and isinstance(data, dict):
+        data["nonfinite"] = {"fields": bad, "note": "these values were NaN or infinite, which "
+                             "JSON cannot hold; they are null"}
+    return json.dumps(data, indent=2, allow_nan=False) + "\n"
 
 
 class Progress:
@@ -144,17 +426,29 @@ class Progress:
 class RunContext:
     """What a scene writes through: files inside one run folder, progress, and run.json.
 
-    ``out`` None gives a context that records but writes nothing (library use, tests).
+    ``out`` None gives a context that records but writes nothing (library use, tests). With a
+    folder, the run's manifest is started at once and every file written there (through this
+    context or :func:`atomic_path`) enters it, until :meth:`finish` with a final status.
     """
 
     def __init__(self, out: Path | None, *, case: dict | None = None, case_file: str | None = None,
                  quiet: bool = True, status_callback=None):
-        self.out = Path(out) if out is not None else None
+        self.out = Path(out).resolve() if out is not None else None
         self.status_callback = status_callback
         self.case, self.case_file, self.quiet = case or {}, case_file, quiet
         self.records: dict[str, Any] = {}
         self.files: list[str] = []
         self.t0 = time.perf_counter()
+        self.started = time.strftime("%Y-%m-%dT%H:%M:%S%z")
+        self.manifest: Manifest | None = None
+        self.record_error: str | None = None
+        if self.out is not None:
+            self.manifest = Manifest(self.out)
+            self.manifest.save()
+            _ACTIVE[self.out] = self.manifest
+
+    def __repr__(self) -> str:
+        return f"RunContext({str(self.out) if self.out else None!r}, {len(self.files)} files)"
 
     # -- files -------------------------------------------------------------------------
     def path(self, name: str) -> Path:
@@ -162,10 +456,18 @@ class RunContext:
         if self.out is None:
             raise RuntimeError("this run has no output folder")
         p = (self.out / name).resolve()
-        root = self.out.resolve()
-        if root != p and root not in p.parents:
+        if self.out != p and self.out not in p.parents:
             raise CaseError(f"output name {name!r} escapes the output folder", file=self.case_file)
-        p.parent.mkdir(parents=True, exist_ok=True)
+        if p.parent != self.out:
+            self.mkdir(p.parent.relative_to(self.out).as_posix())
+        return p
+
+    def mkdir(self, name: str) -> Path:
+        """Make the folder ``name`` inside the run folder (entered in the manifest)."""
+        if self.manifest is not None:
+            self.manifest.add_dir(name)
+        p = self.out / name
+        p.mkdir(parents=True, exist_ok=True)
         return p
 
     def _written(self, name: str) -> Path:
@@ -181,7 +483,7 @@ class RunContext:
         return self.write_text(name, csv_text(columns))
 
     def write_json(self, name: str, obj: Any) -> Path | None:
-        return self.write_text(name, json.dumps(obj, indent=2, default=json_default) + "\n")
+        return self.write_text(name, json_text(obj))
 
     def save_figure(self, fig, name: str, dpi: int = 150) -> Path | None:
         """Save a matplotlib figure as PNG atomically and close it."""
@@ -214,13 +516,21 @@ class RunContext:
         self.records[key] = value
 
     def start(self, plugins: list[dict] | None = None) -> None:
-        """Write run.json with status "running": marks the folder as a gelkit run from the
-        start, so a run killed midway is recognised (and replaced) by the next run."""
+        """Write run.json with status "running": a run killed midway says so."""
         self.finish({}, status="running", plugins=plugins)
+
+    def existing_files(self) -> list[str]:
+        """The files this run wrote that exist now (run.json and the manifest aside)."""
+        if self.out is None:
+            return sorted(set(self.files))
+        names = set(self.files) | (set(self.manifest.files) if self.manifest else set())
+        return sorted(n for n in names - {RUN_FILE} if (self.out / n).is_file())
 
     def finish(self, summary: dict, status: str = "ok", error: str | None = None,
                plugins: list[dict] | None = None) -> dict:
-        """Write run.json: resolved case, versions, plugins, timings, key numbers."""
+        """Write run.json: resolved case, versions, plugins, timings, key numbers. A final status
+        (anything but "running") closes the manifest. If run.json cannot be written (disk full),
+        a "running" record is removed and a short one tried; ``record_error`` then says why."""
         info = {
             "status": status,
             "error": error,
@@ -228,15 +538,63 @@ class RunContext:
             "case": self.case,
             "summary": summary,
             "records": self.records,
-            "files": sorted(set(self.files)),
+            "files": self.existing_files(),
             "plugins": plugins or [],
             "versions": versions(),
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": self.started,
             "wall_time_s": time.perf_counter() - self.t0,
-            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%S%z") if status != "running" else None,
         }
         if self.out is not None:
-            atomic_write(self.out / RUN_FILE, json.dumps(info, indent=2, default=json_default) + "\n")
+            try:
+                atomic_write(self.out / RUN_FILE, json_text(info))
+            except OutputError as exc:
+                self.record_error = str(exc)
+                if status == "running":
+                    _ACTIVE.pop(self.out, None)
+                    raise
+                self._short_record(status, error)
+            finally:
+                if status != "running":
+                    _ACTIVE.pop(self.out, None)
         return info
+
+    def _short_record(self, status: str, error: str | None) -> None:
+        """Disk full: replace the "running" record by a short one, or by none at all."""
+        with contextlib.suppress(OSError):
+            os.unlink(self.out / RUN_FILE)
+        short = {"status": status, "error": (error or "")[-2000:], "complete": False,
+                 "note": f"the full record could not be written: {self.record_error}"}
+        try:
+            atomic_write(self.out / RUN_FILE, json.dumps(short, indent=2) + "\n")
+        except GelkitError:
+            pass
+
+
+_NONFINITE = re.compile(r"(?<![A-Za-z])[-+]?(nan|inf|infinity)(?![A-Za-z])", re.IGNORECASE)
+
+
+def checked_summary(summary, scene: str) -> dict:
+    """A scene's summary as run.json takes it: a dict (None counts as empty) whose headline is
+    a dict of printable values. A wrong type is the plugin's fault (PluginError); a headline
+    value that is not a finite number reads "not computed"."""
+    if summary is None:
+        summary = {}
+    if not isinstance(summary, dict):
+        raise PluginError(f"scene {scene!r}: run() returned {type(summary).__name__}, not a dict "
+                          "of results; see gelkit/interfaces.py, Scene.run")
+    headline = summary.get("headline", {})
+    if not isinstance(headline, dict):
+        raise PluginError(f"scene {scene!r}: the summary's headline is {type(headline).__name__}, "
+                          "not a dict of name -> value")
+    clean = {}
+    for key, val in headline.items():
+        if isinstance(val, float) and not math.isfinite(val) or isinstance(val, str) and _NONFINITE.search(val):
+            val = "not computed (non-finite value)"
+        clean[str(key)] = val
+    return summary | ({"headline": clean} if headline else {})
 
 
 def versions() -> dict[str, str]:

@@ -1,14 +1,19 @@
-"""Run a case: validate it, prepare the folder, run the scene (or the sweep), write run.json."""
+"""Run a case: validate it, lock and prepare the folder, run the scene (or the sweep), write
+run.json with what happened (ok, partial, failed, interrupted)."""
 
 from __future__ import annotations
 
+import signal
+import sys
+import threading
+import time
 import traceback
 from pathlib import Path
 
 from gelkit import registry
 from gelkit.case import SWEEP_KEY, Case, read_toml, validate_case
-from gelkit.errors import GelkitError
-from gelkit.output import RunContext, prepare_out_dir
+from gelkit.errors import CaseError, GelkitError, Interrupted, OutputError, PluginError, Stop
+from gelkit.output import RUN_FILE, RunContext, checked_summary, prepare_out_dir
 
 
 def load_case(path: str | Path) -> Case:
@@ -28,38 +33,114 @@ def case_of(data: dict, file: str) -> Case:
 
 
 def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool = True) -> dict:
-    """Validate ``case_file`` (CaseError before anything is written), then run it.
+    """Validate ``case_file`` (CaseError before anything is written), lock and prepare the
+    output folder, then run it.
 
     Returns the run.json content plus ``out``. A failing scene still writes run.json with
-    status "failed" and the error, keeping whatever files it finished; an interrupted sweep
-    (SIGTERM, Ctrl-C) writes status "interrupted".
+    status "failed" and the error, keeping whatever files it finished; SIGTERM or Ctrl-C ends
+    the run with status "interrupted" (:class:`gelkit.errors.Interrupted`). A sweep whose points
+    failed returns with status "partial" (some failed) or "failed" (all), ``error`` saying which.
     """
+    from gelkit.lock import FolderLock
+
     case_file = Path(case_file)
     data = read_toml(case_file)
     case = case_of(data, str(case_file))  # every point of a sweep is validated here
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
     scene = case.build()  # plugins start (and a model is probed) before anything is written
-    prepare_out_dir(out, str(case_file), keep=("points",) if is_sweep else ())
-    resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
-    run = RunContext(out, case=resolved, case_file=str(case_file), quiet=quiet)
-    used = _plugins_used(case)
-    run.start(plugins=used)
-    try:
-        if is_sweep:
-            summary = _sweep(data, case, case_file, out, run, quiet)
-        else:
-            summary = scene.run(run) or {}
-    except GelkitError as exc:
-        status = "interrupted" if hasattr(exc, "signum") else "failed"
-        run.finish({}, status=status, error=str(exc), plugins=used)
-        raise
-    except Exception as exc:
-        run.finish({}, status="failed", error="".join(traceback.format_exception(exc)), plugins=used)
-        raise
-    info = run.finish(summary, plugins=used)
+    if out.exists() and not out.is_dir():
+        raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
+                        file=str(case_file))
+    with FolderLock.acquire(out.resolve(), str(case_file)) as lock:
+        folder = prepare_out_dir(lock.folder, str(case_file), keep=("points",) if is_sweep else ())
+        resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
+        run = RunContext(folder, case=resolved, case_file=str(case_file), quiet=quiet)
+        if lock.note():
+            print(f"note: {lock.note()}", file=sys.stderr)
+            run.record("lock_taken_over", lock.took_over)
+        used = _plugins_used(case)
+        with StopOnSignals() as guard:
+            info = _run_recorded(run, used, lambda: (
+                _sweep(data, case, case_file, folder, run, quiet) if is_sweep
+                else checked_summary(scene.run(run), case.sections["scene"][0])), guard)
     info["out"] = str(out)
     return info
+
+
+def _run_recorded(run: RunContext, used: list[dict], body, guard) -> dict:
+    """Run ``body`` between a "running" and a final run.json whatever happens; returns the
+    final record."""
+    try:
+        run.start(plugins=used)
+        summary = body()
+        guard.disarm()
+    except Stop as stop:
+        name = signal.Signals(stop.signum).name
+        exc = Interrupted(f"run interrupted by {name} after {time.perf_counter() - run.t0:.1f} s; "
+                          "its finished files are kept; run the same command again to rerun it",
+                          stop.signum)
+        _finish_or_tell(run, "interrupted", str(exc), used, exc)
+        raise exc from None
+    except GelkitError as exc:
+        _finish_or_tell(run, "interrupted" if isinstance(exc, Interrupted) else "failed", str(exc),
+                        used, exc)
+        raise
+    except Exception as exc:  # a plugin's bug: one paragraph for the user, the traceback recorded
+        trace = "".join(traceback.format_exception(exc))
+        err = PluginError(f"the run failed with an unexpected error in a plugin or in gelkit: "
+                          f"{type(exc).__name__}: {exc} (the traceback is in run.json)")
+        _finish_or_tell(run, "failed", trace, used, err)
+        raise err from exc
+    status, error = "ok", None
+    failed = summary.get("failed") if isinstance(summary.get("failed"), list) else []
+    if failed:  # a sweep: what was lost, said in the status and the error
+        status = "failed" if len(failed) == summary.get("points") else "partial"
+        error = summary.get("failure") or f"{len(failed)} of {summary.get('points')} points failed"
+    info = run.finish(summary, status=status, error=error, plugins=used)
+    if run.record_error:
+        raise OutputError(f"the run finished but its record could not be written: "
+                          f"{run.record_error}")
+    return info
+
+
+def _finish_or_tell(run, status, error, used, exc: BaseException) -> None:
+    """Write the final record; if it cannot be written, say so in the error the user sees."""
+    run.finish({}, status=status, error=error, plugins=used)
+    if run.record_error:
+        exc.add_note(f"(run.json could not be written: {run.record_error}; "
+                     + ("a short record says the run did not complete)" if (run.out / RUN_FILE).exists()
+                        else "no record is left in the folder)"))
+
+
+class StopOnSignals:
+    """While a single run's scene works (main thread only), SIGTERM and SIGINT raise
+    :class:`gelkit.errors.Stop` once; the previous handlers come back on exit. ``disarm``
+    (the scene is done) turns a late signal into Stop raised on exit, after run.json."""
+
+    SIGNALS = (signal.SIGTERM, signal.SIGINT)
+
+    def __init__(self):
+        self.old, self.signum, self.armed = {}, 0, True
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            self.old = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        return self
+
+    def _handle(self, signum, _frame):
+        if not self.signum:
+            self.signum = signum
+            if self.armed:
+                raise Stop(signum)
+
+    def disarm(self):
+        self.armed = False
+
+    def __exit__(self, *exc):
+        for s, handler in self.old.items():
+            signal.signal(s, handler if handler is not None else signal.SIG_DFL)
+        return False
 
 
 def _sweep(data, case, case_file, out, run, quiet) -> dict:

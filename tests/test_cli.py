@@ -1,6 +1,7 @@
 """The gelkit command line: exit codes, messages, outputs, and what a scene imports."""
 
 import json
+import os
 
 import numpy as np
 import subprocess
@@ -44,7 +45,7 @@ def test_run_writes_one_folder_with_results_plot_and_run_json(write_case, tmp_pa
     res, msg = invoke("run", case, "--out", out, "-q")
     assert res.exit_code == 0, msg
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["amax_map.csv", "amax_nv_vm_1e-02.png", "run.json"], names
+    assert names == [".gelkit-run", "amax_map.csv", "amax_nv_vm_1e-02.png", "run.json"], names
     info = json.loads((out / "run.json").read_text())
     assert info["status"] == "ok"
     assert info["case"]["scene"]["alpha0"] == 0.8  # defaults are resolved and recorded
@@ -57,11 +58,10 @@ def test_run_writes_one_folder_with_results_plot_and_run_json(write_case, tmp_pa
 def test_rerun_leaves_no_stale_files(write_case, tmp_path):
     out = tmp_path / "out"
     assert invoke("run", write_case(SMALL_MAP), "--out", out, "-q")[0].exit_code == 0
-    (out / "stale.txt").write_text("old")
     case2 = write_case(SMALL_MAP.replace("nv_vm = [1e-2]", "nv_vm = [1e-3]"), "case2.toml")
     assert invoke("run", case2, "--out", out, "-q")[0].exit_code == 0
-    assert sorted(p.name for p in out.iterdir()) == ["amax_map.csv", "amax_nv_vm_1e-03.png",
-                                                     "run.json"]
+    assert sorted(p.name for p in out.iterdir()) == [".gelkit-run", "amax_map.csv",
+                                                     "amax_nv_vm_1e-03.png", "run.json"]
 
 
 def test_foreign_folder_is_never_cleared(write_case, tmp_path):
@@ -130,7 +130,8 @@ def test_cli_help_does_not_import_numerics():
 
 
 def test_run_json_marks_a_run_from_its_start(write_case, tmp_path):
-    # a run killed midway leaves run.json (status "running"), so the next run may replace it
+    # a run killed midway leaves run.json (status "running") and its manifest, so the next run
+    # may replace it, temporary files of that run included
     import json as _json
     from typing import ClassVar
 
@@ -151,7 +152,11 @@ def test_run_json_marks_a_run_from_its_start(write_case, tmp_path):
 
         def run(self, run):
             seen.update(_json.loads((run.out / "run.json").read_text()))
-            (run.out / ".half.csv.part").write_text("partial")  # as if killed mid-write
+            from gelkit.output import atomic_path
+
+            with atomic_path(run.out / "half.csv") as tmp:  # as if killed mid-write
+                tmp.write_text("partial")
+                os.link(tmp, run.out / tmp.name.replace(".part", "x.part"))
             return {}
 
     registry.register("scene", "peek", Peek)
@@ -160,7 +165,7 @@ def test_run_json_marks_a_run_from_its_start(write_case, tmp_path):
         out = tmp_path / "o"
         run_case(case, out=out)
         assert seen["status"] == "running"
-        assert (out / ".half.csv.part").exists()
+        assert len(list(out.glob(".half.csv.gelkit-*.part"))) == 1
         from gelkit.output import prepare_out_dir
 
         prepare_out_dir(out, str(case))   # what the next run does first: clears the old run

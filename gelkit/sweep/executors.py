@@ -1,8 +1,9 @@
 """Where sweep points run: local worker processes, this process, or a Dask cluster.
 
-SIGTERM or Ctrl-C (SIGINT) while a sweep runs terminates its worker processes and the status
-queue's Manager (:class:`StopOnSignal`). Worker processes ignore SIGINT: Ctrl-C reaches the whole
-process group, and the parent decides.
+SIGTERM or Ctrl-C (SIGINT) while a sweep runs ends its worker processes (:class:`StopOnSignal`).
+Worker processes ignore SIGINT: Ctrl-C reaches the whole process group, and the parent decides;
+they end with the parent however it ends, and a worker that dies mid-point costs only that point
+(:mod:`gelkit.sweep.pool`).
 
 Worker processes get ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and ``MKL_NUM_THREADS`` =
 cores // workers (1 at the default of one worker per core), so the workers' BLAS threads do not
@@ -16,33 +17,20 @@ from __future__ import annotations
 import os
 import signal
 import threading
-from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import Future
 from pathlib import Path
 
-from gelkit.errors import CaseError, GelkitError
+from gelkit.errors import CaseError, Interrupted, Stop
+from gelkit.sweep.pool import PointPool
 from gelkit.sweep.spec import SweepSpec
 from gelkit.sweep.store import run_point
 
 THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-class SweepInterrupted(GelkitError):
+class SweepInterrupted(Interrupted):
     """SIGTERM or SIGINT stopped a sweep; its finished points are kept and a rerun resumes.
     ``signum`` is the signal (the CLI exits with 128 + signum, the shell's convention)."""
-
-    def __init__(self, message: str, signum: int):
-        super().__init__(message)
-        self.signum = signum
-
-
-class Stop(BaseException):
-    """Unwinds a sweep after SIGTERM or SIGINT. A BaseException, like KeyboardInterrupt, so that
-    no ``except Exception`` in a scene (serial executor) swallows it; the orchestration turns it into
-    SweepInterrupted."""
-
-    def __init__(self, signum: int):
-        super().__init__(signum)
-        self.signum = signum
 
 
 def usable_cores() -> int:
@@ -63,29 +51,18 @@ def worker_thread_env(workers: int) -> dict[str, str]:
     return dict.fromkeys(THREAD_VARS, str(max(1, usable_cores() // workers)))
 
 
-def _init_worker() -> None:
-    """Worker start-up: Ctrl-C reaches the whole process group; the parent alone handles it
-    (and terminates the workers), so a worker does not die halfway through a point on its own."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-
-
 class Executor:
-    """Submits run_point calls to local processes, this process, or Dask."""
+    """Submits run_point calls to local processes (:class:`gelkit.sweep.pool.PointPool`), this
+    process, or Dask."""
 
     def __init__(self, spec: SweepSpec):
-        self.kind, self.client, self.pool, self.queue, self.manager = spec.executor, None, None, None, None
+        self.kind, self.client, self.pool = spec.executor, None, None
         self.workers, self.thread_env, self.stopped = spec.workers or usable_cores(), {}, 0
         if self.kind == "processes":
-            import multiprocessing as mp
-
-            ctx = mp.get_context("spawn")
-            self.manager = ctx.Manager()
-            self.queue = self.manager.Queue()
             # workers are spawned lazily (on submit) and inherit the environment when they start
             self.thread_env = worker_thread_env(self.workers)
             os.environ.update(self.thread_env)
-            self.pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
-                                            initializer=_init_worker)
+            self.pool = PointPool(self.workers, retries=1)
         elif self.kind == "dask":
             try:
                 from dask.distributed import Client, LocalCluster
@@ -98,11 +75,20 @@ class Executor:
                 self.client = Client(LocalCluster(n_workers=self.workers,
                                                   threads_per_worker=1, processes=True))
 
+    def __repr__(self) -> str:
+        return f"Executor({self.kind!r}, workers={self.workers}, pool={self.pool!r})"
+
+    @property
+    def lost(self) -> list[dict]:
+        """Workers that died mid-point: point, cause, whether it was retried."""
+        return list(self.pool.lost) if self.pool is not None else []
+
     def submit(self, raw: dict, file: str, folder: Path) -> Future:
         if self.stopped:
             raise Stop(self.stopped)
         if self.kind == "processes":
-            return self.pool.submit(run_point, raw, file, str(folder), self.queue)
+            return self.pool.submit(run_point, raw, file, str(folder), status=True,
+                                    label=Path(folder).name)
         if self.kind == "dask":
             return self.client.submit(run_point, raw, file, str(folder), pure=False)
         fut: Future = Future()
@@ -115,28 +101,21 @@ class Executor:
         return fut
 
     def poll_status(self) -> list:
-        out = []
-        while self.queue is not None and not self.queue.empty():
-            out.append(self.queue.get_nowait())
-        return out
+        return self.pool.statuses() if self.pool is not None else []
 
     def stop(self, signum: int) -> None:
-        """No more points; terminate the worker processes now. Safe in a signal handler: takes
-        no lock (the pool sees its workers die, fails their futures and is joined by close)."""
+        """No more points; end the worker processes now. Safe in a signal handler."""
         self.stopped = signum
-        workers = getattr(self.pool, "_processes", None) or {}  # CPython's pid -> Process map
-        for proc in list(workers.values()):
-            proc.terminate()
+        if self.pool is not None:
+            self.pool.stop()
 
     def close(self):
-        """Shut everything down (pool, Manager, Dask); may be called again."""
-        pool, manager, client = self.pool, self.manager, self.client
-        self.pool = self.manager = self.client = self.queue = None
+        """Shut everything down (pool, Dask); may be called again."""
+        pool, client = self.pool, self.client
+        self.pool = self.client = None
         try:
             if pool is not None:
-                pool.shutdown(cancel_futures=True)
-            if manager is not None:
-                manager.shutdown()
+                pool.close()
             if client is not None:
                 cluster = client.cluster if hasattr(client, "cluster") else None
                 client.close()

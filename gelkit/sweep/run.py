@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from gelkit.case import validate_case
+from gelkit.errors import CaseError
 from gelkit.sweep.executors import Executor, Stop, StopOnSignal, SweepInterrupted, THREAD_VARS
 from gelkit.sweep.search import find_extremum
 from gelkit.sweep.spec import apply, expand, parse_spec, point_hash, validate_points
@@ -47,12 +48,12 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
     """Run every point (skipping finished ones), refine, write sweep.csv and a figure."""
     spec = parse_spec(data, case_file)
     cases = validate_points(data, case_file, expand(spec))
-    pdir = out / POINTS
-    pdir.mkdir(exist_ok=True)
+    pdir = run.mkdir(POINTS)
     jobs = []
     for i, (point, case) in enumerate(cases):
         h = point_hash(case.resolved())
         jobs.append((point, apply(data, point), pdir / f"{i:04d}-{h}", h))
+    _check_point_folders(jobs, case_file)
     set_aside(pdir, {j[2].name for j in jobs}, run, refine=False)
     try:
         rows, refined, used = _run_all(spec, data, case_file, jobs, pdir, run)
@@ -62,18 +63,41 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
     return write_sweep_outputs(run, spec, rows, refined)
 
 
+def _check_point_folders(jobs, case_file: str) -> None:
+    """Before any point runs: a point folder to be run again that holds files gelkit did not
+    write refuses the sweep (CaseError naming them), so no point fails on it later."""
+    from gelkit.output import plan_clear
+
+    problems = []
+    for _p, _raw, folder, h in jobs:
+        if folder.is_dir() and finished(folder, h) is None:
+            plan = plan_clear(folder)
+            if plan.foreign:
+                problems += plan.problem(None, f"sweep point folder {folder.name}").problems
+    if problems:
+        raise CaseError(problems, file=case_file)
+
+
 def _run_all(spec, data, case_file, jobs, pdir, run) -> tuple[list[dict], list[dict], set[str]]:
     """The grid points, then refine, with SIGTERM/SIGINT stopping everything; the executor is
     closed on the way out. Returns the rows, the extrema and the refine folders used."""
     with StopOnSignal() as guard:
         executor = guard.executor = Executor(spec)
         _record_executor(run, executor)
-        records = _run_jobs(jobs, executor, case_file, run, len(jobs))
+        try:
+            records = _run_jobs(jobs, executor, case_file, run, len(jobs))
+        finally:
+            if executor.lost:
+                run.record("sweep_workers_lost", executor.lost)
         rows = [{"point": j[2].name, **j[0], "status": r["status"], "error": r["error"] or "",
                  **scalars(r["summary"])} for j, r in zip(jobs, records)]
         if not spec.refine:
             return rows, [], set()
-        return rows, *refine(spec, data, case_file, rows, executor, pdir, run)
+        try:
+            return rows, *refine(spec, data, case_file, rows, executor, pdir, run)
+        finally:
+            if executor.lost:
+                run.record("sweep_workers_lost", executor.lost)
 
 
 def _record_executor(run, executor: Executor) -> None:
@@ -169,7 +193,13 @@ def write_sweep_outputs(run, spec, rows, refined) -> dict:
         rk = list(dict.fromkeys(k for f in refined for k in f))
         run.write_text("refined.csv", csv_text({k: [f.get(k, "") for f in refined] for k in rk}))
     failed = [row["point"] for row in rows if row["status"] != "ok"]
-    return {"points": len(rows), "failed": failed, "refined": refined, "rows": rows,
+    failure = None
+    if failed:
+        first = next(row for row in rows if row["status"] != "ok")
+        failure = (f"{len(failed)} of {len(rows)} sweep points failed (first: {first['point']}: "
+                   f"{first['error']}); their rows in sweep.csv say why; run the same command "
+                   "again to retry them")
+    return {"points": len(rows), "failed": failed, "failure": failure, "refined": refined, "rows": rows,
             "headline": {"points": f"{len(rows)} ({len(failed)} failed)"}
             | {f"extremum {i}": ", ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
                                           for k, v in f.items()) for i, f in enumerate(refined)}}

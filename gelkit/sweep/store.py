@@ -1,14 +1,16 @@
 """The point store: one folder per point, ``points/<index>-<hash>/`` (grid) or
 ``points/refine-<hash>/`` (refine searches), each with its own run.json and ``result.json``.
 
-A point whose folder holds a result with the same input hash is finished and is not run again;
-folders a sweep no longer uses (its inputs changed) are moved to ``points/stale/``, never deleted.
+A point folder is a run folder of its own, with its own manifest: a point that runs again
+clears only what gelkit wrote there (a folder holding anything else fails the point, nothing
+deleted). A point whose folder holds a result with the same input hash is finished and is not
+run again; point folders a sweep no longer uses (its inputs changed) are moved to
+``points/stale/``, never deleted, and other folders in ``points/`` are left where they are.
 """
 
 from __future__ import annotations
 
 import json
-import shutil
 from pathlib import Path
 
 from gelkit.case import validate_case
@@ -23,22 +25,23 @@ REFINE = "refine-"
 
 def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
     """Run one point's case into ``folder`` (in a worker); returns its result record."""
-    from gelkit.output import RunContext, atomic_write, json_default, prepare_out_dir
+    from gelkit.output import RunContext, checked_summary, prepare_out_dir, strict_json
 
     case = validate_case(raw, file)
-    folder = Path(folder)
-    if folder.exists():
-        shutil.rmtree(folder)
-    prepare_out_dir(folder, file)
+    folder = prepare_out_dir(Path(folder), file, what=f"sweep point folder {Path(folder).name}")
     cb = (lambda info: status_queue.put((folder.name, info))) if status_queue is not None else None
     run = RunContext(folder, case=case.resolved(), case_file=file, quiet=True, status_callback=cb)
+    run.start()
     record = {"hash": point_hash(case.resolved()), "status": "ok", "error": None, "summary": {}}
     try:
-        record["summary"] = case.build().run(run) or {}
+        record["summary"] = checked_summary(case.build().run(run), case.sections["scene"][0])
     except GelkitError as exc:
         record.update(status="failed", error=str(exc))
+    except Exception as exc:  # noqa: BLE001 - a plugin's bug fails this point, not the sweep
+        record.update(status="failed", error=f"unexpected error: {type(exc).__name__}: {exc}")
+    record = strict_json(record)[0]
+    run.write_text(RESULT, json.dumps(record, allow_nan=False) + "\n")
     run.finish(record["summary"], status=record["status"], error=record["error"])
-    atomic_write(folder / RESULT, json.dumps(record, default=json_default) + "\n")
     return record
 
 
@@ -56,13 +59,16 @@ def finished(folder: Path, h: str) -> dict | None:
 
 def set_aside(pdir: Path, keep: set[str], run, refine: bool) -> None:
     """Move the point folders (grid, or refine-*) this sweep does not use to ``points/stale/``:
-    their inputs changed (a new default, an edited case). Results are never deleted."""
-    unused = [p for p in sorted(pdir.iterdir()) if p.is_dir() and p.name != STALE
-              and p.name not in keep and p.name.startswith(REFINE) == refine]
+    their inputs changed (a new default, an edited case). Results are never deleted; folders
+    that are not point folders stay where they are."""
+    from gelkit.output import MANIFEST
+
+    unused = [p for p in sorted(pdir.iterdir()) if p.is_dir() and not p.is_symlink()
+              and p.name != STALE and p.name not in keep and p.name.startswith(REFINE) == refine
+              and ((p / MANIFEST).is_file() or (p / RESULT).is_file())]  # a point folder
     if not unused:
         return
-    stale = pdir / STALE
-    stale.mkdir(exist_ok=True)
+    stale = run.mkdir(f"{pdir.name}/{STALE}")
     moved = [_move_into(p, stale) for p in unused]
     run.log(f"moved {len(moved)} {'refine ' if refine else ''}point folder(s) this sweep no longer "
             f"uses (inputs changed) to {stale}")
