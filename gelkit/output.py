@@ -37,7 +37,7 @@ import uuid
 from pathlib import Path
 from typing import Any, Iterator
 
-from gelkit.errors import CaseError, GelkitError, OutputError, PluginError
+from gelkit.errors import CaseError, OutputError, PluginError
 
 RUN_FILE = "run.json"
 MANIFEST = ".gelkit-run"
@@ -132,7 +132,17 @@ class Manifest:
                     return None
         except (OSError, KeyError, TypeError):
             pass
+        if rel == RUN_FILE and self._is_short_record(path):
+            return None
         return "changed since gelkit wrote it"
+
+    def _is_short_record(self, path: Path) -> bool:
+        """The short run.json written in place on a full disk carries this run's id."""
+        try:
+            data = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return False
+        return isinstance(data, dict) and data.get("run_id") == self.run_id
 
     def save(self) -> None:
         data = {MARKER: 1, "run_id": self.run_id, "started": self.started, "pid": os.getpid(),
@@ -534,6 +544,7 @@ class RunContext:
         info = {
             "status": status,
             "error": error,
+            "run_id": self.manifest.run_id if self.manifest else None,
             "case_file": self.case_file,
             "case": self.case,
             "summary": summary,
@@ -562,15 +573,23 @@ class RunContext:
         return info
 
     def _short_record(self, status: str, error: str | None) -> None:
-        """Disk full: replace the "running" record by a short one, or by none at all."""
-        with contextlib.suppress(OSError):
-            os.unlink(self.out / RUN_FILE)
-        short = {"status": status, "error": (error or "")[-2000:], "complete": False,
-                 "note": f"the full record could not be written: {self.record_error}"}
+        """Disk full: overwrite the "running" record in place (its blocks are allocated already)
+        with a short one that says the run did not complete; if even that fails, remove it."""
+        short = json.dumps({"status": status, "error": (error or "")[-1000:], "complete": False,
+                            "run_id": self.manifest.run_id if self.manifest else None,
+                            "note": f"the full record could not be written: {self.record_error}"})
+        path = self.out / RUN_FILE
         try:
-            atomic_write(self.out / RUN_FILE, json.dumps(short, indent=2) + "\n")
-        except GelkitError:
-            pass
+            if path.stat().st_size < len(short.encode()):
+                raise OSError("no room for the short record")
+            with open(path, "r+b") as fh:
+                fh.write(short.encode())
+                fh.truncate()
+                fh.flush()
+                os.fsync(fh.fileno())
+        except OSError:
+            with contextlib.suppress(OSError):
+                os.unlink(path)
 
 
 _NONFINITE = re.compile(r"(?<![A-Za-z])[-+]?(nan|inf|infinity)(?![A-Za-z])", re.IGNORECASE)

@@ -12,6 +12,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field, field_validator
 
+from gelkit.errors import ComputationError
 from gelkit.schema import FractionRange, Range, StrictModel
 from gelkit_builtins.theory.protocol import amax_grid
 
@@ -71,8 +72,15 @@ class AmaxMap:
         run.write_csv("amax_map.csv", _tidy(maps))
         if ref is not None:
             run.write_csv("amax_map_constant_chi.csv", _tidy(ref))
+        if all(np.isnan(m["A_max"]).all() for m in maps):
+            raise ComputationError("amax-map: no point of the map could be computed ("
+                                   + "; ".join(_reasons(m) for m in maps)
+                                   + "); amax_map.csv gives the reason per point. Choose phi_i, "
+                                   "eps_par or alpha0 where the gel can contract")
         if self.params.plot:
             for k, m in enumerate(maps):
+                if np.isnan(m["A_max"]).all():
+                    continue  # nothing to draw; the summary says why
                 fig = plot_map(m, type(self.model).__name__, ref[k] if ref else None)
                 run.save_figure(fig, f"amax_nv_vm_{m['nv_vm'].flat[0]:.0e}.png")
         return summarise(maps, ref)
@@ -84,25 +92,41 @@ def _tidy(maps: list[dict]) -> dict:
     return {k: np.concatenate([np.asarray(m[k]).ravel() for m in maps]) for k in keys if k in maps[0]}
 
 
+def _reasons(m: dict) -> str:
+    """'nv_vm = 0.01: 9 of 9 missing, 9 phi_f = ...' (each reason with its count)."""
+    reasons, counts = np.unique(m["reason"][m["reason"] != ""], return_counts=True)
+    return (f"nv_vm = {float(m['nv_vm'].flat[0]):g}: {int((m['reason'] != '').sum())} of "
+            f"{m['reason'].size} missing, " + ", ".join(f"{c} {r!r}" for r, c in zip(reasons, counts)))
+
+
 def _peak(m: dict) -> dict:
-    A = np.where(np.isnan(m["A_max"]), -np.inf, m["A_max"])
-    k = np.unravel_index(np.argmax(A), A.shape)
-    below = m["eps_par"] <= 0
-    return {"nv_vm": float(m["nv_vm"].flat[0]), "A_max_peak": float(A[k]),
-            "phi_i_at_peak": float(m["phi_i"][k]), "eps_par_at_peak": float(m["eps_par"][k]),
-            "bound": float(m["bound"].flat[0]),
-            "max_A_max_eps_le_0": float(np.nanmax(np.where(below, m["A_max"], np.nan)))
-            if below.any() else None,
+    """The largest A_max of one map and where it is; None values where no point was computed."""
+    ok = ~np.isnan(m["A_max"])
+    below = (m["eps_par"] <= 0) & ok
+    peak = {"nv_vm": float(m["nv_vm"].flat[0]), "A_max_peak": None, "phi_i_at_peak": None,
+            "eps_par_at_peak": None, "bound": float(m["bound"].flat[0]),
+            "max_A_max_eps_le_0": float(m["A_max"][below].max()) if below.any() else None,
             "missing": int((m["reason"] != "").sum()), "flagged": int((m["note"] != "").sum())}
+    if ok.any():
+        k = np.unravel_index(np.argmax(np.where(ok, m["A_max"], -np.inf)), ok.shape)
+        peak |= {"A_max_peak": float(m["A_max"][k]), "phi_i_at_peak": float(m["phi_i"][k]),
+                 "eps_par_at_peak": float(m["eps_par"][k])}
+    else:
+        peak["no_point_computed"] = _reasons(m)
+    return peak
+
+
+def _headline(p: dict) -> str:
+    if p["A_max_peak"] is None:
+        return f"no point computed ({p['no_point_computed']})"
+    return (f"{p['A_max_peak']:.4f} at phi_i={p['phi_i_at_peak']:.4g}, "
+            f"eps_par={p['eps_par_at_peak']:.3g} (bound {p['bound']:.4f})")
 
 
 def summarise(maps: list[dict], ref: list[dict] | None = None) -> dict:
     peaks = [_peak(m) for m in maps]
     out = {"peaks": peaks,
-           "headline": {f"A_max peak (nv_vm={p['nv_vm']:g})":
-                        f"{p['A_max_peak']:.4f} at phi_i={p['phi_i_at_peak']:.4g}, "
-                        f"eps_par={p['eps_par_at_peak']:.3g} (bound {p['bound']:.4f})"
-                        for p in peaks}}
+           "headline": {f"A_max peak (nv_vm={p['nv_vm']:g})": _headline(p) for p in peaks}}
     if ref is not None:
         out["peaks_constant_chi"] = [_peak(m) for m in ref]
     if len(peaks) == 1:  # scalars at the top level: the columns of a sweep over this scene
