@@ -1,6 +1,6 @@
 """Sweeps in a real ``gelkit run`` subprocess with worker processes: SIGTERM and Ctrl-C stop the
-workers and the Manager and keep finished points; the workers' BLAS/OpenMP threads are pinned to
-cores // workers.
+workers and keep finished points; workers end with their parent even where the kernel's
+parent-death signal is not there; the workers' BLAS/OpenMP threads are pinned to cores // workers.
 
 The subprocess runs the CLI through a driver file that registers a test scene ``nap``; spawned
 workers import that file too, so they know the scene. ``nap`` points with ``wait = true`` block
@@ -177,7 +177,7 @@ def _interrupt(gelkit_run, case, out, sig):
     proc = gelkit_run(case, out)
     done = _first_result(out, proc)
     children, err = _stop(proc, sig)
-    assert len(children) >= 3, children  # two workers and the Manager at least
+    assert len(children) >= 2, children  # the two workers at least
     assert not _alive(children), [p.pid for p in _alive(children)]
     assert proc.returncode == 128 + sig, (proc.returncode, err)  # 130 Ctrl-C, 143 SIGTERM
     msg = err.strip()
@@ -193,12 +193,12 @@ def _interrupt(gelkit_run, case, out, sig):
 
 
 @needs_psutil
-def test_ctrl_c_stops_workers_and_manager(gelkit_run, write_case, tmp_path):
+def test_ctrl_c_stops_the_workers(gelkit_run, write_case, tmp_path):
     _interrupt(gelkit_run, write_case(CASE), tmp_path / "o", signal.SIGINT)
 
 
 @needs_psutil
-def test_sigterm_stops_workers_and_manager_and_a_rerun_resumes(gelkit_run, write_case, tmp_path):
+def test_sigterm_stops_the_workers_and_a_rerun_resumes(gelkit_run, write_case, tmp_path):
     case, out = write_case(CASE), tmp_path / "o"
     done = _interrupt(gelkit_run, case, out, signal.SIGTERM)
     rec = json.loads((done / "result.json").read_text())
@@ -233,3 +233,34 @@ def test_workers_get_one_blas_thread_per_core(gelkit_run, write_case, tmp_path):
         assert {v: row[v] for v in THREAD_VARS} == dict.fromkeys(THREAD_VARS, str(expect)), row
         if row["blas_threads"] != -1:  # numpy's OpenBLAS found
             assert row["blas_threads"] == expect, row
+
+
+WATCHED_CHILD = ('import os, time\n'
+                 'from gelkit.sweep.pool import watch_parent\n'
+                 'watch_parent(os.getppid(), interval=0.1, pdeathsig=False)\n'
+                 'print("watching", flush=True)\n'
+                 'time.sleep(60)\n')
+PARENT = ("import os, subprocess, sys\n"
+          f"child = subprocess.Popen([sys.executable, '-c', {WATCHED_CHILD!r}], "
+          "stdout=subprocess.PIPE, text=True)\n"
+          "assert child.stdout.readline().strip() == 'watching'\n"
+          "print(child.pid, flush=True)\n"
+          "os._exit(0)  # the parent dies without a word to its child\n")
+
+
+def test_a_worker_ends_with_its_parent_without_the_kernels_help():
+    """The polling watch alone (as on a platform without PR_SET_PDEATHSIG): the child of a
+    parent that vanished exits within a second or so."""
+    res = subprocess.run([sys.executable, "-c", PARENT], capture_output=True, text=True, timeout=60)
+    pid = int(res.stdout.split()[-1])
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < 5:
+        try:
+            state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            return
+        if state in ("Z", "X"):
+            return
+        time.sleep(0.05)
+    os.kill(pid, signal.SIGKILL)
+    raise AssertionError("the watched process outlived its parent by 5 s")

@@ -34,10 +34,10 @@ class WorkerLost(GelkitError):
     """The worker process running a point died, on every attempt; the message gives the cause."""
 
 
-def watch_parent(parent_pid: int, interval: float = 0.5) -> None:
+def watch_parent(parent_pid: int, interval: float = 0.5, pdeathsig: bool = True) -> None:
     """End this process when ``parent_pid`` stops being its parent: the kernel's parent-death
-    signal on Linux, and a daemon thread polling ``os.getppid()`` everywhere."""
-    if sys.platform.startswith("linux"):
+    signal on Linux (``pdeathsig``), and a daemon thread polling ``os.getppid()`` everywhere."""
+    if pdeathsig and sys.platform.startswith("linux"):
         try:
             ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
         except (OSError, AttributeError):

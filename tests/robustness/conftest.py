@@ -22,6 +22,7 @@ import math
 import os
 import signal
 import sys
+import time
 from typing import ClassVar
 
 from gelkit import registry
@@ -35,6 +36,7 @@ class Plain:
         i: int = 0
         result: str = "nan"     # nan: a NaN and an infinity in the summary; list: a list
         die: bool = False       # SIGKILL the process running the point, every time
+        wait: bool = False      # return once the file $GATE exists (60 s at most)
 
     def __init__(self, params):
         self.p = params
@@ -46,6 +48,9 @@ class Plain:
     def run(self, run):
         if self.p.die:
             os.kill(os.getpid(), signal.SIGKILL)
+        t0 = time.monotonic()
+        while self.p.wait and not os.path.exists(os.environ["GATE"]) and time.monotonic() - t0 < 60:
+            time.sleep(0.02)
         if self.p.result == "list":
             return [1, 2]
         run.write_text("note.txt", "computed")
@@ -100,6 +105,8 @@ class Cli:
         self.driver = tmp_path / "driver.py"
         self.driver.write_text(DRIVER)
         self.started: list[int] = []
+        self.gate = tmp_path / "gate"
+        self.env = {**os.environ, **THREAD_ENV, "GATE": str(self.gate)}
 
     def case(self, text: str, name: str = "case.toml") -> Path:
         path = self.tmp / name
@@ -112,7 +119,7 @@ class Cli:
 
     def run(self, *args, scenes: bool = False, timeout: float = 300) -> subprocess.CompletedProcess:
         return subprocess.run(self.argv(args, scenes), capture_output=True, text=True,
-                              timeout=timeout, env={**os.environ, **THREAD_ENV})
+                              timeout=timeout, env=self.env)
 
     def start(self, *args, scenes: bool = False) -> subprocess.Popen:
         """Start in a session of its own (so the test can signal its process group); stderr
@@ -120,7 +127,7 @@ class Cli:
         log = self.tmp / f"stderr-{len(self.started)}.txt"
         with open(log, "w") as err:
             proc = subprocess.Popen(self.argv(args, scenes), stdout=subprocess.DEVNULL, stderr=err,
-                                    env={**os.environ, **THREAD_ENV}, start_new_session=True)
+                                    env=self.env, start_new_session=True)
         proc.stderr_file = log
         self.started.append(proc.pid)
         return proc

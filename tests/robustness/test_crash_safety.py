@@ -5,7 +5,8 @@ Each test starts ``gelkit run`` on a small FE case in a subprocess, waits until 
 exist (or a random time), kills it with SIGKILL and checks what is left: every VTU the .pvd lists
 reads back with vtk with the full mesh and data, every CSV and JSON present parses (the CSV with
 one complete row per step), and no partially written file carries a final name (temporary files are
-``.NAME.*.part``).
+``.NAME.gelkit-<run id>.*.part``), and the manifest proves every file the run left to be
+gelkit's, so that the next run may replace them.
 """
 
 import csv
@@ -21,6 +22,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
+
+from gelkit.output import plan_clear
 
 vtk = pytest.importorskip("vtk")
 
@@ -80,8 +83,9 @@ def _read_vtu(path: Path):
 def check_run_folder(out: Path) -> dict:
     """Assert that everything with a final name in ``out`` is complete; return counts."""
     final = [p for p in out.rglob("*") if p.is_file() and not p.name.endswith(".part")]
-    for p in final:
-        assert not p.name.startswith("."), f"hidden non-temporary file {p}"
+    for p in final:  # gelkit's manifest, and the lock of a run that was killed
+        assert not p.name.startswith(".") or p.name in (".gelkit-run", ".gelkit-lock"), \
+            f"hidden non-temporary file {p}"
     pvd_rows = []
     pvd = out / "cell.pvd"
     if pvd.exists():
@@ -117,6 +121,12 @@ def check_run_folder(out: Path) -> dict:
         assert [int(r["step"]) for r in rows] == list(range(len(rows)))
     for path in out.rglob("*.json"):
         json.loads(path.read_text())
+    info = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else None
+    if info is not None:  # run.json names only files that exist
+        assert all((out / f).is_file() for f in info["files"]), info["files"]
+    # everything a killed run left is provably gelkit's: the next run may clear all of it
+    plan = plan_clear(out)
+    assert plan.foreign == [] and len(plan.files) >= len(vtus), plan
     # the CSV is written before the step's VTU: it has the same number of steps or one more
     if pvd_rows:
         assert len(rows) - len(pvd_rows) in (0, 1), (len(rows), len(pvd_rows))
