@@ -453,8 +453,7 @@ class RunContext:
         self.manifest: Manifest | None = None
         self.record_error: str | None = None
         if self.out is not None:
-            self.manifest = Manifest(self.out)
-            self.manifest.save()
+            self.manifest = Manifest(self.out)  # saved with the first file, before it lands
             _ACTIVE[self.out] = self.manifest
 
     def __repr__(self) -> str:

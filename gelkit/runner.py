@@ -53,6 +53,11 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
         raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
                         file=str(case_file))
     with FolderLock.acquire(out.resolve(), str(case_file)) as lock:
+        jobs = None
+        if is_sweep:  # point folders that hold a user's files refuse the sweep before any change
+            from gelkit.sweep.run import sweep_jobs
+
+            jobs = sweep_jobs(data, str(case_file), lock.folder)
         folder = prepare_out_dir(lock.folder, str(case_file), keep=("points",) if is_sweep else ())
         resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
         run = RunContext(folder, case=resolved, case_file=str(case_file), quiet=quiet)
@@ -61,9 +66,9 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
             run.record("lock_taken_over", lock.took_over)
         used = _plugins_used(case)
         with StopOnSignals() as guard:
-            info = _run_recorded(run, used, lambda: (
-                _sweep(data, case, case_file, folder, run, quiet) if is_sweep
-                else checked_summary(scene.run(run), case.sections["scene"][0])), guard)
+            info = _run_recorded(run, used, lambda: checked_summary(
+                _sweep(data, case, case_file, folder, run, quiet, jobs) if is_sweep
+                else scene.run(run), case.sections["scene"][0]), guard)
     info["out"] = str(out)
     return info
 
@@ -143,10 +148,10 @@ class StopOnSignals:
         return False
 
 
-def _sweep(data, case, case_file, out, run, quiet) -> dict:
+def _sweep(data, case, case_file, out, run, quiet, jobs) -> dict:
     from gelkit import sweep
 
-    summary = sweep.run_sweep(data, str(case_file), out, run, quiet=quiet)
+    summary = sweep.run_sweep(data, str(case_file), out, run, quiet=quiet, jobs=jobs)
     scene_cls = case.sections["scene"][1]
     plot = getattr(scene_cls, "plot_sweep", None) or sweep_plot
     fig = plot(summary["rows"], list(data[SWEEP_KEY]["parameters"]), summary["refined"])

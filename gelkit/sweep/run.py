@@ -44,16 +44,27 @@ def scalars(summary: dict) -> dict[str, Any]:
             if isinstance(v, (int, float, str, bool)) and not isinstance(v, dict)}
 
 
-def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) -> dict:
-    """Run every point (skipping finished ones), refine, write sweep.csv and a figure."""
+def sweep_jobs(data: dict, case_file: str, out: Path) -> list[tuple]:
+    """The grid points as (point, raw case, folder, input hash), every point validated; a point
+    folder to be run again that holds files gelkit did not write refuses the sweep here, before
+    anything is written (CaseError naming them)."""
     spec = parse_spec(data, case_file)
     cases = validate_points(data, case_file, expand(spec))
-    pdir = run.mkdir(POINTS)
     jobs = []
     for i, (point, case) in enumerate(cases):
         h = point_hash(case.resolved())
-        jobs.append((point, apply(data, point), pdir / f"{i:04d}-{h}", h))
+        jobs.append((point, apply(data, point), Path(out) / POINTS / f"{i:04d}-{h}", h))
     _check_point_folders(jobs, case_file)
+    return jobs
+
+
+def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True,
+              jobs: list[tuple] | None = None) -> dict:
+    """Run every point (skipping finished ones), refine, write sweep.csv and a figure.
+    ``jobs``: :func:`sweep_jobs` of this sweep, if the caller has them already."""
+    spec = parse_spec(data, case_file)
+    jobs = sweep_jobs(data, case_file, out) if jobs is None else jobs
+    pdir = run.mkdir(POINTS)
     set_aside(pdir, {j[2].name for j in jobs}, run, refine=False)
     try:
         rows, refined, used = _run_all(spec, data, case_file, jobs, pdir, run)
@@ -64,8 +75,8 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True) ->
 
 
 def _check_point_folders(jobs, case_file: str) -> None:
-    """Before any point runs: a point folder to be run again that holds files gelkit did not
-    write refuses the sweep (CaseError naming them), so no point fails on it later."""
+    """A point folder to be run again that holds files gelkit did not write refuses the sweep
+    (CaseError naming them), so no point fails on it later."""
     from gelkit.output import plan_clear
 
     problems = []

@@ -104,8 +104,7 @@ def test_sweep_point_folders_keep_what_gelkit_did_not_write(cli, kit, tmp_path):
     proc = cli.run("run", case, "--out", out, "-q", scenes=True)
     assert proc.returncode == 2, proc.stderr
     assert f"sweep point folder {p0.name}" in proc.stderr and "mine.txt (not written by gelkit)" in proc.stderr
-    assert {k: v for k, v in kit.snapshot(out).items() if k.startswith("points/")} == {
-        k: v for k, v in before.items() if k.startswith("points/")}
+    assert kit.snapshot(out) == before  # refused before anything changed
     # inputs changed: the old point folders are set aside with the user's file, byte for byte;
     # a folder that is not a point folder stays where it is
     changed = cli.case(sweep.replace("[0, 1]", "[2, 3]"), "changed.toml")
