@@ -148,21 +148,8 @@ class Manifest:
         data = {MARKER: 1, "run_id": self.run_id, "started": self.started, "pid": os.getpid(),
                 "files": self.files, "dirs": sorted(self.dirs)}
         text = json.dumps(data, indent=1, sort_keys=True) + "\n"
-        path = self.root / MANIFEST
-        fd, tmp = tempfile.mkstemp(prefix=self.temp_prefix(MANIFEST), suffix=".part", dir=self.root)
-        try:
-            with os.fdopen(fd, "w") as fh:
-                fh.write(text)
-                fh.flush()
-                os.fsync(fh.fileno())
-            os.chmod(tmp, _FILE_MODE)
-            os.replace(tmp, path)
-        except BaseException as exc:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            if isinstance(exc, OSError):
-                raise OutputError(f"cannot write {path}: {exc.strerror}") from None
-            raise
+        with atomic_path(self.root / MANIFEST, record=False) as tmp:
+            tmp.write_text(text)
 
 
 _ACTIVE: dict[Path, Manifest] = {}  # run folder -> the manifest of the run writing there
@@ -181,10 +168,11 @@ def _owner_of(path: Path) -> Manifest | None:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``. Inside a
-    run folder the file is entered in the run's manifest before it takes its name. A failing
-    write (disk full, read-only folder) raises OutputError naming ``path``."""
+    run folder the file is entered in the run's manifest before it takes its name (``record``
+    False: the manifest itself). A failing write (disk full, read-only folder) raises
+    OutputError naming ``path``."""
     path = Path(path)
     owner = _owner_of(path)
     prefix = owner.temp_prefix(path.name) if owner is not None else f".{path.name}."
@@ -201,7 +189,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
             os.fsync(fd)
         finally:
             os.close(fd)
-        if owner is not None:
+        if owner is not None and record:
             owner.register(path, Path(tmp))
         os.replace(tmp, path)
     except BaseException as exc:

@@ -156,22 +156,33 @@ class PointPool:
         """End every worker now and fail what is left. Safe in a signal handler: takes no
         lock, only sends signals and writes a byte to a pipe."""
         self._stopping = True
-        for proc in list(self._procs):
+        for proc in self._snapshot():
             try:
                 proc.terminate()
             except Exception:  # noqa: BLE001 - already gone
                 pass
         self._wake()
 
+    def _snapshot(self) -> list:
+        """The worker processes now, without the lock (the dispatcher may be changing them)."""
+        for _ in range(100):
+            try:
+                return list(self._procs)
+            except RuntimeError:  # changed size during the copy
+                continue
+        return []
+
     def close(self, timeout: float = 5.0) -> None:
         """Stop the workers (idle ones are asked, busy ones ended) and the dispatcher; waits
         ``timeout`` seconds at most, then kills what is left."""
         self._closing = True
-        if any(task is not None for _c, task in self._procs.values()) or self._queue:
+        with self._lock:
+            busy = any(task is not None for _c, task in self._procs.values()) or self._queue
+        if busy:
             self.stop()
         self._wake()
         self._thread.join(timeout)
-        for proc in list(self._procs):
+        for proc in self._snapshot():
             proc.kill()
             proc.join(1.0)
         for fd in (self._wake_r, self._wake_w):

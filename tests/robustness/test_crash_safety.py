@@ -16,7 +16,6 @@ import random
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -29,27 +28,13 @@ vtk = pytest.importorskip("vtk")
 
 GELKIT = [sys.executable, "-c", "import sys; from gelkit.cli import main; sys.exit(main())"]
 
-# 40 accepted steps on a small through-fiber cell (hex27 level 1, one layer): each step is quick,
-# so a kill lands during a VTU, CSV or PVD write often enough
-CASE = """\
-title = "crash-safety test: many small steps"
-[scene]
-kind = "cell"
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = 3.0
-element = "hex27"
-level = 1
-[solver]
-kind = "hex-fe"
-initial_substeps = 40
-growth = 1.0
-"""
+
+
+def crash_case(kit) -> str:
+    """40 accepted steps on a small through-fiber cell (hex27 level 1, one layer): each step is
+    quick, so a kill lands during a VTU, CSV or PVD write often enough."""
+    return ('title = "crash-safety test: many small steps"\n'
+            + kit.SLOW_FE_CASE.format(steps=40).replace('"hex8"', '"hex27"').replace("level = 0", "level = 1"))
 
 
 def _start(case: Path, out: Path) -> subprocess.Popen:
@@ -135,9 +120,9 @@ def check_run_folder(out: Path) -> dict:
 
 
 @pytest.fixture
-def case(tmp_path):
+def case(tmp_path, kit):
     path = tmp_path / "crash.toml"
-    path.write_text(textwrap.dedent(CASE))
+    path.write_text(crash_case(kit))
     return path
 
 
@@ -170,11 +155,11 @@ def test_kill_at_random_moments_leaves_complete_files(case, tmp_path):
     assert any(r["pvd"] >= 1 for r in results), results
 
 
-def test_failed_run_exits_1_keeps_finished_steps_and_records_the_error(tmp_path):
+def test_failed_run_exits_1_keeps_finished_steps_and_records_the_error(tmp_path, kit):
     """A run that cannot finish: one step over the whole path with no cut-back allowed stagnates
     (fe-notes). gelkit exits 1 with one paragraph naming step and chi; run.json says failed."""
     case = tmp_path / "fail.toml"
-    case.write_text(textwrap.dedent(CASE).replace("initial_substeps = 40\ngrowth = 1.0\n",
+    case.write_text(crash_case(kit).replace("initial_substeps = 40\ngrowth = 1.0\n",
                                                   "initial_substeps = 1\nmax_cutbacks = 0\n")
                     .replace("level = 1", "level = 0"))
     out = tmp_path / "run"
