@@ -107,7 +107,7 @@ class Manifest:
         """Record that ``content`` (a complete temporary file) becomes ``path``; called before the
         rename, so every file with a final name is listed (the previous version too, for a run
         killed between the two)."""
-        rel = Path(os.path.abspath(path)).relative_to(self.root).as_posix()
+        rel = (Path(os.path.realpath(path.parent)) / path.name).relative_to(self.root).as_posix()
         entry = {"size": os.path.getsize(content), "hash": file_digest(content)}
         with self._lock:
             old = self.files.get(rel)
@@ -159,7 +159,7 @@ def _owner_of(path: Path) -> Manifest | None:
     """The manifest of the innermost active run folder holding ``path``."""
     if not _ACTIVE:
         return None
-    parent = Path(os.path.abspath(path)).parent
+    parent = Path(os.path.realpath(Path(path).parent))
     best = None
     for root, m in list(_ACTIVE.items()):
         if (parent == root or root in parent.parents) and (best is None or len(root.parts) > len(best.root.parts)):
