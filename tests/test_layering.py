@@ -86,3 +86,14 @@ def test_builtin_plugins_have_no_import_circles():
 
 def test_the_cycle_finder_finds_a_circle():
     assert _cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
+
+
+def test_the_hex_basis_sits_below_geometry_and_the_fe_solver():
+    """One home for the Lagrange hexahedron: the geometry generator and the FE solver both use
+    ``gelkit_builtins.lagrange``; the geometry never imports the solver, the basis neither."""
+    graph = _graph(REPO / "plugins" / "gelkit_builtins", "gelkit_builtins")
+    geometry = {m for m in graph if m.startswith("gelkit_builtins.geometry")}
+    assert "gelkit_builtins.lagrange" in set().union(*(graph[m] for m in geometry))
+    assert "gelkit_builtins.lagrange" in graph["gelkit_builtins.fe.elements"]
+    for m in geometry | {"gelkit_builtins.lagrange"}:
+        assert not any(d.startswith("gelkit_builtins.fe") for d in graph[m]), (m, graph[m])

@@ -1,7 +1,8 @@
 """Hexahedral finite-element solver for the fiber-reinforced hydrogel unit cell (paper section 4).
 
 Layers import only downward:
-``elements`` (shape functions, quadrature) -> ``material`` (Eq. 22: energy, stress, tangent)
+``elements`` (shape functions, quadrature: the hex basis of :mod:`gelkit_builtins.lagrange`,
+shared with the geometry) -> ``material`` (Eq. 22: energy, stress, tangent)
 -> ``assembly`` (vectorised residual and tangent) -> ``constraints`` (u = T q + g: symmetry
 planes, plane faces, periodicity) -> ``linsolve`` (AMG-CG, MINRES, direct) -> ``newton``
 (adaptive stepping, line search, hooks) -> ``solver`` (:class:`HexFESolver`, the plugin).

@@ -11,12 +11,12 @@ from __future__ import annotations
 import numpy as np
 
 from gelkit.mesh import HEX8_ABC
-from gelkit_builtins.fe.elements import element_for, gauss_hex  # the one Lagrange hexahedron
+from gelkit_builtins.lagrange import element_for, gauss_hex  # the one Lagrange hexahedron
 
 
 def shape_functions(xi: np.ndarray, nodes_per_cell: int):
     """N (q, a) and dN/dxi (q, a, 3) at parametric points ``xi`` (q, 3) in [0, 1]^3, VTK order
-    (the element of :mod:`gelkit_builtins.fe.elements`, whose reference cell is [-1, 1]^3)."""
+    (the element of :mod:`gelkit_builtins.lagrange`, whose reference cell is [-1, 1]^3)."""
     N_aq, dNdxi_aJq = element_for(nodes_per_cell).shape(2.0 * np.asarray(xi, dtype=float).T - 1.0)
     return N_aq.T, 2.0 * dNdxi_aJq.transpose(2, 0, 1)
 
