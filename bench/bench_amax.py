@@ -20,7 +20,7 @@ from scipy.optimize import brentq  # noqa: E402
 
 from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
 from gelkit_builtins.theory import flory_rehner as fr  # noqa: E402
-from gelkit_builtins.theory.protocol import amax_grid  # noqa: E402
+from gelkit_builtins.theory.amax import amax_grid  # noqa: E402
 
 
 def scalar_point(alpha0, nv_vm, phi_i, eps):

@@ -17,7 +17,7 @@ import numpy as np  # noqa: E402
 
 from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
 from gelkit_builtins.models.peo import PEODormidontova  # noqa: E402
-from gelkit_builtins.theory.protocol import amax_grid  # noqa: E402
+from gelkit_builtins.theory.amax import amax_grid  # noqa: E402
 
 
 def best_of(f, repeat):

@@ -66,8 +66,9 @@ def probe_model(name: str, model) -> None:
     """Check a mixing model's output on a few phi at a mid stimulus: shape and finiteness."""
     import numpy as np
 
-    lo, hi = getattr(model, "stimulus_bounds", (0.0, 1.0))
-    s = getattr(model, "probe_stimulus", 0.5 * (lo + hi))
+    from gelkit.interfaces import mixing_trait
+
+    s = mixing_trait(model, "probe_stimulus")
     phi = np.array([[1e-3, 0.1], [0.5, 0.9]])
     where = f"model plugin {name!r} ({type(model).__module__}.{type(model).__qualname__})"
     try:

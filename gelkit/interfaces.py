@@ -39,7 +39,8 @@ class MixingModel(Protocol):
 
     Required
     --------
-    stimulus : name of the external control, ``"chi"`` or ``"T"`` (kelvin), ...
+    stimulus : name of the external control, any string: ``"chi"``, ``"T"`` (kelvin), ``"pH"``,
+        ``"salt"``, ``"light"``, ... It appears in messages and column names.
     stimulus_bounds : (lo, hi) where the model is defined, used to bracket stimulus roots.
     f_mix(phi, s) : vectorised, broadcasting phi and s.
 
@@ -47,6 +48,11 @@ class MixingModel(Protocol):
     --------
     df_mix(phi, s) : d f_mix / d phi at fixed s.
     d2f_mix(phi, s) : d^2 f_mix / d phi^2 at fixed s (Newton tangents of the FE solver).
+
+    Optional capabilities, with defaults (:class:`MixingModelBase`; read through
+    :func:`mixing_trait`, so a model that does not subclass the base gets the same defaults)
+    --------
+    chi_bar_is_stimulus, stimulus_label, probe_stimulus, stimulus_marks, path_notes.
     """
 
     Params: ClassVar[type["BaseModel"]]
@@ -54,6 +60,78 @@ class MixingModel(Protocol):
     stimulus_bounds: tuple[float, float]
 
     def f_mix(self, phi: np.ndarray, s: np.ndarray | float) -> np.ndarray: ...
+
+
+class MixingModelBase:
+    """The optional part of the :class:`MixingModel` contract and its defaults.
+
+    Subclass it to inherit the defaults and override what your model knows better; gelkit reads
+    each one through :func:`mixing_trait`, which falls back on these defaults for a model that
+    does not subclass this base.
+    """
+
+    stimulus: ClassVar[str]
+    stimulus_bounds: tuple[float, float]
+
+    #: True when chi_bar(phi, s) = s at every phi (a phi-independent chi that is the stimulus
+    #: itself, Eq. 3): the closed forms of Eq. 5-6 then apply with s as chi (the A_max
+    #: back-end, the free-gel stimulus of FE cells, the scenes that compare with Eq. 5-7).
+    #: The contract test checks the claim against chi_bar derived from f_mix.
+    chi_bar_is_stimulus: ClassVar[bool] = False
+    #: reference values of the stimulus drawn on its axes, ((value, what it marks), ...)
+    stimulus_marks: ClassVar[tuple[tuple[float, str], ...]] = ()
+
+    @property
+    def stimulus_label(self) -> str:
+        """Axis label of the stimulus with its unit, e.g. ``"T (K)"`` (default: its name)."""
+        return self.stimulus
+
+    @property
+    def probe_stimulus(self) -> float:
+        """A typical stimulus at which a case's model is probed before any work (default: the
+        middle of ``stimulus_bounds``)."""
+        lo, hi = self.stimulus_bounds
+        return 0.5 * (lo + hi)
+
+    def __repr__(self) -> str:
+        """The class, its parameters and its stimulus, e.g.
+        ``PEODormidontova(dE_w=-1800.0, ...; stimulus T in (200.0, 800.0))``."""
+        params = getattr(self, "params", None)
+        fields = ", ".join(f"{k}={v!r}" for k, v in params.model_dump().items()) if params is not None else ""
+        lo, hi = self.stimulus_bounds
+        return f"{type(self).__name__}({fields}{'; ' if fields else ''}stimulus {self.stimulus} in ({lo:g}, {hi:g}))"
+
+    def path_notes(self, s_i, s_f) -> np.ndarray:
+        """Remarks about contracting from stimulus s_i to s_f, one string per point ("" for
+        none), broadcast over s_i and s_f; they go to the ``note`` column of A_max results
+        (the PEO model flags temperatures above water's boiling point). Default: none."""
+        return np.full(np.broadcast(s_i, s_f).shape, "", dtype=object)
+
+
+#: the optional MixingModel capabilities that :func:`mixing_trait` knows
+MIXING_TRAITS = ("chi_bar_is_stimulus", "stimulus_label", "probe_stimulus", "stimulus_marks",
+                 "path_notes")
+
+
+def mixing_trait(model, name: str):
+    """The optional capability ``name`` of a mixing model (instance or class), or its default
+    from :class:`MixingModelBase` when the model does not define it."""
+    if name not in MIXING_TRAITS:
+        raise AttributeError(f"{name!r} is not a MixingModel capability; known: {', '.join(MIXING_TRAITS)}")
+    try:
+        return getattr(model, name)
+    except AttributeError:
+        pass
+    default = MixingModelBase.__dict__[name]
+    if isinstance(model, type):
+        if isinstance(default, (property, type(mixing_trait))):
+            raise AttributeError(f"{name!r} of a MixingModel needs an instance, not the class {model.__qualname__}")
+        return default
+    if isinstance(default, property):
+        return default.fget(model)
+    if callable(default):
+        return default.__get__(model)
+    return default
 
 
 @runtime_checkable

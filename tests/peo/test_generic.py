@@ -8,7 +8,7 @@ from gelkit import thermo
 from gelkit_builtins.models.constant_chi import ConstantChi
 from gelkit_builtins.models.peo import PEODormidontova
 from gelkit_builtins.theory import flory_rehner as fr
-from gelkit_builtins.theory import generic, protocol
+from gelkit_builtins.theory import amax, generic
 
 PEO = PEODormidontova()
 PHI3, EPS3 = np.meshgrid(np.linspace(0.05, 0.275, 19), np.linspace(-0.5, 1.0, 16), indexing="ij")
@@ -17,15 +17,15 @@ ALPHA0, NV = 0.8, 0.002
 
 @pytest.fixture(scope="module")
 def fig3():
-    return (generic.amax_grid_generic(PEO, ALPHA0, NV, PHI3, EPS3),
-            protocol.amax_grid(ConstantChi(), ALPHA0, NV, PHI3, EPS3))
+    return (amax.amax_phi_dependent(PEO, ALPHA0, NV, PHI3, EPS3),
+            amax.amax_grid(ConstantChi(), ALPHA0, NV, PHI3, EPS3))
 
 
 @pytest.mark.parametrize("nv", [1e-2, 1e-3, 1e-4])
 def test_generic_path_reproduces_the_constant_chi_closed_forms(nv):
     phi, eps = np.meshgrid(np.linspace(0.01, 0.5, 15), np.linspace(-0.5, 1.0, 15), indexing="ij")
-    g = generic.amax_grid_generic(ConstantChi(), ALPHA0, nv, phi, eps)
-    c = protocol.amax_grid(ConstantChi(), ALPHA0, nv, phi, eps)
+    g = amax.amax_phi_dependent(ConstantChi(), ALPHA0, nv, phi, eps)
+    c = amax.amax_grid(ConstantChi(), ALPHA0, nv, phi, eps)
     both = np.isfinite(c["A_max"]) & np.isfinite(g["A_max"])
     assert both.sum() > 0.9 * phi.size
     for k in ("s_i", "s_f", "phi_ci", "phi_cf", "A_max"):
@@ -113,7 +113,7 @@ def test_fig3_key_numbers_snapshot(fig3, ndarrays_regression):
 
 def test_coarse_map_snapshot(ndarrays_regression):
     phi, eps = np.meshgrid(np.linspace(0.05, 0.275, 4), np.linspace(-0.5, 1.0, 4), indexing="ij")
-    m = generic.amax_grid_generic(PEO, ALPHA0, NV, phi, eps)
+    m = amax.amax_phi_dependent(PEO, ALPHA0, NV, phi, eps)
     # independent check beside the snapshot: unstretched column stays below the bound (Eq. 13)
     e0 = eps <= 0
     assert (m["A_max"][e0] < ALPHA0**-1.5).all()

@@ -6,7 +6,7 @@ import pytest
 from gelkit_builtins.models.constant_chi import ConstantChi
 from gelkit_builtins.scenes.amax_map import AmaxMap
 from gelkit_builtins.theory import flory_rehner as fr
-from gelkit_builtins.theory.protocol import amax_grid
+from gelkit_builtins.theory.amax import amax_grid
 
 CHI = ConstantChi()
 

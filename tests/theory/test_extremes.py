@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from gelkit_builtins.models.constant_chi import ConstantChi
 from gelkit_builtins.theory import flory_rehner as fr
-from gelkit_builtins.theory.protocol import amax_grid
+from gelkit_builtins.theory.amax import amax_grid
 
 CHI = ConstantChi()
 RESID = 1e-12
@@ -107,11 +107,11 @@ def test_a_volume_transition_is_flagged():
     n, lam = 1.0, 100.0
     a, b = fr.critical_points(n, lam)
     chi_fold = fr.chi_constrained(a, n, lam)
-    from gelkit_builtins.theory.protocol import _follow
+    from gelkit_builtins.theory.amax import _follow_constant_chi
 
     phi_i = 0.5 * a   # on the swollen branch, at its own chi
     s_i = fr.chi_constrained(phi_i, n, lam)
-    x_ci, x_cf, jumped = _follow(np.array([n]), np.array([fr.logit(fr.phi_free(s_i, n))]),
+    x_ci, x_cf, jumped = _follow_constant_chi(np.array([n]), np.array([fr.logit(fr.phi_free(s_i, n))]),
                                  np.array([lam]), np.array([s_i]), np.array([chi_fold + 0.5]))
     assert jumped.all()
     assert fr.phi_of(x_cf)[0] > b   # landed on the collapsed branch

@@ -6,10 +6,11 @@ from typing import ClassVar
 
 import numpy as np
 
+from gelkit.interfaces import MixingModelBase
 from gelkit.schema import StrictModel
 
 
-class ConstantChi:
+class ConstantChi(MixingModelBase):
     """f_mix = (1-phi) ln(1-phi) + chi phi (1-phi), the stimulus being chi (Eq. 3).
 
     chi_eff = chi_bar = chi, so Eq. 5 and 6 hold as printed.
@@ -21,6 +22,7 @@ class ConstantChi:
     stimulus: ClassVar[str] = "chi"
     #: chi_bar = chi: the closed forms of Eq. 5-6 apply with the stimulus itself
     chi_bar_is_stimulus: ClassVar[bool] = True
+    stimulus_label: ClassVar[str] = r"$\chi$"
     stimulus_bounds = (-50.0, 50.0)
 
     def __init__(self, params: "ConstantChi.Params | None" = None):

@@ -37,13 +37,16 @@ from typing import ClassVar
 import numpy as np
 from scipy.special import xlog1py, xlogy
 
+from gelkit.interfaces import MixingModelBase
 from gelkit.schema import StrictModel
 
 #: Newton iterations of the z equation (monotone from the lower bound; ~6 are used)
 _MAX_NEWTON = 60
+#: boiling point of water at 1 atm (K): above it the experiment needs pressurised water
+T_BOIL = 373.15
 
 
-class PEODormidontova:
+class PEODormidontova(MixingModelBase):
     """Mixing free energy of PEO/water with water-water and water-EO hydrogen bonds.
 
     Stimulus: temperature T in kelvin. The parameter defaults are PROVISIONAL (Dormidontova's
@@ -76,8 +79,15 @@ class PEODormidontova:
         """volume ratio v_water/v_EO = 18.07/39.0 (cm^3/mol): EO monomers per site are f_v phi"""
 
     stimulus: ClassVar[str] = "T"
+    stimulus_label: ClassVar[str] = "T (K)"
     #: temperatures (K) where roots of the stimulus are sought; the model itself holds for T > 0
     stimulus_bounds = (200.0, 800.0)
+    stimulus_marks: ClassVar[tuple[tuple[float, str], ...]] = ((T_BOIL, "water boils (1 atm)"),)
+
+    def path_notes(self, T_i, T_f):
+        """A path that heats above water's boiling point needs pressurised water (Fig. 3 window)."""
+        hot = np.fmax(T_i, T_f) > T_BOIL
+        return np.where(hot, "T above 373 K (pressurised water)", "").astype(object)
 
     def __init__(self, params: "PEODormidontova.Params | None" = None):
         self.params = params or self.Params()

@@ -1,7 +1,7 @@
 """Scene ``amax-map``: the A_max map over (phi_i, eps_par) (paper Fig. 2; Fig. 3 with PEO).
 
 For every network parameter Nv/V_m listed, the protocol of paper section 3.2 (see
-:mod:`gelkit_builtins.theory.protocol`) is evaluated on the grid; the grid goes to one tidy
+:mod:`gelkit_builtins.theory.amax`) is evaluated on the grid; the grid goes to one tidy
 CSV and each Nv/V_m to a heat map with the eps_par = 0 line and the alpha0^(-3/2) contour.
 """
 
@@ -13,7 +13,8 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit.schema import FractionRange, Range, StrictModel
-from gelkit_builtins.theory.protocol import amax_grid
+from gelkit.interfaces import mixing_trait
+from gelkit_builtins.theory.amax import amax_grid
 
 
 class AmaxMap:
@@ -64,7 +65,7 @@ class AmaxMap:
     def run(self, run) -> dict:
         maps = self.compute()
         ref = None
-        if self.params.compare_constant_chi and not getattr(self.model, "chi_bar_is_stimulus", False):
+        if self.params.compare_constant_chi and not mixing_trait(self.model, "chi_bar_is_stimulus"):
             from gelkit_builtins.models.constant_chi import ConstantChi
 
             ref = self.compute(ConstantChi())

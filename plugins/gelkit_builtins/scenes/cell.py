@@ -15,7 +15,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field, model_validator
 
-from gelkit.interfaces import CellProblem
+from gelkit.interfaces import CellProblem, mixing_trait
 from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
 
@@ -65,7 +65,7 @@ class CellContraction:
         phi = np.array([p.phi_i, p.phi_i / p.alpha0**3])
         if phi[1] >= 1:
             raise ValueError(f"phi_f = phi_i/alpha0^3 = {phi[1]:.4g} must be below 1")
-        if getattr(self.model, "chi_bar_is_stimulus", False):  # constant chi: Eq. 5 directly
+        if mixing_trait(self.model, "chi_bar_is_stimulus"):  # constant chi: Eq. 5 directly
             from gelkit_builtins.theory.flory_rehner import chi_free
 
             s = chi_free(phi, p.nv_vm)

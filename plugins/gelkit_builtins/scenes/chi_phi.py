@@ -11,6 +11,7 @@ from typing import ClassVar
 import numpy as np
 from pydantic import Field
 
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 
@@ -33,7 +34,7 @@ class ChiPhiCurves:
     @classmethod
     def check(cls, sections) -> list[str]:
         kind, model_cls, _ = sections["model"]
-        if not getattr(model_cls, "chi_bar_is_stimulus", False):
+        if not mixing_trait(model_cls, "chi_bar_is_stimulus"):
             return [f"model.kind: scene 'chi-phi' draws chi ~ phi for a constant-chi model, not "
                     f"{kind!r}; for a phi-dependent model use scene 't-phi' (stimulus ~ phi)"]
         return []

@@ -20,6 +20,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import StrictModel
 
 
@@ -47,7 +48,7 @@ class HomogeneousGel:
     @classmethod
     def check(cls, sections) -> list[str]:
         _n, model_cls, _p = sections["model"]
-        if not getattr(model_cls, "chi_bar_is_stimulus", False):
+        if not mixing_trait(model_cls, "chi_bar_is_stimulus"):
             return ["model.kind: scene 'homogeneous-gel' compares with the constant-chi closed forms "
                     "Eq. 5-7; use kind = \"constant-chi\""]
         return []

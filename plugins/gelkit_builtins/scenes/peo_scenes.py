@@ -16,13 +16,10 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
-
-
-def _label(model) -> str:
-    return {"T": "T (K)", "chi": r"$\chi$"}.get(model.stimulus, model.stimulus)
 
 
 class ChiCurves:
@@ -168,9 +165,9 @@ class TPhiCurves:
         for i, (pc, h) in enumerate(held.items()):
             ax.plot(phi, h["s"], color=f"C{i + 1}", label=rf"held, $\phi_c$ = {pc:g}")
         ax.set_xlabel(r"$\phi$")
-        ax.set_ylabel(_label(self.model))
-        if self.model.stimulus == "T":
-            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":")
+        ax.set_ylabel(mixing_trait(self.model, "stimulus_label"))
+        for value, _what in mixing_trait(self.model, "stimulus_marks"):
+            ax.axhline(value, color="k", lw=0.6, ls=":")
         ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
