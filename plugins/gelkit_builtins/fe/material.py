@@ -54,6 +54,14 @@ def inv3(F):
 class GelMaterial:
     """Eq. 22 for any mixing model and a network linear in I1 (Gaussian, Eq. 2).
 
+    Contract: the tensor methods (``energy``, ``first_piola``, ``tangent``, ``cauchy``) define the
+    material. The assembler (:mod:`gelkit_builtins.fe.assembly`) does not call them: for speed
+    it rebuilds stress and tangent from the scalar pieces ``c1`` and ``pressure_terms`` (or
+    ``network_pressure`` and ``mixing_pressure`` for the mixed formulation) with spatial
+    gradients, using the split of the module docstring. A material whose stress is not of that
+    form must change the assembler too; ``tests/fe/test_material_contract.py`` holds the two
+    paths equal at random deformation gradients.
+
     Parameters
     ----------
     mixing : a :class:`gelkit.interfaces.MixingModel` (its f_mix, and d2f_mix when present).
