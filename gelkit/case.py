@@ -35,6 +35,12 @@ class Case:
     title: str
     sections: dict[str, tuple[str, type, BaseModel]] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        """The file, the title and the plugin of each section, e.g.
+        ``Case('fig2.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
+        kinds = "".join(f", {sec}={name!r}" for sec, (name, _cls, _p) in self.sections.items())
+        return f"Case({self.file!r}, {self.title!r}{kinds})"
+
     def resolved(self) -> dict[str, Any]:
         """The case with every default filled in (recorded in run.json)."""
         out: dict[str, Any] = {"title": self.title}

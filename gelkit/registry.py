@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 import warnings
+from dataclasses import asdict, dataclass
 from importlib.metadata import EntryPoint, entry_points
 
 from gelkit.errors import PluginError
@@ -90,24 +91,51 @@ def load(section: str, name: str):
     return obj
 
 
-def describe() -> list[dict]:
+@dataclass(frozen=True)
+class PluginRecord:
+    """One installed plugin: its section and name, what it points to, where it comes from, and
+    whether it loads (``summary``: the first docstring line, or the load error).
+    Reads like a dict too (``record["name"]``) for table printing."""
+
+    section: str
+    name: str
+    target: str
+    origin: str
+    status: str
+    summary: str
+
+    def __getitem__(self, key: str) -> str:
+        return getattr(self, key)
+
+    def as_dict(self) -> dict[str, str]:
+        return asdict(self)
+
+    def __repr__(self) -> str:
+        return (f"PluginRecord({self.section} {self.name!r} = {self.target} from {self.origin}, "
+                f"{self.status})")
+
+
+def describe() -> list[PluginRecord]:
     """Every plugin with its origin and whether it loads (for ``gelkit plugins`` and run.json)."""
     rows = []
     for section in GROUPS:
         eps = entry_points_of(section)
         for name in names(section):
             ep = eps.get(name)
-            row = {"section": section, "name": name,
-                   "target": ep.value if ep else repr(_local[section].get(name)),
-                   "origin": (f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist
-                              else "registered in-process"),
-                   "status": "ok", "summary": ""}
+            status, summary = "ok", ""
             try:
                 obj = load(section, name)
                 doc = (getattr(obj, "__doc__", "") or "").strip().splitlines()
-                row["summary"] = doc[0] if doc else ""
+                summary = doc[0] if doc else ""
             except PluginError as exc:
-                row["status"] = "error"
-                row["summary"] = str(exc)
-            rows.append(row)
+                status, summary = "error", str(exc)
+            target = ep.value if ep else _target(_local[section].get(name))
+            origin = f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist else "registered in-process"
+            rows.append(PluginRecord(section, name, target, origin, status, summary))
     return rows
+
+
+def _target(obj) -> str:
+    """``module:qualname`` of an in-process plugin (the form of an entry point's value)."""
+    module, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    return f"{module}:{qual}" if module and qual else repr(obj)
