@@ -29,7 +29,7 @@ class ChiCurves:
 
     class Params(StrictModel):
         stimulus: list[float] = [280.0, 300.0, 340.0, 370.0, 400.0]
-        """stimulus values, one curve each (kelvin for a T-driven model, chi for constant chi)"""
+        """stimulus values, one curve each, in the model's stimulus (T in kelvin for PEO, chi itself for constant chi)"""
         phi: FractionRange = FractionRange(start=0.005, stop=0.8, num=300)
         """polymer fractions, 0 < phi < 1"""
         plot: bool = True
