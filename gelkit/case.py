@@ -74,9 +74,13 @@ def probe_model(name: str, model) -> None:
 
     from gelkit.interfaces import mixing_trait
 
+    where = f"model plugin {name!r} ({type(model).__module__}.{type(model).__qualname__})"
+    missing = [a for a in ("stimulus", "stimulus_bounds", "f_mix") if not hasattr(model, a)]
+    if missing:
+        raise PluginError(f"{where} lacks {', '.join(missing)}: a mixing model names its stimulus, "
+                          "its stimulus_bounds (lo, hi) and gives f_mix(phi, s) (gelkit.interfaces.MixingModel)")
     s = mixing_trait(model, "probe_stimulus")
     phi = np.array([[1e-3, 0.1], [0.5, 0.9]])
-    where = f"model plugin {name!r} ({type(model).__module__}.{type(model).__qualname__})"
     try:
         f = np.asarray(model.f_mix(phi, s))
     except Exception as exc:

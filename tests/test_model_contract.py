@@ -325,3 +325,18 @@ def test_mixing_traits_are_all_documented():
     for name in MIXING_TRAITS:
         assert name in MixingModelBase.__dict__, name
         assert name in MixingModel.__doc__, name
+
+
+def test_a_model_missing_a_required_member_is_named_before_any_work():
+    from gelkit.case import probe_model
+    from gelkit.errors import PluginError
+
+    class NoBounds:
+        stimulus = "salt"
+
+        def f_mix(self, phi, s):
+            return 0 * phi
+
+    with pytest.raises(PluginError, match=r"model plugin 'nb' .*NoBounds\) lacks stimulus_bounds"):
+        probe_model("nb", NoBounds())
+    probe_model("toy-ph", ToyPH())   # a complete model passes, probed at its own pH 7
