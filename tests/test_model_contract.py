@@ -137,11 +137,16 @@ def test_optional_capabilities_have_their_declared_types(model):
     assert all(isinstance(n, str) for n in notes.ravel())
 
 
-def test_a_declared_chi_bar_is_stimulus_holds(model):
+#: the models that claim chi_bar(phi, s) = s
+CLAIMANTS = sorted(n for n, c in MODELS.items()
+                   if not isinstance(c, Exception) and mixing_trait(c, "chi_bar_is_stimulus"))
+
+
+@pytest.mark.parametrize("name", CLAIMANTS)
+def test_a_declared_chi_bar_is_stimulus_holds(name):
     """A model that declares chi_bar_is_stimulus must have chi_bar(phi, s) = s (Eq. 14 derived
     from its own f_mix): the closed forms of Eq. 5-6 are then used with s as chi."""
-    if not mixing_trait(model, "chi_bar_is_stimulus"):
-        pytest.skip(f"{type(model).__name__} makes no such claim")
+    model = MODELS[name](MODELS[name].Params())
     P, S = np.meshgrid(PHI, _stimuli(model), indexing="ij")
     assert np.allclose(thermo.chi_bar(model, P, S), S, rtol=1e-9, atol=1e-9)
 
