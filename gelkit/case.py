@@ -35,6 +35,12 @@ class Case:
     title: str
     sections: dict[str, tuple[str, type, BaseModel]] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        """The file, the title and the plugin of each section, e.g.
+        ``Case('fig2.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
+        kinds = "".join(f", {sec}={name!r}" for sec, (name, _cls, _p) in self.sections.items())
+        return f"Case({self.file!r}, {self.title!r}{kinds})"
+
     def resolved(self) -> dict[str, Any]:
         """The case with every default filled in (recorded in run.json)."""
         out: dict[str, Any] = {"title": self.title}
@@ -66,10 +72,15 @@ def probe_model(name: str, model) -> None:
     """Check a mixing model's output on a few phi at a mid stimulus: shape and finiteness."""
     import numpy as np
 
-    lo, hi = getattr(model, "stimulus_bounds", (0.0, 1.0))
-    s = getattr(model, "probe_stimulus", 0.5 * (lo + hi))
-    phi = np.array([[1e-3, 0.1], [0.5, 0.9]])
+    from gelkit.interfaces import mixing_trait
+
     where = f"model plugin {name!r} ({type(model).__module__}.{type(model).__qualname__})"
+    missing = [a for a in ("stimulus", "stimulus_bounds", "f_mix") if not hasattr(model, a)]
+    if missing:
+        raise PluginError(f"{where} lacks {', '.join(missing)}: a mixing model names its stimulus, "
+                          "its stimulus_bounds (lo, hi) and gives f_mix(phi, s) (gelkit.interfaces.MixingModel)")
+    s = mixing_trait(model, "probe_stimulus")
+    phi = np.array([[1e-3, 0.1], [0.5, 0.9]])
     try:
         f = np.asarray(model.f_mix(phi, s))
     except Exception as exc:
