@@ -457,6 +457,8 @@ class RunContext:
             raise CaseError(f"output name {name!r} escapes the output folder", file=self.case_file)
         if p.parent != self.out:
             self.mkdir(p.parent.relative_to(self.out).as_posix())
+        else:
+            self.out.mkdir(parents=True, exist_ok=True)
         return p
 
     def mkdir(self, name: str) -> Path:

@@ -120,8 +120,8 @@ def _finish_or_tell(run, status, error, used, exc: BaseException) -> None:
 
 class StopOnSignals:
     """While a single run's scene works (main thread only), SIGTERM and SIGINT raise
-    :class:`gelkit.errors.Stop` once; the previous handlers come back on exit. ``disarm``
-    (the scene is done) turns a late signal into Stop raised on exit, after run.json."""
+    :class:`gelkit.errors.Stop` once; the previous handlers come back on exit. After ``disarm``
+    (the scene is done, its record is being written) a signal no longer stops the run."""
 
     SIGNALS = (signal.SIGTERM, signal.SIGINT)
 
