@@ -95,6 +95,7 @@ def test_sweep_point_folders_keep_what_gelkit_did_not_write(cli, kit, tmp_path):
     case, out = cli.case(sweep), tmp_path / "o"
     assert cli.run("run", case, "--out", out, "-q", scenes=True).returncode == 0
     p0, p1 = sorted(p for p in (out / "points").iterdir())
+    assert kit.strict_load(p0 / "result.json")["summary"]["x"] is None  # NaN: strict JSON too
     (p0 / "mine.txt").write_text("kept")
     (out / "points" / "my_notes").mkdir()
     (out / "points" / "my_notes" / "n.txt").write_text("kept too")
