@@ -128,7 +128,7 @@ class PointPool:
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_w, False)
         self._stopping = self._closing = False
-        self._thread = threading.Thread(target=self._loop, name="gelkit-point-pool", daemon=True)
+        self._thread = threading.Thread(target=self._run, name="gelkit-point-pool", daemon=True)
         self._thread.start()
 
     def __repr__(self) -> str:
@@ -198,6 +198,23 @@ class PointPool:
             pass
 
     # -- the dispatcher thread ---------------------------------------------------------
+    def _run(self) -> None:
+        """The dispatcher; should it fail, every point still waiting fails with its error
+        (nobody waits forever) and the workers are ended."""
+        try:
+            self._loop()
+        except BaseException as exc:  # noqa: BLE001 - a bug here must not hang the sweep
+            err = RuntimeError(f"the sweep's point dispatcher failed: {type(exc).__name__}: {exc}")
+            self._stopping = True
+            with self._lock:
+                tasks = list(self._queue) + [t for _c, t in self._procs.values() if t is not None]
+                self._queue.clear()
+            for task in tasks:
+                if not task.future.done():
+                    task.future.set_exception(err)
+            for proc in self._snapshot():
+                proc.kill()
+
     def _loop(self) -> None:
         from multiprocessing.connection import wait
 
