@@ -155,6 +155,10 @@ def _validate_section(sec: str, table: Any, case: Case, problems: list[str]) -> 
     except PluginError as exc:
         problems.append(f"{sec}.kind: {exc}")
         return
+    missing = registry.missing_extra(getattr(cls, "requires_modules", ()))
+    if missing:
+        problems.append(f"{sec}.kind: {sec} plugin {kind!r} {missing}")
+        return
     params = {k: v for k, v in table.items() if k != "kind"}
     try:
         case.sections[sec] = (kind, cls, cls.Params(**params))

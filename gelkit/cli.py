@@ -96,21 +96,32 @@ def plugins():
 @app.command()
 def mesh(case: CaseArg,
          out: Annotated[Optional[Path], typer.Option(
-             "--out", "-o", help="VTU file to write (default: <case name>_mesh.vtu).")] = None):
-    """Build the mesh of a case's [geometry] section and write it as VTU for ParaView."""
+             "--out", "-o", help="Mesh file to write, format by suffix: .vtu (default "
+                                 "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk, .inp.")] = None):
+    """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU) or,
+    through meshio, as XDMF or Gmsh."""
     from gelkit.case import load_case
+    from gelkit.registry import missing_extra
 
     try:
         c = load_case(case)
         if "geometry" not in c.sections:
             raise CaseError("geometry: this case has no [geometry] section to mesh", file=str(case))
+        target = out or Path(f"{case.stem}_mesh.vtu")
+        missing = missing_extra(["vtk"] if target.suffix == ".vtu" else ["meshio"])
+        if missing:
+            raise CaseError(f"--out: writing {target.suffix} {missing}", file=str(case))
+        from gelkit.meshio_io import FORMATS
+
+        if target.suffix not in (".vtu", *FORMATS):
+            raise CaseError(f"--out: unknown mesh format {target.suffix!r} of {target}; choose "
+                            f".vtu or one of {', '.join(FORMATS)}", file=str(case))
         _n, cls, params = c.sections["geometry"]
         t0 = time.perf_counter()
         m = cls(params).build()
-        target = out or Path(f"{case.stem}_mesh.vtu")
-        from gelkit.vtkio import write_mesh_vtu
+        from gelkit.meshio_io import write_mesh
 
-        write_mesh_vtu(m, target)
+        write_mesh(m, target)
     except CaseError as exc:
         raise _fail(exc, 2) from None
     except GelkitError as exc:

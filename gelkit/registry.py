@@ -9,6 +9,7 @@ close match; a plugin that fails to import is reported by name and breaks nothin
 from __future__ import annotations
 
 import difflib
+import importlib.util
 import warnings
 from importlib.metadata import EntryPoint, entry_points
 
@@ -21,6 +22,9 @@ GROUPS = {
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
 }
+
+#: optional dependencies of the built-in plugins: extra -> modules (pyproject.toml's extras)
+EXTRAS = {"fe": ("pyamg", "vtk", "meshio")}
 
 _local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}
 _loaded: dict[tuple[str, str], object] = {}
@@ -68,6 +72,25 @@ def unknown_name_message(section: str, name: str) -> str:
     return f"unknown {section} {name!r}{hint} Available: {listing}"
 
 
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def missing_extra(modules) -> str | None:
+    """None if every module imports, else what to install: "needs pyamg, vtk (the finite-element
+    extra): pip install 'gelkit[fe]'". A plugin names its optional modules in ``requires_modules``."""
+    missing = [m for m in modules if not _importable(m)]
+    if not missing:
+        return None
+    extras = sorted({e for e, mods in EXTRAS.items() for m in missing if m in mods})
+    how = (f" (the finite-element extra): pip install 'gelkit[{','.join(extras)}]'" if extras
+           else f": pip install {' '.join(missing)}")
+    return f"needs {', '.join(missing)}, not installed{how}"
+
+
 def load(section: str, name: str):
     """The plugin class registered as ``name`` in ``section``."""
     _check_section(section)
@@ -84,8 +107,9 @@ def load(section: str, name: str):
         obj = ep.load()
     except Exception as exc:  # a broken plugin must not take others down
         dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
+        hint = missing_extra([exc.name]) if isinstance(exc, ModuleNotFoundError) and exc.name else None
         raise PluginError(f"{section} plugin {name!r} ({ep.value}{dist}) failed to load: "
-                          f"{type(exc).__name__}: {exc}") from exc
+                          f"{type(exc).__name__}: {exc}" + (f"; it {hint}" if hint else "")) from exc
     _loaded[key] = obj
     return obj
 

@@ -9,7 +9,7 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -54,6 +54,9 @@ class AMGParams(StrictModel):
 class HexFESolver:
     """Hexahedral FE solver of the fiber-cell contraction (hex8 Q1/P0 or full, hex27 full)."""
 
+    #: the ``gelkit[fe]`` extra: AMG, VTU/PVD output, other formats (checked when a case loads)
+    requires_modules: ClassVar[tuple[str, ...]] = ("pyamg", "vtk", "meshio")
+
     class Params(StrictModel):
         """Solver section of a case file."""
 
@@ -94,6 +97,13 @@ class HexFESolver:
         one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
         skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
         paths lose stability part-way (issue 6 report)"""
+        output_part: Literal["eighth", "whole"] | None = None
+        """cell written to the VTU/PVD files: None the solved mesh; "whole" an eighth-cell solution
+        mirrored onto the whole cell (vectors and tensors reflected); "eighth" the eighth
+        x, y, z >= 0 of a whole-cell solution"""
+        formats: list[Literal["xdmf", "msh"]] = []
+        """the field series again through meshio when the run ends: "xdmf" (NAME.xdmf + NAME.h5,
+        every step), "msh" (Gmsh 4.1, the final step)"""
 
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
@@ -194,7 +204,9 @@ class HexFESolver:
             from gelkit_builtins.fe.output import FEOutput
 
             writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
-                                     vtu=problem.options.get("vtu", True))
+                                      vtu=problem.options.get("vtu", True), model=problem.mixing,
+                                      nv_vm=problem.nv_vm, output_part=self.params.output_part,
+                                      formats=self.params.formats)
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)

@@ -1,0 +1,135 @@
+"""Other mesh formats through meshio: XDMF (a long time series in one file), Gmsh 4.1 ``.msh``.
+
+``meshio`` is imported inside the functions only (it is part of the ``gelkit[fe]`` extra).
+gelkit's own VTU/PVD files (:mod:`gelkit.vtkio`) stay the primary output; this module converts
+them and writes meshes in the formats meshio knows, choosing the format by the file's suffix.
+Named point sets travel as uint8 0/1 point data ``set_<name>`` (as in gelkit's VTUs), and as
+meshio ``point_sets`` where the format keeps them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from gelkit.mesh import Mesh
+
+#: meshio cell type of each hexahedron (VTK node order in both)
+MESHIO_HEX = {8: "hexahedron", 27: "hexahedron27"}
+#: suffixes gelkit writes through meshio, and meshio's format name
+FORMATS = {".xdmf": "xdmf", ".msh": "gmsh", ".vtk": "vtk", ".inp": "abaqus", ".med": "med"}
+
+
+def to_meshio(mesh: Mesh, point_data=None, cell_data=None):
+    """A ``meshio.Mesh`` of ``mesh``: its sets as 0/1 point data and as ``point_sets``."""
+    import meshio
+
+    pd = {f"set_{k}": _mask(mesh.n_points, v) for k, v in mesh.point_sets.items()}
+    pd.update({k: np.asarray(v, dtype=float) for k, v in (point_data or {}).items()})
+    cd = {k: [np.asarray(v, dtype=float)] for k, v in (cell_data or {}).items()}
+    return meshio.Mesh(mesh.points, [(MESHIO_HEX[mesh.nodes_per_cell], mesh.cells)], point_data=pd,
+                       cell_data=cd, point_sets={k: np.asarray(v) for k, v in mesh.point_sets.items()})
+
+
+def _mask(n, idx):
+    m = np.zeros(n, dtype=float)
+    m[np.asarray(idx, dtype=np.int64)] = 1.0
+    return m
+
+
+def write_mesh(mesh: Mesh, path) -> Path:
+    """Write a mesh alone, by suffix: ``.vtu`` through vtk, ``.xdmf``, ``.msh``, ... through meshio."""
+    from gelkit.output import atomic_path
+
+    path = Path(path)
+    if path.suffix == ".vtu":
+        from gelkit.vtkio import write_mesh_vtu
+
+        return write_mesh_vtu(mesh, path)
+    fmt = _format(path)
+    if fmt == "xdmf":
+        m = to_meshio(mesh)
+        return write_xdmf_series(path, m.points, m.cells, [(0.0, m.point_data, {})])[0]
+    with atomic_path(path) as tmp:
+        _write(to_meshio(mesh), tmp, fmt)
+    return path
+
+
+def _format(path: Path) -> str:
+    if path.suffix not in FORMATS:
+        raise ValueError(f"{path}: unknown mesh format {path.suffix!r}; write .vtu or one of "
+                         f"{', '.join(FORMATS)}")
+    return FORMATS[path.suffix]
+
+
+def _write(m, path, fmt):
+    if fmt == "gmsh":
+        m.point_sets = {}       # Gmsh keeps sets as physical groups of cells, not of nodes
+        m.write(path, file_format="gmsh", binary=True)   # its ASCII writer mangles numpy 2 scalars
+    else:
+        m.write(path, file_format=fmt)
+
+
+def convert_series(pvd, formats) -> list[Path]:
+    """Write the steps of a :class:`gelkit.vtkio.PVDWriter` again in ``formats``: ``"xdmf"``
+    (NAME.xdmf + NAME.h5, every step at its PVD time) and ``"msh"`` (NAME.msh, the last step)."""
+    import meshio
+
+    base = pvd.path.parent
+    steps = [(t, meshio.read(base / f)) for t, f in pvd.datasets]
+    written = []
+    if "xdmf" in formats:
+        first = steps[0][1]
+        written += write_xdmf_series(pvd.path.with_suffix(".xdmf"), first.points, first.cells,
+                                     [(t, m.point_data, m.cell_data) for t, m in steps])
+    if "msh" in formats:
+        path = pvd.path.with_suffix(".msh")
+        last = steps[-1][1]
+        m = meshio.Mesh(last.points, last.cells, point_data=last.point_data,
+                        cell_data={k: v for k, v in last.cell_data.items()})
+        with _atomic(path) as tmp:
+            _write(m, tmp, "gmsh")
+        written.append(path)
+    return written
+
+
+def write_xdmf_series(path, points, cells, steps) -> list[Path]:
+    """An XDMF time series (one mesh, data per time); heavy data in ``NAME.h5`` when h5py is
+    installed, else inline in the XML (meshio's XDMF writer needs h5py for its HDF5 form only).
+    Returns the files written."""
+    import meshio
+
+    try:
+        import h5py  # noqa: F401
+
+        data_format = "HDF"
+    except ImportError:
+        data_format = "XML"
+    path = Path(path)
+    as_float = lambda d: {k: np.asarray(v, dtype=float) for k, v in d.items()}  # noqa: E731
+    with meshio.xdmf.TimeSeriesWriter(path, data_format=data_format) as w:
+        w.write_points_cells(points, cells)
+        for t, point_data, cell_data in steps:
+            w.write_data(t, point_data=as_float(point_data),
+                         cell_data={k: [np.asarray(b, dtype=float) for b in v] for k, v in cell_data.items()})
+    return [path] + ([path.with_suffix(".h5")] if data_format == "HDF" else [])
+
+
+def _atomic(path):
+    from gelkit.output import atomic_path
+
+    return atomic_path(path)
+
+
+def read_mesh(path):
+    """Read any mesh meshio knows (``meshio.read``); errors name the file."""
+    import meshio
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"{path}: no such mesh file")
+    try:
+        return meshio.read(path)
+    except Exception as exc:  # meshio raises many kinds (ReadError, KeyError, AssertionError)
+        raise ValueError(f"{path}: meshio could not read it ({type(exc).__name__}: {exc})") from exc
