@@ -1,0 +1,146 @@
+"""FE output that other tools read: meshio reads every VTU, the time axis is the stimulus, stresses
+carry units and the scaled stress, the displacement and stress are ParaView's active vector and
+tensor, and the whole cell written from an eighth is its exact mirror image."""
+
+import json
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+
+meshio = pytest.importorskip("meshio")
+vtk = pytest.importorskip("vtk")
+
+from gelkit.vtkio import read_vtu, read_vtu_field_data  # noqa: E402
+
+
+def _steps(run):
+    root = ET.parse(run / "c.pvd").getroot()
+    return [(float(d.get("timestep")), run / d.get("file")) for d in root.iter("DataSet")]
+
+
+@pytest.mark.parametrize("key", ["eighth_as_whole", "eighth", "whole"])
+def test_meshio_reads_every_vtu_with_its_fields(solved, key):
+    steps = _steps(solved[key])
+    assert len(steps) >= 2
+    for t, vtu in steps:
+        m = meshio.read(vtu)
+        assert m.cells[0].type == "hexahedron"
+        assert m.point_data["displacement"].shape == (len(m.points), 3)
+        assert m.cell_data["cauchy_stress"][0].shape[1] == 9
+        assert m.field_data["TimeValue"][0] == t            # the PVD time is the step's stimulus
+        assert m.field_data["stimulus_chi"][0] == t
+        meta = json.loads(bytes(m.field_data["gelkit_metadata"].astype(np.uint8)))
+        assert meta["time_axis"] == "stimulus chi (dimensionless)" and meta["stimulus"] == "chi"
+        assert meta["units"]["cauchy_stress"] == "kT/v"
+        assert meta["part"] == ("whole" if key != "eighth" else "eighth")
+        assert m.field_data["part_code"][0] == (1 if key != "eighth" else 0)
+    assert "timestep = stimulus chi" in (solved[key] / "c.pvd").read_text()
+
+
+def test_scaled_stress_is_sigma_over_nv_vm(solved):
+    fd = read_vtu_field_data(_steps(solved["eighth"])[-1][1])
+    back = read_vtu(_steps(solved["eighth"])[-1][1])
+    nv_vm = fd["nv_vm"][0]
+    assert nv_vm == 1e-4                                   # the cell scene's default Nv/V_m
+    np.testing.assert_allclose(back.cell_data["cauchy_stress_over_nv_vm"],
+                               back.cell_data["cauchy_stress"] / nv_vm, rtol=1e-14)
+    np.testing.assert_allclose(back.cell_data["sigma_zz"], back.cell_data["cauchy_stress"][:, 8], rtol=0)
+
+
+def test_displacement_and_stress_are_the_active_vector_and_tensor(solved):
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(_steps(solved["eighth"])[-1][1]))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert grid.GetPointData().GetVectors().GetName() == "displacement"
+    tensors = grid.GetCellData().GetTensors()
+    assert tensors.GetName() == "cauchy_stress"
+    assert [tensors.GetComponentName(i) for i in range(9)] == ["XX", "XY", "XZ", "YX", "YY", "YZ",
+                                                                "ZX", "ZY", "ZZ"]
+
+
+def test_vtk_reflect_of_the_eighth_flips_the_active_fields_like_gelkit(solved):
+    """ParaView's Reflect (vtkReflectionFilter, default settings) applied to the eighth gives
+    the fields gelkit writes on its mirror image: u_x -> -u_x, sigma_xy -> -sigma_xy."""
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(_steps(solved["eighth"])[-1][1]))
+    refl = vtk.vtkReflectionFilter()
+    refl.SetInputConnection(reader.GetOutputPort())
+    refl.SetPlaneToXMin()
+    refl.CopyInputOff()
+    refl.Update()
+    out = refl.GetOutput()
+    X = vtk_to_numpy(out.GetPoints().GetData())
+    u = vtk_to_numpy(out.GetPointData().GetArray("displacement"))
+    sig = vtk_to_numpy(out.GetCellData().GetArray("cauchy_stress"))
+    eighth = read_vtu(_steps(solved["eighth"])[-1][1])
+    order = np.lexsort(np.round(eighth.points, 9).T)
+    order_r = np.lexsort(np.round(X * [-1, 1, 1], 9).T)
+    np.testing.assert_allclose(u[order_r], eighth.point_data["displacement"][order] * [-1, 1, 1], atol=1e-12)
+    S = np.array([-1.0, 1, 1])
+    flip = (S[:, None] * S[None, :]).ravel()
+    np.testing.assert_allclose(np.sort(sig[:, 1]), np.sort(eighth.cell_data["cauchy_stress"][:, 1] * flip[1]))
+
+
+def _cell_volumes(vtu):
+    """Cell volumes by vtk's own vtkCellSizeFilter (independent of gelkit's quadrature)."""
+    from vtk.util.numpy_support import vtk_to_numpy
+
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(vtu))
+    size = vtk.vtkCellSizeFilter()
+    size.SetInputConnection(reader.GetOutputPort())
+    size.Update()
+    return vtk_to_numpy(size.GetOutput().GetCellData().GetArray("Volume"))
+
+
+def test_mirrored_whole_cell_displacement_is_odd_under_each_mirror(solved):
+    whole = read_vtu(_steps(solved["eighth_as_whole"])[-1][1])
+    X, u = whole.points, whole.point_data["displacement"]
+    key = {tuple(x): i for i, x in enumerate(np.round(X, 9))}
+    for axis in range(3):
+        S = np.ones(3)
+        S[axis] = -1
+        partner = np.array([key[tuple(x)] for x in np.round(X * S, 9)])
+        np.testing.assert_array_equal(u[partner], u * S)          # u(S X) = S u(X)
+        assert np.abs(u[:, axis]).max() > 1e-3                   # and the field is not zero
+
+
+def test_integral_of_J_over_the_whole_cell_is_8_times_the_eighths(solved):
+    e_vtu, w_vtu = _steps(solved["eighth"])[-1][1], _steps(solved["eighth_as_whole"])[-1][1]
+    J_e, J_w = read_vtu(e_vtu).cell_data["J"], read_vtu(w_vtu).cell_data["J"]
+    V_e, V_w = _cell_volumes(e_vtu), _cell_volumes(w_vtu)
+    assert (J_w * V_w).sum() == pytest.approx(8 * (J_e * V_e).sum(), rel=1e-12)
+    fd = read_vtu_field_data(w_vtu)
+    assert fd["gel_volume"][0] == pytest.approx(V_w.sum(), rel=1e-12)
+
+
+def test_mirrored_eighth_matches_a_solve_of_the_whole_periodic_cell(solved):
+    """The same cell solved whole with periodic conditions (Eq. 15-16) gives the mirrored eighth's
+    fields: J and the stress cell by cell, the displacement up to a rigid translation."""
+    a = read_vtu(_steps(solved["eighth_as_whole"])[-1][1])
+    b = read_vtu(_steps(solved["whole"])[-1][1])
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_allclose(a.cell_data["J"], b.cell_data["J"], rtol=1e-7)
+    scale = np.abs(b.cell_data["cauchy_stress"]).max()
+    np.testing.assert_allclose(a.cell_data["cauchy_stress"], b.cell_data["cauchy_stress"], atol=1e-6 * scale)
+    du = a.point_data["displacement"] - b.point_data["displacement"]
+    np.testing.assert_allclose(du, du.mean(axis=0) + 0 * du, atol=1e-7 * np.abs(b.point_data["displacement"]).max())
+
+
+def test_series_again_as_xdmf_and_gmsh(solved):
+    run = solved["eighth_as_whole"]
+    steps = _steps(run)
+    with meshio.xdmf.TimeSeriesReader(run / "c.xdmf") as r:
+        points, _cells = r.read_points_cells()
+        assert r.num_steps == len(steps)
+        t, pd, cd = r.read_data(r.num_steps - 1)
+    last = read_vtu(steps[-1][1])
+    assert t == pytest.approx(steps[-1][0], rel=1e-14)
+    np.testing.assert_allclose(pd["displacement"], last.point_data["displacement"])
+    g = meshio.read(run / "c.msh")
+    np.testing.assert_allclose(g.point_data["displacement"], last.point_data["displacement"])
+    np.testing.assert_allclose(g.cell_data["J"][0], last.cell_data["J"])

@@ -1,0 +1,68 @@
+"""Installs that fit the job: the theory runs without the FE stack (pyamg, vtk, meshio), an FE case
+without it stops at validation with exit code 2 naming the extra, and ``.[test]`` still brings it."""
+
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+FE_STACK = ("pyamg", "vtk", "vtkmodules", "meshio")
+
+#: run the gelkit CLI with the FE stack's imports refused, then list what got imported
+BLOCKED_CLI = f"""
+import importlib.abc, sys
+class Block(importlib.abc.MetaPathFinder):
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] in {FE_STACK!r}:
+            raise ModuleNotFoundError(f"No module named {{name!r}} (blocked)", name=name)
+sys.meta_path.insert(0, Block())
+from gelkit.cli import app
+try:
+    code = app(sys.argv[1:], standalone_mode=False) or 0      # click returns typer.Exit's code
+except SystemExit as e:
+    code = e.code
+except BaseException as e:
+    code = getattr(e, "exit_code", 1)
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in {FE_STACK!r})
+print("LOADED", loaded)
+sys.exit(code)
+"""
+
+
+def _blocked(*args, cwd):
+    return subprocess.run([sys.executable, "-c", BLOCKED_CLI, *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_a_theory_case_runs_without_the_fe_stack(tmp_path):
+    res = _blocked("run", REPO / "cases" / "fig1b_chi_phi.toml", "--out", tmp_path / "out", "--quiet",
+                   cwd=tmp_path)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "LOADED []" in res.stdout
+    assert (tmp_path / "out" / "run.json").is_file()
+
+
+def test_an_fe_case_without_the_fe_stack_exits_2_naming_the_extra(tmp_path):
+    case = REPO / "cases" / "fig5_through_fiber.toml"
+    for args in (["validate", case], ["run", case, "--out", tmp_path / "o"]):
+        res = _blocked(*args, cwd=tmp_path)
+        assert res.returncode == 2, res.stdout + res.stderr
+        assert "solver.kind" in res.stderr and "pip install 'gelkit[fe]'" in res.stderr
+        assert "pyamg" in res.stderr
+    assert not (tmp_path / "o").exists()                       # nothing written
+
+
+def test_gelkit_mesh_without_vtk_exits_2(tmp_path):
+    res = _blocked("mesh", REPO / "cases" / "fig5_through_fiber.toml", "--out", tmp_path / "m.vtu",
+                   cwd=tmp_path)
+    assert res.returncode == 2 and "gelkit[fe]" in res.stderr, res.stdout + res.stderr
+
+
+def test_pyproject_puts_the_fe_stack_in_an_extra_that_test_includes():
+    project = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]
+    names = lambda reqs: {r.split(">")[0].split("[")[0].split("=")[0].strip() for r in reqs}  # noqa: E731
+    assert names(project["dependencies"]) == {"numpy", "scipy", "pydantic", "typer", "rich", "matplotlib"}
+    extras = project["optional-dependencies"]
+    assert names(extras["fe"]) == {"pyamg", "vtk", "meshio"}
+    assert "gelkit[fe]" in extras["test"]                    # pip install -e ".[test]" brings the FE stack

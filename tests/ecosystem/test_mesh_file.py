@@ -1,0 +1,113 @@
+"""The ``mesh-file`` geometry: a gelkit mesh written by ``gelkit mesh`` (VTU, Gmsh) and read back
+solves to the built-in geometry's alpha_perp; mismatched periodic faces are refused with exit 2."""
+
+import json
+
+import numpy as np
+import pytest
+
+from .conftest import cell_case, run_cli
+
+meshio = pytest.importorskip("meshio")
+pytest.importorskip("vtk")
+
+
+def _alpha_perp(run):
+    return json.loads((run / "run.json").read_text())["summary"]["alpha_perp"]
+
+
+@pytest.mark.parametrize("part, suffix", [("whole", ".msh"), ("eighth", ".vtu")])
+def test_mesh_file_round_trip_gives_the_built_in_alpha_perp(tmp_path, part, suffix):
+    built_in = cell_case(tmp_path, part, name="builtin.toml")
+    mesh = tmp_path / f"cell{suffix}"
+    res = run_cli("mesh", built_in, "--out", mesh)
+    assert res.exit_code == 0, res.output
+    from_file = cell_case(tmp_path, part, name="file.toml", geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{mesh}"
+        part = "{part}"
+        """)
+    for case in (built_in, from_file):
+        res = run_cli("run", case, "--out", tmp_path / case.stem, "--quiet")
+        assert res.exit_code == 0, res.output
+    a, b = _alpha_perp(tmp_path / "builtin"), _alpha_perp(tmp_path / "file")
+    assert a < 0.99                                  # the fiber holds the gel: a real contraction
+    assert b == pytest.approx(a, abs=1e-10)
+
+
+def test_gelkit_mesh_writes_xdmf_and_gmsh_with_the_sets(tmp_path):
+    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
+
+    case = cell_case(tmp_path, "whole")
+    ref = FiberCell(Params(d=10, l_over_d=2, L_over_l=1.5, D_over_d=2, element="hex8", part="whole")).build()
+    for suffix in (".msh", ".xdmf"):
+        res = run_cli("mesh", case, "--out", tmp_path / f"m{suffix}")
+        assert res.exit_code == 0, res.output
+    g = meshio.read(tmp_path / "m.msh")
+    np.testing.assert_array_equal(g.points, ref.points)
+    np.testing.assert_array_equal(g.cells[0].data, ref.cells)
+    assert set(np.flatnonzero(g.point_data["set_fiber"])) == set(ref.point_sets["fiber"])
+    with meshio.xdmf.TimeSeriesReader(tmp_path / "m.xdmf") as r:
+        points, cells = r.read_points_cells()
+        _t, pd, _cd = r.read_data(0)
+    np.testing.assert_array_equal(cells[0].data, ref.cells)
+    assert set(np.flatnonzero(pd["set_face_x+"])) == set(ref.point_sets["face_x+"])
+    res = run_cli("mesh", case, "--out", tmp_path / "m.stl")
+    assert res.exit_code == 2 and "unknown mesh format '.stl'" in res.output
+
+
+def test_gelkit_mesh_help_shows_the_geometry_section_name():
+    res = run_cli("mesh", "--help")
+    assert "[geometry] section" in res.output
+
+
+def _whole_mesh_file(tmp_path, shift=None):
+    from gelkit.meshio_io import to_meshio
+    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
+
+    mesh = FiberCell(Params(d=10, l_over_d=2, L_over_l=1.5, D_over_d=2, element="hex8", part="whole")).build()
+    m = to_meshio(mesh)
+    if shift is not None:
+        node = mesh.point_sets["face_x+"][len(mesh.point_sets["face_x+"]) // 2]
+        m.points[node] += shift
+    path = tmp_path / "user.vtu"
+    m.write(path)
+    return path, mesh
+
+
+def test_mismatched_periodic_faces_are_refused_with_the_mismatch(tmp_path):
+    path, _ = _whole_mesh_file(tmp_path, shift=[0.0, 0.3, 0.0])
+    case = cell_case(tmp_path, geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{path}"
+        """)
+    res = run_cli("run", case, "--out", tmp_path / "out")
+    assert res.exit_code == 2, res.output
+    assert "periodic faces along x do not match" in res.output
+    assert "0.3 nm away" in res.output and "1 of" in res.output
+    assert not (tmp_path / "out").exists()
+
+
+def test_missing_node_set_names_what_the_file_has(tmp_path):
+    path, _ = _whole_mesh_file(tmp_path)
+    case = cell_case(tmp_path, geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{path}"
+        faces = {{ "face_y-" = "bottom" }}
+        """)
+    res = run_cli("validate", case)
+    assert res.exit_code == 2
+    assert "no node set 'bottom'" in res.output and "set_face_y-" in res.output
+
+
+def test_periodic_pairs_match_the_generators_exact_pairs(tmp_path):
+    from gelkit_builtins.geometry.mesh_file import MeshFile, Params
+
+    path, ref = _whole_mesh_file(tmp_path)
+    mesh = MeshFile(Params(file=str(path))).build()
+    for a in "xyz":
+        assert {tuple(p) for p in mesh.periodic_pairs[a]} == {tuple(p) for p in ref.periodic_pairs[a]}
+    assert mesh.info["fiber"] == "capped" and mesh.info["D"] == pytest.approx(20.0)
