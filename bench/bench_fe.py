@@ -35,7 +35,7 @@ CASES = {
     "through_Dd3": dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0),
     "capped_ld20": dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0),
 }
-#: Richardson references of A (convergence cases, issue 5): through fiber from hex27 (orders
+#: Richardson references of A (the convergence cases): through fiber from hex27 (orders
 #: 3.75 / 4.0), capped from hex27 Q2/P1 over three levels (order 4.8)
 A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555179}
 

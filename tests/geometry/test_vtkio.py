@@ -46,6 +46,39 @@ def test_round_trip_with_sets_and_data(tmp_path, mesh):
     assert 'compressor="vtkZLibDataCompressor"' in head and 'format="appended"' in head
 
 
+def test_meshio_reads_the_mesh_vtu_with_sets_and_provenance(tmp_path, mesh):
+    meshio = pytest.importorskip("meshio")
+    import json
+
+    path = write_mesh_vtu(mesh, tmp_path / "m.vtu")
+    m = meshio.read(path)                          # a string field array made this an AssertionError
+    assert m.cells[0].type == ("hexahedron" if mesh.nodes_per_cell == 8 else "hexahedron27")
+    np.testing.assert_array_equal(m.cells[0].data, mesh.cells)
+    np.testing.assert_array_equal(m.points, mesh.points)
+    assert set(np.flatnonzero(m.point_data["set_fiber"])) == set(mesh.point_sets["fiber"])
+    assert m.field_data["part_code"][0] == 1 and m.field_data["fiber_code"][0] == 1
+    assert m.field_data["nodes_per_cell"][0] == mesh.nodes_per_cell
+    meta = json.loads(bytes(m.field_data["gelkit_metadata"].astype(np.uint8)))
+    assert meta["part"] == "whole" and meta["element"] == ("hex8" if mesh.nodes_per_cell == 8 else "hex27")
+    assert meta["params"]["D_over_d"] == 3 and meta["counts"] == mesh.info["counts"]
+
+
+def test_tensors_carry_component_names_and_the_active_vector_and_tensor(tmp_path, mesh):
+    import vtk
+
+    n, m = mesh.n_points, mesh.n_cells
+    path = write_vtu(tmp_path / "t.vtu", mesh, point_data={"displacement": np.zeros((n, 3))},
+                     cell_data={"cauchy_stress": np.zeros((m, 3, 3))},
+                     active={"vectors": "displacement", "tensors": "cauchy_stress"})
+    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader.SetFileName(str(path))
+    reader.Update()
+    grid = reader.GetOutput()
+    assert grid.GetPointData().GetVectors().GetName() == "displacement"
+    t = grid.GetCellData().GetTensors()
+    assert [t.GetComponentName(i) for i in range(9)] == ["XX", "XY", "XZ", "YX", "YY", "YZ", "ZX", "ZY", "ZZ"]
+
+
 def test_cell_type_is_vtk_hexahedron(tmp_path, mesh):
     import vtk
 
@@ -83,6 +116,8 @@ def test_pvd_is_rewritten_after_every_step_with_relative_paths(tmp_path, mesh):
         assert [float(s.get("timestep")) for s in sets] == [0.0, 0.25, 1.0][:k + 1]
         assert sets[-1].get("file") == f"run/run_{k:04d}.vtu"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["run", "run.pvd"]
+    assert read_vtu_field_data(vtu)["TimeValue"][0] == 1.0
+    assert "timestep = step" in (tmp_path / "run.pvd").read_text()
     with pytest.raises(ValueError, match=".pvd"):
         PVDWriter(tmp_path / "run.xml")
 

@@ -3,8 +3,8 @@
 ``q`` holds the free nodal displacements (``n_u`` "local" columns of T, one non-zero per row
 except for periodic images) followed by ``n_m`` macroscopic unknowns (columns that couple to
 whole faces). ``g`` is an affine displacement field (zero, or the homogeneous prestretched state)
-that every constraint is satisfied by; q = 0 gives u = g. No penalties (fe-notes: penalty ties
-cost 2e-4 in alpha).
+that every constraint is satisfied by; q = 0 gives u = g. No penalties (a penalty tie
+would cost accuracy in alpha).
 
 Eighth cell (mirror-symmetric cell, positive octant):
     rigid fiber: u = g on ``fiber``; symmetry planes: u_d = 0 on ``sym_d``;

@@ -10,8 +10,8 @@ so AMG only ever sees K_uu. ``AMGSolver`` preconditions CG on the whole bordered
 the exact block factorisation  P^-1 = U diag(M, S^-1) U^T,  M one V-cycle of pyamg smoothed
 aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = W^T A W with W = [-Z; I] (n_m x n_m,
 the Galerkin form of K_mm - K_mu K_uu^-1 K_um, SPD for any Z):
-one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (indefinite
-tangent, fe-notes) switches to GMRES with the same preconditioner, then to the direct solver.
+one V-cycle per CG iteration, symmetric, SPD when K is. Negative curvature in CG (an indefinite
+tangent) switches to GMRES with the same preconditioner, then to the direct solver.
 ``DirectSolver`` factorises K_uu with SciPy's SuperLU and does the same Schur step exactly.
 
 Aggregation on body-fitted meshes
@@ -241,7 +241,7 @@ class AMGSolver:
     ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
     ``aggregate = ("geometric", {"beta": b})`` (module docstring);
     ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
-    tangent on the finest level (fe-notes: same iterations, setup 0.28 s -> 0.05 s);
+    tangent on the finest level (same iterations, less set-up time);
     ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
     ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
     coordinates: about 15 % fewer iterations for twice the coarse operators and setup).

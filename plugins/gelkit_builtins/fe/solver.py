@@ -28,7 +28,7 @@ Stage = str | tuple[str, dict[str, Any]]
 #: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
 #: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
 #: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
-#: 6-10k, and SuperLU's fill grows fast beyond (fe-notes: 72 s at 24k))
+#: 6-10k, and SuperLU's fill grows fast beyond (72 s at 24k))
 AUTO_DIRECT_MAX_DOFS = 8_000
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): SuperLU/AMG
 #: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
@@ -40,10 +40,10 @@ class AMGParams(StrictModel):
     """pyamg ``smoothed_aggregation_solver`` options, each stage as ``name`` or ``[name, {opts}]``."""
 
     strength: Stage = DEFAULT_AMG["strength"]
-    """strength of connection; fe-notes: symmetric with theta = 0"""
+    """strength of connection (default: symmetric with theta = 0)"""
     aggregate: Stage = DEFAULT_AMG["aggregate"]
     smooth: Stage = DEFAULT_AMG["smooth"]
-    """prolongation smoother; fe-notes: jacobi, omega = 4/3"""
+    """prolongation smoother (default: jacobi, omega = 4/3)"""
     presmoother: Stage = DEFAULT_AMG["presmoother"]
     postsmoother: Stage = DEFAULT_AMG["postsmoother"]
     max_coarse: int = DEFAULT_AMG["max_coarse"]
@@ -81,7 +81,7 @@ class HexFESolver:
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
         0.25 nm gel layer of a through-fiber cell at D/d = 1.05; choose it for capped cells, where
-        full hex27 locks: issue 5)"""
+        full hex27 locks: convergence_fig7_ld20.toml)"""
         chunk: int | None = None
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
@@ -96,7 +96,7 @@ class HexFESolver:
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
         one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
         skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
-        paths lose stability part-way (issue 6 report)"""
+        paths lose stability part-way"""
         output_part: Literal["eighth", "whole"] | None = None
         """cell written to the VTU/PVD files: None the solved mesh; "whole" an eighth-cell solution
         mirrored onto the whole cell (vectors and tensors reflected); "eighth" the eighth

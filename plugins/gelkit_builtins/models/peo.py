@@ -1,7 +1,7 @@
 """PEO in water: the hydrogen-bonding lattice model after Dormidontova (2002); stimulus T in kelvin.
 
-Water and the ether oxygens of PEO compete as acceptors of water's hydrogen bonds (see
-docs/peo-model.md for the derivation). Per lattice site (one water volume v), with
+Water and the ether oxygens of PEO compete as acceptors of water's hydrogen bonds (the
+derivation follows below). Per lattice site (one water volume v), with
 phi the EO volume fraction, f_v = v_water/v_EO, r = f_v phi/(1-phi):
 
     x  fraction of EO acceptors bonded to a water H
@@ -56,8 +56,8 @@ class PEODormidontova:
         PROVISIONAL defaults. They were chosen to reproduce the known phase behaviour of PEO/water
         (calibration targets): theta temperatures of about 370 K (the LCST, near 100 C) and
         510 K (top of the closed loop), and a free gel with Nv/V_m = 0.002 that contracts
-        continuously on heating over 0.05 <= phi <= 0.54. Override any of them in the case
-        file (``[model.params]``).
+        continuously on heating over 0.05 <= phi <= 0.54. Override any of them directly in the
+        case file's ``[model]`` section (``dE_w = -1800.0``).
         """
 
         dE_w: float = -1800.0
