@@ -27,20 +27,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from gelkit_builtins.labels import stimulus_unit
+
 CSV_COLUMNS = ("step", "stimulus", "alpha_perp", "alpha_par", "A", "mean_phi", "newton_iterations",
                "krylov_iterations", "time", "residual", "alpha_perp_y", "t")
-#: units of the stimuli the built-in models use (a model may set ``stimulus_unit`` itself)
-STIMULUS_UNITS = {"T": "K", "chi": ""}
 UNITS = {"displacement": "nm", "cauchy_stress": "kT/v", "sigma_zz": "kT/v",
          "cauchy_stress_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",
          "sigma_zz_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",
          "J": "1 (volume ratio to the reference gel)", "polymer_fraction": "1"}
-
-
-def stimulus_unit(model) -> str:
-    """The unit of a model's stimulus: its ``stimulus_unit``, else the built-ins' ("K" for T)."""
-    name = getattr(model, "stimulus", "stimulus")
-    return getattr(model, "stimulus_unit", STIMULUS_UNITS.get(name, ""))
 
 
 def part_map(mesh, output_part):

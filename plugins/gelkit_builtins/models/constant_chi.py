@@ -19,6 +19,8 @@ class ConstantChi:
         """Constant chi has no parameters of its own: chi is the stimulus."""
 
     stimulus: ClassVar[str] = "chi"
+    #: the model's name in plots
+    label: ClassVar[str] = "constant chi"
     #: chi_bar = chi: the closed forms of Eq. 5-6 apply with the stimulus itself
     chi_bar_is_stimulus: ClassVar[bool] = True
     stimulus_bounds = (-50.0, 50.0)

@@ -76,6 +76,9 @@ class PEODormidontova:
         """volume ratio v_water/v_EO = 18.07/39.0 (cm^3/mol): EO monomers per site are f_v phi"""
 
     stimulus: ClassVar[str] = "T"
+    stimulus_unit: ClassVar[str] = "K"
+    #: the model's name in plots
+    label: ClassVar[str] = "PEO (Dormidontova)"
     #: temperatures (K) where roots of the stimulus are sought; the model itself holds for T > 0
     stimulus_bounds = (200.0, 800.0)
 

@@ -13,6 +13,7 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit.schema import FractionRange, Range, StrictModel
+from gelkit_builtins.labels import model_label
 from gelkit_builtins.theory.protocol import amax_grid
 
 
@@ -73,7 +74,7 @@ class AmaxMap:
             run.write_csv("amax_map_constant_chi.csv", _tidy(ref))
         if self.params.plot:
             for k, m in enumerate(maps):
-                fig = plot_map(m, type(self.model).__name__, ref[k] if ref else None)
+                fig = plot_map(m, model_label(self.model), ref[k] if ref else None)
                 run.save_figure(fig, f"amax_nv_vm_{m['nv_vm'].flat[0]:.0e}.png")
         return summarise(maps, ref)
 

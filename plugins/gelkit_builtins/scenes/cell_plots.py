@@ -167,7 +167,7 @@ def _fig7(rows, keys):
     others = [k for k in keys if k != X_L]
     group = others[0] if others else None
     fig, ax = plt.subplots(figsize=(5.6, 4.2), constrained_layout=True)
-    ins = ax.inset_axes([0.5, 0.09, 0.47, 0.42])
+    ins = ax.inset_axes([0.5, 0.2, 0.47, 0.36])     # high enough for its l/d label above the axis
     for i, (g, grp) in enumerate(_groups(rows, group).items()):
         grp = sorted(grp, key=lambda r: r[X_L])
         x = [r[X_L] for r in grp]
@@ -178,7 +178,8 @@ def _fig7(rows, keys):
         ins.plot(x, [r["alpha_par"] for r in grp], "s-", ms=2.5, color="tab:red",
                  label=r"$\alpha_\parallel$" if i == 0 else None)
     ins.axhline(PAPER["alpha0"], color="0.5", ls=":", lw=0.8)
-    ins.set_xlabel("l/d", fontsize=7)
+    ins.set_xlabel("l/d", fontsize=7, labelpad=1)
+    ins.set_ylabel(r"$\alpha$", fontsize=7, labelpad=1)
     ins.tick_params(labelsize=6)
     ins.legend(fontsize=6, loc="center right", framealpha=0.8)
     ax.set_xlabel("l/d")

@@ -18,11 +18,10 @@ from pydantic import Field, field_validator
 from gelkit import thermo
 from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
+from gelkit_builtins.labels import model_label, stimulus_label, stimulus_value
 from gelkit_builtins.theory import generic
 
 
-def _label(model) -> str:
-    return {"T": "T (K)", "chi": r"$\chi$"}.get(model.stimulus, model.stimulus)
 
 
 class ChiCurves:
@@ -85,7 +84,7 @@ class ChiCurves:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
         for s in self.params.stimulus:
             k = cols["stimulus"] == s
-            (ln,) = axes[0].plot(cols["phi"][k], cols["chi_eff"][k], label=f"{self.model.stimulus} = {s:g}")
+            (ln,) = axes[0].plot(cols["phi"][k], cols["chi_eff"][k], label=stimulus_value(self.model, s))
             axes[1].plot(cols["phi"][k], cols["chi_bar_osmotic"][k], color=ln.get_color())
             axes[1].plot(cols["phi"][k], cols["chi_bar_printed"][k], color=ln.get_color(), ls=":")
         axes[0].set_ylabel(r"$\chi_{\rm eff}$")
@@ -93,6 +92,7 @@ class ChiCurves:
         for ax in axes:
             ax.set_xlabel(r"$\phi$")
         axes[0].legend(fontsize=8)
+        fig.suptitle(rf"{model_label(self.model)}: $\chi_{{\rm eff}}$ and $\bar\chi$ against $\phi$", fontsize=9)
         fig.tight_layout()
         return fig
 
@@ -168,10 +168,11 @@ class TPhiCurves:
         for i, (pc, h) in enumerate(held.items()):
             ax.plot(phi, h["s"], color=f"C{i + 1}", label=rf"held, $\phi_c$ = {pc:g}")
         ax.set_xlabel(r"$\phi$")
-        ax.set_ylabel(_label(self.model))
+        ax.set_ylabel(stimulus_label(self.model))
         if self.model.stimulus == "T":
-            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":")
-        ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
+            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":",
+                       label=f"{generic.T_BOIL:g} K (water boils at 1 atm)")
+        ax.set_title(f"{model_label(self.model)}: Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
         return fig
