@@ -130,6 +130,9 @@ def describe() -> list[dict]:
                 obj = load(section, name)
                 doc = (getattr(obj, "__doc__", "") or "").strip().splitlines()
                 row["summary"] = doc[0] if doc else ""
+                missing = missing_extra(getattr(obj, "requires_modules", ()))
+                if missing:
+                    row["status"], row["summary"] = "error", f"{row['summary']} ({missing})"
             except PluginError as exc:
                 row["status"] = "error"
                 row["summary"] = str(exc)

@@ -48,10 +48,11 @@ def run_cli(*args):
 @pytest.fixture(scope="module")
 def solved(tmp_path_factory):
     """{part: run folder} of the small cell solved as an eighth written whole (with XDMF and
-    msh), as an eighth written as is, and as the whole periodic cell."""
+    msh), as an eighth written as is, as the whole periodic cell, and that written as its eighth."""
     out = {}
     for key, part, solver in [("eighth_as_whole", "eighth", 'output_part = "whole"\nformats = ["xdmf", "msh"]'),
-                              ("eighth", "eighth", ""), ("whole", "whole", "")]:
+                              ("eighth", "eighth", ""), ("whole", "whole", ""),
+                              ("whole_as_eighth", "whole", 'output_part = "eighth"')]:
         tmp = tmp_path_factory.mktemp(key)
         res = run_cli("run", cell_case(tmp, part, solver), "--out", tmp / "run", "--quiet")
         assert res.exit_code == 0, res.output

@@ -144,3 +144,18 @@ def test_series_again_as_xdmf_and_gmsh(solved):
     g = meshio.read(run / "c.msh")
     np.testing.assert_allclose(g.point_data["displacement"], last.point_data["displacement"])
     np.testing.assert_allclose(g.cell_data["J"][0], last.cell_data["J"])
+
+
+def test_eighth_of_a_whole_cell_solve_matches_the_eighth_cell_solve(solved):
+    """output_part = "eighth" cuts the whole periodic solve to x, y, z >= 0; it agrees with the
+    eighth solved with symmetry conditions, cell by cell (matched by their centres)."""
+    a = read_vtu(_steps(solved["whole_as_eighth"])[-1][1])
+    b = read_vtu(_steps(solved["eighth"])[-1][1])
+    assert len(a.cells) == len(b.cells) and (a.points >= 0).all()
+    centre = lambda v: np.lexsort(np.round(v.points[v.cells].mean(axis=1), 9).T)  # noqa: E731
+    ia, ib = centre(a), centre(b)
+    np.testing.assert_allclose(a.cell_data["J"][ia], b.cell_data["J"][ib], rtol=1e-7)
+    for name in ("sym_x", "face_z", "fiber"):
+        assert a.point_data[f"set_{name}"].sum() == b.point_data[f"set_{name}"].sum()
+    fd = read_vtu_field_data(_steps(solved["whole_as_eighth"])[-1][1])
+    assert fd["part"] == "eighth" and fd["part_code"][0] == 0

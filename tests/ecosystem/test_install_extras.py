@@ -53,6 +53,14 @@ def test_an_fe_case_without_the_fe_stack_exits_2_naming_the_extra(tmp_path):
     assert not (tmp_path / "o").exists()                       # nothing written
 
 
+def test_gelkit_plugins_without_the_fe_stack_marks_what_needs_it(tmp_path):
+    res = _blocked("plugins", cwd=tmp_path)
+    assert res.returncode == 0, res.stderr
+    rows = {line.split()[2]: line for line in res.stdout.splitlines() if line[:3] in ("ok ", "ERR")}
+    assert rows["hex-fe"].startswith("ERR") and "gelkit[fe]" in rows["hex-fe"]
+    assert rows["mesh-file"].startswith("ERR") and rows["peo"].startswith("ok ")
+
+
 def test_gelkit_mesh_without_vtk_exits_2(tmp_path):
     res = _blocked("mesh", REPO / "cases" / "fig5_through_fiber.toml", "--out", tmp_path / "m.vtu",
                    cwd=tmp_path)

@@ -87,9 +87,22 @@ class WholeToEighth:
         new = np.full(whole.n_points, -1)
         new[used] = np.arange(len(used))
         self.nodes_kept = used
-        sets = {k: new[v][new[v] >= 0] for k, v in whole.point_sets.items()}
-        self.mesh = Mesh(whole.points[used], new[whole.cells[self.cells_kept]], sets,
-                         info={**whole.info, "part": "eighth"})
+        points = whole.points[used]
+        kept = {k: new[v][new[v] >= 0] for k, v in whole.point_sets.items()}
+        tol = 1e-9 * max(1.0, float(np.abs(points).max()))
+        sets = {"fiber": kept.get("fiber", np.zeros(0, dtype=np.int64))}
+        for axis, a in enumerate("xyz"):       # the eighth's names: mirror planes and outer faces
+            sets[f"sym_{a}"] = np.flatnonzero(np.abs(points[:, axis]) <= tol)
+            if f"face_{a}+" in kept:
+                sets[f"face_{a}"] = kept[f"face_{a}+"]
+        from gelkit_builtins.geometry.fiber_cell import face_sets
+
+        cells = new[whole.cells[self.cells_kept]]
+        info = {**whole.info, "part": "eighth"}
+        for key in ("gel_volume", "gel_volume_exact"):
+            if key in info:
+                info[key] = info[key] / 8
+        self.mesh = Mesh(points, cells, sets, face_sets(cells, sets, len(points)), info=info)
 
     def __repr__(self):
         return f"WholeToEighth({len(self.cells_kept)} of the whole cell's cells)"
