@@ -53,7 +53,7 @@ CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: case-
 @app.command()
 def validate(case: CaseArg):
     """Check a case file without running it: every problem is listed, one per line."""
-    from gelkit.case import load_case
+    from gelkit.runner import load_case
 
     try:
         c = load_case(case)
@@ -100,7 +100,7 @@ def mesh(case: CaseArg,
                                  "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk, .inp.")] = None):
     """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU) or,
     through meshio, as XDMF or Gmsh."""
-    from gelkit.case import load_case
+    from gelkit.runner import load_case
     from gelkit.registry import missing_extra
 
     try:
