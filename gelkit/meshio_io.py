@@ -106,14 +106,25 @@ def write_xdmf_series(path, points, cells, steps) -> list[Path]:
         data_format = "HDF"
     except ImportError:
         data_format = "XML"
+    import os
+    import shutil
+    import tempfile
+
     path = Path(path)
     as_float = lambda d: {k: np.asarray(v, dtype=float) for k, v in d.items()}  # noqa: E731
-    with meshio.xdmf.TimeSeriesWriter(path, data_format=data_format) as w:
-        w.write_points_cells(points, cells)
-        for t, point_data, cell_data in steps:
-            w.write_data(t, point_data=as_float(point_data),
-                         cell_data={k: [np.asarray(b, dtype=float) for b in v] for k, v in cell_data.items()})
-    return [path] + ([path.with_suffix(".h5")] if data_format == "HDF" else [])
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
+    try:  # written under the final names in a folder beside, then moved: the .xdmf names its .h5
+        with meshio.xdmf.TimeSeriesWriter(tmp / path.name, data_format=data_format) as w:
+            w.write_points_cells(points, cells)
+            for t, point_data, cell_data in steps:
+                w.write_data(t, point_data=as_float(point_data),
+                             cell_data={k: [np.asarray(b, dtype=float) for b in v] for k, v in cell_data.items()})
+        files = ([path.with_suffix(".h5")] if data_format == "HDF" else []) + [path]
+        for f in files:                              # the heavy data first, the index last
+            os.replace(tmp / f.name, f)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    return files[::-1]
 
 
 def _atomic(path):

@@ -45,7 +45,7 @@ def run_cli(*args):
     return CliRunner().invoke(app, list(map(str, args)))
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def solved(tmp_path_factory):
     """{part: run folder} of the small cell solved as an eighth written whole (with XDMF and
     msh), as an eighth written as is, as the whole periodic cell, and that written as its eighth."""

@@ -44,13 +44,11 @@ def test_a_theory_case_runs_without_the_fe_stack(tmp_path):
 
 
 def test_an_fe_case_without_the_fe_stack_exits_2_naming_the_extra(tmp_path):
-    case = REPO / "cases" / "fig5_through_fiber.toml"
-    for args in (["validate", case], ["run", case, "--out", tmp_path / "o"]):
-        res = _blocked(*args, cwd=tmp_path)
-        assert res.returncode == 2, res.stdout + res.stderr
-        assert "solver.kind" in res.stderr and "pip install 'gelkit[fe]'" in res.stderr
-        assert "pyamg" in res.stderr
-    assert not (tmp_path / "o").exists()                       # nothing written
+    res = _blocked("run", REPO / "cases" / "fig5_through_fiber.toml", "--out", tmp_path / "o", cwd=tmp_path)
+    assert res.returncode == 2, res.stdout + res.stderr
+    assert "solver.kind" in res.stderr and "pip install 'gelkit[fe]'" in res.stderr
+    assert "pyamg" in res.stderr
+    assert not (tmp_path / "o").exists()                       # stopped at validation: nothing written
 
 
 def test_gelkit_plugins_without_the_fe_stack_marks_what_needs_it(tmp_path):

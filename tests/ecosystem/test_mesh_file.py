@@ -17,8 +17,8 @@ def _alpha_perp(run):
 
 
 @pytest.mark.parametrize("part, suffix", [("whole", ".msh"), ("eighth", ".vtu")])
-def test_mesh_file_round_trip_gives_the_built_in_alpha_perp(tmp_path, part, suffix):
-    built_in = cell_case(tmp_path, part, name="builtin.toml")
+def test_mesh_file_round_trip_gives_the_built_in_alpha_perp(tmp_path, solved, part, suffix):
+    built_in = cell_case(tmp_path, part, name="builtin.toml")       # the case ``solved`` ran
     mesh = tmp_path / f"cell{suffix}"
     res = run_cli("mesh", built_in, "--out", mesh)
     assert res.exit_code == 0, res.output
@@ -28,10 +28,9 @@ def test_mesh_file_round_trip_gives_the_built_in_alpha_perp(tmp_path, part, suff
         file = "{mesh}"
         part = "{part}"
         """)
-    for case in (built_in, from_file):
-        res = run_cli("run", case, "--out", tmp_path / case.stem, "--quiet")
-        assert res.exit_code == 0, res.output
-    a, b = _alpha_perp(tmp_path / "builtin"), _alpha_perp(tmp_path / "file")
+    res = run_cli("run", from_file, "--out", tmp_path / "file", "--quiet")
+    assert res.exit_code == 0, res.output
+    a, b = _alpha_perp(solved[part]), _alpha_perp(tmp_path / "file")
     assert a < 0.99                                  # the fiber holds the gel: a real contraction
     assert b == pytest.approx(a, abs=1e-10)
 
