@@ -39,15 +39,21 @@ def test_no_references_to_notes_issues_or_missing_options():
     assert not bad, "\n".join(bad)
 
 
+CASE_NAME = re.compile(r"(?<![\w/])((?:fig|convergence|peo|chin)[\w.-]*\.toml)")
+REPO_PATH = re.compile(r"(?<![\w/.])((?:bench|tests|cases|docs|gelkit|gelkit_builtins|plugins)/[\w./-]+"
+                       r"\.(?:py|toml|md))")
+
+
+def missing_files(text: str) -> list[str]:
+    """Case names and repository paths cited in ``text`` that are not in the repository."""
+    out = [c for c in CASE_NAME.findall(text) if not (REPO / "cases" / c).is_file()]
+    return out + [p for p in REPO_PATH.findall(text)
+                  if not (REPO / p).is_file() and not (REPO / "plugins" / p).is_file()]
+
+
 def test_every_cited_case_and_doc_file_exists():
-    cited = re.compile(r"(?:cases/|docs/)?\b((?:fig|convergence|peo|chin)[\w.-]*\.toml)|\b(docs/[\w./-]+\.md)")
-    missing = []
-    for p, line, text in shipped_text():
-        for case, doc in cited.findall(text):
-            if case and not (REPO / "cases" / case).is_file():
-                missing.append(f"{p.relative_to(REPO)}:{line}: {case}")
-            if doc and not (REPO / doc).is_file():
-                missing.append(f"{p.relative_to(REPO)}:{line}: {doc}")
+    missing = [f"{p.relative_to(REPO)}:{line}: {m}" for p, line, text in shipped_text()
+               for m in missing_files(text)]
     assert not missing, "cited but not shipped:\n" + "\n".join(missing)
 
 
@@ -55,6 +61,9 @@ def test_the_checks_find_what_they_look_for(tmp_path):
     """The patterns match the kinds of text they must refuse (so the tests above can fail)."""
     samples = ["see fe-notes", "issue 5", "(AMG-CG, MINRES)", "[model.params]", "../shared/paper"]
     assert all(any(re.search(p, s) for p in FORBIDDEN) for s in samples)
+    assert set(missing_files("see docs/peo-model.md, cases/fig9_nothing.toml and fig8.toml")) == {
+        "docs/peo-model.md", "cases/fig9_nothing.toml", "fig8.toml"}
+    assert missing_files("see gelkit_builtins/theory/flory_rehner.py, fig2_amax_map.toml") == []
     mod = tmp_path / "m.py"
     mod.write_text('"""Docstring citing fe-notes."""\nx = 1  # a comment is not shipped text\n')
     assert [t for _, t in _python_strings(mod)] == ["Docstring citing fe-notes."]
