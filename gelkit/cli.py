@@ -97,7 +97,7 @@ def plugins():
 def mesh(case: CaseArg,
          out: Annotated[Optional[Path], typer.Option(
              "--out", "-o", help="Mesh file to write, format by suffix: .vtu (default "
-                                 "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk, .inp.")] = None):
+                                 "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk (legacy VTK).")] = None):
     """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU) or,
     through meshio, as XDMF or Gmsh."""
     from gelkit.runner import load_case

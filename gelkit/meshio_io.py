@@ -18,18 +18,20 @@ from gelkit.mesh import Mesh
 #: meshio cell type of each hexahedron (VTK node order in both)
 MESHIO_HEX = {8: "hexahedron", 27: "hexahedron27"}
 #: suffixes gelkit writes through meshio, and meshio's format name
-FORMATS = {".xdmf": "xdmf", ".msh": "gmsh", ".vtk": "vtk", ".inp": "abaqus", ".med": "med"}
+FORMATS = {".xdmf": "xdmf", ".msh": "gmsh", ".vtk": "vtk"}
 
 
-def to_meshio(mesh: Mesh, point_data=None, cell_data=None):
-    """A ``meshio.Mesh`` of ``mesh``: its sets as 0/1 point data and as ``point_sets``."""
+def to_meshio(mesh: Mesh, point_data=None, cell_data=None, point_sets: bool = False):
+    """A ``meshio.Mesh`` of ``mesh``: its sets as 0/1 point data (and as meshio ``point_sets``
+    with ``point_sets=True``, for a format that keeps node sets of its own)."""
     import meshio
 
     pd = {f"set_{k}": _mask(mesh.n_points, v) for k, v in mesh.point_sets.items()}
     pd.update({k: np.asarray(v, dtype=float) for k, v in (point_data or {}).items()})
     cd = {k: [np.asarray(v, dtype=float)] for k, v in (cell_data or {}).items()}
+    sets = {k: np.asarray(v) for k, v in mesh.point_sets.items()} if point_sets else {}
     return meshio.Mesh(mesh.points, [(MESHIO_HEX[mesh.nodes_per_cell], mesh.cells)], point_data=pd,
-                       cell_data=cd, point_sets={k: np.asarray(v) for k, v in mesh.point_sets.items()})
+                       cell_data=cd, point_sets=sets)
 
 
 def _mask(n, idx):
@@ -65,7 +67,6 @@ def _format(path: Path) -> str:
 
 def _write(m, path, fmt):
     if fmt == "gmsh":
-        m.point_sets = {}       # Gmsh keeps sets as physical groups of cells, not of nodes
         m.write(path, file_format="gmsh", binary=True)   # its ASCII writer mangles numpy 2 scalars
     else:
         m.write(path, file_format=fmt)

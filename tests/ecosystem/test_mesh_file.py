@@ -110,3 +110,22 @@ def test_periodic_pairs_match_the_generators_exact_pairs(tmp_path):
     for a in "xyz":
         assert {tuple(p) for p in mesh.periodic_pairs[a]} == {tuple(p) for p in ref.periodic_pairs[a]}
     assert mesh.info["fiber"] == "capped" and mesh.info["D"] == pytest.approx(20.0)
+
+
+def test_missing_file_and_non_hexahedral_mesh_are_refused(tmp_path):
+    case = cell_case(tmp_path, geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{tmp_path / 'nowhere.msh'}"
+        """)
+    res = run_cli("validate", case)
+    assert res.exit_code == 2 and "geometry" in res.output and "no such mesh file" in res.output
+    tets = tmp_path / "tets.vtu"
+    meshio.Mesh(np.eye(4, 3), [("tetra", np.array([[0, 1, 2, 3]]))]).write(tets)
+    case = cell_case(tmp_path, geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{tets}"
+        """)
+    res = run_cli("validate", case)
+    assert res.exit_code == 2 and "needs one block of hexahedra" in res.output and "tetra (1)" in res.output

@@ -126,7 +126,7 @@ def _find_set(m, key):
         return np.asarray(m.point_sets[key], dtype=np.int64)
     for name in (key, f"set_{key}"):
         if name in m.point_data:
-            return np.flatnonzero(np.asarray(m.point_data[name]).reshape(len(m.points), -1)[:, 0])
+            return np.flatnonzero(np.asarray(m.point_data[name]).reshape(len(m.points), -1)[:, 0] > 0)
     return None
 
 
