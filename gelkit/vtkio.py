@@ -235,6 +235,9 @@ class PVDWriter:
         """what the time values are, e.g. "stimulus T (K)"; written into the PVD as a comment"""
         self.datasets: list[tuple[float, str]] = []
 
+    def __repr__(self):
+        return f"PVDWriter({str(self.path)!r}, {len(self.datasets)} steps, time = {self.time_label})"
+
     @property
     def folder(self) -> Path:
         """Folder of the step files: ``name/`` beside ``name.pvd``."""

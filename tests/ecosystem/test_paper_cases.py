@@ -44,7 +44,7 @@ def test_fig_s1_prestretched_constrained_gel_exceeds_alpha0_bound(tmp_path):
     assert A_max > alpha0 ** -1.5
     eps = (phi_i / phi_c) ** (1 / 3) - 1                           # the same gel's prestrain
     ref = amax_grid(ConstantChi(), alpha0, 1e-3, np.array([[phi_i]]), np.array([[eps]]))
-    assert A_max == pytest.approx(float(ref["A_max"][0, 0]), abs=2e-3)   # curve reading vs root solve
+    assert A_max == pytest.approx(float(ref["A_max"][0, 0]), abs=2e-5)   # linear interpolation on 600 points vs root solve
     assert float(ref["A_max"][0, 0]) == pytest.approx(1.438, abs=1e-3)   # as the case header says
 
 
