@@ -124,11 +124,11 @@ def test_mirrored_eighth_matches_a_solve_of_the_whole_periodic_cell(solved):
     a = read_vtu(_steps(solved["eighth_as_whole"])[-1][1])
     b = read_vtu(_steps(solved["whole"])[-1][1])
     np.testing.assert_array_equal(a.points, b.points)
-    np.testing.assert_allclose(a.cell_data["J"], b.cell_data["J"], rtol=1e-7)
+    np.testing.assert_allclose(a.cell_data["J"], b.cell_data["J"], rtol=1e-10)   # Newton tol 1e-11
     scale = np.abs(b.cell_data["cauchy_stress"]).max()
-    np.testing.assert_allclose(a.cell_data["cauchy_stress"], b.cell_data["cauchy_stress"], atol=1e-6 * scale)
+    np.testing.assert_allclose(a.cell_data["cauchy_stress"], b.cell_data["cauchy_stress"], atol=1e-9 * scale)
     du = a.point_data["displacement"] - b.point_data["displacement"]
-    np.testing.assert_allclose(du, du.mean(axis=0) + 0 * du, atol=1e-7 * np.abs(b.point_data["displacement"]).max())
+    np.testing.assert_allclose(du, du.mean(axis=0) + 0 * du, atol=1e-10 * np.abs(b.point_data["displacement"]).max())
 
 
 def test_series_again_as_xdmf_and_gmsh(solved):
@@ -155,7 +155,7 @@ def test_eighth_of_a_whole_cell_solve_matches_the_eighth_cell_solve(solved):
     assert len(a.cells) == len(b.cells) and (a.points >= 0).all()
     centre = lambda v: np.lexsort(np.round(v.points[v.cells].mean(axis=1), 9).T)  # noqa: E731
     ia, ib = centre(a), centre(b)
-    np.testing.assert_allclose(a.cell_data["J"][ia], b.cell_data["J"][ib], rtol=1e-7)
+    np.testing.assert_allclose(a.cell_data["J"][ia], b.cell_data["J"][ib], rtol=1e-10)
     for name in ("sym_x", "face_z", "fiber"):
         assert a.point_data[f"set_{name}"].sum() == b.point_data[f"set_{name}"].sum()
     fd = read_vtu_field_data(_steps(solved["whole_as_eighth"])[-1][1])
