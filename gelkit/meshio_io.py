@@ -102,11 +102,11 @@ def write_xdmf_series(path, points, cells, steps) -> list[Path]:
     import meshio
 
     try:
-        import h5py  # noqa: F401
+        import h5py
 
         data_format = "HDF"
     except ImportError:
-        data_format = "XML"
+        h5py, data_format = None, "XML"
     import os
     import shutil
     import tempfile
@@ -115,11 +115,17 @@ def write_xdmf_series(path, points, cells, steps) -> list[Path]:
     as_float = lambda d: {k: np.asarray(v, dtype=float) for k, v in d.items()}  # noqa: E731
     tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", dir=path.parent))
     try:  # written under the final names in a folder beside, then moved: the .xdmf names its .h5
-        with meshio.xdmf.TimeSeriesWriter(tmp / path.name, data_format=data_format) as w:
+        w = meshio.xdmf.TimeSeriesWriter(tmp / path.name, data_format=data_format)
+        if data_format == "HDF":  # meshio 5.3 would open NAME.h5 in the working folder: open it here
+            w.h5_filename = path.with_suffix(".h5").name
+            w.h5_file = h5py.File(tmp / w.h5_filename, "w")
+        try:
             w.write_points_cells(points, cells)
             for t, point_data, cell_data in steps:
                 w.write_data(t, point_data=as_float(point_data),
                              cell_data={k: [np.asarray(b, dtype=float) for b in v] for k, v in cell_data.items()})
+        finally:
+            w.__exit__(None, None, None)                 # writes the .xdmf, closes the .h5
         files = ([path.with_suffix(".h5")] if data_format == "HDF" else []) + [path]
         for f in files:                              # the heavy data first, the index last
             os.replace(tmp / f.name, f)

@@ -129,3 +129,20 @@ def test_missing_file_and_non_hexahedral_mesh_are_refused(tmp_path):
         """)
     res = run_cli("validate", case)
     assert res.exit_code == 2 and "needs one block of hexahedra" in res.output and "tetra (1)" in res.output
+
+
+def test_xdmf_lands_beside_its_name_not_in_the_working_folder(tmp_path, monkeypatch):
+    """meshio 5.3 opens NAME.h5 in the working folder; gelkit writes it beside NAME.xdmf."""
+    from gelkit.meshio_io import write_mesh
+    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
+
+    mesh = FiberCell(Params(d=10, l_over_d=2, L_over_l=1.5, D_over_d=2, element="hex8")).build()
+    (tmp_path / "cwd").mkdir()
+    (tmp_path / "out").mkdir()
+    monkeypatch.chdir(tmp_path / "cwd")
+    write_mesh(mesh, tmp_path / "out" / "m.xdmf")
+    assert list((tmp_path / "cwd").iterdir()) == []
+    assert {p.name for p in (tmp_path / "out").iterdir()} <= {"m.xdmf", "m.h5"}
+    with meshio.xdmf.TimeSeriesReader(tmp_path / "out" / "m.xdmf") as r:
+        points, _ = r.read_points_cells()
+    np.testing.assert_array_equal(points, mesh.points)
