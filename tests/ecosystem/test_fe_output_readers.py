@@ -73,16 +73,17 @@ def test_vtk_reflect_of_the_eighth_flips_the_active_fields_like_gelkit(solved):
     refl.CopyInputOff()
     refl.Update()
     out = refl.GetOutput()
-    X = vtk_to_numpy(out.GetPoints().GetData())
-    u = vtk_to_numpy(out.GetPointData().GetArray("displacement"))
-    sig = vtk_to_numpy(out.GetCellData().GetArray("cauchy_stress"))
     eighth = read_vtu(_steps(solved["eighth"])[-1][1])
-    order = np.lexsort(np.round(eighth.points, 9).T)
-    order_r = np.lexsort(np.round(X * [-1, 1, 1], 9).T)
-    np.testing.assert_allclose(u[order_r], eighth.point_data["displacement"][order] * [-1, 1, 1], atol=1e-12)
     S = np.array([-1.0, 1, 1])
-    flip = (S[:, None] * S[None, :]).ravel()
-    np.testing.assert_allclose(np.sort(sig[:, 1]), np.sort(eighth.cell_data["cauchy_stress"][:, 1] * flip[1]))
+    X = vtk_to_numpy(out.GetPoints().GetData())            # the filter keeps point and cell order
+    np.testing.assert_allclose(X * S, eighth.points, atol=1e-5)
+    u = vtk_to_numpy(out.GetPointData().GetArray("displacement"))
+    np.testing.assert_array_equal(u, eighth.point_data["displacement"] * S)
+    sig = vtk_to_numpy(out.GetCellData().GetArray("cauchy_stress"))
+    flip = (S[:, None] * S[None, :]).ravel()               # sigma_xy, sigma_xz change sign
+    np.testing.assert_array_equal(sig, eighth.cell_data["cauchy_stress"] * flip)
+    assert np.abs(eighth.cell_data["cauchy_stress"][:, 2]).max() > 1e-8   # sigma_xz is not zero
+    assert np.abs(eighth.point_data["displacement"][:, 0]).max() > 1e-3
 
 
 def _cell_volumes(vtu):
