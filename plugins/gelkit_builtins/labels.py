@@ -1,14 +1,19 @@
-"""Plot labels that name a model and give the stimulus with its unit (shared by the scenes).
+"""Plot labels that name a model and give the stimulus with its unit (shared by the scenes and
+the FE output).
 
-A model may set ``label`` (its name in plots, e.g. "PEO (Dormidontova)") and ``stimulus_unit``
-("K"); without them the class name and the built-in units (T in K, chi dimensionless) are used.
+A model may set ``label`` (its name in plots, e.g. "PEO (Dormidontova)"), ``stimulus_unit``
+("K") and ``stimulus_label`` ("T (K)", a :class:`gelkit.interfaces.MixingModelBase` trait);
+without them the class name, the built-in units (T in K, chi dimensionless) and the
+stimulus's name are used.
 """
 
 from __future__ import annotations
 
+from gelkit.interfaces import mixing_trait
+
 #: units of the built-in stimuli
 STIMULUS_UNITS = {"T": "K", "chi": ""}
-#: how a stimulus is typeset
+#: how a stimulus is typeset in legends
 STIMULUS_SYMBOLS = {"T": "T", "chi": r"$\chi$"}
 
 
@@ -24,10 +29,8 @@ def stimulus_unit(model) -> str:
 
 
 def stimulus_label(model) -> str:
-    """Axis label of the stimulus, with its unit: "T (K)", "chi"."""
-    name = getattr(model, "stimulus", "stimulus")
-    unit = stimulus_unit(model)
-    return STIMULUS_SYMBOLS.get(name, name) + (f" ({unit})" if unit else "")
+    """Axis label of the stimulus with its unit: the model's ``stimulus_label`` trait ("T (K)")."""
+    return mixing_trait(model, "stimulus_label")
 
 
 def stimulus_value(model, s: float) -> str:

@@ -65,7 +65,7 @@ def test_fig_s2_has_t_in_kelvin_and_the_373_k_line_in_its_legend():
     scene.run(run)
     texts = _texts(run.figures["t_phi.png"])
     assert "T (K)" in texts
-    assert "373.15 K (water boils at 1 atm)" in texts
+    assert "373.15 K: water boils (1 atm)" in texts
     assert any(t.startswith("PEO (Dormidontova): ") for t in texts)
 
 

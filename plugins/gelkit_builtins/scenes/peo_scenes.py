@@ -16,12 +16,11 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
+from gelkit_builtins.labels import model_label, stimulus_label, stimulus_unit, stimulus_value
 from gelkit_builtins.theory import flory_rehner as fr
-from gelkit_builtins.labels import model_label, stimulus_label, stimulus_value
 from gelkit_builtins.theory import generic
-
-
 
 
 class ChiCurves:
@@ -31,7 +30,7 @@ class ChiCurves:
 
     class Params(StrictModel):
         stimulus: list[float] = [280.0, 300.0, 340.0, 370.0, 400.0]
-        """stimulus values, one curve each (kelvin for a T-driven model, chi for constant chi)"""
+        """stimulus values, one curve each, in the model's stimulus (T in kelvin for PEO, chi itself for constant chi)"""
         phi: FractionRange = FractionRange(start=0.005, stop=0.8, num=300)
         """polymer fractions, 0 < phi < 1"""
         plot: bool = True
@@ -169,9 +168,9 @@ class TPhiCurves:
             ax.plot(phi, h["s"], color=f"C{i + 1}", label=rf"held, $\phi_c$ = {pc:g}")
         ax.set_xlabel(r"$\phi$")
         ax.set_ylabel(stimulus_label(self.model))
-        if self.model.stimulus == "T":
-            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":",
-                       label=f"{generic.T_BOIL:g} K (water boils at 1 atm)")
+        unit = stimulus_unit(self.model)
+        for value, what in mixing_trait(self.model, "stimulus_marks"):
+            ax.axhline(value, color="k", lw=0.6, ls=":", label=f"{value:g}{' ' + unit if unit else ''}: {what}")
         ax.set_title(f"{model_label(self.model)}: Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
