@@ -5,8 +5,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
 
 from gelkit_builtins.labels import model_label, stimulus_label, stimulus_value  # noqa: E402
 from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402

@@ -11,7 +11,6 @@ import sys
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from gelkit_builtins.theory.flory_rehner import chi_free
 
