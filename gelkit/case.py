@@ -37,7 +37,7 @@ class Case:
 
     def __repr__(self) -> str:
         """The file, the title and the plugin of each section, e.g.
-        ``Case('fig2.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
+        ``Case('cases/fig2_amax_map.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
         kinds = "".join(f", {sec}={name!r}" for sec, (name, _cls, _p) in self.sections.items())
         return f"Case({self.file!r}, {self.title!r}{kinds})"
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from gelkit_builtins.models.constant_chi import ConstantChi
-from gelkit_builtins.theory.protocol import amax_grid
+from gelkit_builtins.theory.amax import amax_grid
 
 from .conftest import run_cli
 
