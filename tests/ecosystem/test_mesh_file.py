@@ -12,6 +12,16 @@ meshio = pytest.importorskip("meshio")
 pytest.importorskip("vtk")
 
 
+def _mesh_file_case(tmp_path, file, extra="", part="eighth", name="case.toml"):
+    """The small cell case with a ``mesh-file`` geometry reading ``file``."""
+    return cell_case(tmp_path, part, name=name, geometry=f"""
+        [geometry]
+        kind = "mesh-file"
+        file = "{file}"
+        {extra}
+        """)
+
+
 def _alpha_perp(run):
     return json.loads((run / "run.json").read_text())["summary"]["alpha_perp"]
 
@@ -22,12 +32,7 @@ def test_mesh_file_round_trip_gives_the_built_in_alpha_perp(tmp_path, solved, pa
     mesh = tmp_path / f"cell{suffix}"
     res = run_cli("mesh", built_in, "--out", mesh)
     assert res.exit_code == 0, res.output
-    from_file = cell_case(tmp_path, part, name="file.toml", geometry=f"""
-        [geometry]
-        kind = "mesh-file"
-        file = "{mesh}"
-        part = "{part}"
-        """)
+    from_file = _mesh_file_case(tmp_path, mesh, f'part = "{part}"', part, name="file.toml")
     res = run_cli("run", from_file, "--out", tmp_path / "file", "--quiet")
     assert res.exit_code == 0, res.output
     a, b = _alpha_perp(solved[part]), _alpha_perp(tmp_path / "file")
@@ -77,12 +82,7 @@ def _whole_mesh_file(tmp_path, shift=None):
 
 def test_mismatched_periodic_faces_are_refused_with_the_mismatch(tmp_path):
     path, _ = _whole_mesh_file(tmp_path, shift=[0.0, 0.3, 0.0])
-    case = cell_case(tmp_path, geometry=f"""
-        [geometry]
-        kind = "mesh-file"
-        file = "{path}"
-        """)
-    res = run_cli("run", case, "--out", tmp_path / "out")
+    res = run_cli("run", _mesh_file_case(tmp_path, path), "--out", tmp_path / "out")
     assert res.exit_code == 2, res.output
     assert "periodic faces along x do not match" in res.output
     assert "0.3 nm away" in res.output and "1 of" in res.output
@@ -91,13 +91,7 @@ def test_mismatched_periodic_faces_are_refused_with_the_mismatch(tmp_path):
 
 def test_missing_node_set_names_what_the_file_has(tmp_path):
     path, _ = _whole_mesh_file(tmp_path)
-    case = cell_case(tmp_path, geometry=f"""
-        [geometry]
-        kind = "mesh-file"
-        file = "{path}"
-        faces = {{ "face_y-" = "bottom" }}
-        """)
-    res = run_cli("validate", case)
+    res = run_cli("validate", _mesh_file_case(tmp_path, path, 'faces = { "face_y-" = "bottom" }'))
     assert res.exit_code == 2
     assert "no node set 'bottom'" in res.output and "set_face_y-" in res.output
 
@@ -113,21 +107,11 @@ def test_periodic_pairs_match_the_generators_exact_pairs(tmp_path):
 
 
 def test_missing_file_and_non_hexahedral_mesh_are_refused(tmp_path):
-    case = cell_case(tmp_path, geometry=f"""
-        [geometry]
-        kind = "mesh-file"
-        file = "{tmp_path / 'nowhere.msh'}"
-        """)
-    res = run_cli("validate", case)
+    res = run_cli("validate", _mesh_file_case(tmp_path, tmp_path / "nowhere.msh"))
     assert res.exit_code == 2 and "geometry" in res.output and "no such mesh file" in res.output
     tets = tmp_path / "tets.vtu"
     meshio.Mesh(np.eye(4, 3), [("tetra", np.array([[0, 1, 2, 3]]))]).write(tets)
-    case = cell_case(tmp_path, geometry=f"""
-        [geometry]
-        kind = "mesh-file"
-        file = "{tets}"
-        """)
-    res = run_cli("validate", case)
+    res = run_cli("validate", _mesh_file_case(tmp_path, tets))
     assert res.exit_code == 2 and "needs one block of hexahedra" in res.output and "tetra (1)" in res.output
 
 
