@@ -314,3 +314,20 @@ def test_plot_layouts_from_swept_keys():
                         "A": (0.8 + x / 400) / 0.75}) for x in (5, 50)]
     fig = plot_sweep(r7, ["geometry.l_over_d"], [])
     assert len(fig.axes) == 1 and len(fig.axes[0].child_axes) == 1  # main + inset
+
+
+def test_convergence_plot_drops_the_panel_of_a_quantity_exact_on_every_mesh():
+    """Through fiber: alpha_par = 1 on every mesh, so its error is 0 everywhere and it gets no
+    panel (the title names it); a capped fiber's three quantities all get one."""
+    from gelkit_builtins.scenes.cell_plots import plot_error_vs_time
+
+    def rows(err_par):
+        return [{"variant": "hex8", "tol": 1e-8, "refine": m, "level": None, "wall_s": 0.1 * m,
+                 "err_alpha_perp": 1e-3 / m**2, "err_alpha_par": err_par / m**2, "err_A": 2e-3 / m**2}
+                for m in (1, 2, 3)]
+
+    through = plot_error_vs_time(rows(0.0), "hex8", "through")
+    assert [ax.get_title() for ax in through.axes] == ["alpha_perp", "A"]
+    assert "exact on every mesh: alpha_par" in through._suptitle.get_text()
+    capped = plot_error_vs_time(rows(1e-4), "hex8", "capped")
+    assert [ax.get_title() for ax in capped.axes] == ["alpha_perp", "alpha_par", "A"]

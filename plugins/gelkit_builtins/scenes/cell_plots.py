@@ -227,44 +227,46 @@ if __name__ == "__main__":  # python -m gelkit_builtins.scenes.cell_plots RUN_FO
 
 def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
     """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
-    tolerance, each point labelled with its level (or xm for a subdivision factor m)."""
+    tolerance, each point labelled with its level (or xm for a subdivision factor m). A quantity
+    that is the same on every mesh (alpha_par = 1 of a through fiber) gets no panel; the title
+    says so."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     tols = sorted({r["tol"] for r in rows})
     styles = ["-", "--", ":", "-."]
     markers = ["o", "s", "^", "D", "v", "P"]
-    for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
-        any_line = False
+
+    def points(q, v, tol):
+        sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol), key=lambda r: r["refine"])
+        return [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None else f"x{r['refine']}")
+                for r in sel if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+
+    all_q = ("alpha_perp", "alpha_par", "A")
+    shown = [q for q in all_q if any(points(q, v, t) for v in variants for t in tols)] or list(all_q)
+    exact = [q for q in all_q if q not in shown]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.5 * len(shown), 4.0), constrained_layout=True,
+                             squeeze=False)
+    for ax, q in zip(axes[0], shown):
         for i, v in enumerate(variants):
             for j, tol in enumerate(tols):
-                sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
-                             key=lambda r: r["refine"])
-                pts = [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None
-                        else f"x{r['refine']}") for r in sel
-                       if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+                pts = points(q, v, tol)
                 if not pts:
                     continue
-                any_line = True
-                x, y, lv = zip(*pts)
+                x, y, _lv = zip(*pts)
                 ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
                           label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
                 for xx, yy, ll in pts:
                     ax.annotate(ll, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"|{q} - {q}_ref|")
-        ax.set_title(q if any_line else f"{q}: exact on every level")
-        if not any_line:
-            ax.text(0.5, 0.5, f"{q} is the same on every mesh\n(through fiber: alpha_par = 1)",
-                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
+        ax.set_title(q)
         ax.grid(True, which="both", alpha=0.3)
-        if any_line:
+        if ax.get_lines():
             ax.legend(fontsize=6)
-    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
+    note = f"; exact on every mesh: {', '.join(exact)}" if exact else ""
+    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}{note}", fontsize=9)
     return fig
