@@ -37,7 +37,7 @@ class Case:
 
     def __repr__(self) -> str:
         """The file, the title and the plugin of each section, e.g.
-        ``Case('fig2.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
+        ``Case('cases/fig2_amax_map.toml', 'Fig. 2: ...', scene='amax-map', model='constant-chi')``."""
         kinds = "".join(f", {sec}={name!r}" for sec, (name, _cls, _p) in self.sections.items())
         return f"Case({self.file!r}, {self.title!r}{kinds})"
 
@@ -148,6 +148,10 @@ def _validate_section(sec: str, table: Any, case: Case, problems: list[str]) -> 
         cls = registry.load(sec, kind)
     except PluginError as exc:
         problems.append(f"{sec}.kind: {exc}")
+        return
+    missing = registry.missing_extra(getattr(cls, "requires_modules", ()))
+    if missing:
+        problems.append(f"{sec}.kind: {sec} plugin {kind!r} {missing}")
         return
     params = {k: v for k, v in table.items() if k != "kind"}
     try:

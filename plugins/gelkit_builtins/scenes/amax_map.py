@@ -15,6 +15,7 @@ from pydantic import Field, field_validator
 from gelkit.errors import ComputationError
 from gelkit.schema import FractionRange, Range, StrictModel
 from gelkit.interfaces import mixing_trait
+from gelkit_builtins.labels import model_label
 from gelkit_builtins.theory.amax import amax_grid
 
 
@@ -82,7 +83,7 @@ class AmaxMap:
             for k, m in enumerate(maps):
                 if np.isnan(m["A_max"]).all():
                     continue  # nothing to draw; the summary says why
-                fig = plot_map(m, type(self.model).__name__, ref[k] if ref else None)
+                fig = plot_map(m, model_label(self.model), ref[k] if ref else None)
                 run.save_figure(fig, f"amax_nv_vm_{m['nv_vm'].flat[0]:.0e}.png")
         return summarise(maps, ref)
 
