@@ -142,7 +142,7 @@ def test_series_again_as_xdmf_and_gmsh(solved):
     last = read_vtu(steps[-1][1])
     assert t == pytest.approx(steps[-1][0], rel=1e-14)
     np.testing.assert_allclose(pd["displacement"], last.point_data["displacement"])
-    assert not [p.name for p in run.iterdir() if p.name.startswith(".")]   # no temporary left
+    assert not [p.name for p in run.iterdir() if p.name.endswith(".part")]   # no temporary left
     g = meshio.read(run / "c.msh")
     np.testing.assert_allclose(g.point_data["displacement"], last.point_data["displacement"])
     np.testing.assert_allclose(g.cell_data["J"][0], last.cell_data["J"])
