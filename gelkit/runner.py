@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import traceback
 from pathlib import Path
 
@@ -84,7 +85,7 @@ def sweep_plot(rows: list[dict], keys: list[str], refined: list[dict]):
 
     x = keys[0]
     outputs = [k for k in rows[0] if k not in keys and k not in ("point", "status", "error")
-               and isinstance(rows[0][k], (int, float)) and not isinstance(rows[0][k], bool)][:4]
+               and not k.startswith("err_") and isinstance(rows[0][k], (int, float)) and not isinstance(rows[0][k], bool)][:4]
     if not outputs:
         return None
     fig, axes = plt.subplots(1, len(outputs), figsize=(4.2 * len(outputs), 3.6), squeeze=False)
@@ -94,8 +95,12 @@ def sweep_plot(rows: list[dict], keys: list[str], refined: list[dict]):
     for ax, key in zip(axes[0], outputs):
         for g, grow in groups.items():
             grow = sorted((r for r in grow if r["status"] == "ok"), key=lambda r: r[x])
-            ax.plot([r[x] for r in grow], [r[key] for r in grow], "o-", ms=3,
-                    label=f"{keys[1]} = {g}" if g is not None else None)
+            line, = ax.plot([r[x] for r in grow], [r[key] for r in grow], "o-", ms=3,
+                            label=f"{keys[1]} = {g}" if g is not None else None)
+            err = [(r[x], r[key], r.get(f"err_{key}")) for r in grow]  # a scene's error estimates
+            err = [e for e in err if isinstance(e[2], (int, float)) and math.isfinite(e[2])]
+            if err:
+                ax.errorbar(*zip(*err), fmt="none", ecolor=line.get_color(), elinewidth=0.8, capsize=2)
         ax.set_xlabel(x)
         ax.set_ylabel(key)
         if len(groups) > 1:

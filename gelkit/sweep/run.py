@@ -15,7 +15,7 @@ from typing import Any
 
 from gelkit.case import validate_case
 from gelkit.sweep.executors import Executor, Stop, StopOnSignal, SweepInterrupted, THREAD_VARS
-from gelkit.sweep.search import find_extremum
+from gelkit.sweep.search import extremum_errors, find_extremum
 from gelkit.sweep.spec import apply, expand, parse_spec, point_hash, validate_points
 from gelkit.sweep.store import POINTS, REFINE, finished, set_aside
 
@@ -120,6 +120,7 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
     # ask for the same point at once (equal brackets start at the same golden-section point);
     # the second waits for the first's run instead of running it again into the same folder.
     shared: dict[str, object] = {}
+    value_errors: dict[tuple[str, str], float] = {}
     lock = threading.Lock()
 
     def evaluate(point, target):
@@ -133,19 +134,31 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
             entry = shared[folder.name]
         rec = entry if isinstance(entry, dict) else entry.result()
         val = rec["summary"].get(target) if rec["status"] == "ok" else None
-        return None if val is None else float(val)
+        if val is not None and f"err_{target}" in rec["summary"]:
+            with lock:
+                value_errors[(target, folder.name)] = float(rec["summary"][f"err_{target}"])
+        return None if val is None else float(val), folder.name
 
     def search(r, group, group_rows):
         target = r.maximize or r.minimize
         good = sorted((g for g in group_rows if g["status"] == "ok" and target in g),
                       key=lambda g: g[r.over])
-        found = find_extremum([g[r.over] for g in good], [g[target] for g in good],
-                              lambda x: evaluate(group | {r.over: x}, target),
+        errs = {g[r.over]: g[f"err_{target}"] for g in good if f"err_{target}" in g}
+
+        def f(x):
+            val, name = evaluate(group | {r.over: x}, target)
+            if (target, name) in value_errors:
+                errs[float(x)] = value_errors[(target, name)]
+            return val
+
+        found = find_extremum([g[r.over] for g in good], [g[target] for g in good], f,
                               maximize=bool(r.maximize), xtol=r.xtol, max_evals=r.max_evals)
         if found is None:
             return None
         row = {"extremum": r.label, **group, "on_boundary": found.on_boundary, r.over: found.x,
                target: found.value, "evaluations": found.evaluations}
+        if errs:  # the scene estimates its errors: the extremum's value and location carry them
+            row[f"err_{target}"], row[f"err_{r.over}"] = extremum_errors(found, errs, r.xtol)
         return row if found.converged is None else row | {"converged": found.converged}
 
     tasks = []

@@ -24,6 +24,8 @@ class Extremum:
     on_boundary: bool
     evaluations: int
     converged: bool | None
+    points: tuple[tuple[float, float], ...] = ()
+    """every (x, value) the search knew: the grid's and its own evaluations"""
 
 
 def find_extremum(xs: Sequence[float], values: Sequence[float | None],
@@ -41,7 +43,7 @@ def find_extremum(xs: Sequence[float], values: Sequence[float | None],
         return None
     k = min(range(len(good)), key=lambda i: sign * good[i][1])
     if k in (0, len(good) - 1):
-        return Extremum(good[k][0], good[k][1], True, 0, None)
+        return Extremum(good[k][0], good[k][1], True, 0, None, tuple(good))
     seen = [(sign * good[k][1], good[k][0])]  # the grid's best point counts too
 
     def objective(x):
@@ -53,4 +55,45 @@ def find_extremum(xs: Sequence[float], values: Sequence[float | None],
         res = minimize_scalar(objective, bounds=(good[k - 1][0], good[k + 1][0]), method="bounded",
                               options={"xatol": xtol, "maxiter": max_evals})
     best, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
-    return Extremum(best_x, sign * best, False, int(res.nfev), bool(res.success))
+    known = tuple(sorted({(x, v) for x, v in good} | {(x, sign * v) for v, x in seen[1:] if math.isfinite(v)}))
+    return Extremum(best_x, sign * best, False, int(res.nfev), bool(res.success), known)
+
+
+def vertex(xs: Sequence[float], ys: Sequence[float]) -> float:
+    """Abscissa of the extremum of the parabola through three points (x_i, y_i)."""
+    (x0, x1, x2), (y0, y1, y2) = xs, ys
+    num = (x1 - x0) ** 2 * (y1 - y2) - (x1 - x2) ** 2 * (y1 - y0)
+    den = (x1 - x0) * (y1 - y2) - (x1 - x2) * (y1 - y0)
+    return x1 - 0.5 * num / den if den != 0 else math.nan
+
+
+def extremum_errors(found: Extremum, errors: dict[float, float], xtol: float) -> tuple[float, float]:
+    """(error of the value, error of the location) of a refined extremum, from the errors of the
+    values (``errors``: x -> error estimate of the output there).
+
+    Location: the parabola through the best point and its nearest known neighbours on either side
+    has its vertex at x* = vertex(x, y); errors e_i of the three values move it by at most
+    sum_i |dx*/dy_i| e_i (linear propagation, signs unknown; dx*/dy_i by central differences).
+    The search itself only resolves x to ``xtol``, so the location error is the larger of the two
+    (near a flat maximum, where the curvature is small, the value errors dominate). Value: the
+    error of the best value plus the parabola's drop over xtol, |y''| xtol^2 / 2 (the extremum may
+    lie up to xtol from the best point). nan where no bracket holds the extremum."""
+    pts = sorted(found.points)
+    xs = [x for x, _v in pts]
+    if found.on_boundary or found.x not in xs:
+        return errors.get(found.x, math.nan), math.nan
+    k = xs.index(found.x)
+    if k in (0, len(xs) - 1):
+        return errors.get(found.x, math.nan), math.nan
+    (x0, y0), (x1, y1), (x2, y2) = pts[k - 1:k + 2]
+    e = [errors.get(x, math.nan) for x in (x0, x1, x2)]
+    ys = [y0, y1, y2]
+    dx = 0.0
+    for i in range(3):
+        step = max(abs(ys[i]), 1.0) * 1e-7
+        up, dn = list(ys), list(ys)
+        up[i] += step
+        dn[i] -= step
+        dx += abs((vertex((x0, x1, x2), up) - vertex((x0, x1, x2), dn)) / (2 * step)) * e[i]
+    curv = 2.0 * abs((y2 - y1) / (x2 - x1) - (y1 - y0) / (x1 - x0)) / (x2 - x0)   # |y''|
+    return e[1] + 0.5 * curv * xtol**2, max(dx, xtol)

@@ -16,10 +16,14 @@ def shipped(name: str) -> dict:
     return tomllib.loads((CASES / name).read_text())
 
 
-def coarse(name: str, parameters: dict, level: int = 0, refine: bool = False, **sections) -> dict:
-    """The shipped case ``name`` with ``parameters`` as its sweep, ``level``, serial executor."""
+def coarse(name: str, parameters: dict, level: int = 0, refine: bool = False,
+           error_estimate: str = "none", **sections) -> dict:
+    """The shipped case ``name`` with ``parameters`` as its sweep, ``level``, serial executor;
+    ``error_estimate`` "none" by default (the snapshots; tests/fe/test_error_estimate.py and
+    test_fig5_coarse check the estimates)."""
     data = copy.deepcopy(shipped(name))
     data["geometry"]["level"] = level
+    data["scene"]["error_estimate"] = error_estimate
     for sec, upd in sections.items():
         data[sec].update(upd)
     data["sweep"]["parameters"] = parameters

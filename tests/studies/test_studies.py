@@ -32,9 +32,18 @@ def test_fig5_coarse(tmp_path, ndarrays_regression):
     """Fig. 5: alpha_perp falls monotonically with D/d towards (and above) the lower limit;
     alpha_par = 1 to 1e-10 for a through fiber."""
     name = "fig5_through_fiber.toml"
-    out = run_coarse(coarse(name, {"geometry.D_over_d": [1.5, 3.0, 6.0]}), name, tmp_path)
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [1.5, 3.0, 6.0]}, error_estimate="auto"),
+                     name, tmp_path)
     rows = by(out["rows"], "geometry.D_over_d")
     assert len(rows) == 3
+    # every point carries its own estimate (refine 1: the finer companion refine 2), in sweep.csv
+    import csv
+
+    table = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    assert {"err_alpha_perp", "err_alpha_par", "err_A", "estimate_s"} <= set(table[0])
+    for r in rows:
+        assert r["error_method"] == "refine 1 against refine 2"
+        assert 0 < r["err_alpha_perp"] < 1e-3 and r["err_alpha_par"] < 1e-9 and r["estimate_s"] > 0
     ap = np.array([r["alpha_perp"] for r in rows])
     assert np.all(np.diff(ap) < 0) and np.all(ap > LOWER)
     for r in rows:
@@ -247,27 +256,6 @@ def test_convergence_scene_with_subdivision_factors(tmp_path):
     bad["scene"]["variants"] = [{"element": "hex8", "levels": [0, 1], "refine": [1, 2]}]
     with pytest.raises(CaseError, match="levels or refine, not both"):
         validate_case(bad, "conv")
-
-
-def test_error_note_names_the_mesh_it_was_measured_on():
-    """The error printed with a result follows the mesh: refine = 2 is level 1, refine = 3 has
-    its own entry, and a mesh no convergence case ran says so instead of borrowing a number."""
-    from gelkit_builtins.fe.solver import HexFESolver
-    from gelkit_builtins.geometry.fiber_cell import FiberCell
-    from gelkit_builtins.scenes.measured_errors import MEASURED_ERROR_A, error_note
-
-    fig7 = dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0, element="hex27")
-    mixed = HexFESolver(HexFESolver.Params(formulation="mixed"))
-
-    def note(**kw):
-        return error_note(FiberCell(FiberCell.Params(**fig7, **kw)), mixed)
-
-    assert note() == note(refine=1)
-    assert f"{MEASURED_ERROR_A['capped', 'hex27', 'mixed', 0, None][0]:.1e}" in note()
-    assert note(n_arc=1, refine=2) == note(n_arc=1, level=1) and "level 1" in note(n_arc=1, refine=2)
-    three = note(n_arc=1, refine=3)
-    assert "refine 3" in three and "measured on the capped" in three
-    assert note(refine=3).startswith("not measured for hex27-mixed refine 3 on a capped cell")
 
 
 def test_convergence_scene_on_the_through_fiber(tmp_path):

@@ -6,11 +6,19 @@ inversion (:func:`gelkit_builtins.theory.generic.free_stimulus`) for any other m
 model's stimulus is T). The reference state of the FE model is the free gel at phi_i. An
 optional prestrain eps_par (Eq. 8, relative to the free gel at s_i) holds the cell's length
 along the fiber at (1 + eps_par) times the free length (Fig. S4).
+
+Every result carries an a posteriori estimate of its discretisation error, computed for that
+run by companion solves on coarser (or, at refine 1, the next finer) meshes of the same family
+(:mod:`gelkit_builtins.scenes.estimate`), with the time it cost. ``target_error`` instead walks
+refine = 1, 2, 3, ... until the estimate meets the target.
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+import math
+import os
+import time
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -18,6 +26,33 @@ from pydantic import Field, model_validator
 from gelkit.interfaces import CellProblem
 from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
+from gelkit_builtins.scenes.estimate import QUANTITIES, CompanionEstimator, ErrorEstimate, extrapolated_error
+
+#: the smallest target_error a Newton tolerance allows, as a multiple of tol: the quantities of a
+#: cell move by at most 0.02 tol between a run at tol and one at 1e-13 (hex8 refine 2, through
+#: and capped cells, tol 1e-4 .. 1e-10), so 10 tol leaves the estimate's differences 500 times
+#: above the Newton error
+NEWTON_FLOOR = 10.0
+#: ... and never below round-off in quantities of order one
+ROUNDOFF_FLOOR = 1e-11
+#: memory per unknown of a solve (bytes): the tangent (hex27: 81 x 3 entries a row), the AMG
+#: hierarchy or SuperLU factors and the assembly blocks, rounded up
+BYTES_PER_UNKNOWN = 40_000
+
+
+def available_memory() -> int | None:
+    """Bytes of memory available to a new solve (MemAvailable), None where unknown."""
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):
+        return None
 
 
 def cell_params(params) -> "CellContraction.Params":
@@ -44,6 +79,19 @@ class CellContraction:
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
+        error_estimate: Literal["auto", "finer", "none"] = "auto"
+        """a posteriori discretisation error of the result: auto (companion solves on the coarser
+        meshes refine m-1, m-2; at refine 1 on refine 2 when it has at most error_max_unknowns
+        unknowns), finer (always the next finer mesh) or none (the bare run; "not estimated")"""
+        error_max_unknowns: int = Field(5_000, ge=1)
+        """largest finer companion mesh (unknowns) that error_estimate = "auto" solves at refine 1"""
+        target_error: float | None = Field(None, gt=0)
+        """walk refine = 1, 2, 3, ... (the geometry's element and formulation) until the estimated
+        error of target_quantity is at most this; the result is that mesh's"""
+        target_quantity: Literal["alpha_perp", "alpha_par", "A", "mean_phi"] = "A"
+        """the quantity target_error applies to"""
+        max_refine: int = Field(16, ge=2, le=64)
+        """largest subdivision factor the target_error walk may try"""
 
         @model_validator(mode="after")
         def _final_state_exists(self):
@@ -55,6 +103,30 @@ class CellContraction:
                     f"with phi_i = {self.phi_i:g} alpha0 must exceed phi_i^(1/3) = {self.phi_i ** (1 / 3):.6g}, "
                     f"or with alpha0 = {self.alpha0:g} phi_i must be below alpha0^3 = {self.alpha0**3:.6g}")
             return self
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        """target_error needs an estimate, a geometry with ``refine`` and a reachable target."""
+        _n, _c, p = sections["scene"]
+        if p.target_error is None:
+            return []
+        problems = []
+        if p.error_estimate == "none":
+            problems.append("scene.target_error: needs an error estimate (got error_estimate = \"none\"); "
+                            "remove error_estimate or target_error")
+        _n, _c, gp = sections["geometry"]
+        if "refine" not in type(gp).model_fields:
+            problems.append(f"scene.target_error: needs a geometry with a 'refine' parameter (e.g. "
+                            f"fiber-cell; got {type(gp).__name__})")
+        _n, _c, sp = sections["solver"]
+        tol = getattr(sp, "tol", None)
+        if tol is not None:
+            floor = max(NEWTON_FLOOR * tol, ROUNDOFF_FLOOR)
+            if p.target_error < floor:
+                problems.append(f"scene.target_error: must be at least {floor:.1e} = max({NEWTON_FLOOR:g} x "
+                                f"solver.tol, {ROUNDOFF_FLOOR:g}) for solver.tol = {tol:g} (got "
+                                f"{p.target_error:g}); lower solver.tol or raise target_error")
+        return problems
 
     def __init__(self, params: "CellContraction.Params", model, geometry, solver):
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
@@ -88,21 +160,115 @@ class CellContraction:
         return CellProblem(mesh, self.model, p.nv_vm, p.phi_i, self.stimulus_path(), lam_par=lam_par,
                            options={"name": p.name})
 
+    def values(self, result) -> dict[str, float]:
+        """The reported quantities of a solve (its last step)."""
+        last = result.steps[-1]
+        return {q: float(last[q]) for q in QUANTITIES}
+
+    def on_geometry(self, geometry) -> "CellContraction":
+        """The same cell (model, stimulus path, solver settings) on another mesh, without output."""
+        return CellContraction(self.params, self.model, geometry, type(self.solver)(self.solver.params))
+
+    def _solve_values(self, geometry) -> dict[str, float]:
+        scene = self.on_geometry(geometry)
+        return scene.values(scene.solver.solve(scene.problem(), None))
+
+    def estimator(self) -> CompanionEstimator:
+        return CompanionEstimator(self.params.error_estimate, self.params.error_max_unknowns)
+
     def run(self, run=None) -> dict:
+        if self.params.target_error is not None:
+            return self.run_to_target(run)
+        t0 = time.perf_counter()
         problem = self.problem()
         result = self.solver.solve(problem, run)
+        run_s = time.perf_counter() - t0
+        est = self.estimator().estimate(self, self.values(result), self._solve_values)
+        return self._summary(problem, result, run_s, est, run)
+
+    def run_to_target(self, run=None) -> dict:
+        """Walk refine = 1, 2, ... until the estimate of target_quantity meets target_error; the
+        estimate of refine m uses the walk's own coarser solves (no companion beyond the walk)."""
+        p = self.params
+        q, target = p.target_quantity, p.target_error
+        free = available_memory()
+        solved: dict[int, tuple[dict, float]] = {}
+        walk_t0 = time.perf_counter()
+        last = None
+        for m in range(1, p.max_refine + 1):
+            geometry = CompanionEstimator.on_factor(self.geometry, m)
+            n = CompanionEstimator.unknowns(geometry)
+            if free is not None and n * BYTES_PER_UNKNOWN > free:
+                raise MemoryError(
+                    f"target_error = {target:g} on {q} not reached: refine {m} has {n} unknowns, about "
+                    f"{n * BYTES_PER_UNKNOWN / 2**30:.1f} GiB, over the {free / 2**30:.1f} GiB available; "
+                    + (f"refine {m - 1} reached {last[1].errors[q]:.2e}. " if last else "")
+                    + "Raise target_error, or choose element = \"hex27\" with formulation = \"mixed\"")
+            scene = self.on_geometry(geometry)
+            t0 = time.perf_counter()
+            problem = scene.problem()
+            result = scene.solver.solve(problem, run)
+            solved[m] = (scene.values(result), time.perf_counter() - t0)
+            if m == 1:
+                continue
+            est = scene.estimator().estimate(scene, solved[m][0], lambda g, s=solved: s[g.params.factor()][0])
+            est.companions = [(k, solved[k][1]) for k, _t in est.companions]
+            last = (scene, est, problem, result)
+            if est.errors[q] <= target:
+                break
+        else:
+            raise RuntimeError(
+                f"target_error = {target:g} on {q} not reached by refine {p.max_refine} (max_refine): "
+                f"its estimate is {last[1].errors[q]:.2e}; raise max_refine or target_error")
+        scene, est, problem, result = last
+        self.geometry, self.result = scene.geometry, result
+        walk_s = time.perf_counter() - walk_t0
+        out = self._summary(problem, result, solved[m][1], est, run)
+        # the cheapest mesh of the walk meeting the target (refine 1 from its finer companion)
+        e1 = None
+        if m == 2:
+            nominal = CompanionEstimator.nominal(self.geometry, self.solver)
+            e1 = extrapolated_error(1, solved[1][0][q], {2: solved[2][0][q]}, nominal)[0]
+        chosen = 1 if e1 is not None and e1 <= target else m
+        out.update(target_error=target, target_quantity=q, target_refine=m, walk_s=walk_s,
+                   cheapest_refine=chosen)
+        out["headline"]["target"] = (f"|d{q}| <= {target:g}: refine {m} reached {est.errors[q]:.2e} "
+                                     f"({solved[m][1]:.2f} s; walk refine 1..{m} {walk_s:.2f} s)"
+                                     + (f"; refine 1 already meets it ({e1:.2e} from refine 2)"
+                                        if chosen == 1 else ""))
+        return out
+
+    def _summary(self, problem, result, run_s: float, est: ErrorEstimate, run) -> dict:
         last = result.steps[-1]
         mesh = result.stats.get("mesh", {})
         out = {"alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
                "mean_phi": last["mean_phi"], "stimulus_i": problem.stimulus_path[0],
                "stimulus_f": problem.stimulus_path[1], "n_steps": len(result.steps) - 1,
-               "n_unknowns": mesh.get("n_unknowns"),
+               "n_unknowns": mesh.get("n_unknowns"), "refine": CompanionEstimator.factor(self.geometry),
+               **{f"err_{q}": est.errors[q] for q in QUANTITIES},
+               "error_method": est.method, "error_order": est.order,
+               "error_observed_order": est.observed_order, "error_note": est.note,
+               "run_s": run_s, "estimate_s": est.seconds,
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
-        from gelkit_builtins.scenes.measured_errors import error_note
-
-        out["A_error_estimate"] = out["headline"]["A error estimate"] = error_note(self.geometry, self.solver)
+        out["headline"]["error estimate"] = error_headline(est, run_s)
         if run is not None and hasattr(run, "record"):
             run.record("cell", {k: v for k, v in out.items() if k != "headline"})
+            run.record("error_estimate", {"method": est.method, "errors": est.errors, "order": est.order,
+                                          "observed_order": est.observed_order, "note": est.note,
+                                          "companions": [{"refine": k, "seconds": t} for k, t in est.companions],
+                                          "run_seconds": run_s, "estimate_seconds": est.seconds})
         self.result = result
         return out
+
+
+def error_headline(est: ErrorEstimate, run_s: float) -> str:
+    """One line: the estimated errors, the method and what they cost beside the run."""
+    if not est.estimated:
+        return f"not estimated ({est.note})"
+    order = "" if not math.isfinite(est.order) else (
+        f", order {est.order:.2f}" + (" observed" if est.order == est.observed_order else " nominal"))
+    errs = ", ".join(f"|d{q}| ~ {est.errors[q]:.1e}" for q in ("alpha_perp", "alpha_par", "A"))
+    share = f" = {est.seconds / run_s:.0%} of the run" if run_s > 0 else ""
+    return (f"{errs} ({est.method}{order}; +{est.seconds:.2f} s{share})"
+            + (f"; {est.note}" if est.note else ""))

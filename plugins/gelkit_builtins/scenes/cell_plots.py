@@ -41,6 +41,16 @@ def _groups(rows, key):
     return dict(sorted(out.items(), key=lambda kv: (kv[0] is None, kv[0] if kv[0] is not None else 0)))
 
 
+def errorbars(ax, x, grp, q, color, **kw) -> None:
+    """Error bars of quantity ``q`` from the rows' estimates ``err_<q>`` (nothing drawn where the
+    runs were not estimated)."""
+    err = np.array([float(r.get(f"err_{q}", math.nan)) for r in grp])
+    ok = np.isfinite(err)
+    if ok.any():
+        ax.errorbar(np.asarray(x, dtype=float)[ok], np.array([r[q] for r in grp])[ok], yerr=err[ok],
+                    fmt="none", ecolor=color, elinewidth=0.8, capsize=2, **kw)
+
+
 def lower_limit(row: dict) -> float | None:
     """Uniaxially constrained lower limit of alpha_perp for a row's parameters (None if unknown)."""
     from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
@@ -98,6 +108,7 @@ def _fig5(rows, group):
         x = [r[X_D] for r in grp]
         ax.plot(x, [r["alpha_perp"] for r in grp], "o-", color=f"C{i}", ms=4,
                 label="FE" + (f", {_label(group, g)}" if group else ""))
+        errorbars(ax, x, grp, "alpha_perp", f"C{i}")
         lim = lower_limit(grp[0])
         if lim is not None:
             ax.axhline(lim, color=f"C{i}", ls="--", lw=1,
@@ -133,6 +144,7 @@ def _fig6(rows, group, refined):
         lab = _label(group, g)
         for ax, q in zip(axes, panels):
             ax.plot(x, [r[q] for r in grp], ls, marker="o", ms=3, color=f"C{i}", label=lab)
+            errorbars(ax, x, grp, q, f"C{i}")
         for f in refined:
             q = _extremum(f)[1]
             if (f.get(group) if group else None) != g or q not in panels or f.get("on_boundary", False):
@@ -173,6 +185,7 @@ def _fig7(rows, keys):
         x = [r[X_L] for r in grp]
         ax.plot(x, [r["A"] for r in grp], "o-", ms=4, color=f"C{i}" if group else "k",
                 label=_label(group, g) if group else None)
+        errorbars(ax, x, grp, "A", f"C{i}" if group else "k")
         ins.plot(x, [r["alpha_perp"] for r in grp], "o-", ms=2.5, color="tab:green",
                  label=r"$\alpha_\perp$" if i == 0 else None)
         ins.plot(x, [r["alpha_par"] for r in grp], "s-", ms=2.5, color="tab:red",

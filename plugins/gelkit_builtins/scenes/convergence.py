@@ -191,7 +191,9 @@ class Convergence:
         if variant.linear is not None:
             upd["linear"] = variant.linear
         solver = type(self.solver)(self.solver.params.model_copy(update=upd))
-        scene = CellContraction(cell_params(p), model=self.model,
+        # this scene measures the errors itself: no companion solves, no target walk per run
+        cell = cell_params(p).model_copy(update={"error_estimate": "none", "target_error": None})
+        scene = CellContraction(cell, model=self.model,
                                 geometry=geometry, solver=solver)
         return scene, geometry
 
