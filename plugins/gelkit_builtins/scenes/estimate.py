@@ -163,9 +163,17 @@ class CompanionEstimator:
                     f"then the companion) or set error_estimate = \"finer\"")
         nominal = self.nominal(scene.geometry, scene.solver)
         found, companions = {}, []
+        from gelkit.errors import ConvergenceError
+
         for k in ks:
             t0 = time.perf_counter()
-            found[k] = solve(self.on_factor(scene.geometry, k))
+            try:
+                found[k] = solve(self.on_factor(scene.geometry, k))
+            except ConvergenceError as e:  # the run stands; only its estimate is lost
+                companions.append((k, time.perf_counter() - t0))
+                est = ErrorEstimate.none(f"the companion solve on refine {k} failed: {e}")
+                est.companions = companions
+                return est
             companions.append((k, time.perf_counter() - t0))
         errors, orders, notes = {}, [], []
         for q in QUANTITIES:

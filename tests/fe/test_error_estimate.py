@@ -1,0 +1,225 @@
+"""The per-run error estimate of scene ``cell`` (gelkit_builtins.scenes.estimate): exact on a
+manufactured power law, within a factor of 3 of the true error on cells that were not used to
+design it (the true error from Richardson extrapolation of much finer solves), and target_error
+meets its target.
+
+Design cells (not used here): the through fiber D/d = 3 (L = l = 30 nm) and the capped cell
+l/d = 3, L/l = 1.5, D/d = 2.5 (README, "Error estimate of a cell run")."""
+
+import math
+
+import pytest
+
+from gelkit.case import validate_case
+from gelkit.errors import CaseError
+from gelkit_builtins.fe.solver import HexFESolver
+from gelkit_builtins.geometry.fiber_cell import FiberCell
+from gelkit_builtins.models.constant_chi import ConstantChi
+from gelkit_builtins.richardson import richardson
+from gelkit_builtins.scenes.cell import CellContraction
+from gelkit_builtins.scenes.estimate import NOMINAL_ORDER, CompanionEstimator, extrapolated_error
+from gelkit.sweep.search import Extremum, extremum_errors, vertex
+
+Q = ("alpha_perp", "alpha_par", "A")
+
+
+def scene(cell: dict, m: int, element="hex8", formulation="mixed", **params) -> CellContraction:
+    return CellContraction(CellContraction.Params(**params), ConstantChi(),
+                           FiberCell(FiberCell.Params(**cell, element=element, refine=m)),
+                           HexFESolver(HexFESolver.Params(formulation=formulation, tol=1e-10)))
+
+
+# ---------------------------------------------------------------- manufactured sequences
+@pytest.mark.parametrize("p", [2.0, 3.3, 4.0])
+def test_order_check_recovers_an_exact_power_law(p):
+    """Q(h) = Q_inf + C h^p on h = 1/m: three coarser meshes observe p exactly, and the error of
+    Q_m is Q_m - Q_inf to round-off, whichever nominal order was assumed (within the band)."""
+    q_inf, c = 1.2345, -0.37
+    q = {m: q_inf + c * m ** -p for m in range(1, 6)}
+    for m in (3, 4, 5):
+        err, used, observed, note = extrapolated_error(m, q[m], {m - 1: q[m - 1], m - 2: q[m - 2]}, nominal=p * 1.5)
+        assert observed == pytest.approx(p, rel=1e-9) and used == observed and note == ""
+        assert err == pytest.approx(abs(q[m] - q_inf), rel=1e-8)
+    # two meshes: the nominal order is used; exact when it is the true one
+    err, used, observed, _ = extrapolated_error(2, q[2], {1: q[1]}, nominal=p)
+    assert math.isnan(observed) and err == pytest.approx(abs(q[2] - q_inf), rel=1e-9)
+    # refine 1 from its finer companion refine 2
+    err, *_ = extrapolated_error(1, q[1], {2: q[2]}, nominal=p)
+    assert err == pytest.approx(abs(q[1] - q_inf), rel=1e-9)
+
+
+def test_order_check_rejects_a_sequence_out_of_its_asymptotic_range():
+    """Differences of alternating sign (no power law): the nominal order is kept and the
+    estimate says the order check failed."""
+    err, used, observed, note = extrapolated_error(3, 1.0, {2: 1.001, 1: 0.999}, nominal=2.0)
+    assert used == 2.0 and "order check failed" in note
+    assert err == pytest.approx(0.001 / (1.5**2 - 1))
+
+
+def test_a_constant_quantity_has_zero_error():
+    """alpha_par = 1 of a through fiber is the same on every mesh: error 0, not a guess."""
+    assert extrapolated_error(2, 1.0, {1: 1.0}, 2.0)[0] == 0.0
+
+
+# ---------------------------------------------------------------- honesty on small cells
+#: cells not used in the design: (geometry, element, formulation, scene parameters, meshes of
+#: the true error's Richardson reference)
+SMALL = [
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 1.5}, "hex8", "mixed", {}, (4, 5, 6)),
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 2.2}, "hex8", "mixed", {"eps_par": 0.15}, (4, 5, 6)),
+    ({"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}, "hex8", "mixed",
+     {"nv_vm": 1e-3}, (2, 3, 4)),
+]
+
+
+def _values(cell, m, element, formulation, params):
+    s = scene(cell, m, element, formulation, error_estimate="none", **params)
+    return s.values(s.solver.solve(s.problem(), None))
+
+
+def _reference(cell, element, formulation, params, ms):
+    vals = [_values(cell, m, element, formulation, params) for m in ms]
+    nominal = NOMINAL_ORDER[element, formulation]
+    return {q: richardson([v[q] for v in vals], [1 / m for m in ms], nominal=nominal) for q in Q}
+
+
+def _check_factor_3(cell, element, formulation, params, ms, m_run):
+    out = scene(cell, m_run, element, formulation, **params).run(None)
+    ref = _reference(cell, element, formulation, params, ms)
+    ratios = {}
+    for q in Q:
+        true = abs(out[q] - ref[q]["value"])
+        if true < 1e-11:  # alpha_par of a through fiber: exact
+            assert out[f"err_{q}"] < 1e-9
+            continue
+        assert ref[q]["uncertainty"] < 0.3 * true, f"{q}: the reference is not fine enough"
+        ratios[q] = out[f"err_{q}"] / true
+        assert 1 / 3 <= ratios[q] <= 3, f"{q}: estimate {out[f'err_{q}']:.3e}, true {true:.3e}"
+    assert out["estimate_s"] > 0 and out["run_s"] > 0
+    return ratios
+
+
+@pytest.mark.parametrize("cell, element, formulation, params, ms", SMALL)
+def test_estimate_lies_within_a_factor_3_of_the_true_error(cell, element, formulation, params, ms):
+    """refine 2 estimated from its companion refine 1 against a Richardson reference of finer
+    meshes, on tiny cells that were not used to choose the method."""
+    _check_factor_3(cell, element, formulation, params, ms, m_run=2)
+
+
+#: the full validation set (README table): other D/d, l/d, L/l, prestrain, Nv/Vm, alpha0, hex8
+#: and hex27
+FULL = SMALL + [
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 6}, "hex8", "mixed", {}, (4, 5, 6)),
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 3}, "hex8", "mixed", {"alpha0": 0.7}, (4, 5, 6)),
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 2}, "hex27", "mixed", {"eps_par": 0.2}, (2, 3, 4)),
+    ({"d": 10, "l": 30, "L": 30, "D_over_d": 4}, "hex27", "full", {"nv_vm": 1e-2}, (2, 3, 4)),
+    ({"d": 10, "l_over_d": 5, "L_over_l": 1.2, "D_over_d": 3, "n_arc": 1}, "hex8", "mixed", {}, (2, 3, 4)),
+    ({"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}, "hex27", "mixed",
+     {"nv_vm": 1e-3}, (1, 2, 3)),
+]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("cell, element, formulation, params, ms", FULL)
+@pytest.mark.parametrize("m_run", [1, 2, 3])
+def test_estimate_within_factor_3_full_set(cell, element, formulation, params, ms, m_run):
+    if m_run >= ms[0]:
+        pytest.skip("the run must be coarser than the reference meshes")
+    _check_factor_3(cell, element, formulation, params, ms, m_run)
+
+
+# ---------------------------------------------------------------- options and target_error
+def test_none_says_not_estimated():
+    out = scene({"d": 10, "l": 30, "L": 30, "D_over_d": 2}, 1, error_estimate="none").run(None)
+    assert math.isnan(out["err_A"]) and out["headline"]["error estimate"].startswith("not estimated")
+    assert out["estimate_s"] == 0
+
+
+def test_auto_refuses_an_expensive_finer_companion_and_says_why():
+    s = scene({"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}, 1, error_max_unknowns=10)
+    out = s.run(None)
+    assert math.isnan(out["err_A"]) and "error_max_unknowns = 10" in out["headline"]["error estimate"]
+
+
+def test_companions_are_the_coarser_meshes():
+    est = CompanionEstimator()
+    assert est.companion_factors(1) == [2] and est.companion_factors(2) == [1]
+    assert est.companion_factors(4) == [3, 2]
+    assert CompanionEstimator("finer").companion_factors(3) == [4]
+
+
+def test_target_error_is_met_on_a_cell_the_test_did_not_tune():
+    """A prestretched through fiber at D/d = 2.7: the walk stops at the first mesh whose
+    estimate meets the target, and the true error (Richardson of finer meshes) meets it too
+    (within the estimator's factor of 3)."""
+    cell, params = {"d": 10, "l": 30, "L": 30, "D_over_d": 2.7}, {"eps_par": 0.05}
+    target = 2e-4
+    out = scene(cell, 1, target_error=target, **params).run(None)
+    m = out["target_refine"]
+    assert out["err_A"] <= target and out["refine"] == m >= 2 and out["walk_s"] >= out["run_s"]
+    ref = _reference(cell, "hex8", "mixed", params, (m + 1, m + 2, m + 3))
+    assert abs(out["A"] - ref["A"]["value"]) <= 3 * target
+    # the mesh before did not meet it (the walk picks the cheapest)
+    prev = scene(cell, m - 1, **params).run(None) if m > 2 else None
+    if prev is not None:
+        assert prev["err_A"] > target
+
+
+def _case(**scene_kw):
+    return {"scene": {"kind": "cell", **scene_kw}, "model": {"kind": "constant-chi"},
+            "geometry": {"kind": "fiber-cell", "d": 10.0, "l": 30.0, "L": 30.0, "D_over_d": 2.0,
+                         "element": "hex8"},
+            "solver": {"kind": "hex-fe", "tol": 1e-8}}
+
+
+def test_target_below_the_newton_tolerance_is_refused_at_validation():
+    with pytest.raises(CaseError, match=r"scene.target_error: must be at least 1.0e-07 .*got 1e-09"):
+        validate_case(_case(target_error=1e-9), "t.toml")
+    with pytest.raises(CaseError, match="needs an error estimate"):
+        validate_case(_case(target_error=1e-3, error_estimate="none"), "t.toml")
+    validate_case(_case(target_error=1e-6), "t.toml")
+
+
+def test_target_beyond_the_memory_is_refused(monkeypatch):
+    import gelkit_builtins.scenes.cell as cell_mod
+
+    monkeypatch.setattr(cell_mod, "available_memory", lambda: 300 * cell_mod.BYTES_PER_UNKNOWN)
+    s = scene({"d": 10, "l": 30, "L": 30, "D_over_d": 2}, 1, target_error=1e-7)
+    with pytest.raises(MemoryError, match="target_error = 1e-07 on A not reached: refine .* GiB available"):
+        s.run(None)
+
+
+# ---------------------------------------------------------------- extremum errors
+def test_vertex_of_a_parabola():
+    assert vertex((0.0, 1.0, 3.0), [-(x - 1.3) ** 2 for x in (0.0, 1.0, 3.0)]) == pytest.approx(1.3)
+
+
+def test_extremum_location_error_from_value_errors_and_curvature():
+    """y = 1 - c (x - x0)^2 on a bracket of spacing h: value errors e move the parabola's vertex by
+    at most sum_i |dx*/dy_i| e, which is the largest shift over every sign pattern of +-e (to
+    first order); the value's error is e plus the parabola's drop over xtol."""
+    c, x0, h, e = 2.0, 3.0, 0.25, 1e-4
+    xs = (x0 - h, x0, x0 + h)
+    ys = [1 - c * (x - x0) ** 2 for x in xs]
+    found = Extremum(x0, 1.0, False, 3, True, tuple(zip(xs, ys)))
+    verr, xerr = extremum_errors(found, dict.fromkeys(xs, e), xtol=1e-6)
+    worst = max(abs(vertex(xs, [y + s * e for y, s in zip(ys, signs)]) - x0)
+                for signs in [(a, b, d) for a in (-1, 1) for b in (-1, 1) for d in (-1, 1)])
+    assert xerr == pytest.approx(worst, rel=1e-3)
+    assert verr == pytest.approx(e + c * 1e-12, rel=1e-6)
+    # a coarse search: its xtol dominates
+    assert extremum_errors(found, dict.fromkeys(xs, 1e-12), xtol=0.05)[1] == 0.05
+
+
+def test_a_failed_companion_leaves_the_run_and_says_so(monkeypatch):
+    """A companion solve that does not converge costs the estimate, not the run."""
+    from gelkit.errors import ConvergenceError
+
+    s = scene({"d": 10, "l": 30, "L": 30, "D_over_d": 2}, 2)
+
+    def fail(geometry):
+        raise ConvergenceError("load step 3 failed", step=3)
+
+    est = s.estimator().estimate(s, {q: 1.0 for q in ("alpha_perp", "alpha_par", "A", "mean_phi")}, fail)
+    assert not est.estimated and "companion solve on refine 1 failed: load step 3 failed" in est.note
+    assert len(est.companions) == 1
