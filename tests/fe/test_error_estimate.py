@@ -223,3 +223,30 @@ def test_a_failed_companion_leaves_the_run_and_says_so(monkeypatch):
     est = s.estimator().estimate(s, {q: 1.0 for q in ("alpha_perp", "alpha_par", "A", "mean_phi")}, fail)
     assert not est.estimated and "companion solve on refine 1 failed: load step 3 failed" in est.note
     assert len(est.companions) == 1
+
+
+def test_sweep_points_and_refined_extremum_carry_errors(tmp_path):
+    """A refine search for the maximum of A on a small capped cell (hex8 refine 2, companion
+    refine 1): every point of sweep.csv has its estimate, and the extremum in refined.csv has the
+    error of its value and of its location (at least the search's xtol)."""
+    import csv
+
+    from gelkit import sweep
+    from gelkit.output import RunContext
+
+    data = {"scene": {"kind": "cell"}, "model": {"kind": "constant-chi"},
+            "geometry": {"kind": "fiber-cell", "d": 10.0, "l_over_d": 3.0, "L_over_l": 1.5, "D_over_d": 2.0,
+                         "element": "hex8", "refine": 2, "n_arc": 1},
+            "solver": {"kind": "hex-fe", "formulation": "mixed", "tol": 1e-9},
+            "sweep": {"executor": "serial", "parameters": {"geometry.D_over_d": [1.6, 2.6, 4.0]},
+                      "refine": [{"over": "geometry.D_over_d", "maximize": "A", "max_evals": 3, "xtol": 0.05}]}}
+    run = RunContext(tmp_path, case={}, case_file="sweep.toml", quiet=True)
+    out = sweep.run_sweep(data, "sweep.toml", tmp_path, run)
+    rows = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    assert len(rows) == 3 and all(float(r["err_A"]) > 0 and float(r["estimate_s"]) > 0 for r in rows)
+    (ext,) = out["refined"]
+    assert not ext["on_boundary"], "the maximum of A lies inside the grid for this cell"
+    grid_err = min(float(r["err_A"]) for r in rows)
+    assert ext["err_A"] >= 0.5 * grid_err and ext["err_geometry.D_over_d"] >= 0.05
+    table = list(csv.DictReader(open(tmp_path / "refined.csv")))
+    assert {"err_A", "err_geometry.D_over_d"} <= set(table[0])
