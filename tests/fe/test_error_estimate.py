@@ -115,7 +115,7 @@ FULL = SMALL + [
     ({"d": 10, "l": 30, "L": 30, "D_over_d": 4}, "hex27", "full", {"nv_vm": 1e-2}, (2, 3, 4)),
     ({"d": 10, "l_over_d": 5, "L_over_l": 1.2, "D_over_d": 3, "n_arc": 1}, "hex8", "mixed", {}, (2, 3, 4)),
     ({"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}, "hex27", "mixed",
-     {"nv_vm": 1e-3}, (1, 2, 3)),
+     {"nv_vm": 1e-3}, (2, 3, 4)),
 ]
 
 
@@ -154,7 +154,7 @@ def test_target_error_is_met_on_a_cell_the_test_did_not_tune():
     (within the estimator's factor of 3)."""
     cell, params = {"d": 10, "l": 30, "L": 30, "D_over_d": 2.7}, {"eps_par": 0.05}
     target = 2e-4
-    out = scene(cell, 1, target_error=target, **params).run(None)
+    out = scene(cell, 1, target_error=target, error_estimate="finer", **params).run(None)
     m = out["target_refine"]
     assert out["err_A"] <= target and out["refine"] == m >= 2 and out["walk_s"] >= out["run_s"]
     ref = _reference(cell, "hex8", "mixed", params, (m + 1, m + 2, m + 3))

@@ -203,7 +203,8 @@ class CellContraction:
                     f"target_error = {target:g} on {q} not reached: refine {m} has {n} unknowns, about "
                     f"{n * BYTES_PER_UNKNOWN / 2**30:.1f} GiB, over the {free / 2**30:.1f} GiB available; "
                     + (f"refine {m - 1} reached {last[1].errors[q]:.2e}. " if last else "")
-                    + "Raise target_error, or choose element = \"hex27\" with formulation = \"mixed\"")
+                    + "Raise target_error, or choose a formulation of higher order (hex27 with "
+                    "formulation = \"mixed\" converges at order 4)")
             scene = self.on_geometry(geometry)
             t0 = time.perf_counter()
             problem = scene.problem()
@@ -211,7 +212,8 @@ class CellContraction:
             solved[m] = (scene.values(result), time.perf_counter() - t0)
             if m == 1:
                 continue
-            est = scene.estimator().estimate(scene, solved[m][0], lambda g, s=solved: s[g.params.factor()][0])
+            coarser = CompanionEstimator("auto", p.error_max_unknowns)  # m >= 2: the walk's own meshes
+            est = coarser.estimate(scene, solved[m][0], lambda g, s=solved: s[g.params.factor()][0])
             est.companions = [(k, solved[k][1]) for k, _t in est.companions]
             last = (scene, est, problem, result)
             if est.errors[q] <= target:
