@@ -41,10 +41,19 @@ def _groups(rows, key):
     return dict(sorted(out.items(), key=lambda kv: (kv[0] is None, kv[0] if kv[0] is not None else 0)))
 
 
+def _finite(v) -> float | None:
+    """v as a finite float, None for a missing, empty or nan entry."""
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
 def errorbars(ax, x, grp, q, color, **kw) -> None:
     """Error bars of quantity ``q`` from the rows' estimates ``err_<q>`` (nothing drawn where the
     runs were not estimated)."""
-    err = np.array([float(r.get(f"err_{q}", math.nan)) for r in grp])
+    err = np.array([_finite(r.get(f"err_{q}")) or math.nan for r in grp])
     ok = np.isfinite(err)
     if ok.any():
         ax.errorbar(np.asarray(x, dtype=float)[ok], np.array([r[q] for r in grp])[ok], yerr=err[ok],
@@ -151,6 +160,10 @@ def _fig6(rows, group, refined):
                 continue
             ax = axes[panels.index(q)]
             ax.plot([f[X_D]], [f[q]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
+            xe, ye = _finite(f.get(f"err_{X_D}")), _finite(f.get(f"err_{q}"))
+            if xe is not None or ye is not None:  # the extremum's own errors (refined.csv)
+                ax.errorbar([f[X_D]], [f[q]], xerr=xe, yerr=ye, fmt="none", ecolor="k",
+                            elinewidth=0.8, capsize=2)
             if q == "A":  # the alpha_perp minima sit too close together for labels (refined.csv)
                 ax.annotate(f"{f[q]:.4f} @ {f[X_D]:.2f}", (f[X_D], f[q]), fontsize=6,
                             xytext=(3, 4), textcoords="offset points")
