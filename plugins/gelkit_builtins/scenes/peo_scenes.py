@@ -16,13 +16,10 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
-
-
-def _label(model) -> str:
-    return {"T": "T (K)", "chi": r"$\chi$"}.get(model.stimulus, model.stimulus)
 
 
 class ChiCurves:
@@ -32,7 +29,7 @@ class ChiCurves:
 
     class Params(StrictModel):
         stimulus: list[float] = [280.0, 300.0, 340.0, 370.0, 400.0]
-        """stimulus values, one curve each (kelvin for a T-driven model, chi for constant chi)"""
+        """stimulus values, one curve each, in the model's stimulus (T in kelvin for PEO, chi itself for constant chi)"""
         phi: FractionRange = FractionRange(start=0.005, stop=0.8, num=300)
         """polymer fractions, 0 < phi < 1"""
         plot: bool = True
@@ -168,9 +165,9 @@ class TPhiCurves:
         for i, (pc, h) in enumerate(held.items()):
             ax.plot(phi, h["s"], color=f"C{i + 1}", label=rf"held, $\phi_c$ = {pc:g}")
         ax.set_xlabel(r"$\phi$")
-        ax.set_ylabel(_label(self.model))
-        if self.model.stimulus == "T":
-            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":")
+        ax.set_ylabel(mixing_trait(self.model, "stimulus_label"))
+        for value, _what in mixing_trait(self.model, "stimulus_marks"):
+            ax.axhline(value, color="k", lw=0.6, ls=":")
         ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
