@@ -250,3 +250,37 @@ def test_sweep_points_and_refined_extremum_carry_errors(tmp_path):
     assert ext["err_A"] >= 0.5 * grid_err and ext["err_geometry.D_over_d"] >= 0.05
     table = list(csv.DictReader(open(tmp_path / "refined.csv")))
     assert {"err_A", "err_geometry.D_over_d"} <= set(table[0])
+    # the sweep figure draws them: error bars on every panel, the extremum's in x and y
+    from matplotlib.container import ErrorbarContainer
+
+    from gelkit.runner import sweep_plot
+    from gelkit_builtins.scenes.cell_plots import plot_sweep
+
+    fig = plot_sweep(out["rows"], ["geometry.D_over_d"], out["refined"])
+    bars = [[c for c in ax.containers if isinstance(c, ErrorbarContainer)] for ax in fig.axes]
+    assert [len(b) for b in bars] == [1, 1, 2]
+    assert bars[2][1].has_xerr and bars[2][1].has_yerr
+    generic = sweep_plot(out["rows"], ["geometry.D_over_d"], out["refined"])
+    assert all(any(isinstance(c, ErrorbarContainer) for c in ax.containers) for ax in generic.axes[:3])
+
+
+def test_a_run_writes_its_error_against_run_time(tmp_path):
+    """NAME_error.csv has the run (its errors and seconds) and each companion (its seconds and
+    values); run.json records the same under error_estimate."""
+    import csv
+    import json
+
+    from gelkit.output import RunContext
+
+    run = RunContext(tmp_path)
+    out = scene({"d": 10, "l": 30, "L": 30, "D_over_d": 2.5}, 3, name="c").run(run)
+    run.finish(out)
+    rows = list(csv.DictReader(open(tmp_path / "c_error.csv")))
+    assert [(r["solve"], r["refine"]) for r in rows] == [("run", "3"), ("companion", "2"), ("companion", "1")]
+    assert float(rows[0]["err_A"]) == pytest.approx(out["err_A"]) and float(rows[0]["seconds"]) > 0
+    assert sum(float(r["seconds"]) for r in rows[1:]) == pytest.approx(out["estimate_s"])
+    # the companions' own values reproduce the estimate (Richardson with the order used)
+    a = {int(r["refine"]): float(r["A"]) for r in rows}
+    assert out["err_A"] == pytest.approx(abs(a[3] - a[2]) / (1.5 ** out["error_order"] - 1), rel=1e-9)
+    rec = json.loads((tmp_path / "run.json").read_text())["records"]["error_estimate"]
+    assert [c["refine"] for c in rec["companions"]] == [2, 1] and rec["errors"]["A"] == pytest.approx(out["err_A"])

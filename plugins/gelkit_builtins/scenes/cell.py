@@ -254,6 +254,8 @@ class CellContraction:
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
         out["headline"]["error estimate"] = error_headline(est, run_s)
+        if run is not None and hasattr(run, "write_csv"):
+            run.write_csv(f"{self.params.name}_error.csv", error_table(out, est))
         if run is not None and hasattr(run, "record"):
             run.record("cell", {k: v for k, v in out.items() if k != "headline"})
             run.record("error_estimate", {"method": est.method, "errors": est.errors, "order": est.order,
@@ -262,6 +264,20 @@ class CellContraction:
                                           "run_seconds": run_s, "estimate_seconds": est.seconds})
         self.result = result
         return out
+
+
+def error_table(out: dict, est: ErrorEstimate) -> dict[str, list]:
+    """NAME_error.csv: one row per solve (the run, then its companions) with its mesh, wall time
+    and quantities, the run's row with the estimated errors: error against run time per run."""
+    rows = [{"solve": "run", "refine": out["refine"], "seconds": out["run_s"],
+             **{q: out[q] for q in QUANTITIES}, **{f"err_{q}": est.errors[q] for q in QUANTITIES},
+             "method": est.method, "order": est.order, "note": est.note}]
+    for k, t in est.companions:
+        vals = est.values.get(k, {})
+        rows.append({"solve": "companion", "refine": k, "seconds": t,
+                     **{q: vals.get(q, math.nan) for q in QUANTITIES}})
+    keys = list(dict.fromkeys(k for r in rows for k in r))
+    return {k: [r.get(k, "") for r in rows] for k in keys}
 
 
 def error_headline(est: ErrorEstimate, run_s: float) -> str:

@@ -52,6 +52,8 @@ class ErrorEstimate:
     observed_order: float = math.nan
     companions: list[tuple[int, float]] = field(default_factory=list)
     note: str = ""
+    values: dict[int, dict[str, float]] = field(default_factory=dict)
+    """the quantities of each companion solve, by subdivision factor"""
 
     @property
     def seconds(self) -> float:
@@ -184,4 +186,4 @@ class CompanionEstimator:
                 if note:
                     notes.append(note)
         method = f"refine {m} against " + ", ".join(f"refine {k}" for k in ks)
-        return ErrorEstimate(errors, method, orders[0], orders[1], companions, "; ".join(notes))
+        return ErrorEstimate(errors, method, orders[0], orders[1], companions, "; ".join(notes), found)
