@@ -125,7 +125,7 @@ class CompanionEstimator:
     def nominal(geometry, solver) -> float:
         from gelkit_builtins.fe.solver import resolve_formulation
 
-        element = geometry.params.element
+        element = getattr(geometry.params, "element", "hex8")
         form = resolve_formulation(solver.params.formulation, 27 if element == "hex27" else 8)
         return NOMINAL_ORDER.get((element, form), 2.0)
 
