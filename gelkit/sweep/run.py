@@ -169,9 +169,10 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
             entry = shared[folder.name]
         rec = entry if isinstance(entry, dict) else entry.result()
         val = rec["summary"].get(target) if rec["status"] == "ok" else None
-        if val is not None and f"err_{target}" in rec["summary"]:
+        err = rec["summary"].get(f"err_{target}") if val is not None else None
+        if isinstance(err, (int, float)):  # null in a record: the error was not measured
             with lock:
-                value_errors[(target, folder.name)] = float(rec["summary"][f"err_{target}"])
+                value_errors[(target, folder.name)] = float(err)
         return None if val is None else float(val), folder.name
 
     def search(r, group, group_rows):
