@@ -8,6 +8,7 @@ Plugins register under the entry-point groups of :mod:`gelkit.registry`:
 - ``gelkit.geometries``  a mesh generator (:class:`GeometryGenerator`)
 - ``gelkit.solvers``     a cell solver (:class:`Solver`)
 - ``gelkit.scenes``      a study a case file runs (:class:`Scene`)
+- ``gelkit.materials``   the solid of an elastic fiber (:class:`SolidMaterial`)
 
 Units: energies per lattice site (one solvent molecule, volume v) in kT; stresses in kT/v;
 lengths in nm. ``phi`` is the polymer volume fraction, ``nv_vm`` the network parameter
@@ -67,6 +68,36 @@ class NetworkModel(Protocol):
     def dW_dI1(self, I1: np.ndarray, J: np.ndarray) -> np.ndarray: ...
 
     def dW_dJ(self, I1: np.ndarray, J: np.ndarray) -> np.ndarray: ...
+
+
+@runtime_checkable
+class SolidMaterial(Protocol):
+    """Hyperelastic solid of an elastic fiber, bonded to the gel (geometry ``fiber = {kind = ...}``).
+
+    Energy per reference volume in kT/v; the reference is the gel's (the swollen gel at the
+    initial stimulus), where the solid is stress-free. Every method takes the displacement
+    gradient ``H = F - I`` as a (3, 3, ...) array (tensor indices first, any trailing axes) and
+    ``mu_ref``, the gel's small-strain shear modulus (Nv/V_m) phi_i^(1/3) in kT/v, in which the
+    plugin's moduli are given (a contrast). H rather than F lets a stiff solid (1e6 times the
+    gel) form its stress without the cancellation in F - F^-T that would drown the gel's forces.
+
+    Required
+    --------
+    energy(H, mu_ref) : W, shape of the trailing axes.
+    first_piola(H, mu_ref) : P_iJ = dW/dF_iJ, shape of H (zero at H = 0).
+    tangent(H, mu_ref) : A_iJkL = d^2W/dF_iJ dF_kL, shape (3, 3, 3, 3, ...).
+    shear_modulus(mu_ref) : small-strain shear modulus of the solid (kT/v), for reports.
+    """
+
+    Params: ClassVar[type["BaseModel"]]
+
+    def energy(self, H: np.ndarray, mu_ref: float) -> np.ndarray: ...
+
+    def first_piola(self, H: np.ndarray, mu_ref: float) -> np.ndarray: ...
+
+    def tangent(self, H: np.ndarray, mu_ref: float) -> np.ndarray: ...
+
+    def shear_modulus(self, mu_ref: float) -> float: ...
 
 
 @runtime_checkable

@@ -20,6 +20,7 @@ GROUPS = {
     "geometry": "gelkit.geometries",
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
+    "material": "gelkit.materials",   # solid materials of an elastic fiber (geometry.fiber)
 }
 
 _local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}

@@ -277,3 +277,88 @@ def test_overrides_change_the_counts():
     assert (c["n_gap"], c["n_cyl"], c["n_arc"]) == (4, 5, 3)
     assert c["grading_ratio"] == pytest.approx(3.0 ** (1 / 3))
     assert more.n_cells > base.n_cells and more.info["min_jacobian"] > 0
+
+
+# ---------------------------------------------------------------- meshed (elastic) fiber
+
+ELASTIC = {"kind": "neo-hookean", "contrast": 1e3}
+SPHERE = dict(d=10, l=10, L=25, D=16)
+
+
+def test_rigid_fiber_is_the_default_and_leaves_the_interior_empty():
+    rigid = build(**CAPPED, element="hex8")
+    assert rigid.info["fiber_material"] == "rigid" and "fiber_body" not in rigid.cell_sets
+    elastic = build(**CAPPED, element="hex8", fiber=ELASTIC)
+    assert elastic.info["fiber_material"] == {"kind": "neo-hookean", "contrast": 1e3, "nu": 0.3}
+    gel = np.setdiff1d(np.arange(elastic.n_cells), elastic.cell_sets["fiber_body"])
+    # the gel mesh is unchanged, cell for cell and node for node
+    np.testing.assert_array_equal(elastic.points[elastic.cells[gel]], rigid.points[rigid.cells])
+
+
+@pytest.mark.parametrize("fiber, message", [
+    ("elastic", 'must be "rigid" or a table naming a solid-material plugin'),
+    ({"kind": "steel"}, "unknown material 'steel'"),
+    ({"kind": "neo-hookean"}, "neo-hookean.contrast: required"),
+    ({"kind": "neo-hookean", "contrast": -1}, "neo-hookean.contrast: Input should be greater than 0"),
+    ({"kind": "neo-hookean", "contrast": 10, "nu": 0.5}, "neo-hookean.nu: Input should be less than 0.5"),
+])
+def test_a_bad_fiber_material_is_refused_naming_the_field(fiber, message):
+    with pytest.raises(ValidationError) as err:
+        Params(**THROUGH, fiber=fiber)
+    assert message in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("element, part, geometry", list(itertools.product(
+    ["hex8", "hex27"], ["eighth", "whole"], [THROUGH, CAPPED, SPHERE])))
+def test_meshed_fiber_conforms_to_the_gel_and_fills_its_exact_surface(element, part, geometry):
+    m = build(**geometry, element=element, part=part, level=1, fiber=ELASTIC)
+    D, L, d, l = (m.info[k] for k in "DLdl")
+    body = m.cell_sets["fiber_body"]
+    inside = np.zeros(m.n_cells, dtype=bool)
+    inside[body] = True
+    # every node of a fiber cell is inside the fiber or on its exact surface
+    r, zc = d / 2, (l - d) / 2
+    pts = m.points[np.unique(m.cells[body])]
+    rad, dz = np.hypot(pts[:, 0], pts[:, 1]), np.maximum(np.abs(pts[:, 2]) - zc, 0)
+    assert (np.hypot(rad, dz) if geometry is not THROUGH else rad).max() < r * (1 + 1e-12)
+    # the gel's fiber faces are shared with fiber cells, node for node (hex27: mid-nodes too)
+    key = lambda cells: np.sort(cells[:, bk.HEX_FACES].reshape(-1, 4), axis=1)  # noqa: E731
+    gel_faces = key(m.cells[m.cell_sets["fiber"][:, 0]])
+    gel_faces = gel_faces.reshape(len(m.cell_sets["fiber"]), 6, 4)[
+        np.arange(len(m.cell_sets["fiber"])), m.cell_sets["fiber"][:, 1]]
+    fiber_faces = key(m.cells[body])
+    assert np.isin(gel_faces.view([("", gel_faces.dtype)] * 4),
+                   fiber_faces.view([("", fiber_faces.dtype)] * 4)).all()
+    assert np.isin(np.unique(gel_faces), m.point_sets["fiber"]).all()
+    # no crack anywhere: faces seen once are exactly the outer planes' faces
+    _, counts = np.unique(key(m.cells), axis=0, return_counts=True)
+    assert counts.max() == 2
+    outer = sum(len(f) for name, f in m.cell_sets.items() if name.startswith(("face_", "sym_")))
+    assert np.sum(counts == 1) == outer
+    # gel and fiber tile the box: their volumes add up to D^2 L exactly (planar outer faces)
+    vol = cell_volumes(m.points, m.cells)
+    box = D * D * L / (1 if part == "whole" else 8)
+    assert vol.sum() == pytest.approx(box, rel=1e-12)
+    assert vol[~inside].sum() == pytest.approx(m.info["gel_volume"], rel=1e-14)
+    assert m.info["min_jacobian"] > 0 and m.info["min_scaled_jacobian"] > 0.2
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+def test_meshed_fiber_keeps_the_quality_bound_over_the_paper_range(element):
+    for D_over_d, L_over_l, l_over_d in GRID[::2]:
+        m = build(d=10, D_over_d=D_over_d, L_over_l=L_over_l, l_over_d=l_over_d,
+                  element=element, fiber=ELASTIC)
+        q = quality(m.points, m.cells[m.cell_sets["fiber_body"]])
+        assert q["min_jacobian"] > 0
+        assert q["min_scaled_jacobian"] > 0.3, (D_over_d, L_over_l, l_over_d)
+
+
+@pytest.mark.parametrize("geometry", [THROUGH, CAPPED])
+def test_fiber_volume_converges_at_the_element_order(geometry):
+    for element, order in (("hex8", 2.0), ("hex27", 4.0)):
+        errors = []
+        for level in (0, 1, 2):
+            m = build(**geometry, element=element, level=level, fiber=ELASTIC)
+            errors.append(abs(m.info["fiber_volume"] / m.info["fiber_volume_exact"] - 1))
+        orders = -np.diff(np.log2(errors))
+        assert orders.min() > order - 0.3, (element, orders)

@@ -44,16 +44,17 @@ from itertools import product
 from typing import Literal
 
 import numpy as np
-from pydantic import Field, model_validator
+from pydantic import Field, field_validator, model_validator
 
 from gelkit.mesh import Mesh
 from gelkit.schema import StrictModel
 
 from . import blocks as bk
-from .quality import quality
+from .quality import cell_volumes, quality
 
 MAX_RATIO = 1.5        # largest growth of successive elements outside the O-grid (level 0)
 INNER_BOX = 2.0        # inner-box half-width in fiber radii (used when D/2 > 2.5 r)
+CORE = 0.5             # half-width of the square core of a meshed fiber, in fiber radii
 
 
 class Params(StrictModel):
@@ -95,6 +96,23 @@ class Params(StrictModel):
     along z at every level (default 1)"""
     grading: float | None = Field(None, ge=1)
     """radial grading: outermost over innermost radial element size of the O-grid at level 0"""
+    fiber: Literal["rigid"] | dict = "rigid"
+    """the fiber's material: "rigid" (the paper's fiber; its interior is not meshed) or a table
+    naming a solid-material plugin (group gelkit.materials), e.g. {kind = "neo-hookean",
+    contrast = 1e3, nu = 0.3}: the fiber interior is then meshed (an O-grid around a square
+    core, continued through the cap) and bonded to the gel at shared nodes"""
+    n_core: int | None = Field(None, ge=1)
+    """elastic fiber: radial elements from the square core to the fiber surface at level 0
+    (default: near-square elements)"""
+
+    @field_validator("fiber", mode="before")
+    @classmethod
+    def _fiber_material(cls, value):
+        if value == "rigid":
+            return value
+        from gelkit_builtins.fe.fiber_material import material_spec
+
+        return material_spec(value)
 
     @model_validator(mode="after")
     def _check_geometry(self):
@@ -145,15 +163,22 @@ class FiberCell:
         if p.part == "whole":
             mesh = mirror_whole(mesh)
         q = quality(mesh.points, mesh.cells)
+        body = mesh.cell_sets.get("fiber_body", np.zeros(0, dtype=np.int64))
+        gel = np.setdiff1d(np.arange(mesh.n_cells), body)
+        volumes = cell_volumes(mesh.points, mesh.cells)
+        parts = 1 if p.part == "whole" else 8
         mesh.info.update(
             D=lay.D, L=lay.L, d=lay.d, l=lay.l, part="whole" if p.part == "whole" else "eighth",
             fiber=lay.fiber, element=p.element, level=p.level, refine=p.factor(),
             min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
-            max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
-            gel_volume_exact=gel_volume_exact(lay.D, lay.L, lay.d, lay.l)
-            / (1 if p.part == "whole" else 8),
+            max_aspect_ratio=q["max_aspect_ratio"], gel_volume=float(volumes[gel].sum()),
+            gel_volume_exact=gel_volume_exact(lay.D, lay.L, lay.d, lay.l) / parts,
             counts=lay.counts, params=p.model_dump(),
+            fiber_material=p.fiber,
         )
+        if lay.meshed:
+            mesh.info.update(fiber_volume=float(volumes[body].sum()),
+                             fiber_volume_exact=lay.D * lay.D * lay.L / parts - mesh.info["gel_volume_exact"])
         if q["min_jacobian"] <= 0:
             raise RuntimeError(f"fiber-cell mesh has an inverted element (min det J = "
                                f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
@@ -206,8 +231,15 @@ class Layout:
             gap_z = self.L / 2 - self.z_c - self.h
             self.n_top, self.q_top = (0, 1.0) if gap_z <= 1e-9 * self.L else bk.subdivide(
                 *bk.fit_grading(gap_z, hz0, MAX_RATIO), m)
+        # the fiber interior (elastic fiber): square core of half-width CORE r, a ring of n_core
+        # radial elements to the surface (level 0: about as thick as the arc spacing there)
+        self.meshed = p.fiber != "rigid"
+        self.core = CORE * r
+        n_core0 = p.n_core or max(1, round((1 - CORE) / dtheta))
+        self.n_core = n_core0 * m if self.meshed else 0
         self.counts = dict(n_arc=self.n_arc, n_gap=self.n_gap, n_out=self.n_out,
-                           n_cyl=self.n_cyl, n_top=self.n_top, grading_ratio=self.q_gap)
+                           n_cyl=self.n_cyl, n_top=self.n_top, grading_ratio=self.q_gap,
+                           n_core=self.n_core)
 
     def nodes(self, which: str) -> np.ndarray:
         """1-D node distributions (with hex27 midpoints) of the layout."""
@@ -216,6 +248,8 @@ class Layout:
             x = np.linspace(0.0, 1.0, self.n_arc + 1)
         elif which == "gap":          # radial parameter 0 (fiber) .. 1 (inner box)
             x = bk.geometric_nodes(1.0, self.n_gap, self.q_gap)
+        elif which == "core":         # radial parameter 0 (square core) .. 1 (fiber surface)
+            x = np.linspace(0.0, 1.0, self.n_core + 1)
         elif which == "cyl":          # z along the cylinder, small elements at the fiber end
             x = self.z_c - bk.geometric_nodes(self.z_c, self.n_cyl, self.q_cyl)[::-1]
             x[0] = 0.0
@@ -240,30 +274,46 @@ def _blend(inner: np.ndarray, outer: np.ndarray, rho: np.ndarray) -> np.ndarray:
     return inner[..., None, :] + rho[:, None] * (outer - inner)[..., None, :]
 
 
+def _arcs_and_edges(u: np.ndarray, r: float, half: float):
+    """The two 45-degree arcs of the fiber section (radius r, equiangular in u) and the matching
+    edges x = half (angle 0..45 degrees) and y = half (45..90 degrees) of a square, (n, 2) each."""
+    arcs = [r * np.stack([np.cos(t), np.sin(t)], -1) for t in (u * np.pi / 4, (1 + u) * np.pi / 4)]
+    edges = [np.stack([np.full_like(u, half), half * u], -1),
+             np.stack([half * (1 - u), np.full_like(u, half)], -1)]
+    return arcs, edges
+
+
+def _extrude(xy: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """(n, 2) section points at heights z: (n, len(z), 3)."""
+    n, m = len(xy), len(z)
+    return np.concatenate([np.broadcast_to(xy[:, None], (n, m, 2)),
+                           np.broadcast_to(z[None, :, None], (n, m, 1))], -1)
+
+
 def ogrid_blocks(lay: Layout):
     """The two O-grid blocks of the cylinder region, arrays (arc, z, radial, 3)."""
     u, rho, z = lay.nodes("arc"), lay.nodes("gap"), lay.nodes("cyl")
-    r, w = lay.r, lay.w
-    out = []
-    for theta, edge in ((u * np.pi / 4, np.stack([np.full_like(u, w), w * u], -1)),
-                        ((1 + u) * np.pi / 4, np.stack([w * (1 - u), np.full_like(u, w)], -1))):
-        arc = r * np.stack([np.cos(theta), np.sin(theta)], -1)
-        inner = np.concatenate([np.broadcast_to(arc[:, None], (len(u), len(z), 2)),
-                                np.broadcast_to(z[None, :, None], (len(u), len(z), 1))], -1)
-        outer = inner.copy()
-        outer[..., :2] = edge[:, None]
-        out.append(_blend(inner, outer, rho))
-    return out
+    arcs, edges = _arcs_and_edges(u, lay.r, lay.w)
+    return [_blend(_extrude(a, z), _extrude(e, z), rho) for a, e in zip(arcs, edges)]
 
 
-def cap_blocks(lay: Layout):
-    """Three cubed-sphere blocks around the cap octant, arrays (s, t, radial, 3).
+def _box_faces(S, T, half, height, zc):
+    """Faces x = half, y = half and z = zc + height of the box [0, half]^2 x [zc, zc + height],
+    linear in the parameters (S, T): the patches the cubed-sphere blocks join."""
+    one = np.ones_like(S)
+    return [np.stack([half * one, half * S, zc + height * T], -1),
+            np.stack([half * (1 - S), half * one, zc + height * T], -1),
+            np.stack([half * S, half * T, (zc + height) * one], -1)]
 
-    The sphere patches are central projections of the inner box's faces x = w, y = w and
-    z = z_c + h, equiangular in each parameter: azimuth as in the O-grid (so the patches meet
-    it at the equator), elevation up to atan(h / w) (45 degrees for a cubic box).
+
+def _cap_patches(lay: Layout):
+    """Parameter grids (S, T) and the three sphere patches of the cap octant, (s, t, 3) each.
+
+    The patches are central projections of the inner box's faces x = w, y = w and z = z_c + h,
+    equiangular in each parameter: azimuth as in the O-grid (so the patches meet it at the
+    equator), elevation up to atan(h / w) (45 degrees for a cubic box).
     """
-    s, rho = lay.nodes("arc"), lay.nodes("gap")
+    s = lay.nodes("arc")
     r, w, h, zc = lay.r, lay.w, lay.h, lay.z_c
     S, T = np.meshgrid(s, s, indexing="ij")
     one = np.ones_like(S)
@@ -271,14 +321,39 @@ def cap_blocks(lay: Layout):
     te = np.tan(T * np.arctan2(h, w)) * w          # elevation, equiangular in t
     direction = [np.stack([w * one, w * ts, te], -1), np.stack([w * tsm, w * one, te], -1),
                  np.stack([w * ts, w * tt, h * one], -1)]
-    faces = [np.stack([w * one, w * S, zc + h * T], -1),
-             np.stack([w * (1 - S), w * one, zc + h * T], -1),
-             np.stack([w * S, w * T, (zc + h) * one], -1)]
     centre = np.array([0.0, 0.0, zc])
+    return S, T, [centre + r * c / np.linalg.norm(c, axis=-1, keepdims=True) for c in direction]
+
+
+def cap_blocks(lay: Layout):
+    """Three cubed-sphere blocks around the cap octant, arrays (s, t, radial, 3): each sphere
+    patch joined by graded rays to its face of the inner box."""
+    S, T, spheres = _cap_patches(lay)
+    faces = _box_faces(S, T, lay.w, lay.h, lay.z_c)
+    return [_blend(sp, f, lay.nodes("gap")) for sp, f in zip(spheres, faces)]
+
+
+def fiber_blocks(lay: Layout):
+    """The meshed fiber interior (elastic fiber), conforming to the gel's blocks.
+
+    Cylinder: a square core [0, c]^2 (c = CORE r) and two O-grid blocks from its faces x = c and
+    y = c to the fiber's arcs, on the gel O-grid's arc and z nodes. Cap: a box core
+    [0, c]^2 x [z_c, z_c + c h/w] (the inner box scaled about the cap centre) and three blocks
+    from its faces to the gel's sphere patches. Straight rays, uniform in the radial parameter;
+    hex27 mid-nodes are the same maps, so the fiber's surface nodes are the gel's.
+    """
     out = []
-    for c, f in zip(direction, faces):
-        sphere = centre + r * c / np.linalg.norm(c, axis=-1, keepdims=True)
-        out.append(_blend(sphere, f, rho))
+    u, rho, c = lay.nodes("arc"), lay.nodes("core"), lay.core
+    if lay.n_cyl > 0:
+        z = lay.nodes("cyl")
+        out.append(np.stack(np.meshgrid(c * u, c * u, z, indexing="ij"), -1))
+        arcs, edges = _arcs_and_edges(u, lay.r, c)
+        out += [_blend(_extrude(e, z), _extrude(a, z), rho) for a, e in zip(arcs, edges)]
+    if lay.fiber == "capped":
+        ch = c * lay.h / lay.w
+        out.append(np.stack(np.meshgrid(c * u, c * u, lay.z_c + ch * u, indexing="ij"), -1))
+        S, T, spheres = _cap_patches(lay)
+        out += [_blend(f, sp, rho) for f, sp in zip(_box_faces(S, T, c, ch, lay.z_c), spheres)]
     return out
 
 
@@ -309,6 +384,10 @@ def build_eighth(lay: Layout) -> Mesh:
     xyz, keep, cand = cartesian_block(lay)
     if keep.any():
         bs.add(xyz, mask=keep, candidates=cand)
+    n_gel = sum(len(c) for c in bs.cells)
+    if lay.meshed:
+        for b in fiber_blocks(lay):
+            bs.add(b)
     tol = 1e-9 * max(lay.D, lay.L)
     points, cells, flags = bs.merge(tol)
     planes = {"sym_x": (0, 0.0), "sym_y": (1, 0.0), "sym_z": (2, 0.0),
@@ -319,7 +398,19 @@ def build_eighth(lay: Layout) -> Mesh:
         points[on, axis] = value
         point_sets[name] = np.flatnonzero(on)
     cells = bk.orient_positive(points, cells)
-    return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
+    body = np.arange(n_gel, len(cells)) if lay.meshed else None
+    return Mesh(points, cells, point_sets, named_cell_sets(cells, point_sets, body))
+
+
+def named_cell_sets(cells, point_sets, body=None) -> dict:
+    """Face sets of the point sets (the ``fiber`` face set on gel cells only) and, for a meshed
+    fiber, the cell set ``fiber_body`` (indices of the fiber's cells)."""
+    sets = face_sets(cells, point_sets, int(cells.max()) + 1)
+    if body is not None:
+        on_gel = ~np.isin(sets["fiber"][:, 0], body)
+        sets["fiber"] = sets["fiber"][on_gel]
+        sets["fiber_body"] = np.asarray(body, dtype=np.int64)
+    return sets
 
 
 def _layer(shape, axis):
@@ -367,8 +458,10 @@ def mirror_whole(eighth: Mesh) -> Mesh:
         sets[f"face_{a}+"] = copies(face, [k for k, s in enumerate(signs) if s[axis] > 0])
     pairs = {a: periodic_pairs(points, sets[f"face_{a}-"], sets[f"face_{a}+"], axis)
              for axis, a in enumerate("xyz")}
-    return Mesh(points, cells, sets, face_sets(cells, sets, len(points)), pairs,
-                dict(eighth.info))
+    body = eighth.cell_sets.get("fiber_body")
+    if body is not None:
+        body = np.concatenate([body + k * eighth.n_cells for k in range(len(signs))])
+    return Mesh(points, cells, sets, named_cell_sets(cells, sets, body), pairs, dict(eighth.info))
 
 
 def periodic_pairs(points, minus, plus, axis) -> np.ndarray:
