@@ -406,11 +406,12 @@ class AMGSolver:
 
 
 def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
-                       points=None):
+                       points=None, nullspace: str = "translations"):
     """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU). ``points``: mesh node coordinates
-    for geometric aggregation and rigid-body modes (without them, algebraic aggregation)."""
+    for geometric aggregation and rigid-body modes (without them, algebraic aggregation);
+    ``nullspace``: AMG's near-nullspace, "translations" or "rigid" (:class:`AMGSolver`)."""
     if kind == "direct":
         return DirectSolver()
     if kind == "amg":
-        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points)
+        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points, nullspace=nullspace)
     raise ValueError(f"linear solver must be 'amg' or 'direct', got {kind!r}")

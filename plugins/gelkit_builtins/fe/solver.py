@@ -9,6 +9,7 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, Literal
 
 import numpy as np
@@ -114,6 +115,22 @@ class HexFESolver:
         mat.check_split()
         return mat
 
+    def assembler(self, mesh, mat):
+        """(assembler, mesh for the constraints). A rigid fiber (``mesh.info['fiber_material']``
+        "rigid" or absent) is the gel's boundary: its nodes are held. An elastic fiber is meshed
+        (cell set ``fiber_body``) and bonded: :class:`BondedAssembler`, fiber nodes free."""
+        p = self.params
+        formulation = resolve_formulation(p.formulation, mesh.nodes_per_cell)
+        fiber = mesh.info.get("fiber_material", "rigid")
+        if fiber == "rigid":
+            return Assembler(mesh, mat, formulation, chunk=p.chunk), mesh
+        from gelkit_builtins.fe.bonded import BondedAssembler
+        from gelkit_builtins.fe.fiber_material import build_material
+
+        asm = BondedAssembler(mesh, mat, build_material(fiber), formulation, chunk=p.chunk)
+        free = {k: v for k, v in mesh.point_sets.items() if k != "fiber"}
+        return asm, replace(mesh, point_sets=free)
+
     @staticmethod
     def prestretch_state(material, s0, lam_par):
         """Homogeneous state at stimulus s0 with stretch lam_par along z (from the reference)
@@ -135,19 +152,20 @@ class HexFESolver:
         p = self.params
         mesh = problem.mesh
         mat = self.material(problem)
-        asm = Assembler(mesh, mat, resolve_formulation(p.formulation, mesh.nodes_per_cell), chunk=p.chunk)
+        asm, cons_mesh = self.assembler(mesh, mat)
         s0 = problem.stimulus_path[0]
         lam_g = np.ones(3)
         if problem.lam_par is not None and problem.lam_par != 1.0:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
-        cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
         if kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
         amg = {k: v for k, v in p.amg.model_dump().items()}
+        # across a stiff fiber AMG needs the rotations as well as the translations
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-                                 points=mesh.points)
+                                 points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability_max_dofs=limit if p.check_stability else 0,
