@@ -55,9 +55,15 @@ class SolidAssembler(Assembler):
         if not tangent:
             return f_aic, None
         A_iJkLqc = self.material.tangent(H_iJqc, self.mu_ref)
-        K_caibk = np.einsum("aJqc,iJkLqc,bLqc,qc->caibk", dNdX_aJqc, A_iJkLqc, dNdX_aJqc, dV_qc,
-                            optimize=True)
-        return f_aic, K_caibk
+        # K_aibk = sum_q dV dN_aJ A_iJkL dN_bL as two batched matrix products over (cell, point)
+        n_a, n_q, n_c = dNdX_aJqc.shape[0], dNdX_aJqc.shape[2], dNdX_aJqc.shape[3]
+        dN_cqaJ = np.ascontiguousarray(dNdX_aJqc.transpose(3, 2, 0, 1))
+        A_cqJX = np.ascontiguousarray(A_iJkLqc.transpose(5, 4, 1, 0, 2, 3)).reshape(n_c, n_q, 3, 27)
+        G_cqaikL = np.matmul(dN_cqaJ, A_cqJX).reshape(n_c, n_q, n_a, 3, 3, 3)
+        G_ckAX = G_cqaikL.transpose(0, 4, 2, 3, 1, 5).reshape(n_c, 3, 3 * n_a, 3 * n_q)
+        W_cXb = (dN_cqaJ * dV_qc.T[:, :, None, None]).transpose(0, 1, 3, 2).reshape(n_c, 1, 3 * n_q, n_a)
+        K_ckaib = np.matmul(G_ckAX, W_cXb).reshape(n_c, 3, n_a, 3, n_a)
+        return f_aic, K_ckaib.transpose(0, 2, 3, 4, 1)
 
     def min_volume_ratio(self, u):
         """Smallest J = det(I + H) at the Gauss points (twice: the gel's (theta, J) shape)."""

@@ -5,8 +5,9 @@ Per run (through :class:`gelkit.output.RunContext`):
   iterations, time; rewritten after every step (a crashed run keeps its finished steps);
 - ``NAME.pvd`` + ``NAME/NAME_<k>.vtu`` per step (binary, zlib-compressed, via
   :mod:`gelkit.vtkio`): point ``displacement``; cell averages ``polymer_fraction``, ``J``,
-  ``cauchy_stress`` (9 components, row-major), ``sigma_zz``; the mesh's named sets. The PVD is
-  rewritten after each step;
+  ``cauchy_stress`` (9 components, row-major), ``sigma_zz``, and for an elastic fiber
+  ``fiber_strain_energy`` (the fiber's cells also carry its J and stress; the cell set
+  ``fiber_body`` names them); the mesh's named sets. The PVD is rewritten after each step;
 - the solver statistics (mesh, timings, iterations) under ``records['fe']`` of run.json.
 With ``run=None`` nothing is written.
 """
@@ -45,7 +46,8 @@ class FEOutput:
                 record["stimulus"], self.mesh,
                 point_data={"displacement": u.reshape(-1, 3)},
                 cell_data={"polymer_fraction": fields["polymer_fraction"], "J": fields["J"],
-                           "cauchy_stress": sig.reshape(len(sig), 9), "sigma_zz": sig[:, 2, 2]},
+                           "cauchy_stress": sig.reshape(len(sig), 9), "sigma_zz": sig[:, 2, 2],
+                           **{k: fields[k] for k in ("fiber_strain_energy",) if k in fields}},
                 field_data={k: record[k] for k in ("step", "alpha_perp", "alpha_par", "A")})
             files = getattr(self.run, "files", None)
             if files is not None:
