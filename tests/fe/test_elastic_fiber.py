@@ -20,7 +20,7 @@ from gelkit_builtins.fe.fiber_material import NeoHookean
 from gelkit_builtins.fe.solver import HexFESolver
 from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
 from gelkit_builtins.models.constant_chi import ConstantChi
-from gelkit_builtins.scenes.convergence import richardson
+from gelkit_builtins.richardson import richardson
 
 from .conftest import CHI_F, CHI_I, NV_VM, PHI_I
 
@@ -117,12 +117,14 @@ def test_patch_test_bonded_mesh_reproduces_a_homogeneous_deformation(cell, eleme
     assert np.abs(stiff.residual(u_aff, 0.0, tangent=False)[free]).max() > 1e-3 * scale
 
 
-@pytest.mark.parametrize("element", ["hex8", "hex27"])
-def test_fiber_residual_and_tangent_against_finite_differences(element, rng):
+@pytest.mark.parametrize("element, stretch", [("hex8", None), ("hex27", None), ("hex8", (0.9, 0.9, 1.2))])
+def test_fiber_residual_and_tangent_against_finite_differences(element, stretch, rng):
+    """Force = gradient of the strain energy, tangent = gradient of the force (also for a fiber
+    stress-free in a prestretched state)."""
     mesh = mesh_of(CAPPED, element, neo_hookean(1e3))
     fib = SolidAssembler(cells_of(mesh, mesh.cell_sets["fiber_body"]),
-                         NeoHookean(NeoHookean.Params(contrast=1e3)), MU_GEL)
-    u = 0.05 * rng.standard_normal(fib.n_dof)
+                         NeoHookean(NeoHookean.Params(contrast=1e3)), MU_GEL, stretch=stretch)
+    u = 0.05 * rng.standard_normal(fib.n_dof) + fib._u_p
     du = rng.standard_normal(fib.n_dof)
     f, K = fib.residual(u, 0.0)
     h = 1e-6
@@ -234,3 +236,29 @@ def test_mesh_convergence_of_A_at_a_finite_contrast():
 
 
 CELLS["through_hex8"] = (THROUGH, "hex8")
+
+
+def test_whole_periodic_cell_equals_the_eighth_with_an_elastic_fiber():
+    """Periodic whole cell (free macroscopic gradient, no node of the fiber held) = symmetric
+    eighth, for a through fiber free to stretch along its axis."""
+    mesh = {part: mesh_of(THROUGH, "hex8", neo_hookean(1e4), part=part) for part in ("eighth", "whole")}
+    res = {part: solve(m) for part, m in mesh.items()}
+    assert res["whole"].stats["mesh"]["constraints"] == "periodic"
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert res["whole"].steps[-1][key] == pytest.approx(res["eighth"].steps[-1][key], abs=1e-9)
+    assert res["eighth"].steps[-1]["alpha_par"] < 1 - 1e-5             # the fiber does stretch
+
+
+def test_prestretched_elastic_fiber_approaches_the_rigid_prestretched_cell():
+    """Fig. S4 set-up (eps_par = 0.2): the fiber is bonded to the prestretched gel and
+    stress-free there, as the rigid fiber held in that state; the difference falls like 1/c."""
+    def cell(fiber):
+        problem = CellProblem(mesh_of(CAPPED, "hex8", fiber), ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F),
+                              lam_par=1.2)
+        last = HexFESolver(HexFESolver.Params(linear="direct")).solve(problem).steps[-1]
+        return np.array([last["alpha_perp"], last["A"]])
+
+    rigid = cell("rigid")
+    diff = np.array([cell(neo_hookean(c)) - rigid for c in (1e4, 1e5)])
+    np.testing.assert_allclose(diff[0] / diff[1], 10.0, rtol=0.05)
+    assert np.abs(diff[1]).max() < 1e-5

@@ -32,24 +32,37 @@ class SolidAssembler(Assembler):
     """Residual and tangent of a solid material on the cells of ``mesh`` (full integration).
 
     ``material`` is a :class:`gelkit.interfaces.SolidMaterial`; ``mu_ref`` the gel's shear
-    modulus, the unit of the material's moduli.
+    modulus, the unit of the material's moduli. ``stretch`` (3,) makes the solid stress-free in
+    the homogeneously prestretched state diag(stretch) instead of the reference (a fiber bonded to
+    a prestretched gel): with u_p = (stretch - 1) X its displacement, the solid sees
+    H_p = grad(u - u_p) diag(stretch)^-1 and its energy per reference volume is J_p W(H_p),
+    J_p = prod(stretch), so P = J_p P(H_p) diag(stretch)^-1 (the tangent likewise on both sides).
     """
 
-    def __init__(self, mesh, material, mu_ref: float, chunk: int | None = None):
+    def __init__(self, mesh, material, mu_ref: float, chunk: int | None = None, stretch=None):
         self.mu_ref = float(mu_ref)
         super().__init__(mesh, material, "full", chunk=chunk)
+        self.prestretch(np.ones(3) if stretch is None else stretch)
+
+    def prestretch(self, stretch):
+        """Make the solid stress-free at the homogeneous stretch diag(stretch) (default: 1)."""
+        self.stretch = np.asarray(stretch, dtype=float).reshape(3)
+        self._u_p = (self.mesh.points * (self.stretch - 1.0)).ravel()
+        self._J_p = float(np.prod(self.stretch))
 
     def __repr__(self):
         return f"SolidAssembler({self.material!r}, {self.mesh.n_cells} cells, mu_ref={self.mu_ref:g})"
 
     def _gradient(self, u, sl):
-        u_aic = u.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+        """(dN/dX, H_p): the displacement gradient from the solid's stress-free state."""
+        u_aic = (u - self._u_p).reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
         dNdX_aJqc = self.dNdX_aJqc[..., sl]
-        return dNdX_aJqc, np.einsum("aic,aJqc->iJqc", u_aic, dNdX_aJqc)
+        dNdx_aJqc = dNdX_aJqc / self.stretch[None, :, None, None]
+        return dNdx_aJqc, np.einsum("aic,aJqc->iJqc", u_aic, dNdx_aJqc)
 
     def _cell_arrays(self, u, s, sl, tangent):
-        dNdX_aJqc, H_iJqc = self._gradient(u, sl)
-        dV_qc = self.dV_qc[:, sl]
+        dNdX_aJqc, H_iJqc = self._gradient(u, sl)     # gradients in the stress-free state
+        dV_qc = self.dV_qc[:, sl] * self._J_p
         P_iJqc = self.material.first_piola(H_iJqc, self.mu_ref)
         f_aic = np.einsum("iJqc,aJqc,qc->aic", P_iJqc, dNdX_aJqc, dV_qc, optimize=True)
         if not tangent:
@@ -66,9 +79,9 @@ class SolidAssembler(Assembler):
         return f_aic, K_ckaib.transpose(0, 2, 3, 4, 1)
 
     def min_volume_ratio(self, u):
-        """Smallest J = det(I + H) at the Gauss points (twice: the gel's (theta, J) shape)."""
-        jmin = min(float((1 + jacobian_minus_one(self._gradient(u, sl)[1])).min())
-                   for sl in self._slices)
+        """Smallest J = det F at the Gauss points (twice: the gel's (theta, J) shape)."""
+        jmin = self._J_p * min(float((1 + jacobian_minus_one(self._gradient(u, sl)[1])).min())
+                               for sl in self._slices)
         return jmin, jmin
 
     def admissible(self, u, margin: float = 0.0) -> bool:
@@ -78,23 +91,23 @@ class SolidAssembler(Assembler):
 
     def energy(self, u, s=None) -> float:
         """Strain energy of the solid, sum_q W dV (kT/v times the volume unit)."""
-        return float(sum((self.material.energy(self._gradient(u, sl)[1], self.mu_ref)
-                          * self.dV_qc[:, sl]).sum() for sl in self._slices))
+        return self._J_p * float(sum((self.material.energy(self._gradient(u, sl)[1], self.mu_ref)
+                                      * self.dV_qc[:, sl]).sum() for sl in self._slices))
 
     def cell_fields(self, u, s=None):
-        """Cell averages: J, Cauchy stress P F^T / J (n_c, 3, 3), strain energy per reference
-        volume W."""
+        """Cell averages: J (from the reference), Cauchy stress (n_c, 3, 3), strain energy W per
+        reference volume."""
         n_c = self.mesh.n_cells
         J_c, W_c, sig_cij = np.empty(n_c), np.empty(n_c), np.empty((n_c, 3, 3))
         for sl in self._slices:
             _, H = self._gradient(u, sl)
             dV_qc, V_c = self.dV_qc[:, sl], self.V_c[sl]
-            J_qc = 1 + jacobian_minus_one(H)
+            Jp_qc = 1 + jacobian_minus_one(H)               # from the stress-free state
             P = self.material.first_piola(H, self.mu_ref)
-            sig = np.einsum("iKqc,jKqc->ijqc", P, identity_plus(H)) / J_qc
+            sig = np.einsum("iKqc,jKqc->ijqc", P, identity_plus(H)) / Jp_qc
             sig_cij[sl] = np.einsum("ijqc,qc->cij", sig, dV_qc) / V_c[:, None, None]
-            J_c[sl] = (J_qc * dV_qc).sum(axis=0) / V_c
-            W_c[sl] = (self.material.energy(H, self.mu_ref) * dV_qc).sum(axis=0) / V_c
+            J_c[sl] = self._J_p * (Jp_qc * dV_qc).sum(axis=0) / V_c
+            W_c[sl] = self._J_p * (self.material.energy(H, self.mu_ref) * dV_qc).sum(axis=0) / V_c
         return {"J": J_c, "cauchy_stress": sig_cij, "strain_energy": W_c}
 
 

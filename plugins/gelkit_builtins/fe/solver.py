@@ -158,6 +158,8 @@ class HexFESolver:
         if problem.lam_par is not None and problem.lam_par != 1.0:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
         cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        if cons_mesh is not mesh:   # an elastic fiber is bonded to the prestretched gel, stress-free there
+            asm.fiber.prestretch(lam_g)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
         if kind == "auto":
