@@ -262,3 +262,28 @@ def test_prestretched_elastic_fiber_approaches_the_rigid_prestretched_cell():
     diff = np.array([cell(neo_hookean(c)) - rigid for c in (1e4, 1e5)])
     np.testing.assert_allclose(diff[0] / diff[1], 10.0, rtol=0.05)
     assert np.abs(diff[1]).max() < 1e-5
+
+
+def test_vtu_output_carries_the_fiber_fields_and_its_named_set(tmp_path):
+    """The fiber as the named cell set ``set_fiber_body``, its strain energy (positive in the
+    fiber, zero in the gel), no polymer in it, and its Cauchy stress: the through fiber is
+    compressed along its axis by the contracting gel, which it holds in tension."""
+    pytest.importorskip("vtk")
+    from gelkit.output import RunContext
+    from gelkit.vtkio import read_vtu
+    from gelkit_builtins.scenes.cell import CellContraction
+
+    geometry = FiberCell(Params(d=10.0, element="hex8", fiber=neo_hookean(100.0), **THROUGH))
+    scene = CellContraction(CellContraction.Params(name="elastic"), model=ConstantChi(), geometry=geometry,
+                            solver=HexFESolver(HexFESolver.Params(linear="direct")))
+    scene.run(RunContext(tmp_path))
+    last = sorted((tmp_path / "elastic").glob("elastic_*.vtu"))[-1]
+    vtu = read_vtu(last)
+    body = vtu.cell_data["set_fiber_body"].astype(bool)
+    assert body.sum() == len(geometry.build().cell_sets["fiber_body"]) and (~body).sum() > 0
+    W = vtu.cell_data["fiber_strain_energy"]
+    assert W[body].min() > 0 and np.all(W[~body] == 0)
+    phi = vtu.cell_data["polymer_fraction"]
+    assert np.all(phi[body] == 0) and phi[~body].min() > PHI_I
+    szz = vtu.cell_data["sigma_zz"]
+    assert szz[body].max() < 0 < szz[~body].mean()
