@@ -116,6 +116,18 @@ class PluginRecord:
                 f"{self.status})")
 
 
+def load_each(section: str) -> dict[str, object]:
+    """Every plugin of ``section`` by name: its class, or the PluginError it failed to load with
+    (contract tests run each installed plugin and fail the broken ones by name)."""
+    found: dict[str, object] = {}
+    for name in names(section):
+        try:
+            found[name] = load(section, name)
+        except PluginError as exc:
+            found[name] = exc
+    return found
+
+
 def describe() -> list[PluginRecord]:
     """Every plugin with its origin and whether it loads (for ``gelkit plugins`` and run.json)."""
     rows = []

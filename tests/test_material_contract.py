@@ -17,17 +17,7 @@ from gelkit_builtins.fe.fiber_material import NeoHookean, material_spec
 MU_REF = 1e-4 * 0.125 ** (1 / 3)          # the gel of the paper's cells: (Nv/V_m) phi_i^(1/3)
 
 
-def _materials():
-    found = {"neo-hookean": NeoHookean}
-    for name in registry.names("material"):
-        try:
-            found[name] = registry.load("material", name)
-        except Exception as exc:  # a broken plugin fails its own test below
-            found[name] = exc
-    return found
-
-
-MATERIALS = _materials()
+MATERIALS = {"neo-hookean": NeoHookean, **registry.load_each("material")}
 
 
 @pytest.fixture

@@ -58,5 +58,5 @@ def test_in_process_registration_overrides_and_is_listed(fake_eps):
 
 
 def test_unknown_section():
-    with pytest.raises(PluginError, match="sections are model, geometry, solver, scene"):
-        registry.names("material")
+    with pytest.raises(PluginError, match="sections are model, geometry, solver, scene, material"):
+        registry.names("texture")
