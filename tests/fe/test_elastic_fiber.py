@@ -16,7 +16,7 @@ import scipy.sparse.linalg as spla
 from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.bonded import BondedAssembler, SolidAssembler, cells_of
 from gelkit_builtins.fe.elements import element_for
-from gelkit_builtins.fe.fiber_material import NeoHookean
+from gelkit_builtins.fe.fiber_material import NeoHookean, jacobian_minus_one
 from gelkit_builtins.fe.solver import HexFESolver
 from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
 from gelkit_builtins.models.constant_chi import ConstantChi
@@ -287,3 +287,25 @@ def test_vtu_output_carries_the_fiber_fields_and_its_named_set(tmp_path):
     assert np.all(phi[body] == 0) and phi[~body].min() > PHI_I
     szz = vtu.cell_data["sigma_zz"]
     assert szz[body].max() < 0 < szz[~body].mean()
+
+
+def test_fiber_fraction_to_boundary_step_keeps_every_gauss_point_open(rng):
+    """max_step: along u + a du no fiber Gauss point loses more than ``fraction`` of its J, and
+    the bound is sharp (a little further, one does)."""
+    mesh = mesh_of(CAPPED, "hex8", neo_hookean(1e3))
+    fib = SolidAssembler(cells_of(mesh, mesh.cell_sets["fiber_body"]),
+                         NeoHookean(NeoHookean.Params(contrast=1e3)), MU_GEL)
+    u = 0.02 * rng.standard_normal(fib.n_dof)
+    du = 2.0 * rng.standard_normal(fib.n_dof)          # large enough to invert some element
+    J0 = fib.min_volume_ratio(u)[0]
+    alpha = fib.max_step(u, du, fraction=0.9, cap=10.0)
+    assert 0 < alpha < 10.0
+
+    def J_min_rel(a):                                  # min over points of J(a) / J(0)
+        return min(float(((1 + jacobian_minus_one(fib._gradient(u + a * du, sl)[1]))
+                          / (1 + jacobian_minus_one(fib._gradient(u, sl)[1]))).min()) for sl in fib._slices)
+
+    for a in np.linspace(0, alpha, 9):
+        assert J_min_rel(a) >= 0.1 - 1e-9
+    assert J_min_rel(alpha) == pytest.approx(0.1, abs=1e-8)
+    assert J0 > 0 and fib.max_step(u, 1e-6 * du, cap=1.0) == 1.0

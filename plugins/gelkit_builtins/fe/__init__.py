@@ -6,6 +6,8 @@ shared with the geometry) -> ``material`` (Eq. 22: energy, stress, tangent)
 -> ``assembly`` (vectorised residual and tangent) -> ``constraints`` (u = T q + g: symmetry
 planes, plane faces, periodicity) -> ``linsolve`` (AMG-CG, MINRES, direct) -> ``newton``
 (adaptive stepping, line search, hooks) -> ``solver`` (:class:`HexFESolver`, the plugin).
-``output`` writes CSV / VTU / PVD files through the core's output layer; ``box`` builds the
-structured no-fiber boxes used in tests and benchmarks.
+``fiber_material`` (solid materials of an elastic fiber, plugin group ``gelkit.materials``) ->
+``bonded`` (their assembler on the fiber's cells, summed with the gel's). ``output`` writes
+CSV / VTU / PVD files through the core's output layer; ``box`` builds the structured no-fiber
+boxes used in tests and benchmarks.
 """

@@ -20,6 +20,7 @@ import numpy as np
 from gelkit.mesh import Mesh
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.fiber_material import identity_plus, jacobian_minus_one
+from gelkit_builtins.fe.material import det3, inv3
 
 
 def cells_of(mesh: Mesh, index) -> Mesh:
@@ -88,6 +89,34 @@ class SolidAssembler(Assembler):
         """True if every Gauss point keeps J > 0 (no inverted fiber element)."""
         jmin, _ = self.min_volume_ratio(u)
         return bool(np.isfinite(jmin) and jmin > margin)
+
+    def max_step(self, u, du, fraction: float = 0.95, margin: float = 0.0, cap: float = 1.0) -> float:
+        """Largest alpha in (0, cap] with J_q(a) >= (1 - fraction) J_q(0) at every Gauss point for
+        all 0 <= a <= alpha (fraction-to-boundary rule; ``margin`` is the gel's and unused here).
+
+        J_q(a) = det(F + a G) = J (1 + a tr M + a^2 (tr^2 M - tr M^2)/2 + a^3 det M), M = F^-1 G
+        (gradients from the stress-free state); its first root in (0, cap] comes from the roots
+        t = 1/a of the reversed cubic, the eigenvalues of one companion matrix per point.
+        """
+        alpha = float(cap)
+        for sl in self._slices:
+            dNdx_aJqc, H_iJqc = self._gradient(u, sl)
+            du_aic = du.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+            G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdx_aJqc)
+            Fi = inv3(identity_plus(H_iJqc))[0]
+            M = np.einsum("iKqc,Kjqc->ijqc", Fi, G_iJqc)
+            tr, tr2 = np.einsum("iiqc->qc", M), np.einsum("ijqc,jiqc->qc", M, M)
+            # J(a) - (1 - fraction) J(0) = J (fraction + a tr M + ...): reversed, monic in t = 1/a
+            c1, c2, c3 = (x.ravel() / fraction for x in (tr, 0.5 * (tr * tr - tr2), det3(M)))
+            comp = np.zeros((c1.size, 3, 3))
+            comp[:, 0, :] = -np.stack([c1, c2, c3], -1)
+            comp[:, 1, 0] = comp[:, 2, 1] = 1.0
+            t = np.linalg.eigvals(comp)
+            real = np.abs(t.imag) <= 1e-10 * np.maximum(np.abs(t), 1e-300)
+            t_max = np.where(real, t.real, -np.inf).max(initial=-np.inf)
+            if t_max > 1.0 / alpha:
+                alpha = 1.0 / t_max
+        return alpha
 
     def energy(self, u, s=None) -> float:
         """Strain energy of the solid, sum_q W dV (kT/v times the volume unit)."""
@@ -164,8 +193,14 @@ class BondedAssembler:
         """The gel's force scale: Newton's tolerance stays relative to the gel's forces."""
         return self.gel.force_scale()
 
+    def max_step(self, u, du, fraction: float = 0.95, margin: float = 0.0, cap: float = 1.0) -> float:
+        """The smaller of the gel's and the fiber's fraction-to-boundary step (``Assembler.max_step``
+        of the gel's assembler; :meth:`SolidAssembler.max_step`)."""
+        return min(self.gel.max_step(u, du, fraction, margin, cap),
+                   self.fiber.max_step(u, du, fraction, margin, cap))
+
     def energy(self, u, s) -> float:
-        """Total energy, the gel's (if its assembler provides one) plus the fiber's strain energy."""
+        """Total energy: the gel's (``Assembler.energy``) plus the fiber's strain energy."""
         return float(self.gel.energy(u, s)) + self.fiber.energy(u, s)
 
     def cell_fields(self, u, s):

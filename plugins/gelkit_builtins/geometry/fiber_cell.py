@@ -1,7 +1,8 @@
 """Body-fitted hexahedral mesh of the periodic fiber cell (Liu, Stupp & Olvera de la Cruz 2018, §4.1).
 
-The unit cell is |a| = |b| = D across and |c| = L along the fiber; the rigid fiber of diameter d
-and tip-to-tip length l is centred at the origin along z and is not meshed. ``L = l`` gives a
+The unit cell is |a| = |b| = D across and |c| = L along the fiber; the fiber of diameter d and
+tip-to-tip length l is centred at the origin along z. A rigid fiber (``fiber = "rigid"``, the
+default) is not meshed; an elastic one (``fiber`` a solid-material table) is, see below. ``L = l`` gives a
 plain cylinder running through the cell (paper Fig. 5); ``L > l`` a cylinder with hemispherical
 end caps of radius r = d/2 (cylinder part l - d; Figs. 4, 6, 7).
 
@@ -26,6 +27,12 @@ midpoints, so every node of an element face on the fiber lies on the exact cylin
 Blocks are merged by a KD-tree on their boundary nodes; the whole cell is the eighth mirrored
 eight times (exact reflections, so periodic partners coincide bit for bit).
 
+Meshed fiber (elastic): a square core [0, c]^2, c = r/2, and two O-grid blocks from its faces to
+the fiber's arcs along the cylinder; in the cap a box core (the inner box scaled about the cap
+centre) and three blocks from its faces to the gel's sphere patches. The fiber's surface nodes
+are the gel's (one node per point of the exact surface, hex27 mid-nodes included), so the two
+materials are bonded at shared nodes; ``n_core`` radial elements from core to surface.
+
 Each ``level`` halves every element: counts are level-0 counts times 2**level and geometric
 ratios their 2**level-th roots, so the nodes of coarser levels nest in the finer ones. ``refine = m``
 instead splits every level-0 element m ways along each axis (level k is m = 2**k); m = 1, 2, 3, 4
@@ -34,7 +41,10 @@ gives a convergence study four systematically refined meshes (h = h0/m) at the c
 Point sets: ``fiber``; eighth ``sym_x`` (x = 0), ``sym_y``, ``sym_z`` (z = 0), ``face_x``
 (x = D/2), ``face_y``, ``face_z`` (z = L/2); whole cell ``face_x-``, ``face_x+``, ... ``face_z+``.
 Face sets in ``cell_sets`` under the same names: (n, 2) int arrays of (cell, local VTK face 0..5,
-faces ordered -x, +x, -y, +y, -z, +z in the element's parametric axes).
+faces ordered -x, +x, -y, +y, -z, +z in the element's parametric axes); the ``fiber`` face set
+holds the gel's faces only. A meshed fiber adds the cell set ``fiber_body`` (its cells' indices)
+and ``info`` keys ``fiber_volume`` and ``fiber_volume_exact``; ``info["fiber_material"]`` is
+"rigid" or the validated material table.
 """
 
 from __future__ import annotations
