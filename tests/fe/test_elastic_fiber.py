@@ -276,7 +276,8 @@ def test_vtu_output_carries_the_fiber_fields_and_its_named_set(tmp_path):
     geometry = FiberCell(Params(d=10.0, element="hex8", fiber=neo_hookean(100.0), **THROUGH))
     scene = CellContraction(CellContraction.Params(name="elastic"), model=ConstantChi(), geometry=geometry,
                             solver=HexFESolver(HexFESolver.Params(linear="direct")))
-    scene.run(RunContext(tmp_path))
+    out = scene.run(RunContext(tmp_path))
+    assert "not measured for an elastic fiber" in out["A_error_estimate"]   # not a rigid fiber's
     last = sorted((tmp_path / "elastic").glob("elastic_*.vtu"))[-1]
     vtu = read_vtu(last)
     body = vtu.cell_data["set_fiber_body"].astype(bool)

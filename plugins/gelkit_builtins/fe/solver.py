@@ -1,6 +1,7 @@
 """``hex-fe``: the paper's finite-element unit cell (section 4, Eq. 15-22) as a solver plugin.
 
-A swollen gel around a rigid fiber in a periodic cell is contracted by moving the stimulus
+A swollen gel around a rigid fiber (or an elastic one bonded to it, geometry ``fiber`` =
+{kind = ...}: :mod:`gelkit_builtins.fe.bonded`) in a periodic cell is contracted by moving the stimulus
 along ``problem.stimulus_path``; the result carries alpha_perp = D'/D, alpha_par = L'/L and
 A = alpha_par/alpha_perp per accepted step. The material comes from the problem's mixing model
 (any :class:`gelkit.interfaces.MixingModel`, so the PEO model runs with T as its stimulus).
@@ -239,7 +240,8 @@ class HexFESolver:
             "mesh": {"n_points": mesh.n_points, "n_cells": mesh.n_cells, "element": asm.element.name,
                      "formulation": asm.formulation, "n_dof": asm.n_dof, "n_unknowns": cons.n_q,
                      "n_macro": cons.n_m, "constraints": cons.kind, "nnz": int(asm.nnz),
-                     "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber")},
+                     "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber"),
+                     "fiber_material": mesh.info.get("fiber_material", "rigid")},
             "linear_solver": lin.name,
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,

@@ -59,6 +59,8 @@ def error_note(geometry, solver) -> str:
     except AttributeError:
         return "not measured (not a fiber-cell / hex-fe case); run scene convergence"
     where_mesh = f"{element}-{form} " + (f"level {level}" if level is not None else f"refine {m}")
+    if getattr(g, "fiber", "rigid") != "rigid":     # the measurements are of rigid fibers
+        return f"not measured for an elastic fiber ({where_mesh}); run scene convergence on it"
     if key not in MEASURED_ERROR_A:
         return f"not measured for {where_mesh} on a {fiber} cell; run scene convergence on it"
     err, where = MEASURED_ERROR_A[key]
