@@ -94,6 +94,26 @@ def probe_model(name: str, model) -> None:
                           "the domain 0 < phi < 1")
 
 
+def plugin_table(section: str, table: Any) -> dict:
+    """Validate a nested table naming a plugin of ``section`` (``{kind = "neo-hookean", ...}``, as
+    a geometry's ``fiber``) through that plugin's own ``Params``; returns the table with every
+    default filled in. Raises ValueError, one problem per "; "-separated part, each located at
+    the plugin's field (``neo-hookean.contrast: ...``)."""
+    if not isinstance(table, dict) or not isinstance(table.get("kind"), str):
+        raise ValueError(f"must be a table with kind = one of {', '.join(registry.names(section))} "
+                         f"(got {table!r})")
+    kind = table["kind"]
+    try:
+        cls = registry.load(section, kind)
+    except PluginError as exc:
+        raise ValueError(f"kind: {exc}") from None
+    try:
+        params = cls.Params(**{k: v for k, v in table.items() if k != "kind"})
+    except ValidationError as exc:
+        raise ValueError("; ".join(format_validation_error(exc, cls.Params, prefix=kind))) from None
+    return {"kind": kind, **params.model_dump()}
+
+
 def read_toml(path: str | Path) -> dict:
     path = Path(path)
     if not path.is_file():

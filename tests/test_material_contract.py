@@ -12,7 +12,8 @@ import pytest
 from gelkit import registry
 from gelkit.interfaces import SolidMaterial
 from gelkit.schema import StrictModel
-from gelkit_builtins.fe.fiber_material import NeoHookean, material_spec
+from gelkit.case import plugin_table
+from gelkit_builtins.fe.fiber_material import NeoHookean
 
 MU_REF = 1e-4 * 0.125 ** (1 / 3)          # the gel of the paper's cells: (Nv/V_m) phi_i^(1/3)
 
@@ -114,9 +115,9 @@ def test_neo_hookean_stress_has_no_cancellation_at_tiny_strain(size, rng):
 
 
 def test_a_fiber_table_is_validated_by_its_plugin():
-    assert material_spec({"kind": "neo-hookean", "contrast": 10}) == {"kind": "neo-hookean",
-                                                                       "contrast": 10.0, "nu": 0.3}
+    assert plugin_table("material", {"kind": "neo-hookean", "contrast": 10}) == {
+        "kind": "neo-hookean", "contrast": 10.0, "nu": 0.3}
     with pytest.raises(ValueError, match=r"neo-hookean.nu: Input should be less than 0.5"):
-        material_spec({"kind": "neo-hookean", "contrast": 10, "nu": 0.5})
+        plugin_table("material", {"kind": "neo-hookean", "contrast": 10, "nu": 0.5})
     with pytest.raises(ValueError, match="unknown material 'rubber'"):
-        material_spec({"kind": "rubber"})
+        plugin_table("material", {"kind": "rubber"})

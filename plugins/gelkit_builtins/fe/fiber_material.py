@@ -5,8 +5,8 @@ A fiber material is a :class:`gelkit.interfaces.SolidMaterial`: energy, first Pi
 tangent per reference volume (kT/v) as functions of the displacement gradient H = F - I, its
 moduli given relative to the gel's small-strain shear modulus mu_ref = (Nv/V_m) phi_i^(1/3)
 (the shear modulus of Eq. 22's network in the reference state). A case names one in its
-geometry section, ``fiber = {kind = "neo-hookean", contrast = 1e3}``; :func:`material_spec`
-validates that table through the plugin's own ``Params`` and :func:`build_material` makes the
+geometry section, ``fiber = {kind = "neo-hookean", contrast = 1e3}``, validated through the
+plugin's own ``Params`` (:func:`gelkit.case.plugin_table`); :func:`build_material` makes the
 material from the validated table.
 
 Neo-Hookean (``kind = "neo-hookean"``), with mu_f = contrast * mu_ref and
@@ -24,7 +24,7 @@ stiffer than the gel, strained by ~1e-6, still gives forces accurate to round-of
 from __future__ import annotations
 
 import numpy as np
-from pydantic import Field, ValidationError
+from pydantic import Field
 
 from gelkit import registry
 from gelkit.schema import StrictModel
@@ -94,27 +94,6 @@ class NeoHookean:
         A = mu * np.einsum("ik,JL->iJkL", eye, eye).reshape((3, 3, 3, 3) + extra)
         A = A + (mu - lam * lnJ) * np.einsum("Li...,Jk...->iJkL...", Fi, Fi)
         return A + lam * np.einsum("Ji...,Lk...->iJkL...", Fi, Fi)
-
-
-def material_spec(table) -> dict:
-    """Validate a ``fiber`` table ({kind, ...}) through the plugin's ``Params``; returns the
-    table with every default filled in. Raises ValueError naming the field, range and value."""
-    if not isinstance(table, dict) or not isinstance(table.get("kind"), str):
-        raise ValueError('must be "rigid" or a table naming a solid-material plugin, e.g. '
-                         '{kind = "neo-hookean", contrast = 1e3}; installed: '
-                         + ", ".join(registry.names("material")) + f" (got {table!r})")
-    kind = table["kind"]
-    try:
-        cls = registry.load("material", kind)
-    except Exception as exc:
-        raise ValueError(f"kind: {exc}") from None
-    try:
-        params = cls.Params(**{k: v for k, v in table.items() if k != "kind"})
-    except ValidationError as exc:
-        from gelkit.case import format_validation_error
-
-        raise ValueError("; ".join(format_validation_error(exc, cls.Params, prefix=kind))) from None
-    return {"kind": kind, **params.model_dump()}
 
 
 def build_material(spec: dict):

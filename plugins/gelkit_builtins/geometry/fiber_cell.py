@@ -120,9 +120,12 @@ class Params(StrictModel):
     def _fiber_material(cls, value):
         if value == "rigid":
             return value
-        from gelkit_builtins.fe.fiber_material import material_spec
+        if not isinstance(value, dict):
+            raise ValueError('must be "rigid" or a table naming a solid-material plugin, e.g. '
+                             f'{{kind = "neo-hookean", contrast = 1e3}} (got {value!r})')
+        from gelkit.case import plugin_table
 
-        return material_spec(value)
+        return plugin_table("material", value)
 
     @model_validator(mode="after")
     def _check_geometry(self):

@@ -63,11 +63,11 @@ class FiberContrast:
         @field_validator("material")
         @classmethod
         def _material(cls, v):
-            from gelkit_builtins.fe.fiber_material import material_spec
+            from gelkit.case import plugin_table
 
             if "contrast" in v:
                 raise ValueError("leave contrast out of material: the scene sets it from contrasts")
-            spec = material_spec({**v, "contrast": 1.0})
+            spec = plugin_table("material", {**v, "contrast": 1.0})
             spec.pop("contrast")
             return spec
 
