@@ -81,3 +81,38 @@ def test_fig7_at_finite_contrasts_coarse(tmp_path):
     from gelkit_builtins.scenes.fiber_contrast import plot_sweep
 
     assert plot_sweep(out["rows"], ["geometry.l_over_d"], []) is not None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, c95, c99", [("elastic_fiber_fig5_Dd3.toml", (30, 80), (200, 400)),
+                                            ("elastic_fiber_fig7_ld20.toml", (70, 200), (450, 1100))])
+def test_elastic_fiber_contrast_full(name, c95, c99, tmp_path):
+    """The shipped contrast studies: monotone approach to the rigid values over c = 1 .. 1e6,
+    the difference at c = 1e6 of order 1e-5 (1/c), and the 99 % threshold on its 1/c asymptote."""
+    from gelkit.runner import run_case
+
+    from .conftest import CASES
+
+    info = run_case(CASES / name, out=tmp_path / "o")
+    s = info["summary"]
+    rows = [r for r in info["records"]["fiber_contrast"]["rows"] if r["kind"] == "grid"]
+    A = np.array([r["A"] for r in sorted(rows, key=lambda r: r["contrast"])])
+    assert np.all(np.diff(A) > 0) and 0 < s["A_rigid"] - A[-1] < 2e-5
+    assert c95[0] < s["contrast_95pct"] < c95[1] and c99[0] < s["contrast_99pct"] < c99[1]
+    C = 1e4 * (s["A_rigid"] - s["A_c10000"])
+    assert s["contrast_99pct"] == pytest.approx(C / (0.01 * s["A_rigid"]), rel=0.1)
+
+
+@pytest.mark.slow
+def test_fig7_at_finite_contrasts_full(tmp_path):
+    """Fig. 7 at c = 1e2, 1e3, 1e4: below the rigid curve at every l/d, and the shortfall grows
+    with l/d (a longer fiber carries more load and must be stiffer)."""
+    from gelkit.runner import run_case
+
+    from .conftest import CASES
+
+    info = run_case(CASES / "elastic_fiber_fig7_aspect_ratio.toml", out=tmp_path / "o")
+    rows = by(info["summary"]["rows"], "geometry.l_over_d")
+    short = np.array([1 - r["A_c100"] / r["A_rigid"] for r in rows])
+    assert all(r["A_c100"] < r["A_c1000"] < r["A_c10000"] < r["A_rigid"] for r in rows)
+    assert np.all(np.diff(short) > 0)

@@ -166,7 +166,9 @@ class HexFESolver:
         if kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
         amg = {k: v for k, v in p.amg.model_dump().items()}
-        # across a stiff fiber AMG needs the rotations as well as the translations
+        # an elastic fiber: AMG gets the rotations too (bench/bench_elastic_fiber.py, capped l/d = 20
+        # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
+        # 34-40 with the translations alone)
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
                                  points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
