@@ -293,6 +293,11 @@ def test_rigid_fiber_is_the_default_and_leaves_the_interior_empty():
     gel = np.setdiff1d(np.arange(elastic.n_cells), elastic.cell_sets["fiber_body"])
     # the gel mesh is unchanged, cell for cell and node for node
     np.testing.assert_array_equal(elastic.points[elastic.cells[gel]], rigid.points[rigid.cells])
+    assert elastic.info["counts"]["n_core"] == 1 and rigid.info["counts"]["n_core"] == 0
+    more = build(**CAPPED, element="hex8", fiber=ELASTIC, n_core=3)
+    assert more.info["counts"]["n_core"] == 3
+    assert len(more.cell_sets["fiber_body"]) > len(elastic.cell_sets["fiber_body"])
+    assert more.n_cells - len(more.cell_sets["fiber_body"]) == rigid.n_cells
 
 
 @pytest.mark.parametrize("fiber, message", [
