@@ -310,3 +310,68 @@ def test_fiber_fraction_to_boundary_step_keeps_every_gauss_point_open(rng):
         assert J_min_rel(a) >= 0.1 - 1e-9
     assert J_min_rel(alpha) == pytest.approx(0.1, abs=1e-8)
     assert J0 > 0 and fib.max_step(u, 1e-6 * du, cap=1.0) == 1.0
+
+
+class SaintVenantKirchhoff:
+    """A third-party solid registered in-process: W = lambda/2 (tr E)^2 + mu tr E^2,
+    E = (H + H^T + H^T H)/2, with the neo-Hookean's moduli (contrast, nu)."""
+
+    Params = NeoHookean.Params
+
+    def __init__(self, params):
+        self.params = params
+        self.lame = NeoHookean(params).lame
+
+    def shear_modulus(self, mu_ref):
+        return self.lame(mu_ref)[0]
+
+    def _E_S(self, H, mu_ref):
+        mu, lam = self.lame(mu_ref)
+        E = 0.5 * (H + np.swapaxes(H, 0, 1) + np.einsum("kI...,kJ...->IJ...", H, H))
+        trE = np.einsum("II...->...", E)
+        return E, lam * trE * np.eye(3).reshape((3, 3) + (1,) * (H.ndim - 2)) + 2 * mu * E, mu, lam
+
+    def energy(self, H, mu_ref):
+        E, S, mu, lam = self._E_S(H, mu_ref)
+        return 0.5 * np.einsum("IJ...,IJ...->...", S, E)
+
+    def first_piola(self, H, mu_ref):
+        _, S, _, _ = self._E_S(H, mu_ref)
+        return S + np.einsum("iK...,KJ...->iJ...", H, S)
+
+    def tangent(self, H, mu_ref):
+        _, S, mu, lam = self._E_S(H, mu_ref)
+        F = H + np.eye(3).reshape((3, 3) + (1,) * (H.ndim - 2))
+        d = np.eye(3)
+        C = lam * np.einsum("MJ,NL->MJNL", d, d) + mu * (np.einsum("MN,JL->MJNL", d, d)
+                                                       + np.einsum("ML,JN->MJNL", d, d))
+        return (np.einsum("ik,JL...->iJkL...", d, S)
+                + np.einsum("iM...,MJNL,kN...->iJkL...", F, C, F))
+
+
+def test_a_third_party_material_runs_and_agrees_with_neo_hookean_at_small_fiber_strain(rng):
+    """A solid registered in-process (here Saint Venant-Kirchhoff) is selected by a geometry's
+    fiber table and solved. Its linearisation equals the neo-Hookean one with the same moduli,
+    so at c = 1e3 (fiber strain ~1e-3) the two fibers give A within O(strain^2) of each other,
+    while both are O(strain) from the rigid fiber."""
+    from gelkit import registry
+
+    svk = SaintVenantKirchhoff(NeoHookean.Params(contrast=1e3))
+    H = 0.1 * rng.standard_normal((3, 3, 4))
+    h = 1e-6
+    for k, L in np.ndindex(3, 3):                       # P and A are the derivatives (FD)
+        dH = np.zeros_like(H)
+        dH[k, L] = h
+        np.testing.assert_allclose((svk.energy(H + dH, 1.0) - svk.energy(H - dH, 1.0)) / (2 * h),
+                                   svk.first_piola(H, 1.0)[k, L], rtol=1e-6)
+        np.testing.assert_allclose((svk.first_piola(H + dH, 1.0) - svk.first_piola(H - dH, 1.0)) / (2 * h),
+                                   svk.tangent(H, 1.0)[:, :, k, L], rtol=1e-6, atol=1e-9)
+    registry.register("material", "svk-test", SaintVenantKirchhoff)
+    try:
+        A_svk = solve(mesh_of(THROUGH, "hex8", {"kind": "svk-test", "contrast": 1e3})).steps[-1]["A"]
+    finally:
+        registry.unregister("material", "svk-test")
+    A_nh = final("through_hex8", 1e3)[0][2]
+    A_rigid = solve(mesh_of(THROUGH, "hex8", "rigid")).steps[-1]["A"]
+    assert abs(A_rigid - A_nh) > 1e-3
+    assert abs(A_svk - A_nh) < 0.02 * abs(A_rigid - A_nh)
