@@ -264,7 +264,8 @@ def test_prestretched_elastic_fiber_approaches_the_rigid_prestretched_cell():
     assert np.abs(diff[1]).max() < 1e-5
 
 
-def test_vtu_output_carries_the_fiber_fields_and_its_named_set(tmp_path):
+@pytest.mark.parametrize("part, output_part", [("eighth", None), ("eighth", "whole"), ("whole", "eighth")])
+def test_vtu_output_carries_the_fiber_fields_and_its_named_set(part, output_part, tmp_path):
     """The fiber as the named cell set ``set_fiber_body``, its strain energy (positive in the
     fiber, zero in the gel), no polymer in it, and its Cauchy stress: the through fiber is
     compressed along its axis by the contracting gel, which it holds in tension."""
@@ -273,15 +274,17 @@ def test_vtu_output_carries_the_fiber_fields_and_its_named_set(tmp_path):
     from gelkit.vtkio import read_vtu
     from gelkit_builtins.scenes.cell import CellContraction
 
-    geometry = FiberCell(Params(d=10.0, element="hex8", fiber=neo_hookean(100.0), **THROUGH))
+    geometry = FiberCell(Params(d=10.0, element="hex8", fiber=neo_hookean(100.0), part=part, **THROUGH))
     scene = CellContraction(CellContraction.Params(name="elastic"), model=ConstantChi(), geometry=geometry,
-                            solver=HexFESolver(HexFESolver.Params(linear="direct")))
+                            solver=HexFESolver(HexFESolver.Params(linear="direct", output_part=output_part)))
     out = scene.run(RunContext(tmp_path))
     assert "not measured for an elastic fiber" in out["A_error_estimate"]   # not a rigid fiber's
     last = sorted((tmp_path / "elastic").glob("elastic_*.vtu"))[-1]
     vtu = read_vtu(last)
     body = vtu.cell_data["set_fiber_body"].astype(bool)
-    assert body.sum() == len(geometry.build().cell_sets["fiber_body"]) and (~body).sum() > 0
+    n_eighth = len(mesh_of(THROUGH, "hex8", neo_hookean(100.0)).cell_sets["fiber_body"])
+    whole_out = (output_part or part) == "whole"
+    assert body.sum() == n_eighth * (8 if whole_out else 1) and (~body).sum() > 0
     W = vtu.cell_data["fiber_strain_energy"]
     assert W[body].min() > 0 and np.all(W[~body] == 0)
     phi = vtu.cell_data["polymer_fraction"]

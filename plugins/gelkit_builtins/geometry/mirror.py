@@ -36,8 +36,8 @@ class EighthToWhole:
         self.eighth = eighth
         self.mesh = mirror_whole(eighth)
         self.mesh.info.update(part="whole", mirrored_from="eighth")
-        for key in ("gel_volume", "gel_volume_exact"):       # the eighth's volumes, times 8
-            if key in eighth.info:
+        for key in ("gel_volume", "gel_volume_exact", "fiber_volume", "fiber_volume_exact"):
+            if key in eighth.info:                            # the eighth's volumes, times 8
                 self.mesh.info[key] = 8 * eighth.info[key]
         scale = max(1.0, float(np.abs(eighth.points).max()))
         tree = cKDTree(self.mesh.points)
@@ -95,14 +95,17 @@ class WholeToEighth:
             sets[f"sym_{a}"] = np.flatnonzero(np.abs(points[:, axis]) <= tol)
             if f"face_{a}+" in kept:
                 sets[f"face_{a}"] = kept[f"face_{a}+"]
-        from gelkit_builtins.geometry.fiber_cell import face_sets
+        from gelkit_builtins.geometry.fiber_cell import named_cell_sets
 
         cells = new[whole.cells[self.cells_kept]]
         info = {**whole.info, "part": "eighth"}
-        for key in ("gel_volume", "gel_volume_exact"):
+        for key in ("gel_volume", "gel_volume_exact", "fiber_volume", "fiber_volume_exact"):
             if key in info:
                 info[key] = info[key] / 8
-        self.mesh = Mesh(points, cells, sets, face_sets(cells, sets, len(points)), info=info)
+        body = whole.cell_sets.get("fiber_body")         # a meshed (elastic) fiber's cells
+        if body is not None:
+            body = np.flatnonzero(np.isin(self.cells_kept, body))
+        self.mesh = Mesh(points, cells, sets, named_cell_sets(cells, sets, body), info=info)
 
     def __repr__(self):
         return f"WholeToEighth({len(self.cells_kept)} of the whole cell's cells)"
