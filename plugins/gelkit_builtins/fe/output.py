@@ -10,8 +10,9 @@ Per run (through :class:`gelkit.output.RunContext`):
   ``stimulus``, ``stimulus_unit``, ``units``). Point ``displacement`` (nm, the active vector);
   cell averages ``polymer_fraction``, ``J``, ``cauchy_stress`` (kT/v, 9 components XX ... ZZ,
   the active tensor), ``sigma_zz`` (kT/v) and the scaled stresses the plots show,
-  ``cauchy_stress_over_nv_vm`` and ``sigma_zz_over_nv_vm`` (sigma / (Nv/V_m), in kT/v); the
-  mesh's named sets. Field data: step, alpha_perp, alpha_par, A and the cell's provenance. The
+  ``cauchy_stress_over_nv_vm`` and ``sigma_zz_over_nv_vm`` (sigma / (Nv/V_m), in kT/v), for an
+  elastic fiber ``fiber_strain_energy`` (kT/v; its cells also carry the fiber's J and stress, the
+  cell set ``fiber_body`` names them); the mesh's named sets. Field data: step, alpha_perp, alpha_par, A and the cell's provenance. The
   PVD is rewritten after each step;
 - ``output_part = "whole"`` writes an eighth-cell solution on the whole cell, mirrored by
   gelkit (:mod:`gelkit_builtins.geometry.mirror`: vectors and tensors reflected); ``"eighth"``
@@ -34,7 +35,8 @@ CSV_COLUMNS = ("step", "stimulus", "alpha_perp", "alpha_par", "A", "mean_phi", "
 UNITS = {"displacement": "nm", "cauchy_stress": "kT/v", "sigma_zz": "kT/v",
          "cauchy_stress_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",
          "sigma_zz_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",
-         "J": "1 (volume ratio to the reference gel)", "polymer_fraction": "1"}
+         "J": "1 (volume ratio to the reference gel)", "polymer_fraction": "1",
+         "fiber_strain_energy": "kT/v (per reference volume)"}
 
 
 def part_map(mesh, output_part):
@@ -80,6 +82,8 @@ class FEOutput:
         cell = {"polymer_fraction": ("scalar", cell_fields["polymer_fraction"]),
                 "J": ("scalar", cell_fields["J"]), "cauchy_stress": ("tensor", sig),
                 "sigma_zz": ("scalar", sig[:, 2, 2])}
+        if "fiber_strain_energy" in cell_fields:        # an elastic fiber
+            cell["fiber_strain_energy"] = ("scalar", cell_fields["fiber_strain_energy"])
         if self.nv_vm:
             cell["cauchy_stress_over_nv_vm"] = ("tensor", sig / self.nv_vm)
             cell["sigma_zz_over_nv_vm"] = ("scalar", sig[:, 2, 2] / self.nv_vm)

@@ -1,6 +1,7 @@
 """``hex-fe``: the paper's finite-element unit cell (section 4, Eq. 15-22) as a solver plugin.
 
-A swollen gel around a rigid fiber in a periodic cell is contracted by moving the stimulus
+A swollen gel around a rigid fiber (or an elastic one bonded to it, geometry ``fiber`` =
+{kind = ...}: :mod:`gelkit_builtins.fe.bonded`) in a periodic cell is contracted by moving the stimulus
 along ``problem.stimulus_path``; the result carries alpha_perp = D'/D, alpha_par = L'/L and
 A = alpha_par/alpha_perp per accepted step. The material comes from the problem's mixing model
 (any :class:`gelkit.interfaces.MixingModel`, so the PEO model runs with T as its stimulus).
@@ -9,6 +10,7 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 from typing import Any, ClassVar, Literal
 
 import numpy as np
@@ -124,6 +126,22 @@ class HexFESolver:
         mat.check_split()
         return mat
 
+    def assembler(self, mesh, mat):
+        """(assembler, mesh for the constraints). A rigid fiber (``mesh.info['fiber_material']``
+        "rigid" or absent) is the gel's boundary: its nodes are held. An elastic fiber is meshed
+        (cell set ``fiber_body``) and bonded: :class:`BondedAssembler`, fiber nodes free."""
+        p = self.params
+        formulation = resolve_formulation(p.formulation, mesh.nodes_per_cell)
+        fiber = mesh.info.get("fiber_material", "rigid")
+        if fiber == "rigid":
+            return Assembler(mesh, mat, formulation, chunk=p.chunk), mesh
+        from gelkit_builtins.fe.bonded import BondedAssembler
+        from gelkit_builtins.fe.fiber_material import build_material
+
+        asm = BondedAssembler(mesh, mat, build_material(fiber), formulation, chunk=p.chunk)
+        free = {k: v for k, v in mesh.point_sets.items() if k != "fiber"}
+        return asm, replace(mesh, point_sets=free)
+
     @staticmethod
     def prestretch_state(material, s0, lam_par):
         """Homogeneous state at stimulus s0 with stretch lam_par along z (from the reference)
@@ -145,19 +163,24 @@ class HexFESolver:
         p = self.params
         mesh = problem.mesh
         mat = self.material(problem)
-        asm = Assembler(mesh, mat, resolve_formulation(p.formulation, mesh.nodes_per_cell), chunk=p.chunk)
+        asm, cons_mesh = self.assembler(mesh, mat)
         s0 = problem.stimulus_path[0]
         lam_g = np.ones(3)
         if problem.lam_par is not None and problem.lam_par != 1.0:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
-        cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        if cons_mesh is not mesh:   # an elastic fiber is bonded to the prestretched gel, stress-free there
+            asm.fiber.prestretch(lam_g)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
         if kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
         amg = {k: v for k, v in p.amg.model_dump().items()}
+        # an elastic fiber: AMG gets the rotations too (bench/bench_elastic_fiber.py, capped l/d = 20
+        # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
+        # 34-40 with the translations alone)
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-                                 points=mesh.points)
+                                 points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability_max_dofs=limit if p.check_stability else 0,
@@ -231,7 +254,8 @@ class HexFESolver:
             "mesh": {"n_points": mesh.n_points, "n_cells": mesh.n_cells, "element": asm.element.name,
                      "formulation": asm.formulation, "n_dof": asm.n_dof, "n_unknowns": cons.n_q,
                      "n_macro": cons.n_m, "constraints": cons.kind, "nnz": int(asm.nnz),
-                     "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber")},
+                     "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber"),
+                     "fiber_material": mesh.info.get("fiber_material", "rigid")},
             "linear_solver": lin.name,
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
