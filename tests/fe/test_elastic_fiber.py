@@ -278,7 +278,8 @@ def test_vtu_output_carries_the_fiber_fields_and_its_named_set(part, output_part
     scene = CellContraction(CellContraction.Params(name="elastic"), model=ConstantChi(), geometry=geometry,
                             solver=HexFESolver(HexFESolver.Params(linear="direct", output_part=output_part)))
     out = scene.run(RunContext(tmp_path))
-    assert "not measured for an elastic fiber" in out["A_error_estimate"]   # not a rigid fiber's
+    # the error estimate is computed for this run (its own companion solve), not a rigid fiber's
+    assert out["error_method"] != "none" and np.isfinite(out["err_A"]) and out["err_A"] > 0
     last = sorted((tmp_path / "elastic").glob("elastic_*.vtu"))[-1]
     vtu = read_vtu(last)
     body = vtu.cell_data["set_fiber_body"].astype(bool)
