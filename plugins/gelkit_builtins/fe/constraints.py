@@ -81,6 +81,7 @@ def eighth_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
             raise ValueError(f"nodes on both sym_{name} and face_{name}: the eighth cell has zero size")
         status[sym, d] = -1
     status[fiber, :] = -1
+    _ride_faces(ps, status, macro_fixed)
     for d in range(3):
         if macro_fixed[d]:
             status[status[:, d] == 1 + d, d] = -1
@@ -106,6 +107,27 @@ def eighth_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
 
     return Constraints(T, g, n_u, len(macro_ids), "eighth", stretch_of,
                        {"macro": ["face_" + "xyz"[d] for d in macro_ids], "fixed_faces": macro_fixed.tolist()})
+
+
+def _ride_faces(ps, status, macro_fixed):
+    """A rigid ``fiber_free`` (the hexagonal quarter's fiber at the corner x = a, y = b) translates
+    with the plane faces it touches: u_d = g_d + q_d on all its nodes if it touches face_d; held
+    (u_d = g_d) if it touches sym_d, which also fixes face_d when it touches both (a fiber through
+    the cell). A direction it touches neither is an unknown rigid translation (not supported)."""
+    body = np.asarray(ps.get("fiber_free", []), dtype=np.int64)
+    if len(body) == 0:
+        return
+    for d, name in enumerate("xyz"):
+        on_face = np.isin(body, ps[f"face_{name}"]).any()
+        on_sym = np.isin(body, ps[f"sym_{name}"]).any()
+        if on_sym:
+            status[body, d] = -1
+            macro_fixed[d] |= bool(on_face)
+        elif on_face:
+            status[body, d] = 1 + d
+        else:
+            raise ValueError(f"fiber_free touches neither sym_{name} nor face_{name}: its rigid "
+                             f"translation along {name} is not supported by the eighth-cell constraints")
 
 
 def _periodic_masters(mesh):
@@ -145,13 +167,17 @@ def periodic_constraints(mesh, Hg=None, fix_zz: bool = False) -> Constraints:
         c = mesh.points.mean(axis=0)
         pin = masters[np.argmin(np.linalg.norm(mesh.points[masters] - c, axis=1))]
         fixed_node[pin] = True
+    body = np.asarray(mesh.point_sets.get("fiber_free", []), dtype=np.int64)
+    in_body = np.zeros(n, dtype=bool)
+    in_body[body] = True
+    body_offset, body_self = _rigid_pieces(mesh, body)
     is_slave = master != np.arange(n)
     bad = fixed_node & is_slave & ~fixed_node[master]
     if np.any(bad):
         raise ValueError("a fiber node's periodic image is not on the fiber; the fiber must be periodic")
     # constraints on H (vectorised row-major, 9 entries)
     rows = []
-    fo = offset[fixed_node & is_slave]
+    fo = np.concatenate([offset[fixed_node & is_slave], body_self])
     if len(fo):
         _, sv, Vt = np.linalg.svd(fo, full_matrices=False)
         O = Vt[sv > 1e-9 * sv.max()]
@@ -179,12 +205,12 @@ def periodic_constraints(mesh, Hg=None, fix_zz: bool = False) -> Constraints:
     B = B.reshape(-1, 3, 3)
     n_m = len(B)
     # local columns: free dofs of master nodes
-    free_master = (~is_slave) & (~fixed_node)
+    free_master = (~is_slave) & (~fixed_node) & (~in_body)
     col = -np.ones((n, 3), dtype=np.int64)
     col[free_master] = np.arange(3 * free_master.sum()).reshape(-1, 3)
     n_u = int(3 * free_master.sum())
     col_node = col[master]  # slave dofs follow their master
-    live = ~fixed_node
+    live = ~fixed_node & ~in_body
     r_idx = (3 * np.arange(n)[:, None] + np.arange(3)).astype(np.int64)
     mask = live[:, None] & (col_node >= 0)
     rows_l, cols_l = r_idx[mask], col_node[mask]
@@ -194,6 +220,15 @@ def periodic_constraints(mesh, Hg=None, fix_zz: bool = False) -> Constraints:
     rows_m = np.broadcast_to(r_idx[sl][None], Bo_kni.shape).ravel()
     cols_m = np.broadcast_to((n_u + np.arange(n_m))[:, None, None], Bo_kni.shape).ravel()
     vals_m = Bo_kni.ravel()
+    if len(body):  # rigid fiber_free: u = g + t + (H - H_g) o_piece, t three more macro columns
+        Bo_kni = np.einsum("kij,nj->kni", B, body_offset)
+        rows_m = np.concatenate([rows_m, np.broadcast_to(r_idx[body][None], Bo_kni.shape).ravel(),
+                                 r_idx[body].ravel()])
+        cols_m = np.concatenate([cols_m, np.broadcast_to((n_u + np.arange(n_m))[:, None, None],
+                                                         Bo_kni.shape).ravel(),
+                                 np.broadcast_to(n_u + n_m + np.arange(3), (len(body), 3)).ravel()])
+        vals_m = np.concatenate([vals_m, Bo_kni.ravel(), np.ones(3 * len(body))])
+        n_m += 3
     keep = np.abs(vals_m) > 0
     T = sp.csr_matrix((np.concatenate([np.ones(len(rows_l)), vals_m[keep]]),
                        (np.concatenate([rows_l, rows_m[keep]]), np.concatenate([cols_l, cols_m[keep]]))),
@@ -211,6 +246,52 @@ def periodic_constraints(mesh, Hg=None, fix_zz: bool = False) -> Constraints:
         return np.array(out)
 
     return Constraints(T, g, n_u, n_m, "periodic", stretch_of, {"H_basis": B})
+
+
+def _rigid_pieces(mesh, body):
+    """Lattice offset of each ``fiber_free`` node's piece and the body's own periods.
+
+    The pieces of the rigid body (cell-connected parts of ``fiber_free``, e.g. the four corner
+    quarters of the hexagonal whole cell) are periodic images of one fiber: a piece reached from
+    the first through periodic pairs sits at the sum of their period vectors o. A piece reached
+    twice with different o (a fiber through the cell along z) is the same body in another period:
+    those differences are returned as periods the macroscopic gradient must keep (H o = H_g o)."""
+    if len(body) == 0:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    from scipy.sparse.csgraph import connected_components
+
+    n = mesh.n_points
+    local = -np.ones(n, dtype=np.int64)
+    local[body] = np.arange(len(body))
+    lc = local[mesh.cells]                          # body index of each cell node, -1 off it
+    has = lc >= 0
+    anchor = lc[np.arange(len(lc)), has.argmax(axis=1)]   # each cell's first body node
+    rows, cols = np.broadcast_to(anchor[:, None], lc.shape)[has], lc[has]
+    graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(body),) * 2)
+    n_piece, piece = connected_components(graph, directed=False)
+    links = []
+    for pairs in mesh.periodic_pairs.values():
+        pairs = np.asarray(pairs, dtype=np.int64)
+        ok = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0)
+        for m, s in pairs[ok]:
+            links.append((piece[local[m]], piece[local[s]],
+                          tuple(np.round(mesh.points[s] - mesh.points[m], 12))))
+    links = sorted(set(links))
+    o_piece = np.full((n_piece, 3), np.nan)
+    o_piece[0] = 0.0
+    periods = []
+    for _ in range(n_piece):
+        for pm, ps_, vec in links:
+            for a, b, v in ((pm, ps_, np.array(vec)), (ps_, pm, -np.array(vec))):
+                if np.isnan(o_piece[a, 0]):
+                    continue
+                if np.isnan(o_piece[b, 0]):
+                    o_piece[b] = o_piece[a] + v
+                elif not np.allclose(o_piece[b], o_piece[a] + v):
+                    periods.append(o_piece[a] + v - o_piece[b])
+    if np.isnan(o_piece).any():
+        raise ValueError("fiber_free has pieces that no periodic pair links to the others")
+    return o_piece[piece], np.array(periods).reshape(-1, 3)
 
 
 def constraints_for(mesh, Hg=None, fix_par: bool = False) -> Constraints:
