@@ -25,6 +25,19 @@ def cell_params(params) -> "CellContraction.Params":
     return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
 
 
+def fiber_fraction_of(mesh) -> float | None:
+    """Fiber volume fraction of a cell: the generator's ``fiber_fraction``, else 1 - the exact gel
+    volume over the cell volume D^2 L (fiber-cell's info), None when the mesh says neither."""
+    info = getattr(mesh, "info", {})
+    if "fiber_fraction" in info:
+        return float(info["fiber_fraction"])
+    try:
+        whole = info["gel_volume_exact"] * (8 if info.get("part") == "eighth" else 1)
+        return 1.0 - whole / (info["D"] ** 2 * info["L"])
+    except (KeyError, TypeError):
+        return None
+
+
 class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
@@ -97,6 +110,9 @@ class CellContraction:
                "mean_phi": last["mean_phi"], "stimulus_i": problem.stimulus_path[0],
                "stimulus_f": problem.stimulus_path[1], "n_steps": len(result.steps) - 1,
                "n_unknowns": mesh.get("n_unknowns"),
+               # in-plane contraction per direction (alpha_perp is alpha_x) and the fiber content
+               "alpha_x": last["alpha_perp"], "alpha_y": last.get("alpha_perp_y", last["alpha_perp"]),
+               "fiber_fraction": fiber_fraction_of(problem.mesh),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
         from gelkit_builtins.scenes.measured_errors import error_note

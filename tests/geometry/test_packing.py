@@ -1,0 +1,121 @@
+"""packed-cell geometry: lattice spacing and fiber fraction, exact fiber surface, conformity of the
+two halves of the hexagonal quarter, quality, gel volume convergence, whole-cell mirroring."""
+
+import math
+
+import numpy as np
+import pytest
+from pydantic import ValidationError
+
+from gelkit_builtins.geometry import blocks as bk
+from gelkit_builtins.geometry.packing import (PackedCell, Params, fiber_fraction,
+                                              spacing_for_fraction)
+
+SQ3 = math.sqrt(3.0)
+
+
+def build(**kw):
+    return PackedCell(Params(**kw)).build()
+
+
+def test_fiber_fraction_is_the_lattice_area_per_fiber():
+    # close packing of the triangular lattice pi / (2 sqrt 3); square pi / 4
+    assert fiber_fraction("hexagonal", 10.0, 10.0) == pytest.approx(math.pi / (2 * SQ3))
+    assert fiber_fraction("square", 10.0, 10.0) == pytest.approx(math.pi / 4)
+    for packing in ("square", "hexagonal"):
+        D = spacing_for_fraction(packing, 0.2, 10.0)
+        assert fiber_fraction(packing, D, 10.0) == pytest.approx(0.2, rel=1e-14)
+        mesh = build(packing=packing, fiber_fraction=0.2, element="hex8")
+        assert mesh.info["D"] == pytest.approx(D) and mesh.info["fiber_fraction"] == pytest.approx(0.2)
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(D_over_d=1.1), "the hexagonal packing needs D/d > 1.2"),
+    (dict(fiber_fraction=0.7), "the hexagonal packing needs D/d > 1.2"),
+    (dict(packing="square", D_over_d=0.9), "the square packing needs D/d > 1"),
+    (dict(D=30.0, D_over_d=3.0), "give exactly one of D (nm), D_over_d or fiber_fraction (got D, D_over_d)"),
+    (dict(), "(got none)"),
+])
+def test_bad_spacing_is_refused_with_a_clear_message(kw, message):
+    with pytest.raises(ValidationError) as err:
+        Params(**kw)
+    assert message in str(err.value), str(err.value)
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+@pytest.mark.parametrize("Dd", [1.25, 3.0, 8.0])
+def test_hexagonal_quarter_is_body_fitted_and_conforming(element, Dd):
+    """Every fiber node (hex27 mid-nodes too) lies on its exact cylinder, and the only faces that
+    belong to one element are on the six planes of the quarter or on a fiber: the two halves
+    meet node to node along the cut y = sqrt(3) D / 4."""
+    mesh = build(D_over_d=Dd, element=element, refine=2)
+    D, r = mesh.info["D"], 5.0
+    a, b = D / 2, SQ3 * D / 2
+    x, y, z = mesh.points.T
+    fib, free = mesh.point_sets["fiber"], mesh.point_sets["fiber_free"]
+    assert np.abs(np.hypot(x[fib], y[fib]) - r).max() < 1e-12 * D
+    assert np.abs(np.hypot(x[free] - a, y[free] - b) - r).max() < 1e-12 * D
+    on_cyl = (np.abs(np.hypot(x, y) - r) < 1e-9 * D) | (np.abs(np.hypot(x - a, y - b) - r) < 1e-9 * D)
+    assert set(np.flatnonzero(on_cyl)) == set(fib) | set(free)
+    assert len(fib) == len(free)                       # point reflection of one another
+    faces = np.sort(mesh.cells[:, bk.HEX_FACES].reshape(-1, 4), axis=1)
+    _, count = np.unique(faces, axis=0, return_counts=True)
+    outer = np.unique(faces, axis=0)[count == 1]
+    planes = np.zeros(mesh.n_points, dtype=bool)
+    for name in ("sym_x", "sym_y", "sym_z", "face_x", "face_y", "face_z", "fiber", "fiber_free"):
+        planes[mesh.point_sets[name]] = True
+    assert planes[outer].all(axis=1).all()
+    assert np.all(count <= 2)
+    for name, (axis, value) in {"sym_x": (0, 0.0), "face_x": (0, a), "sym_y": (1, 0.0),
+                                "face_y": (1, b), "face_z": (2, 15.0)}.items():
+        assert np.all(mesh.points[mesh.point_sets[name], axis] == value)
+
+
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+def test_elements_keep_their_quality_over_the_spacings(packing, element):
+    """No inverted element, scaled Jacobian at least 0.5 from near-touching fibers to D/d = 12."""
+    for Dd in (1.25, 1.5, 3.0, 12.0):
+        info = build(packing=packing, D_over_d=Dd, element=element).info
+        assert info["min_jacobian"] > 0
+        assert info["min_scaled_jacobian"] > 0.5, (Dd, info["min_scaled_jacobian"])
+
+
+def test_gel_volume_converges_to_the_exact_one():
+    """Gel volume = cell minus the fibers: hex8 at second order (chords), hex27 far more accurate
+    (exact nodes on the cylinder, quadratic arcs in between)."""
+    err8 = [abs(build(D_over_d=2.0, element="hex8", refine=m).info["gel_volume"] /
+                build(D_over_d=2.0, element="hex8", refine=m).info["gel_volume_exact"] - 1)
+            for m in (1, 2, 4)]
+    order = math.log2(err8[1] / err8[2])
+    assert 1.9 < order < 2.1
+    info = build(D_over_d=2.0, element="hex27", refine=2).info
+    assert abs(info["gel_volume"] / info["gel_volume_exact"] - 1) < err8[2] / 100
+
+
+def test_whole_cell_is_the_mirrored_quarter_with_two_fibers():
+    quarter = build(D_over_d=2.5, element="hex8")
+    whole = build(D_over_d=2.5, element="hex8", part="whole")
+    D = whole.info["D"]
+    assert whole.info["part"] == "whole" and quarter.info["part"] == "eighth"
+    assert whole.n_cells == 8 * quarter.n_cells
+    assert whole.info["gel_volume"] == pytest.approx(8 * quarter.info["gel_volume"], rel=1e-12)
+    assert whole.info["cell_area"] == pytest.approx(SQ3 * D * D)
+    lo, hi = whole.points.min(axis=0), whole.points.max(axis=0)
+    assert hi - lo == pytest.approx([D, SQ3 * D, 30.0])
+    for axis, c in enumerate("xyz"):
+        pairs = whole.periodic_pairs[c]
+        shift = whole.points[pairs[:, 1]] - whole.points[pairs[:, 0]]
+        assert np.all(shift[:, axis] == (hi - lo)[axis])
+        assert np.all(np.delete(shift, axis, axis=1) == 0)
+    # the corner fiber: four quarters, one at each corner of the cell
+    free = whole.points[whole.point_sets["fiber_free"]]
+    assert sorted(set(map(tuple, np.sign(free[:, :2]).astype(int)))) == [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+    q_free = quarter.point_sets["fiber_free"]
+    per_corner = 2 * len(q_free) - np.sum(quarter.points[q_free, 2] == 0)   # mirrored in z
+    assert len(whole.point_sets["fiber_free"]) == 4 * per_corner
+
+
+def test_packed_cell_describes_itself():
+    cell = PackedCell(Params(D_over_d=3.0))
+    assert repr(cell) == "PackedCell(hexagonal, D = 30 nm, d = 10 nm, part = quarter, hex27, refine 1)"
