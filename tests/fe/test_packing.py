@@ -1,0 +1,107 @@
+"""Through fibers on square and hexagonal lattices (packed-cell) on the hex-fe solver: the
+lattice's symmetry, two periodic cells, a second discretisation of the square cell, the low
+fiber-fraction limit and mesh convergence. hex8 Q1/P0 (second order in h) keeps them fast."""
+
+import math
+
+import pytest
+
+from gelkit.interfaces import CellProblem
+from gelkit_builtins.fe.solver import HexFESolver
+from gelkit_builtins.geometry.fiber_cell import FiberCell
+from gelkit_builtins.geometry.packing import PackedCell, Params
+from gelkit_builtins.theory.flory_rehner import phi_constrained_roots
+
+from .conftest import CHI_F, CHI_I, NV_VM, PHI_I
+
+
+def _solve(model, mesh):
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    return HexFESolver(HexFESolver.Params(linear="direct")).solve(problem)
+
+
+def _packed(model, **kw):
+    kw.setdefault("element", "hex8")
+    return _solve(model, PackedCell(Params(**kw)).build()).steps[-1]
+
+
+def _richardson(a1, a2, a4):
+    """Observed order, extrapolated value and error estimate of the finest of three meshes
+    h, h/2, h/4."""
+    order = math.log2(abs(a2 - a1) / abs(a4 - a2))
+    extrap = a4 + (a4 - a2) / (2 ** order - 1)
+    return order, extrap, abs(a4 - extrap)
+
+
+@pytest.fixture(scope="module")
+def hex_family():
+    from gelkit_builtins.models.constant_chi import ConstantChi
+
+    return [_packed(ConstantChi(), D_over_d=3.0, refine=m) for m in (1, 2, 4)]
+
+
+def test_through_fibers_keep_alpha_par_one_in_every_packing(model, hex_family):
+    for last in (_packed(model, packing="square", D_over_d=2.0), *hex_family):
+        assert last["alpha_par"] == pytest.approx(1.0, abs=1e-12)
+        assert last["alpha_perp"] < 1.0
+
+
+def test_alpha_perp_of_the_hexagonal_array_converges_at_second_order(hex_family):
+    """Mesh convergence of alpha_perp (hex8 Q1/P0, h, h/2, h/4): observed order about 2."""
+    order, _, err = _richardson(*(r["alpha_perp"] for r in hex_family))
+    assert 1.7 < order < 2.3
+    assert err < 1e-4
+
+
+def test_hexagonal_array_contracts_equally_along_x_and_y(hex_family):
+    """The triangular lattice's 60-degree symmetry makes alpha_x = alpha_y exactly; the quarter's
+    mesh does not have it, so the two differ by a discretisation error that must vanish with h
+    (at least first order) and stay below the mesh error of alpha_x itself (Richardson)."""
+    gap = [abs(r["alpha_perp"] - r["alpha_perp_y"]) for r in hex_family]
+    assert gap[0] > gap[1] > gap[2]
+    assert math.log2(gap[1] / gap[2]) > 1.0
+    _, _, err = _richardson(*(r["alpha_perp"] for r in hex_family))
+    assert gap[2] < err
+
+
+def test_quarter_and_whole_periodic_cell_agree(model):
+    """The quarter with four mirror planes (corner fiber riding the faces x = a, y = b) and the
+    whole D x sqrt(3) D cell with a free macroscopic gradient (stretches and shears) and a free
+    rigid translation of the second fiber give the same state."""
+    quarter = _packed(model, D_over_d=2.5)
+    whole_res = _solve(model, PackedCell(Params(D_over_d=2.5, element="hex8", part="whole")).build())
+    whole = whole_res.steps[-1]
+    assert whole_res.stats["mesh"]["constraints"] == "periodic"
+    assert whole_res.stats["mesh"]["n_macro"] == 9       # 6 in-plane H entries + 3 translations
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "mean_phi"):
+        assert whole[key] == pytest.approx(quarter[key], abs=1e-9)
+
+
+def test_square_packed_cell_is_a_second_discretisation_of_fiber_cell(model):
+    """The square lattice on packed-cell's ray mesh (extrapolated from h, h/2, h/4) equals
+    fiber-cell's O-grid + Cartesian mesh (hex27 level 1, error ~1e-6 here) within the
+    extrapolation's error estimate."""
+    fam = [_packed(model, packing="square", D_over_d=3.0, refine=m)["alpha_perp"] for m in (1, 2, 4)]
+    order, extrap, err = _richardson(*fam)
+    assert 1.7 < order < 2.3
+    ref = _solve(model, FiberCell(FiberCell.Params(d=10.0, l=30.0, L=30.0, D_over_d=3.0,
+                                                   element="hex27", level=1)).build())
+    assert abs(extrap - ref.steps[-1]["alpha_perp"]) < err
+
+
+def test_packings_meet_at_low_fiber_fraction(model):
+    """At a fiber fraction of 2 % square and hexagonal arrays give the same alpha_perp within the
+    mesh error, and both lie just above the uniaxially constrained gel's sqrt(phi_i / phi'_f),
+    closer than at 30 %."""
+    limit = math.sqrt(PHI_I / phi_constrained_roots(CHI_F, NV_VM, PHI_I ** (-1 / 3))[0])
+    out = {}
+    for frac in (0.02, 0.3):
+        for packing in ("square", "hexagonal"):
+            a2, a4 = (_packed(model, packing=packing, fiber_fraction=frac, refine=m) for m in (2, 4))
+            out[frac, packing] = (0.5 * (a4["alpha_perp"] + a4["alpha_perp_y"]),
+                                  abs(a4["alpha_perp"] - a2["alpha_perp"]))
+    (sq, e_sq), (hx, e_hx) = out[0.02, "square"], out[0.02, "hexagonal"]
+    assert abs(sq - hx) < max(e_sq, e_hx)
+    for packing in ("square", "hexagonal"):
+        assert limit < out[0.02, packing][0] < out[0.3, packing][0]
+        assert out[0.02, packing][0] - limit < 0.01
