@@ -105,3 +105,46 @@ def test_packings_meet_at_low_fiber_fraction(model):
     for packing in ("square", "hexagonal"):
         assert limit < out[0.02, packing][0] < out[0.3, packing][0]
         assert out[0.02, packing][0] - limit < 0.01
+
+
+def test_packing_case_coarse(tmp_path):
+    """The shipped case at one fiber fraction: every row reports alpha_x, alpha_y and the
+    fiber fraction it was asked for; the table extrapolates each packing at about second order
+    and the figure is written."""
+    import copy
+    import tomllib
+    from pathlib import Path
+
+    from gelkit import sweep
+    from gelkit.output import RunContext
+    from gelkit_builtins.scenes.packing_plots import packing_table
+
+    case = Path(__file__).resolve().parents[2] / "cases" / "packing_through_fibers.toml"
+    data = copy.deepcopy(tomllib.loads(case.read_text()))
+    data["sweep"]["parameters"].update({"geometry.fiber_fraction": [0.3],
+                                        "geometry.refine": [1, 2, 4]})
+    data["sweep"]["executor"] = "serial"
+    data["sweep"].pop("workers", None)
+    out = tmp_path / "o"
+    out.mkdir()
+    res = sweep.run_sweep(data, str(case), out, RunContext(out, case={}, case_file=str(case), quiet=True))
+    rows = res["rows"]
+    assert len(rows) == 6 and all(r["status"] == "ok" for r in rows)
+    for r in rows:
+        assert r["fiber_fraction"] == pytest.approx(r["geometry.fiber_fraction"], rel=1e-12)
+        assert r["alpha_par"] == pytest.approx(1.0, abs=1e-12)
+        assert r["alpha_x"] == r["alpha_perp"]
+        if r["geometry.packing"] == "square":
+            assert r["alpha_y"] == pytest.approx(r["alpha_x"], abs=1e-12)
+    table = packing_table(rows)
+    assert [t["fiber_fraction"] for t in table] == [0.3]
+    for t in table:
+        for packing in ("square", "hexagonal"):
+            assert 1.5 < t[f"order_{packing}"] < 2.5
+            assert 0 < t[f"error_{packing}"] < 1e-3
+    from gelkit_builtins.scenes.cell_plots import plot_sweep
+
+    fig = plot_sweep(rows, list(data["sweep"]["parameters"]), [])
+    fig.savefig(tmp_path / "packing.png")
+    assert (tmp_path / "packing.png").stat().st_size > 10_000
+    assert len(fig.axes) == 2 and fig.axes[1].get_ylabel().startswith(r"$\alpha_\perp$(hexagonal)")

@@ -75,6 +75,10 @@ def plot_sweep(rows: list[dict], keys: list[str], refined: list[dict]):
     good = _ok(rows)
     if not good:
         return None
+    if "geometry.fiber_fraction" in keys:       # packed-cell: square against hexagonal
+        from gelkit_builtins.scenes.packing_plots import plot_packing
+
+        return plot_packing(good, keys)
     if X_L in keys:
         return _fig7(good, keys)
     if X_D in keys:
