@@ -78,7 +78,7 @@ def plot_sweep(rows: list[dict], keys: list[str], refined: list[dict]):
     if "geometry.fiber_fraction" in keys:       # packed-cell: square against hexagonal
         from gelkit_builtins.scenes.packing_plots import plot_packing
 
-        return plot_packing(good, keys)
+        return plot_packing(good, keys, lower_limit)
     if X_L in keys:
         return _fig7(good, keys)
     if X_D in keys:

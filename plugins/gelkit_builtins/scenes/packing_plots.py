@@ -57,14 +57,13 @@ def packing_table(rows: list[dict]) -> list[dict]:
     return table
 
 
-def plot_packing(rows: list[dict], keys: list[str]):
-    """alpha_perp against fiber fraction per packing; hexagonal minus square with error bars."""
+def plot_packing(rows: list[dict], keys: list[str], lower_limit=None):
+    """alpha_perp against fiber fraction per packing; hexagonal minus square with error bars.
+    ``lower_limit(row)`` gives the uniaxially constrained gel's alpha_perp (a line), or None."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from gelkit_builtins.scenes.cell_plots import lower_limit
 
     table = packing_table(rows)
     if not table:
@@ -75,7 +74,7 @@ def plot_packing(rows: list[dict], keys: list[str]):
         ax.plot([t["fiber_fraction"] for t in pts], [t[f"alpha_perp_{packing}"] for t in pts],
                 "o-" if packing == "square" else "s--", ms=4, color=f"C{i}", label=packing)
     good = [r for r in rows if r.get("status") == "ok"]
-    lim = lower_limit(good[0]) if good else None
+    lim = lower_limit(good[0]) if good and lower_limit else None
     if lim is not None:
         ax.axhline(lim, color="k", ls=":", lw=1, label=f"uniaxially constrained gel {lim:.5f}")
     ax.set_xlabel("fiber volume fraction")
