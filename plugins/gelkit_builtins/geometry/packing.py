@@ -115,9 +115,9 @@ class Params(StrictModel):
         low = MIN_D_OVER_D_HEX if self.packing == "hexagonal" else 1.0
         if not D / self.d > low * (1 - 1e-12) or (self.packing == "square" and D <= self.d):
             top = fiber_fraction(self.packing, low * self.d, self.d)
-            raise ValueError(f"the {self.packing} packing needs D/d > {low:g} (fiber fraction below "
-                             f"{top:.4g}); got D/d = {D / self.d:.6g} (fiber fraction "
-                             f"{fiber_fraction(self.packing, D, self.d):.6g})")
+            raise ValueError(f"the {self.packing} packing needs D/d > {low:g} (D_over_d > {low:g}, "
+                             f"D > {low * self.d:g} nm or fiber_fraction < {top:.4g}); got D/d = "
+                             f"{D / self.d:.6g} (fiber_fraction {fiber_fraction(self.packing, D, self.d):.6g})")
         return D
 
 
