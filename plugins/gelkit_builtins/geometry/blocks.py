@@ -192,3 +192,16 @@ def orient_positive(points: np.ndarray, cells: np.ndarray) -> np.ndarray:
     cells = cells.copy()
     cells[negative] = cells[negative][:, mirror_permutation(cells.shape[1])]
     return cells
+
+
+def plane_sets(points: np.ndarray, half: tuple[float, float, float], tol: float) -> dict:
+    """Nodes on the six planes of a positive-octant cell [0, half_x] x [0, half_y] x [0, half_z]:
+    ``sym_x`` (x = 0) ... ``face_z`` (z = half_z), as index arrays; their coordinates are snapped
+    onto the plane exactly (in place), so mirror images coincide bit for bit."""
+    out = {}
+    for axis, c in enumerate("xyz"):
+        for name, value in ((f"sym_{c}", 0.0), (f"face_{c}", half[axis])):
+            on = np.abs(points[:, axis] - value) <= tol
+            points[on, axis] = value
+            out[name] = np.flatnonzero(on)
+    return out

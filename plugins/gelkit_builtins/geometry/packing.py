@@ -217,12 +217,6 @@ def build_quarter(p: Params, a: float, b: float) -> Mesh:
             bs.add(image, flags={"fiber_free": first})
     tol = 1e-9 * max(a, b, p.L)
     points, cells, flags = bs.merge(tol)
-    planes = {"sym_x": (0, 0.0), "sym_y": (1, 0.0), "sym_z": (2, 0.0),
-              "face_x": (0, a), "face_y": (1, b), "face_z": (2, p.L / 2)}
-    point_sets = dict(flags)
-    for name, (axis, value) in planes.items():
-        on = np.abs(points[:, axis] - value) <= tol
-        points[on, axis] = value
-        point_sets[name] = np.flatnonzero(on)
+    point_sets = {**flags, **bk.plane_sets(points, (a, b, p.L / 2), tol)}
     cells = bk.orient_positive(points, cells)
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
