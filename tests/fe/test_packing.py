@@ -4,6 +4,7 @@ fiber-fraction limit and mesh convergence. hex8 Q1/P0 (second order in h) keeps 
 
 import math
 
+import numpy as np
 import pytest
 
 from gelkit.interfaces import CellProblem
@@ -148,3 +149,30 @@ def test_packing_case_coarse(tmp_path):
     fig.savefig(tmp_path / "packing.png")
     assert (tmp_path / "packing.png").stat().st_size > 10_000
     assert len(fig.axes) == 2 and fig.axes[1].get_ylabel().startswith(r"$\alpha_\perp$(hexagonal)")
+
+
+def test_second_fiber_of_the_whole_cell_is_one_rigid_body_in_four_pieces():
+    """The corner quarters of the whole hexagonal cell are lattice images of one fiber: offsets
+    0, (D, 0), (0, sqrt 3 D), (D, sqrt 3 D) from the first piece; the fiber's own period is L."""
+    from gelkit_builtins.fe.constraints import _rigid_pieces
+
+    mesh = PackedCell(Params(D_over_d=2.5, element="hex8", part="whole")).build()
+    D = mesh.info["D"]
+    body = mesh.point_sets["fiber_free"]
+    offset, periods = _rigid_pieces(mesh, body)
+    corner = np.sign(mesh.points[body, :2])
+    assert np.allclose(offset[:, :2] - offset[:, :2].min(axis=0),
+                       (corner + 1) / 2 * [D, math.sqrt(3) * D], atol=1e-12 * D)
+    assert np.all(offset[:, 2] == 0)
+    assert np.allclose(np.abs(periods), [0, 0, 30.0])
+
+
+def test_a_second_fiber_off_every_plane_is_refused(model):
+    """On the quarter the second fiber must touch a mirror plane or a face in each direction (its
+    translation is otherwise an unknown the eighth-cell constraints do not have)."""
+    from gelkit_builtins.fe.constraints import eighth_constraints
+
+    mesh = PackedCell(Params(D_over_d=2.5, element="hex8")).build()
+    mesh.point_sets["face_y"] = mesh.point_sets["face_y"][:0]
+    with pytest.raises(ValueError, match="fiber_free touches neither sym_y nor face_y"):
+        eighth_constraints(mesh)
