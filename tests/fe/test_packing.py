@@ -56,13 +56,19 @@ def test_alpha_perp_of_the_hexagonal_array_converges_at_second_order(hex_family)
 
 def test_hexagonal_array_contracts_equally_along_x_and_y(hex_family):
     """The triangular lattice's 60-degree symmetry makes alpha_x = alpha_y exactly; the quarter's
-    mesh does not have it, so the two differ by a discretisation error that must vanish with h
-    (at least first order) and stay below the mesh error of alpha_x itself (Richardson)."""
-    gap = [abs(r["alpha_perp"] - r["alpha_perp_y"]) for r in hex_family]
+    mesh does not have it, so the two differ by a discretisation error: it must vanish with h (at
+    least first order), and the extrapolated alpha_x and alpha_y agree within the sum of their
+    Richardson error estimates."""
+    _assert_x_equals_y(hex_family)
+
+
+def _assert_x_equals_y(family):
+    gap = [abs(r["alpha_perp"] - r["alpha_perp_y"]) for r in family]
     assert gap[0] > gap[1] > gap[2]
     assert math.log2(gap[1] / gap[2]) > 1.0
-    _, _, err = _richardson(*(r["alpha_perp"] for r in hex_family))
-    assert gap[2] < err
+    _, ax, ex = _richardson(*(r["alpha_perp"] for r in family))
+    _, ay, ey = _richardson(*(r["alpha_perp_y"] for r in family))
+    assert abs(ax - ay) < ex + ey
 
 
 def test_quarter_and_whole_periodic_cell_agree(model):
@@ -176,3 +182,17 @@ def test_a_second_fiber_off_every_plane_is_refused(model):
     mesh.point_sets["face_y"] = mesh.point_sets["face_y"][:0]
     with pytest.raises(ValueError, match="fiber_free touches neither sym_y nor face_y"):
         eighth_constraints(mesh)
+
+
+@pytest.mark.slow
+def test_hex27_hexagonal_cell_converges_and_its_two_cells_agree(model):
+    """hex27 (full integration): alpha_perp converges at h, h/2, h/4 (observed order > 3),
+    alpha_x = alpha_y within the extrapolation's error, and the whole cell equals the quarter."""
+    fam = [_packed(model, D_over_d=3.0, element="hex27", refine=m) for m in (1, 2, 4)]
+    order, _, err = _richardson(*(r["alpha_perp"] for r in fam))
+    assert order > 3 and err < 1e-5
+    _assert_x_equals_y(fam)
+    quarter = fam[0]
+    whole = _solve(model, PackedCell(Params(D_over_d=3.0, element="hex27", part="whole")).build())
+    for key in ("alpha_perp", "alpha_perp_y", "mean_phi"):
+        assert whole.steps[-1][key] == pytest.approx(quarter[key], abs=1e-9)
