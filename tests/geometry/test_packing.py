@@ -119,3 +119,20 @@ def test_whole_cell_is_the_mirrored_quarter_with_two_fibers():
 def test_packed_cell_describes_itself():
     cell = PackedCell(Params(D_over_d=3.0))
     assert repr(cell) == "PackedCell(hexagonal, D = 30 nm, d = 10 nm, part = quarter, hex27, refine 1)"
+
+
+@pytest.mark.parametrize("kw", [dict(l=30, L=30), dict(l_over_d=4, L_over_l=1.5)], ids=["through", "capped"])
+def test_fiber_cell_takes_the_fiber_fraction_instead_of_D(kw):
+    """fiber-cell with ``fiber_fraction``: the fiber (cylinder, or cylinder l - d with two
+    hemispherical caps) fills that fraction of D^2 L, and the cell scene reports it back."""
+    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params as FiberParams
+    from gelkit_builtins.scenes.cell import fiber_fraction_of
+
+    p = FiberParams(d=10, fiber_fraction=0.15, element="hex8", **kw)
+    D, L, d, l = p.lengths()
+    mesh = FiberCell(p).build()
+    assert fiber_fraction_of(mesh) == pytest.approx(0.15, rel=1e-12)
+    v_fiber = math.pi * d * d / 4 * (l - d) + math.pi * d ** 3 / 6 if L > l else math.pi * d * d / 4 * L
+    assert v_fiber / (D * D * L) == pytest.approx(0.15, rel=1e-12)
+    with pytest.raises(ValidationError, match="got fiber_fraction and D_over_d"):
+        FiberParams(d=10, fiber_fraction=0.15, D_over_d=3, **kw)

@@ -69,6 +69,8 @@ class Params(StrictModel):
     """transverse fiber-fiber distance D = |a| = |b| (nm)"""
     D_over_d: float | None = Field(None, gt=0)
     """reduced transverse distance D/d (instead of D)"""
+    fiber_fraction: float | None = Field(None, gt=0, lt=1)
+    """fiber volume fraction of the cell (instead of D): the fiber's volume over D^2 L"""
     L: float | None = Field(None, gt=0)
     """longitudinal fiber-fiber distance L = |c| (nm); L = l: through fiber, L > l: capped"""
     L_over_l: float | None = Field(None, gt=0)
@@ -112,8 +114,14 @@ class Params(StrictModel):
         """(D, L, d, l) in nm, checked: D > d, L >= l >= d."""
         d = self.d
         l = _one_of("l", self.l, "l_over_d", self.l_over_d, d)
-        D = _one_of("D", self.D, "D_over_d", self.D_over_d, d)
         L = _one_of("L", self.L, "L_over_l", self.L_over_l, l)
+        if self.fiber_fraction is None:
+            D = _one_of("D", self.D, "D_over_d", self.D_over_d, d)
+        elif self.D is not None or self.D_over_d is not None:
+            raise ValueError("give exactly one of D (nm), D_over_d or fiber_fraction (got fiber_fraction "
+                             "and " + ("D" if self.D is not None else "D_over_d") + ")")
+        else:   # the fiber's volume is minus the gel volume of a cell of zero width
+            D = math.sqrt(-gel_volume_exact(0.0, max(L, l), d, max(l, d)) / (self.fiber_fraction * max(L, l)))
         if not D > d:
             raise ValueError(f"D must be larger than d (got D = {D:g}, d = {d:g})")
         if l < d * (1 - 1e-12):
