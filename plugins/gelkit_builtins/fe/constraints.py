@@ -17,6 +17,10 @@ Whole periodic cell (Eq. 15-16):
     rigid fiber's periodic images fixed (H o = H_g o for fiber image offsets o), leave H_zz free
     unless it is prescribed, and are symmetric when there is no fiber (rotations would be free).
     Without a fiber one node near the centre is pinned (translations).
+A second rigid fiber, point set ``fiber_free`` (packed-cell's hexagonal array: a fiber that is
+not a periodic image of the first): on the eighth it translates with the plane faces it touches;
+on the whole cell it is one rigid body u = g + t + (H - H_g) o over its pieces (o the lattice
+offset of each piece), t three more macroscopic unknowns.
 """
 
 from __future__ import annotations

@@ -31,7 +31,8 @@ fiber face lies on the exact cylinder: the blocks are maps of their parametric g
 
 Point sets as fiber-cell's (``fiber``, ``sym_x``, ``face_x``, ...; whole cell ``face_x-``, ...)
 plus ``fiber_free`` (hexagonal). ``info`` carries ``packing``, ``fiber_fraction`` and
-``cell_area`` (the periodic cell's cross-section).
+``cell_area`` (the periodic cell's cross-section); its ``part`` is ``eighth`` for the quarter (the
+constraints' name for a cell between mirror planes) or ``whole``.
 """
 
 from __future__ import annotations
