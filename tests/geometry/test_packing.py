@@ -136,3 +136,10 @@ def test_fiber_cell_takes_the_fiber_fraction_instead_of_D(kw):
     assert v_fiber / (D * D * L) == pytest.approx(0.15, rel=1e-12)
     with pytest.raises(ValidationError, match="got fiber_fraction and D_over_d"):
         FiberParams(d=10, fiber_fraction=0.15, D_over_d=3, **kw)
+
+
+def test_level_k_is_refine_two_to_the_k():
+    a, b = build(D_over_d=2.0, element="hex8", level=2), build(D_over_d=2.0, element="hex8", refine=4)
+    assert np.array_equal(a.points, b.points) and np.array_equal(a.cells, b.cells)
+    with pytest.raises(ValidationError, match="give level or refine, not both"):
+        Params(D_over_d=2.0, level=1, refine=2)

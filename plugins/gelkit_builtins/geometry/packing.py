@@ -89,8 +89,11 @@ class Params(StrictModel):
     cell; auto = quarter"""
     element: Literal["hex8", "hex27"] = "hex27"
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
-    refine: int = Field(1, ge=1, le=64)
-    """split every level-0 element this many ways in x and y (h = h0 / refine)"""
+    level: int = Field(0, ge=0, le=6)
+    """refinement level; each level halves every element in x and y"""
+    refine: int | None = Field(None, ge=1, le=64)
+    """split every level-0 element this many ways in x and y instead of ``level`` (level k is
+    refine = 2**k; h = h0 / refine)"""
     n_arc: int = Field(2, ge=1)
     """elements along the fiber section of each ray block at refine 1"""
     n_layers: int = Field(1, ge=1)
@@ -99,7 +102,14 @@ class Params(StrictModel):
     @model_validator(mode="after")
     def _check_geometry(self):
         self.spacing()
+        if self.refine is not None and self.level != 0:
+            raise ValueError(f"give level or refine, not both (got level = {self.level}, "
+                             f"refine = {self.refine}); level k is refine = 2**k")
         return self
+
+    def factor(self) -> int:
+        """Subdivision factor m of every level-0 element: ``refine``, else 2**level."""
+        return self.refine if self.refine is not None else 2 ** self.level
 
     def spacing(self) -> float:
         """D in nm, from exactly one of D, D_over_d, fiber_fraction; checked against the lattice."""
@@ -134,7 +144,7 @@ class PackedCell:
     def __repr__(self) -> str:
         p = self.params
         return (f"PackedCell({p.packing}, D = {p.spacing():.6g} nm, d = {p.d:g} nm, part = "
-                f"{self.part}, {p.element}, refine {p.refine})")
+                f"{self.part}, {p.element}, refine {p.factor()})")
 
     @property
     def part(self) -> str:
@@ -162,7 +172,7 @@ class PackedCell:
             D=D, L=p.L, d=p.d, l=p.L, part="whole" if p.part == "whole" else "eighth",
             cell="quarter" if p.part != "whole" else "whole", fiber="through",
             packing=p.packing, fiber_fraction=fiber_fraction(p.packing, D, p.d), cell_area=area,
-            element=p.element, refine=p.refine,
+            element=p.element, level=p.level, refine=p.factor(),
             min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
             max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
             gel_volume_exact=gel_exact, params=p.model_dump())
@@ -195,7 +205,7 @@ def ray_blocks(a: float, c: float, r: float, n_arc: int, n_gap: int, q_gap: floa
 def build_quarter(p: Params, a: float, b: float) -> Mesh:
     """The quarter [0, a] x [0, b] x [0, L/2] (module docstring), with fiber-cell's point sets."""
     order = bk.ORDER[p.element]
-    r, m = p.d / 2, p.refine
+    r, m = p.d / 2, p.factor()
     hexagonal = p.packing == "hexagonal"
     c = b / 2 if hexagonal else b
     # conformal radial spacing at refine 1: first element ~ r dtheta, the mean ray reaching
