@@ -273,20 +273,21 @@ def _rigid_pieces(mesh, body):
     rows, cols = np.broadcast_to(anchor[:, None], lc.shape)[has], lc[has]
     graph = sp.coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(body),) * 2)
     n_piece, piece = connected_components(graph, directed=False)
-    links = []
+    links = [np.zeros((0, 5))]       # (piece of minus node, piece of plus node, period vector)
     for pairs in mesh.periodic_pairs.values():
-        pairs = np.asarray(pairs, dtype=np.int64)
-        ok = (local[pairs[:, 0]] >= 0) & (local[pairs[:, 1]] >= 0)
-        for m, s in pairs[ok]:
-            links.append((piece[local[m]], piece[local[s]],
-                          tuple(np.round(mesh.points[s] - mesh.points[m], 12))))
-    links = sorted(set(links))
+        m, s = np.asarray(pairs, dtype=np.int64).T
+        ok = (local[m] >= 0) & (local[s] >= 0)
+        m, s = m[ok], s[ok]
+        links.append(np.column_stack([piece[local[m]], piece[local[s]],
+                                      np.round(mesh.points[s] - mesh.points[m], 12)]))
+    links = np.unique(np.concatenate(links), axis=0)
     o_piece = np.full((n_piece, 3), np.nan)
     o_piece[0] = 0.0
     periods = []
-    for _ in range(n_piece):
-        for pm, ps_, vec in links:
-            for a, b, v in ((pm, ps_, np.array(vec)), (ps_, pm, -np.array(vec))):
+    for _ in range(n_piece):         # breadth first over the few pieces
+        for pm, ps_, *vec in links:
+            pm, ps_, vec = int(pm), int(ps_), np.array(vec)
+            for a, b, v in ((pm, ps_, vec), (ps_, pm, -vec)):
                 if np.isnan(o_piece[a, 0]):
                     continue
                 if np.isnan(o_piece[b, 0]):
