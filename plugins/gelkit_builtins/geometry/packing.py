@@ -124,7 +124,7 @@ class Params(StrictModel):
         else:
             D = spacing_for_fraction(self.packing, self.fiber_fraction, self.d)
         low = MIN_D_OVER_D_HEX if self.packing == "hexagonal" else 1.0
-        if not D / self.d > low * (1 - 1e-12) or (self.packing == "square" and D <= self.d):
+        if not D > low * self.d:
             top = fiber_fraction(self.packing, low * self.d, self.d)
             raise ValueError(f"the {self.packing} packing needs D/d > {low:g} (D_over_d > {low:g}, "
                              f"D > {low * self.d:g} nm or fiber_fraction < {top:.4g}); got D/d = "
