@@ -47,6 +47,7 @@ from gelkit.mesh import Mesh
 from gelkit.schema import StrictModel
 
 from . import blocks as bk
+from .fiber_cell import Params as FiberParams
 from .fiber_cell import face_sets, mirror_whole
 from .quality import quality
 
@@ -107,9 +108,7 @@ class Params(StrictModel):
                              f"refine = {self.refine}); level k is refine = 2**k")
         return self
 
-    def factor(self) -> int:
-        """Subdivision factor m of every level-0 element: ``refine``, else 2**level."""
-        return self.refine if self.refine is not None else 2 ** self.level
+    factor = FiberParams.factor     # m = refine, else 2**level, as fiber-cell
 
     def spacing(self) -> float:
         """D in nm, from exactly one of D, D_over_d, fiber_fraction; checked against the lattice."""
