@@ -163,7 +163,9 @@ def write_vtu(path, mesh: Mesh, point_data=None, cell_data=None, field_data=None
     writer = vtk.vtkXMLUnstructuredGridWriter()
     writer.SetInputData(grid)
     writer.SetDataModeToAppended()
-    writer.EncodeAppendedDataOff()
+    # base64: meshio (5.3) strips the raw appended block's text, so raw binary data that happens
+    # to end in a whitespace byte loses it and the last array fails to read
+    writer.EncodeAppendedDataOn()
     writer.SetCompressorTypeToZLib()
     writer.SetHeaderTypeToUInt64()
     with atomic_path(path) as tmp:
