@@ -60,6 +60,19 @@ def cell_params(params) -> "CellContraction.Params":
     return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
 
 
+def fiber_fraction_of(mesh) -> float | None:
+    """Fiber volume fraction of a cell: the generator's ``fiber_fraction``, else 1 - the exact gel
+    volume over the cell volume D^2 L (fiber-cell's info), None when the mesh says neither."""
+    info = getattr(mesh, "info", {})
+    if "fiber_fraction" in info:
+        return float(info["fiber_fraction"])
+    try:
+        whole = info["gel_volume_exact"] * (8 if info.get("part") == "eighth" else 1)
+        return 1.0 - whole / (info["D"] ** 2 * info["L"])
+    except (KeyError, TypeError):
+        return None
+
+
 class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
@@ -251,6 +264,9 @@ class CellContraction:
                "error_method": est.method, "error_order": est.order,
                "error_observed_order": est.observed_order, "error_note": est.note,
                "run_s": run_s, "estimate_s": est.seconds,
+               # in-plane contraction per direction (alpha_perp is alpha_x) and the fiber content
+               "alpha_x": last["alpha_perp"], "alpha_y": last.get("alpha_perp_y", last["alpha_perp"]),
+               "fiber_fraction": fiber_fraction_of(problem.mesh),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
         out["headline"]["error estimate"] = error_headline(est, run_s)
