@@ -65,8 +65,13 @@ class _StatusPipe:
 
 
 def _worker(conn, parent_pid: int) -> None:
-    """A worker's main loop: run tasks until told to stop (None) or the pipe closes."""
+    """A worker's main loop: run tasks until told to stop (None) or the pipe closes. SIGINT
+    arrives blocked (the dispatcher thread that starts workers blocks it, and the mask survives
+    exec), so a Ctrl-C during start-up does not reach a half-started worker; it is ignored from
+    here on."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     watch_parent(parent_pid)
     while True:
         try:
@@ -201,6 +206,8 @@ class PointPool:
     def _run(self) -> None:
         """The dispatcher; should it fail, every point still waiting fails with its error
         (nobody waits forever) and the workers are ended."""
+        if hasattr(signal, "pthread_sigmask"):  # workers start with it blocked (see _worker)
+            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             self._loop()
         except BaseException as exc:  # noqa: BLE001 - a bug here must not hang the sweep
