@@ -71,7 +71,10 @@ class NetworkModel(Protocol):
 
 @runtime_checkable
 class GeometryGenerator(Protocol):
-    """Builds a hexahedral mesh of the gel from its validated parameters."""
+    """Builds a hexahedral mesh of the gel from its validated parameters.
+
+    Optional: ``estimate() -> {"cells", "points", "nodes_per_cell", "hint"}``, the mesh size
+    from the parameters alone (nothing built), for the size check before a run."""
 
     Params: ClassVar[type["BaseModel"]]
 
@@ -108,7 +111,10 @@ class SolveResult:
 @runtime_checkable
 class Solver(Protocol):
     """Solves a :class:`CellProblem`. Raises :class:`gelkit.errors.ConvergenceError` on failure,
-    carrying the step, the stimulus and the histories; finished steps stay in the output."""
+    carrying the step, the stimulus and the histories; finished steps stay in the output.
+
+    Optional: ``estimate(mesh) -> {"unknowns", "bytes"}``, the peak memory of a solve on a mesh
+    of ``mesh["cells"]`` cells and ``mesh["points"]`` nodes (a geometry's estimate)."""
 
     Params: ClassVar[type["BaseModel"]]
 
@@ -125,9 +131,19 @@ class Scene(Protocol):
     An optional classmethod ``check(sections) -> list[str]`` sees every validated section
     (``{name: (kind, class, params)}``) before anything runs and returns problems, one line
     each ("section.field: message"), for conditions that span sections.
+
+    ``outputs`` names the scalar keys of the summary ``run`` returns: what a sweep may refine
+    (``[sweep.refine] maximize = "A"``); a refine target that is not among them is refused. A
+    scene that declares none (the default, None) is not checked.
+
+    An optional classmethod ``estimate(sections) -> gelkit.sizes.Estimate | None`` gives the
+    memory of the job before anything runs (grid points, mesh size), nothing allocated; a job
+    that cannot fit is refused. Without one, a scene with a geometry and a solver is sized by
+    ``solver.estimate(geometry.estimate())`` (:func:`gelkit.case.cell_estimate`).
     """
 
     Params: ClassVar[type["BaseModel"]]
     requires: ClassVar[tuple[str, ...]]
+    outputs: ClassVar[tuple[str, ...] | None] = None
 
     def run(self, run: "RunContext") -> dict[str, Any]: ...

@@ -3,7 +3,11 @@
 Built-in plugins register through the same entry points a third-party package uses
 (``[project.entry-points."gelkit.models"]`` in its pyproject.toml). :func:`register` adds a
 plugin in-process (tests, notebooks). An unknown name fails with the available names and a
-close match; a plugin that fails to import is reported by name and breaks nothing else.
+close match; a plugin that fails to import (whatever it raises, SystemExit included; only
+Ctrl-C goes through) is reported by name and breaks nothing else. Every plugin is held to the
+contract of its group when it loads (:data:`CONTRACT`): a class with a ``Params`` that subclasses
+:class:`gelkit.schema.StrictModel` and the members of its interface; one message names all
+that is missing.
 """
 
 from __future__ import annotations
@@ -20,6 +24,15 @@ GROUPS = {
     "geometry": "gelkit.geometries",
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
+}
+
+#: what each group's plugins must have besides a class with a StrictModel ``Params``
+#: (gelkit/interfaces.py): methods, then attributes
+CONTRACT = {
+    "model": (("f_mix",), ("stimulus", "stimulus_bounds")),
+    "geometry": (("build",), ()),
+    "solver": (("solve",), ()),
+    "scene": (("run",), ()),
 }
 
 _local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}
@@ -72,7 +85,9 @@ def load(section: str, name: str):
     """The plugin class registered as ``name`` in ``section``."""
     _check_section(section)
     if name in _local[section]:
-        return _local[section][name]
+        obj = _local[section][name]
+        _hold_to_contract(section, name, obj, "registered in-process")
+        return obj
     key = (section, name)
     if key in _loaded:
         return _loaded[key]
@@ -80,14 +95,44 @@ def load(section: str, name: str):
     if name not in eps:
         raise PluginError(unknown_name_message(section, name))
     ep = eps[name]
+    dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
     try:
         obj = ep.load()
-    except Exception as exc:  # a broken plugin must not take others down
-        dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a broken plugin (even sys.exit) must not take others down
         raise PluginError(f"{section} plugin {name!r} ({ep.value}{dist}) failed to load: "
-                          f"{type(exc).__name__}: {exc}") from exc
+                          f"{type(exc).__name__}: {exc}") from None
+    _hold_to_contract(section, name, obj, f"{ep.value}{dist}")
     _loaded[key] = obj
     return obj
+
+
+def contract_problems(section: str, obj) -> list[str]:
+    """What ``obj`` lacks to be a plugin of ``section`` (empty when it has everything)."""
+    from gelkit.schema import StrictModel
+
+    if not isinstance(obj, type):
+        return [f"a class (it is a {type(obj).__name__})"]
+    missing = []
+    params = getattr(obj, "Params", None)
+    if params is None:
+        missing.append("a Params class (a subclass of gelkit.schema.StrictModel)")
+    elif not (isinstance(params, type) and issubclass(params, StrictModel)):
+        missing.append("a Params that subclasses gelkit.schema.StrictModel (it is "
+                       f"{getattr(params, '__qualname__', type(params).__name__)})")
+    methods, attributes = CONTRACT[section]
+    missing += [f"a method {m}()" for m in methods if not callable(getattr(obj, m, None))]
+    missing += [f"an attribute {a}" for a in attributes if not hasattr(obj, a)]
+    return missing
+
+
+def _hold_to_contract(section: str, name: str, obj, where: str) -> None:
+    missing = contract_problems(section, obj)
+    if missing:
+        raise PluginError(f"{section} plugin {name!r} ({where}) breaks the plugin contract of "
+                          f"gelkit.{GROUPS[section].split('.')[1]}: it needs " + "; ".join(missing)
+                          + " (see gelkit/interfaces.py)")
 
 
 def describe() -> list[dict]:

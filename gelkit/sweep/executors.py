@@ -93,7 +93,13 @@ class Executor:
                 raise CaseError("sweep.executor: 'dask' needs dask.distributed; install the extra: "
                                 "pip install -e \".[dask]\"") from None
             if spec.scheduler:
-                self.client = Client(spec.scheduler)
+                try:
+                    self.client = Client(spec.scheduler, timeout=spec.timeout)
+                except (OSError, TimeoutError) as exc:
+                    raise CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} "
+                                    f"within {spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: "
+                                    f"{exc}); start it, fix the address, or leave scheduler out to "
+                                    "run on a local cluster") from None
             else:
                 self.client = Client(LocalCluster(n_workers=self.workers,
                                                   threads_per_worker=1, processes=True))

@@ -11,14 +11,20 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 from typing import Any, Literal
 
 from pydantic import Field, ValidationError, field_validator
 
-from gelkit.case import validate_case
+from gelkit.case import estimate, validate_case, validate_params
 from gelkit.errors import CaseError
 from gelkit.messages import format_validation_error
 from gelkit.schema import Range, StrictModel
+from gelkit.sizes import Estimate, check as check_memory, grid
+
+#: bytes a sweep holds per point while it validates and runs (the point, its case, its job;
+#: tracemalloc: 6.7 kB per point of a 400-point cell sweep)
+BYTES_PER_POINT = 10_000
 
 class Refine(StrictModel):
     """Bounded scalar search for the extremum of one output over one swept field."""
@@ -49,11 +55,13 @@ class SweepSpec(StrictModel):
     """product: every combination; zip: the i-th value of every field together"""
     executor: Literal["processes", "serial", "dask"] = "processes"
     """where points run: local worker processes, this process, or a Dask cluster"""
-    workers: int | None = Field(None, ge=1)
+    workers: int | None = Field(None, ge=1, le=1024)
     """local worker processes (default: the cores this process may use); each gets cores // workers
     BLAS/OpenMP threads unless OMP_NUM_THREADS, OPENBLAS_NUM_THREADS or MKL_NUM_THREADS is set"""
-    scheduler: str | None = None
+    scheduler: str | None = Field(None, pattern=r"^(tcp|tls|ucx|inproc|ws|wss)://\S+$")
     """Dask scheduler address (tcp://host:port); none starts a LocalCluster"""
+    timeout: float = Field(10.0, gt=0, le=600)
+    """seconds to wait for the Dask scheduler before giving up"""
     refine: list[Refine] = []
     """bounded searches: one table [sweep.refine] or several [[sweep.refine]]"""
 
@@ -76,11 +84,16 @@ class SweepSpec(StrictModel):
         return v
 
 
+def count_points(spec: SweepSpec) -> int:
+    """How many points the sweep has, without expanding it (zip: the shortest list)."""
+    sizes = [v.num if isinstance(v, Range) else len(v) for v in spec.parameters.values()]
+    return min(sizes) if spec.mode == "zip" else math.prod(sizes)
+
+
 def expand(spec: SweepSpec) -> list[dict[str, Any]]:
     """The points of a sweep as ``{dotted field: value}`` dicts, in order."""
     keys = list(spec.parameters)
-    values = [v.values().tolist() if isinstance(v, Range) else list(v)
-              for v in spec.parameters.values()]
+    values = [v.tolist() if isinstance(v, Range) else list(v) for v in spec.parameters.values()]
     if spec.mode == "zip":
         lengths = {len(v) for v in values}
         if len(lengths) > 1:
@@ -115,9 +128,14 @@ def parse_spec(data: dict, file: str) -> SweepSpec:
     if not isinstance(raw, dict):
         raise CaseError(f"sweep: must be a table [sweep] (got {raw!r})", file=file)
     try:
-        spec = SweepSpec(**raw)
+        spec = validate_params(SweepSpec, raw)
     except ValidationError as exc:
         raise CaseError(format_validation_error(exc, SweepSpec, "sweep"), file=file) from None
+    problem = check_memory(grid(count_points(spec), BYTES_PER_POINT, "sweep points",
+                                "sweep fewer values (a range's num, or shorter lists)",
+                                field="sweep.parameters"))
+    if problem:
+        raise CaseError(problem, file=file)
     for r in spec.refine:
         if r.over not in spec.parameters:
             raise CaseError(f"sweep.refine.over: {r.over!r} is not a swept field; swept: "
@@ -139,7 +157,48 @@ def validate_points(data: dict, file: str, points: list[dict]) -> list[tuple[dic
                 seen.setdefault(p.removeprefix(file + ": "), []).append(i)
     if seen:
         raise CaseError([f"{p} [{_which_points(at, points)}]" for p, at in seen.items()], file=file)
+    spec = parse_spec(data, file)
+    problems = _check_refine_targets(spec, cases[0][1]) + _check_concurrent_size(spec, cases)
+    if problems:
+        raise CaseError(problems, file=file)
     return cases
+
+
+def _check_refine_targets(spec: SweepSpec, case) -> list[str]:
+    """A refine target must be an output the scene declares (``outputs``; a scene that
+    declares none is not checked)."""
+    name, scene_cls, _ = case.sections["scene"]
+    outputs = getattr(scene_cls, "outputs", None)
+    if outputs is None:
+        return []
+    problems = []
+    for r in spec.refine:
+        key, target = ("maximize", r.maximize) if r.maximize else ("minimize", r.minimize)
+        if target not in outputs:
+            problems.append(f"sweep.refine.{key}: {target!r} is not an output of scene {name!r}; "
+                            + (f"its outputs: {', '.join(outputs)}" if outputs else
+                               "it has no scalar outputs to refine"))
+    return problems
+
+
+def _check_concurrent_size(spec: SweepSpec, cases) -> list[str]:
+    """Local workers run points side by side: the largest point times the workers must fit."""
+    if spec.executor == "dask" and spec.scheduler:
+        return []  # a remote cluster's memory is not this machine's
+    from gelkit.sweep.executors import usable_cores
+
+    side_by_side = 1 if spec.executor == "serial" else min(spec.workers or usable_cores(), len(cases))
+    worst = None
+    for _point, case in cases:
+        est = estimate(case.sections)
+        if est is not None and (worst is None or est.bytes > worst.bytes):
+            worst = est
+    if worst is None or side_by_side == 1:
+        return []
+    total = Estimate(worst.bytes * side_by_side, f"{side_by_side} points side by side, each "
+                     f"up to {worst.what}", f"lower sweep.workers, or {worst.change}", "sweep.workers")
+    problem = check_memory(total)
+    return [problem] if problem else []
 
 
 def _which_points(at: list[int], points: list[dict]) -> str:

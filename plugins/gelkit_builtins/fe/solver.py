@@ -12,7 +12,7 @@ import time
 from typing import Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, field_validator
 
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem, SolveResult
@@ -23,8 +23,6 @@ from gelkit_builtins.fe.linsolve import DEFAULT_AMG, make_linear_solver
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
-Stage = str | tuple[str, dict[str, Any]]
-
 #: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
 #: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
 #: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
@@ -34,6 +32,28 @@ AUTO_DIRECT_MAX_DOFS = 8_000
 #: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
 #: level (4x unknowns): break-even extrapolated to 40-90k
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
+
+#: a pyamg stage: a name, [name, {options}], or a list of those (one per level)
+Option = str | int | float | bool
+Stage = str | tuple[str, dict[str, Option]] | list[str | tuple[str, dict[str, Option]]]
+
+#: the stage names of pyamg's smoothed_aggregation_solver (pyamg 5) that work without extra
+#: input (no "predefined" C or AggOp), plus gelkit's own "geometric" aggregation
+_RELAX = ("gauss_seidel", "jacobi", "schwarz", "strength_based_schwarz", "block_jacobi",
+          "block_gauss_seidel", "richardson", "sor", "chebyshev", "jacobi_ne", "gauss_seidel_ne",
+          "gauss_seidel_nr", "gmres", "cg")
+AMG_STAGE_NAMES = {
+    "strength": ("symmetric", "classical", "distance", "ode", "evolution", "energy_based",
+                 "algebraic_distance", "affinity"),
+    "aggregate": ("geometric", "standard", "naive", "lloyd", "balanced lloyd", "metis", "pairwise"),
+    "smooth": ("jacobi", "richardson", "energy"),
+    "presmoother": _RELAX,
+    "postsmoother": _RELAX,
+    "coarse_solver": ("pinv", "pinv2", "lu", "cholesky", "splu", "bicg", "bicgstab", "cg", "cgs",
+                      "gmres", "qmr", "minres", "gauss_seidel", "jacobi", "block_gauss_seidel",
+                      "schwarz", "block_jacobi", "richardson", "sor", "chebyshev", "jacobi_ne",
+                      "gauss_seidel_ne", "gauss_seidel_nr"),
+}
 
 
 class AMGParams(StrictModel):
@@ -46,9 +66,22 @@ class AMGParams(StrictModel):
     """prolongation smoother; fe-notes: jacobi, omega = 4/3"""
     presmoother: Stage = DEFAULT_AMG["presmoother"]
     postsmoother: Stage = DEFAULT_AMG["postsmoother"]
-    max_coarse: int = DEFAULT_AMG["max_coarse"]
+    max_coarse: int = Field(DEFAULT_AMG["max_coarse"], ge=1, le=100_000)
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
-    max_levels: int = DEFAULT_AMG["max_levels"]
+    max_levels: int = Field(DEFAULT_AMG["max_levels"], ge=1, le=50)
+
+    @field_validator(*AMG_STAGE_NAMES)
+    @classmethod
+    def _known_stage(cls, v, info):
+        allowed = AMG_STAGE_NAMES[info.field_name]
+        for stage in (v if isinstance(v, list) else [v]):
+            name = stage if isinstance(stage, str) else stage[0]
+            if name not in allowed:
+                raise ValueError(f"unknown pyamg {info.field_name} {name!r}; allowed: "
+                                 + ", ".join(allowed))
+        if isinstance(v, list) and not v:
+            raise ValueError(f"{info.field_name} needs a stage name or a list of stages (one per level)")
+        return v
 
 
 class HexFESolver:
@@ -57,21 +90,21 @@ class HexFESolver:
     class Params(StrictModel):
         """Solver section of a case file."""
 
-        tol: float = Field(1e-10, gt=0)
+        tol: float = Field(1e-10, gt=0, lt=1)
         """Newton tolerance on ||T^T f|| / (mu ||int |grad N| dV||), mu = nv_vm phi0^(1/3)"""
-        max_newton: int = Field(25, ge=1)
+        max_newton: int = Field(25, ge=1, le=1000)
         """Newton iterations per step before the step is cut back"""
-        initial_substeps: int = Field(10, ge=1)
+        initial_substeps: int = Field(10, ge=1, le=100_000)
         """initial number of load steps from the initial to the final stimulus"""
-        growth: float = Field(1.5, ge=1.0)
+        growth: float = Field(1.5, ge=1.0, le=10.0)
         """step growth after an easy step"""
-        max_cutbacks: int = Field(12, ge=0)
+        max_cutbacks: int = Field(12, ge=0, le=50)
         """consecutive halvings of a failing step before giving up"""
         linear: Literal["auto", "amg", "direct"] = "auto"
         """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
         AUTO_DIRECT_MAX_DOFS)"""
         amg: AMGParams = AMGParams()
-        krylov_maxiter: int = Field(500, ge=1)
+        krylov_maxiter: int = Field(500, ge=1, le=100_000)
         reuse_hierarchy: bool = True
         """keep a load step's AMG coarse levels for its later Newton iterations"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
@@ -79,7 +112,7 @@ class HexFESolver:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
         0.25 nm gel layer of a through-fiber cell at D/d = 1.05; choose it for capped cells, where
         full hex27 locks: issue 5)"""
-        chunk: int | None = None
+        chunk: int | None = Field(None, ge=1, le=1_000_000)
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
@@ -98,6 +131,21 @@ class HexFESolver:
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
         self.hooks: dict[str, list] = {"before_step": [], "after_iteration": [], "after_step": []}
+
+    #: peak bytes per entry of the element matrices (the CSR pattern set-up holds rows, cols and
+    #: the entry map of every cell at once) and per unknown (vectors, AMG hierarchy, factor):
+    #: 88 MB measured at the peak of a hex8 level-1 capped cell (2112 cells, 6.6k unknowns)
+    #: against 105 MB estimated
+    BYTES_PER_MATRIX_ENTRY = 64
+    BYTES_PER_UNKNOWN = 4096
+
+    def estimate(self, mesh: dict) -> dict:
+        """Unknowns and peak memory of a solve on a mesh of ``mesh["cells"]`` cells and
+        ``mesh["points"]`` nodes (:meth:`GeometryGenerator.estimate`), nothing built."""
+        unknowns = 3 * mesh["points"]
+        entries = mesh["cells"] * (3 * mesh["nodes_per_cell"]) ** 2
+        return {"unknowns": unknowns,
+                "bytes": entries * self.BYTES_PER_MATRIX_ENTRY + unknowns * self.BYTES_PER_UNKNOWN}
 
     def add_hook(self, name: str, fn):
         """Attach ``fn`` to a lifecycle event: before_step(t, s), after_iteration(info),

@@ -54,24 +54,29 @@ from .quality import quality
 
 MAX_RATIO = 1.5        # largest growth of successive elements outside the O-grid (level 0)
 INNER_BOX = 2.0        # inner-box half-width in fiber radii (used when D/2 > 2.5 r)
+#: largest radial grading accepted: at 300 the thinnest elements of a capped cell with
+#: L/l = 1.0001 already have det J = 0 in floating point (hex27, 30 radial elements)
+MAX_GRADING = 100.0
+#: thinnest gel layer between neighbouring fibers, (D - d)/d: hex27 elements collapse below 1e-8
+MIN_GAP = 1e-6
 
 
 class Params(StrictModel):
     """Fiber cell geometry and mesh density. Give each length either in nm or as a ratio."""
 
-    d: float = Field(10.0, gt=0)
+    d: float = Field(10.0, gt=0, le=1e6)
     """fiber diameter d (nm)"""
-    l: float | None = Field(None, gt=0)
+    l: float | None = Field(None, gt=0, le=1e9)
     """fiber length l (nm), tip to tip including the hemispherical caps"""
-    l_over_d: float | None = Field(None, gt=0)
+    l_over_d: float | None = Field(None, ge=1, le=1e4)
     """fiber aspect ratio l/d (instead of l)"""
-    D: float | None = Field(None, gt=0)
+    D: float | None = Field(None, gt=0, le=1e9)
     """transverse fiber-fiber distance D = |a| = |b| (nm)"""
-    D_over_d: float | None = Field(None, gt=0)
+    D_over_d: float | None = Field(None, gt=1, le=1e4)
     """reduced transverse distance D/d (instead of D)"""
-    L: float | None = Field(None, gt=0)
+    L: float | None = Field(None, gt=0, le=1e9)
     """longitudinal fiber-fiber distance L = |c| (nm); L = l: through fiber, L > l: capped"""
-    L_over_l: float | None = Field(None, gt=0)
+    L_over_l: float | None = Field(None, ge=1, le=1e4)
     """L/l (instead of L); 1 gives a fiber running through the cell"""
     part: Literal["auto", "eighth", "whole"] = "auto"
     """mesh the symmetric eighth (x, y, z >= 0) or the whole periodic cell; auto = eighth"""
@@ -82,19 +87,20 @@ class Params(StrictModel):
     refine: int | None = Field(None, ge=1, le=64)
     """split every level-0 element this many ways along each axis, instead of ``level``
     (level k is refine = 2**k); h = h0 / refine"""
-    n_arc: int | None = Field(None, ge=1)
+    n_arc: int | None = Field(None, ge=1, le=100_000)
     """elements per 45 degrees of the fiber section at level 0 (default 2)"""
-    n_gap: int | None = Field(None, ge=1)
+    n_gap: int | None = Field(None, ge=1, le=100_000)
     """radial elements from the fiber to the inner box at level 0 (default: conformal)"""
-    n_out: int | None = Field(None, ge=1)
+    n_out: int | None = Field(None, ge=1, le=100_000)
     """elements from the inner box to the faces x, y = D/2 at level 0 (default: the fewest that
     grow by at most 1.5 per element). Fixed, A(D) has no jumps where that count would change;
     there is no such layer when D <= 2.5 d"""
-    n_fiber: int | None = Field(None, ge=1)
+    n_fiber: int | None = Field(None, ge=1, le=100_000)
     """elements along the half cylinder 0 <= z <= (l - d)/2 at level 0; through fiber: layers
     along z at every level (default 1)"""
-    grading: float | None = Field(None, ge=1)
-    """radial grading: outermost over innermost radial element size of the O-grid at level 0"""
+    grading: float | None = Field(None, ge=1, le=MAX_GRADING)
+    """radial grading: outermost over innermost radial element size of the O-grid at level 0
+    (larger gradings make elements so thin that rounding inverts them)"""
 
     @model_validator(mode="after")
     def _check_geometry(self):
@@ -116,6 +122,9 @@ class Params(StrictModel):
         L = _one_of("L", self.L, "L_over_l", self.L_over_l, l)
         if not D > d:
             raise ValueError(f"D must be larger than d (got D = {D:g}, d = {d:g})")
+        if D - d < MIN_GAP * d:
+            raise ValueError(f"D must exceed d by at least {MIN_GAP:g} d, a gel layer thinner than that "
+                             f"gives elements that rounding inverts (got D = {D:.17g}, d = {d:g})")
         if l < d * (1 - 1e-12):
             raise ValueError(f"l must be at least d (got l = {l:g}, d = {d:g})")
         if L < l * (1 - 1e-12):
@@ -137,6 +146,21 @@ class FiberCell:
 
     def __init__(self, params: Params):
         self.params = params
+
+    def estimate(self) -> dict:
+        """Cells and nodes of the mesh from its layout alone, nothing built (the size check
+        before a run). Nodes are counted block by block, shared faces twice: an upper bound."""
+        lay, o = Layout(self.params), bk.ORDER[self.params.element]
+        nz_in = lay.n_cyl + (lay.n_arc if lay.fiber == "capped" else 0)
+        nx, nz = lay.n_arc + lay.n_out, nz_in + lay.n_top
+        blocks = [(lay.n_arc, lay.n_cyl, lay.n_gap)] * (2 if lay.n_cyl else 0)
+        blocks += [(lay.n_arc, lay.n_arc, lay.n_gap)] * (3 if lay.fiber == "capped" else 0)
+        cells = sum(a * b * c for a, b, c in blocks) + nx * nx * nz - lay.n_arc ** 2 * nz_in
+        points = sum((o * a + 1) * (o * b + 1) * (o * c + 1) for a, b, c in blocks) \
+            + (o * nx + 1) ** 2 * (o * nz + 1)
+        copies = 8 if self.params.part == "whole" else 1
+        return {"cells": copies * cells, "points": copies * points, "nodes_per_cell": (o + 1) ** 3,
+                "hint": "lower geometry.level or geometry.refine (or n_arc, n_gap, n_out, n_fiber)"}
 
     def build(self) -> Mesh:
         p = self.params

@@ -52,6 +52,25 @@ class AmaxMap:
                 raise ValueError(f"eps_par must be > -1 (got start = {v.start}, stop = {v.stop})")
             return v
 
+    #: summary keys a sweep can refine (one Nv/V_m per map)
+    outputs: ClassVar[tuple[str, ...]] = ("A_max_peak", "phi_i_at_peak", "eps_par_at_peak", "bound",
+                                          "max_A_max_eps_le_0", "missing", "flagged")
+    #: peak bytes per grid point (tracemalloc, 60 x 60 grid with the CSV): constant chi ~0.4 kB,
+    #: the PEO model ~10 kB (its bond-fraction solves)
+    BYTES_PER_POINT = {"closed form": 1_000, "generic": 12_000}
+
+    @classmethod
+    def estimate(cls, sections):
+        from gelkit.sizes import grid
+
+        p, model_cls = sections["scene"][2], sections["model"][1]
+        per = cls.BYTES_PER_POINT["closed form" if getattr(model_cls, "chi_bar_is_stimulus", False)
+                                  else "generic"]
+        maps = len(p.nv_vm) * (2 if p.compare_constant_chi else 1)
+        return grid(maps * p.phi_i.num * p.eps_par.num, per,
+                    f"{maps} map(s) x phi_i.num {p.phi_i.num} x eps_par.num {p.eps_par.num}",
+                    "lower scene.phi_i.num or scene.eps_par.num, or list fewer nv_vm")
+
     def __init__(self, params: Params, model):
         self.params, self.model = params, model
 

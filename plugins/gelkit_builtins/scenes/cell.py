@@ -29,6 +29,9 @@ class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    #: summary keys a sweep can refine
+    outputs: ClassVar[tuple[str, ...]] = ("alpha_perp", "alpha_par", "A", "mean_phi", "stimulus_i",
+                                          "stimulus_f", "n_steps", "n_unknowns")
     plot_sweep = staticmethod(cell_plots.plot_sweep)
 
     class Params(StrictModel):
@@ -36,9 +39,9 @@ class CellContraction:
         """initial polymer fraction (free gel; reference state of the FE model)"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """isotropic contraction ratio of the free gel, phi_f = phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0)
+        nv_vm: float = Field(1e-4, gt=0, le=1e3)
         """network parameter Nv/V_m"""
-        eps_par: float | None = Field(None, gt=-1)
+        eps_par: float | None = Field(None, gt=-1, le=10)
         """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
         None leaves the macroscopic stretch along the fiber free"""
         name: FileStem = "cell"

@@ -24,13 +24,15 @@ class CellField:
     """A cell run with a PNG slice of sigma_zz (or another component) at the fiber end."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    outputs: ClassVar[tuple[str, ...]] = CellContraction.outputs + tuple(
+        f"sigma_{c}_{m}_over_nv_vm" for c in COMPONENTS for m in ("max", "min"))
 
     class Params(CellContraction.Params):
         """The parameters of scene ``cell``, plus the slice."""
 
         component: Literal["xx", "yy", "zz", "xz"] = "zz"
         """Cauchy stress component of the slice"""
-        window: float = Field(3.0, gt=0)
+        window: float = Field(3.0, gt=0, le=1e3)
         """half height of the slice window around the fiber tip, in fiber diameters"""
 
     def __init__(self, params, model, geometry, solver):

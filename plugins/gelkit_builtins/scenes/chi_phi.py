@@ -30,6 +30,16 @@ class ChiPhiCurves:
         plot: bool = True
         """write chi_phi.png"""
 
+    outputs: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def estimate(cls, sections):
+        from gelkit.sizes import grid
+
+        p = sections["scene"][2]
+        return grid(p.phi.num * (1 + 2 * len(p.phi_c)), 1_000, f"phi.num {p.phi.num} x "
+                    f"{1 + 2 * len(p.phi_c)} curves", "lower scene.phi.num or list fewer phi_c")
+
     @classmethod
     def check(cls, sections) -> list[str]:
         kind, model_cls, _ = sections["model"]

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import Field, field_validator, model_validator
 
@@ -67,9 +67,14 @@ class Variant(StrictModel):
         return f"{self.element}-{self.formulation}" + (f"-{self.linear}" if self.linear else "")
 
 
+#: the finest mesh a study may name: level 8 (refine 256) is the geometry's own bound
+HIGHEST = {"levels": 8, "refine": 256}
+
+
 def _check_increasing(name: str, seq: list[int] | None, low: int) -> None:
-    if seq is not None and (not seq or sorted(set(seq)) != seq or min(seq) < low):
-        raise ValueError(f"{name} must be increasing, distinct and >= {low} (got {seq})")
+    high = HIGHEST[name]
+    if seq is not None and (not seq or sorted(set(seq)) != seq or min(seq) < low or max(seq) > high):
+        raise ValueError(f"{name} must be increasing, distinct and {low} <= {name} <= {high} (got {seq})")
 
 
 def mesh_label(level: int | None, refine: int) -> str:
@@ -81,6 +86,7 @@ class Convergence:
     """Rerun one cell case over levels x variants x tolerances; Richardson error vs wall time."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    outputs: ClassVar[tuple[str, ...]] = ()
 
     class Params(CellContraction.Params):
         """The parameters of scene ``cell``, plus what to vary."""
@@ -99,15 +105,15 @@ class Convergence:
         tol_levels: list[int] | None = None
         """levels at which tolerances other than the smallest are run (default: every level);
         level k also selects the subdivision factor refine = 2**k"""
-        max_unknowns: int = Field(400_000, ge=1)
+        max_unknowns: int = Field(400_000, ge=1, le=100_000_000)
         """skip a run whose mesh would have more unknowns than this (estimated from the nodes)"""
-        max_seconds: float = Field(900.0, gt=0)
+        max_seconds: float = Field(900.0, gt=0, le=1e7)
         """skip a variant's next level when its predicted wall time (x8 for 3-D cells, x4 for
         through-fiber cells, from the last level) exceeds this"""
         reference: Literal["auto"] | str = "auto"
         """variant label whose extrapolation is the reference; auto: the smallest uncertainty among
         the variants with an observed order (then the others)"""
-        target_A: list[float] = [1e-3, 1e-4]
+        target_A: list[Annotated[float, Field(gt=0, lt=1)]] = [1e-3, 1e-4]
         """errors in A for which the cheapest run is reported"""
         plot: bool = True
 
@@ -126,8 +132,8 @@ class Convergence:
         @field_validator("tols")
         @classmethod
         def _tols(cls, v):
-            if not v or any(t <= 0 for t in v):
-                raise ValueError(f"tols needs positive tolerances (got {v})")
+            if not v or any(not 0 < t < 1 for t in v):
+                raise ValueError(f"tols needs tolerances 0 < tol < 1 (got {v})")
             return v
 
         @field_validator("variants")
@@ -161,6 +167,28 @@ class Convergence:
             problems.append(f"scene.reference: {p.reference!r} is not a variant; variants: "
                             + ", ".join(v.name() for v in p.variants))
         return problems
+
+    @classmethod
+    def estimate(cls, sections):
+        """The largest solve of the study: each variant's finest mesh that stays within
+        max_unknowns (finer ones are skipped when the study runs)."""
+        from types import SimpleNamespace
+
+        from gelkit.case import cell_estimate
+
+        p, worst = sections["scene"][2], None
+        refine_ok = "refine" in type(sections["geometry"][2]).model_fields
+        for v in p.variants:
+            for level, m in reversed(cls.meshes(SimpleNamespace(params=p), v)):
+                upd = {"element": v.element, "level": 0 if level is None else level}
+                if refine_ok:
+                    upd["refine"] = m if level is None else None
+                est = cell_estimate(sections, **upd)
+                if est is None or est.unknowns is None or est.unknowns <= p.max_unknowns:
+                    break
+            if est is not None and (worst is None or est.bytes > worst.bytes):
+                worst = est
+        return worst
 
     def __init__(self, params, model, geometry, solver):
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver

@@ -15,7 +15,7 @@ Constant chi only (Eq. 5-7 are its closed forms).
 
 from __future__ import annotations
 
-from typing import ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field
@@ -27,20 +27,21 @@ class HomogeneousGel:
     """Free and constrained homogeneous gel by FE, against the closed forms Eq. 5, 6 and 7."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "solver")
+    outputs: ClassVar[tuple[str, ...]] = ("points", "max_abs_d_chi", "max_abs_d_sigma_over_nv_vm")
 
     class Params(StrictModel):
         phi_i: float = Field(0.125, gt=0, lt=1)
         """polymer fraction of the free reference gel at chi_i"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """chi_f is the free gel's chi at phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0)
+        nv_vm: float = Field(1e-4, gt=0, le=1e3)
         """network parameter Nv/V_m"""
-        lam_par: list[float] = [1.0, 1.25]
+        lam_par: list[Annotated[float, Field(ge=0.5, le=2.0)]] = [1.0, 1.25]
         """longitudinal stretches held fixed (relative to the reference gel), one constrained path each"""
         element: Literal["hex8", "hex27"] = "hex8"
         cells: int = Field(2, ge=1, le=8)
         """elements per direction of the box's eighth"""
-        size: float = Field(15.0, gt=0)
+        size: float = Field(15.0, gt=0, le=1e6)
         """half edge of the box (nm); the answer does not depend on it"""
         plot: bool = True
 

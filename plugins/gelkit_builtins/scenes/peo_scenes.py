@@ -45,6 +45,26 @@ class ChiCurves:
                 raise ValueError("stimulus needs at least one value (e.g. [300, 340, 370])")
             return v
 
+    outputs: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        """Every stimulus inside the model's domain (its ``stimulus_bounds``)."""
+        p, model_cls = sections["scene"][2], sections["model"][1]
+        lo, hi = getattr(model_cls, "stimulus_bounds", (-float("inf"), float("inf")))
+        out = [s for s in p.stimulus if not lo <= s <= hi]
+        name = getattr(model_cls, "stimulus", "stimulus")
+        return [f"scene.stimulus: {name} = {', '.join(f'{s:g}' for s in out)} outside the model's "
+                f"range {lo:g} <= {name} <= {hi:g}"] if out else []
+
+    @classmethod
+    def estimate(cls, sections):
+        from gelkit.sizes import grid
+
+        p = sections["scene"][2]
+        return grid(p.phi.num * len(p.stimulus), 1_000, f"phi.num {p.phi.num} x {len(p.stimulus)} "
+                    "stimulus values", "lower scene.phi.num or list fewer stimulus values")
+
     def __init__(self, params: Params, model):
         self.params, self.model = params, model
 
@@ -111,6 +131,17 @@ class TPhiCurves:
         """each held gel has lam_par = phi_c^(-1/3): it meets the free curve at phi = phi_c"""
         plot: bool = True
         """write t_phi.png"""
+
+    outputs: ClassVar[tuple[str, ...]] = ()
+
+    @classmethod
+    def estimate(cls, sections):
+        from gelkit.sizes import grid
+
+        p = sections["scene"][2]
+        # the generic stimulus inversion keeps every root per phi: ~8 kB per phi and curve (PEO)
+        return grid(p.phi.num * (1 + len(p.phi_c)), 8_000, f"phi.num {p.phi.num} x "
+                    f"{1 + len(p.phi_c)} curves", "lower scene.phi.num or list fewer phi_c")
 
     def __init__(self, params: Params, model):
         self.params, self.model = params, model
