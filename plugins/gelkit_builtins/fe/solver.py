@@ -172,8 +172,8 @@ class HexFESolver:
             F = np.diag([l, l, lam_par])[:, :, None]
             return float(material.cauchy(F, s0)[0, 0, 0])
 
-        lo = (material.phi0 / lam_par) ** 0.5 * (1 + 1e-12)
-        hi = 1.0
+        lo = (material.phi0 / lam_par) ** 0.5 * (1 + 1e-12)  # J = l^2 lam_par > phi0 (not dry)
+        hi = max(1.0, 2.0 * lo)  # a strong compression (lam_par < phi0) needs l_perp > 1
         while sxx(hi) < 0:
             hi *= 1.5
         return np.array([brentq(sxx, lo, hi, xtol=1e-15, rtol=1e-15), 0, lam_par])[[0, 0, 2]]

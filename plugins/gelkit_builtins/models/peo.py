@@ -37,6 +37,8 @@ from typing import ClassVar
 import numpy as np
 from scipy.special import xlog1py, xlogy
 
+from pydantic import Field
+
 from gelkit.schema import StrictModel
 
 #: Newton iterations of the z equation (monotone from the lower bound; ~6 are used)
@@ -57,22 +59,23 @@ class PEODormidontova:
         (calibration targets): theta temperatures of about 370 K (the LCST, near 100 C) and
         510 K (top of the closed loop), and a free gel with Nv/V_m = 0.002 that contracts
         continuously on heating over 0.05 <= phi <= 0.54. Override any of them in the case
-        file (``[model.params]``).
+        file (``[model.params]``). Ranges: |dE| <= 2e4 K and |dS| <= 50 keep the bond
+        constants exp(-(dE/T - dS)) finite over the model's 200-800 K.
         """
 
-        dE_w: float = -1800.0
+        dE_w: float = Field(-1800.0, ge=-2e4, le=2e4)
         """water-water bond energy over k, in kelvin (provisional; negative is favourable)"""
-        dS_w: float = -3.47
+        dS_w: float = Field(-3.47, ge=-50, le=50)
         """water-water bond entropy in units of k (provisional)"""
-        dE_p: float = -2800.0
+        dE_p: float = Field(-2800.0, ge=-2e4, le=2e4)
         """water-EO bond energy over k, in kelvin (provisional)"""
-        dS_p: float = -7.0
+        dS_p: float = Field(-7.0, ge=-50, le=50)
         """water-EO bond entropy in units of k (provisional)"""
-        chi_A: float = -0.365
+        chi_A: float = Field(-0.365, ge=-100, le=100)
         """constant part of the non-hydrogen-bond Flory parameter chi(T) = chi_A + chi_B/T (provisional)"""
-        chi_B: float = 156.5
+        chi_B: float = Field(156.5, ge=-1e5, le=1e5)
         """temperature part of chi(T) = chi_A + chi_B/T, in kelvin (provisional)"""
-        f_v: float = 0.46
+        f_v: float = Field(0.46, gt=0, le=10)
         """volume ratio v_water/v_EO = 18.07/39.0 (cm^3/mol): EO monomers per site are f_v phi"""
 
     stimulus: ClassVar[str] = "T"

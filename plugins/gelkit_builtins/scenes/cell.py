@@ -20,6 +20,23 @@ from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
 
 
+def path_problems(sections) -> list[str]:
+    """The initial and final free-gel states must exist for the case's model (a case-file error
+    found before any mesh is built): the stimulus path of :meth:`CellContraction.stimulus_path`."""
+    _k, model_cls, model_params = sections["model"]
+    try:
+        model = model_cls(model_params)
+    except Exception:  # noqa: BLE001 - reported with the plugin's name when the case is built
+        return []
+    scene = CellContraction(cell_params(sections["scene"][2]), model, None, None)
+    try:
+        scene.stimulus_path()
+    except ValueError as exc:
+        return [f"scene: {exc}; choose phi_i, alpha0 or nv_vm where the free gel of this model "
+                "contracts from phi_i to phi_i/alpha0^3"]
+    return []
+
+
 def cell_params(params) -> "CellContraction.Params":
     """The ``cell`` part of the parameters of a scene that extends it (cell-field, convergence)."""
     return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
@@ -39,11 +56,13 @@ class CellContraction:
         """initial polymer fraction (free gel; reference state of the FE model)"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """isotropic contraction ratio of the free gel, phi_f = phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0, le=1e3)
+        nv_vm: float = Field(1e-4, gt=0, le=100)
         """network parameter Nv/V_m"""
-        eps_par: float | None = Field(None, gt=-1, le=10)
+        eps_par: float | None = Field(None, ge=-0.5, le=10)
         """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
-        None leaves the macroscopic stretch along the fiber free"""
+        None leaves the macroscopic stretch along the fiber free. Compressions beyond -0.5 are
+        refused: with a stiff network the prestretched state's transverse stretch lies within
+        rounding of the dry limit J = phi_i (no representable equilibrium)"""
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
@@ -58,6 +77,10 @@ class CellContraction:
                     f"with phi_i = {self.phi_i:g} alpha0 must exceed phi_i^(1/3) = {self.phi_i ** (1 / 3):.6g}, "
                     f"or with alpha0 = {self.alpha0:g} phi_i must be below alpha0^3 = {self.alpha0**3:.6g}")
             return self
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        return path_problems(sections)
 
     def __init__(self, params: "CellContraction.Params", model, geometry, solver):
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver

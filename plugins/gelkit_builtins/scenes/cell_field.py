@@ -15,7 +15,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field
 
-from gelkit_builtins.scenes.cell import CellContraction, cell_params
+from gelkit_builtins.scenes.cell import CellContraction, cell_params, path_problems
 
 COMPONENTS = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xz": (0, 2)}
 
@@ -34,6 +34,10 @@ class CellField:
         """Cauchy stress component of the slice"""
         window: float = Field(3.0, gt=0, le=1e3)
         """half height of the slice window around the fiber tip, in fiber diameters"""
+
+    @classmethod
+    def check(cls, sections) -> list[str]:
+        return path_problems(sections)
 
     def __init__(self, params, model, geometry, solver):
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver

@@ -28,7 +28,7 @@ from pydantic import Field, field_validator, model_validator
 
 from gelkit.schema import StrictModel
 from gelkit_builtins.richardson import richardson
-from gelkit_builtins.scenes.cell import CellContraction, cell_params
+from gelkit_builtins.scenes.cell import CellContraction, cell_params, path_problems
 from gelkit_builtins.scenes.cell_plots import plot_error_vs_time
 
 QUANTITIES = ("alpha_perp", "alpha_par", "A")
@@ -166,7 +166,7 @@ class Convergence:
         if p.reference != "auto" and p.reference not in [v.name() for v in p.variants]:
             problems.append(f"scene.reference: {p.reference!r} is not a variant; variants: "
                             + ", ".join(v.name() for v in p.variants))
-        return problems
+        return problems or path_problems(sections)
 
     @classmethod
     def estimate(cls, sections):

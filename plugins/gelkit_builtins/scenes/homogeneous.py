@@ -34,7 +34,7 @@ class HomogeneousGel:
         """polymer fraction of the free reference gel at chi_i"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """chi_f is the free gel's chi at phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0, le=1e3)
+        nv_vm: float = Field(1e-4, gt=0, le=100)
         """network parameter Nv/V_m"""
         lam_par: list[Annotated[float, Field(ge=0.5, le=2.0)]] = [1.0, 1.25]
         """longitudinal stretches held fixed (relative to the reference gel), one constrained path each"""
