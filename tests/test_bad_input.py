@@ -246,3 +246,48 @@ def test_a_broken_model_plugin_is_named_and_writes_nothing(tmp_path, cls, expect
         assert CliRunner().invoke(app, ["plugins"]).exit_code == 0
     finally:
         registry.unregister("model", "broken")
+
+
+class _NaNWindow:
+    """Constant chi, except that f_mix is NaN for 0.3 < phi < 0.35: finite at the start-up
+    probe's phi (1e-3, 0.1, 0.5, 0.9), broken where a run goes."""
+
+    from gelkit.schema import StrictModel as _S
+
+    class Params(_S):
+        pass
+
+    stimulus = "chi"
+    stimulus_bounds = (-50.0, 50.0)
+
+    def __init__(self, params):
+        pass
+
+    def f_mix(self, phi, chi):
+        import numpy as np
+
+        phi = np.asarray(phi, dtype=float)
+        f = (1 - phi) * np.log1p(-phi) + chi * phi * (1 - phi)
+        return np.where((phi > 0.3) & (phi < 0.35), np.nan, f)
+
+
+@pytest.mark.parametrize("scene", [
+    'kind = "amax-map"\nnv_vm = [1e-3]\nplot = false\nphi_i = {start = 0.2, stop = 0.4, num = 5}\n'
+    'eps_par = {start = 0.0, stop = 0.5, num = 2}',
+    'kind = "t-phi"\nplot = false\nphi = {start = 0.2, stop = 0.4, num = 9}',
+])
+def test_a_model_non_finite_in_a_phi_window_is_blamed_on_the_model(tmp_path, scene):
+    from gelkit import registry
+
+    registry.register("model", "nan-window", _NaNWindow)
+    try:
+        case = tmp_path / "c.toml"
+        case.write_text(f'[scene]\n{scene}\n[model]\nkind = "nan-window"\n')
+        res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out")])
+    finally:
+        registry.unregister("model", "nan-window")
+    msg = res.output
+    assert res.exit_code == 1 and "Traceback" not in msg, msg
+    assert "model plugin 'nan-window'" in msg and "_NaNWindow" in msg, msg
+    assert "f_mix = nan at phi = 0.3" in msg and "chi = " in msg, msg
+    assert "fault of the model" in msg and "no contracting root" not in msg, msg
