@@ -79,6 +79,15 @@ def memory_limit() -> tuple[float, str]:
     return min(found)
 
 
+def usable_cores() -> int:
+    """CPUs this process may run on (its affinity mask, e.g. under taskset or a batch scheduler's
+    cgroup), falling back to the machine's count where the platform has no affinity call."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def grid(points: int, bytes_per_point: float, what: str, change: str, field: str = "scene") -> Estimate:
     """The estimate of a job that evaluates ``points`` grid points of ``bytes_per_point`` each."""
     return Estimate(points * bytes_per_point, f"{what} = {points:,} points", change, field)

@@ -16,7 +16,9 @@ def test_a_case_names_its_file_title_and_plugins():
 
 
 def test_a_plugin_record_names_section_target_origin_and_status():
-    class Mine:
+    from gelkit_builtins.models.constant_chi import ConstantChi
+
+    class Mine(ConstantChi):  # a plugin must keep the contract to be listed "ok"
         """My model."""
 
     registry.register("model", "mine", Mine)

@@ -20,6 +20,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from gelkit.errors import CaseError, GelkitError
+from gelkit.sizes import usable_cores
 from gelkit.sweep.spec import SweepSpec
 from gelkit.sweep.store import run_point
 
@@ -43,15 +44,6 @@ class Stop(BaseException):
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
-
-
-def usable_cores() -> int:
-    """CPUs this process may run on (its affinity mask, e.g. under taskset or a batch scheduler's
-    cgroup), falling back to the machine's count where the platform has no affinity call."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def worker_thread_env(workers: int) -> dict[str, str]:

@@ -20,7 +20,7 @@ from gelkit.case import estimate, validate_case, validate_params
 from gelkit.errors import CaseError
 from gelkit.messages import format_validation_error
 from gelkit.schema import Range, StrictModel
-from gelkit.sizes import Estimate, check as check_memory, grid
+from gelkit.sizes import Estimate, check as check_memory, grid, usable_cores
 
 #: bytes a sweep holds per point while it validates and runs (the point, its case, its job;
 #: tracemalloc: 6.7 kB per point of a 400-point cell sweep)
@@ -185,8 +185,6 @@ def _check_concurrent_size(spec: SweepSpec, cases) -> list[str]:
     """Local workers run points side by side: the largest point times the workers must fit."""
     if spec.executor == "dask" and spec.scheduler:
         return []  # a remote cluster's memory is not this machine's
-    from gelkit.sweep.executors import usable_cores
-
     side_by_side = 1 if spec.executor == "serial" else min(spec.workers or usable_cores(), len(cases))
     worst = None
     for _point, case in cases:

@@ -59,6 +59,5 @@ def test_phi_f_above_one_is_a_case_error_with_exit_code_2(tmp_path, command):
 def test_fiber_cell_refuses_touching_or_overlapping_fibers(tmp_path, D_over_d):
     proc = _gelkit(tmp_path, "validate", D_over_d=D_over_d)
     assert proc.returncode == 2, proc.stderr
-    assert "geometry.D_over_d: must satisfy 1 < D_over_d" in proc.stderr, proc.stderr
-    assert f"(got {D_over_d})" in proc.stderr, proc.stderr
+    assert "geometry.D: must be larger than d" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr

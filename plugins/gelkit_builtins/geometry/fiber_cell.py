@@ -68,15 +68,15 @@ class Params(StrictModel):
     """fiber diameter d (nm)"""
     l: float | None = Field(None, gt=0, le=1e9)
     """fiber length l (nm), tip to tip including the hemispherical caps"""
-    l_over_d: float | None = Field(None, ge=1, le=1e4)
+    l_over_d: float | None = Field(None, gt=0, le=1e4)
     """fiber aspect ratio l/d (instead of l)"""
     D: float | None = Field(None, gt=0, le=1e9)
     """transverse fiber-fiber distance D = |a| = |b| (nm)"""
-    D_over_d: float | None = Field(None, gt=1, le=1e4)
+    D_over_d: float | None = Field(None, gt=0, le=1e4)
     """reduced transverse distance D/d (instead of D)"""
     L: float | None = Field(None, gt=0, le=1e9)
     """longitudinal fiber-fiber distance L = |c| (nm); L = l: through fiber, L > l: capped"""
-    L_over_l: float | None = Field(None, ge=1, le=1e4)
+    L_over_l: float | None = Field(None, gt=0, le=1e4)
     """L/l (instead of L); 1 gives a fiber running through the cell"""
     part: Literal["auto", "eighth", "whole"] = "auto"
     """mesh the symmetric eighth (x, y, z >= 0) or the whole periodic cell; auto = eighth"""
