@@ -86,3 +86,32 @@ def test_the_mesh_estimate_counts_the_cells_exactly_and_bounds_the_nodes(geometr
     assert est["cells"] == mesh.n_cells
     assert mesh.n_points <= est["points"] <= 3 * mesh.n_points
     assert est["nodes_per_cell"] == mesh.nodes_per_cell
+
+
+def test_sweep_workers_side_by_side_must_fit_together(monkeypatch):
+    """Each point fits alone; two local workers running points at once do not: refused at
+    sweep.workers, while the serial executor (one point at a time) is accepted."""
+    from gelkit.case import estimate
+
+    one = estimate(case_of(CELL, "c.toml").sections).bytes
+    monkeypatch.setenv("GELKIT_MEMORY_LIMIT", str(1.5 * one))
+    sweep = {"parameters": {"geometry.D_over_d": [3.0, 4.0]}}
+    grid = {k: v for k, v in CELL.items()}
+    grid["geometry"] = {k: v for k, v in CELL["geometry"].items() if k != "D"}
+    with pytest.raises(CaseError, match="sweep.workers: the job needs about .*2 points side by side") as err:
+        case_of({**grid, "sweep": {**sweep, "workers": 2}}, "s.toml")
+    assert "lower sweep.workers" in str(err.value)
+    case_of({**grid, "sweep": {**sweep, "executor": "serial"}}, "s.toml")
+
+
+def test_an_unreachable_dask_scheduler_is_refused_within_its_timeout(tmp_path):
+    pytest.importorskip("dask.distributed")
+    case = tmp_path / "c.toml"
+    case.write_text('[scene]\nkind = "amax-map"\nnv_vm = [1e-3]\nplot = false\n'
+                    'phi_i = {start = 0.05, stop = 0.5, num = 2}\neps_par = {start = 0, stop = 0.5, num = 2}\n'
+                    '[model]\nkind = "constant-chi"\n[sweep]\nexecutor = "dask"\n'
+                    'scheduler = "tcp://127.0.0.1:9"\ntimeout = 1\n[sweep.parameters]\n"scene.alpha0" = [0.7, 0.8]\n')
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2, res.output
+    assert "sweep.scheduler: no Dask scheduler answered at tcp://127.0.0.1:9 within 1 s" in res.output, res.output
+    assert "Traceback" not in res.output
