@@ -73,15 +73,42 @@ class AMGParams(StrictModel):
     @field_validator(*AMG_STAGE_NAMES)
     @classmethod
     def _known_stage(cls, v, info):
-        allowed = AMG_STAGE_NAMES[info.field_name]
-        for stage in (v if isinstance(v, list) else [v]):
-            name = stage if isinstance(stage, str) else stage[0]
-            if name not in allowed:
-                raise ValueError(f"unknown pyamg {info.field_name} {name!r}; allowed: "
-                                 + ", ".join(allowed))
+        kind, allowed = info.field_name, AMG_STAGE_NAMES[info.field_name]
         if isinstance(v, list) and not v:
-            raise ValueError(f"{info.field_name} needs a stage name or a list of stages (one per level)")
+            raise ValueError(f"{kind} needs a stage name or a list of stages (one per level)")
+        for stage in (v if isinstance(v, list) else [v]):
+            name, opts = (stage, {}) if isinstance(stage, str) else stage
+            if name not in allowed:
+                raise ValueError(f"unknown pyamg {kind} {name!r}; allowed: " + ", ".join(allowed))
+            known = None if stage == DEFAULT_AMG[kind] else _stage_options(kind, name)
+            unknown = sorted(set(opts) - known) if known is not None else []
+            if unknown:
+                raise ValueError(f"{kind} {name!r} has no option {', '.join(map(repr, unknown))}; its "
+                                 f"options: {', '.join(sorted(known)) or 'none'}")
         return v
+
+
+def _stage_options(kind: str, name: str) -> set[str] | None:
+    """The keyword options of a pyamg stage (from the signature of the pyamg function that sets it
+    up), or None where they are not known (coarse solvers, a function taking **kwargs)."""
+    import importlib
+    import inspect
+
+    if kind == "aggregate" and name == "geometric":
+        return {"beta"}  # gelkit's own (linsolve.geometric_aggregates)
+    where = {"strength": ("pyamg.strength", {"algebraic_distance": "algebraic_distance",
+                                             "affinity": "affinity_distance"}.get(name, f"{name}_strength_of_connection")),
+             "aggregate": ("pyamg.aggregation.aggregate", f"{name.replace(' ', '_')}_aggregation"),
+             "smooth": ("pyamg.aggregation.smooth", f"{name}_prolongation_smoother"),
+             "presmoother": ("pyamg.relaxation.smoothing", f"setup_{name}"),
+             "postsmoother": ("pyamg.relaxation.smoothing", f"setup_{name}")}.get(kind)
+    fn = getattr(importlib.import_module(where[0]), where[1], None) if where else None
+    if fn is None:
+        return None
+    params = inspect.signature(fn).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return None
+    return {p.name for p in params if p.default is not inspect.Parameter.empty}
 
 
 class HexFESolver:
