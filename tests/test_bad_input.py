@@ -59,7 +59,7 @@ CASES = [
     ("nv-vm-negative", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [-1e-2]"), ["scene.nv_vm", "0 < nv_vm"]),
     ("nv-vm-empty", sub(MAP, "nv_vm = [1e-2]", "nv_vm = []"), ["scene.nv_vm", "at least one"]),
     ("nv-vm-inf", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [inf]"), ["scene.nv_vm"]),
-    ("eps-below-minus-one", sub(MAP, "start = -0.5", "start = -1.5"), ["scene.eps_par", "> -1"]),
+    ("eps-below-minus-one", sub(MAP, "start = -0.5", "start = -1.5"), ["scene.eps_par", "-1 < eps_par <= 1000"]),
     ("range-num-zero", sub(MAP, "num = 4", "num = 0"), ["scene.phi_i.num", "num"]),
     ("range-missing-stop", sub(MAP, "stop = 0.5, ", ""), ["scene.phi_i.stop: required"]),
     ("range-unknown-key", sub(MAP, "num = 4", "num = 4, step = 2"), ["scene.phi_i.step: unknown key", "start"]),

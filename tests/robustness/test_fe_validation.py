@@ -61,3 +61,28 @@ def test_fiber_cell_refuses_touching_or_overlapping_fibers(tmp_path, D_over_d):
     assert proc.returncode == 2, proc.stderr
     assert "geometry.D: must be larger than d" in proc.stderr, proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize("phi0, lam_par", [(0.5, 0.5), (0.125, 0.5), (0.125, 1.0), (0.3, 3.0)])
+def test_the_prestretched_state_exists_for_every_accepted_prestrain(phi0, lam_par):
+    """Held at lam_par along the fiber, the homogeneous gel relaxes transversely to sigma_xx = 0
+    with J = l_perp^2 lam_par above the dry limit phi0 (a strong compression needs l_perp > 1);
+    at lam_par = 1 the free reference gel is already stress-free: l_perp = 1."""
+    import numpy as np
+
+    from gelkit_builtins.fe.material import GelMaterial
+    from gelkit_builtins.fe.solver import HexFESolver
+    from gelkit_builtins.models.constant_chi import ConstantChi
+    from gelkit_builtins.theory.flory_rehner import chi_free
+    from gelkit_builtins.theory.network import GaussianNetwork
+
+    nv_vm = 1e-2
+    mat = GelMaterial(ConstantChi(), GaussianNetwork(nv_vm), phi0)
+    s0 = float(chi_free(phi0, nv_vm))
+    lam = HexFESolver.prestretch_state(mat, s0, lam_par)
+    J = lam[0] ** 2 * lam_par
+    assert lam[2] == lam_par and J > phi0
+    F = np.diag(lam)[:, :, None]
+    assert abs(float(mat.cauchy(F, s0)[0, 0, 0])) < 1e-10
+    if lam_par == 1.0:
+        assert lam[0] == pytest.approx(1.0, abs=1e-10)

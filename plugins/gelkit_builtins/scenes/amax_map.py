@@ -49,8 +49,9 @@ class AmaxMap:
         @field_validator("eps_par")
         @classmethod
         def _eps(cls, v):
-            if min(v.start, v.stop) <= -1:
-                raise ValueError(f"eps_par must be > -1 (got start = {v.start}, stop = {v.stop})")
+            if min(v.start, v.stop) <= -1 or max(v.start, v.stop) > 1e3:
+                raise ValueError(f"eps_par must satisfy -1 < eps_par <= 1000 (got start = {v.start}, "
+                                 f"stop = {v.stop})")
             return v
 
     #: summary keys a sweep can refine (one Nv/V_m per map)
