@@ -28,9 +28,10 @@ GROUPS = {
 }
 
 #: what each group's plugins must have besides a class with a StrictModel ``Params``
-#: (gelkit/interfaces.py): methods, then attributes
+#: (gelkit/interfaces.py): methods, then class attributes (a model's ``stimulus_bounds`` may be
+#: set per instance: the start-up probe checks it)
 CONTRACT = {
-    "model": (("f_mix",), ("stimulus", "stimulus_bounds")),
+    "model": (("f_mix",), ("stimulus",)),
     "geometry": (("build",), ()),
     "solver": (("solve",), ()),
     "scene": (("run",), ()),

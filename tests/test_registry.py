@@ -102,7 +102,7 @@ def broken_eps(monkeypatch, tmp_path):
     ("not_a_class", "it needs a class (it is a function)"),
     ("no_params", "it needs a Params class (a subclass of gelkit.schema.StrictModel)"),
     ("plain_pydantic", "a Params that subclasses gelkit.schema.StrictModel (it is Model.Params)"),
-    ("no_f_mix", "a method f_mix(); an attribute stimulus; an attribute stimulus_bounds"),
+    ("no_f_mix", "a method f_mix(); an attribute stimulus"),
 ])
 def test_a_broken_plugin_is_reported_with_what_is_missing(broken_eps, mod, expect):
     with pytest.raises(PluginError) as err:
