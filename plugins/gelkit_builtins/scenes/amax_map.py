@@ -14,6 +14,7 @@ from pydantic import Field, field_validator
 
 from gelkit.schema import FractionRange, Range, StrictModel
 from gelkit.interfaces import mixing_trait
+from gelkit_builtins.labels import model_label
 from gelkit_builtins.theory.amax import amax_grid
 
 
@@ -94,7 +95,7 @@ class AmaxMap:
             run.write_csv("amax_map_constant_chi.csv", _tidy(ref))
         if self.params.plot:
             for k, m in enumerate(maps):
-                fig = plot_map(m, type(self.model).__name__, ref[k] if ref else None)
+                fig = plot_map(m, model_label(self.model), ref[k] if ref else None)
                 run.save_figure(fig, f"amax_nv_vm_{m['nv_vm'].flat[0]:.0e}.png")
         return summarise(maps, ref)
 
