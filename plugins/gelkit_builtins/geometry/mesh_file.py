@@ -165,6 +165,12 @@ class MeshFile:
     def __repr__(self):
         return f"MeshFile({self.params.file!r}, part={self.params.part!r})"
 
+    def estimate(self) -> dict:
+        """Cells and nodes of the file's mesh (read once at validation), for the size check."""
+        m = self.params.mesh()
+        return {"cells": m.n_cells, "points": m.n_points, "nodes_per_cell": m.nodes_per_cell,
+                "hint": "use a coarser mesh file"}
+
     def build(self) -> Mesh:
         m = self.params.mesh()
         return Mesh(m.points.copy(), m.cells.copy(), dict(m.point_sets), dict(m.cell_sets),
