@@ -26,6 +26,7 @@ GROUPS = {
     "geometry": "gelkit.geometries",
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
+    "material": "gelkit.materials",   # solid materials of an elastic fiber (geometry.fiber)
 }
 
 #: what each group's plugins must have besides a class with a StrictModel ``Params``
@@ -36,6 +37,7 @@ CONTRACT = {
     "geometry": (("build",), ()),
     "solver": (("solve",), ()),
     "scene": (("run",), ()),
+    "material": (("energy", "first_piola", "tangent"), ()),
 }
 #: optional dependencies of the built-in plugins: extra -> modules (pyproject.toml's extras)
 EXTRAS = {"fe": ("pyamg", "vtk", "meshio")}
@@ -182,6 +184,18 @@ class PluginRecord:
     def __repr__(self) -> str:
         return (f"PluginRecord({self.section} {self.name!r} = {self.target} from {self.origin}, "
                 f"{self.status})")
+
+
+def load_each(section: str) -> dict[str, object]:
+    """Every plugin of ``section`` by name: its class, or the PluginError it failed to load with
+    (contract tests run each installed plugin and fail the broken ones by name)."""
+    found: dict[str, object] = {}
+    for name in names(section):
+        try:
+            found[name] = load(section, name)
+        except PluginError as exc:
+            found[name] = exc
+    return found
 
 
 def describe() -> list[PluginRecord]:

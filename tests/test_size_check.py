@@ -76,12 +76,16 @@ def test_byte_sizes_read_and_print():
     dict(l_over_d=20, D_over_d=4, L_over_l=2, element="hex8", level=1),
     dict(l_over_d=3, D_over_d=1.5, L_over_l=1, element="hex8", refine=3, part="whole"),
     dict(l_over_d=3, D_over_d=8, L_over_l=1.5, element="hex27", n_arc=1, n_out=2),
+    dict(l_over_d=4, D_over_d=3, L_over_l=1.5, element="hex8", fiber={"kind": "neo-hookean", "contrast": 1e3}),
+    dict(l_over_d=3, D_over_d=3, L_over_l=1, element="hex27", fiber={"kind": "neo-hookean", "contrast": 1e3}),
 ])
 def test_the_mesh_estimate_counts_the_cells_exactly_and_bounds_the_nodes(geometry):
     """The estimate reads the block layout only; the built mesh is the independent count."""
     from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
 
-    fc = FiberCell(Params(d=10.0, **geometry))
+    from gelkit.case import validate_params
+
+    fc = FiberCell(validate_params(Params, dict(d=10.0, **geometry)))
     est, mesh = fc.estimate(), fc.build()
     assert est["cells"] == mesh.n_cells
     assert mesh.n_points <= est["points"] <= 3 * mesh.n_points
