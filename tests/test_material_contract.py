@@ -117,7 +117,7 @@ def test_neo_hookean_stress_has_no_cancellation_at_tiny_strain(size, rng):
 def test_a_fiber_table_is_validated_by_its_plugin():
     assert plugin_table("material", {"kind": "neo-hookean", "contrast": 10}) == {
         "kind": "neo-hookean", "contrast": 10.0, "nu": 0.3}
-    with pytest.raises(ValueError, match=r"neo-hookean.nu: Input should be less than 0.5"):
+    with pytest.raises(ValueError, match=r"neo-hookean.nu: must satisfy -1 < nu < 0.5 \(got 0.5\)"):
         plugin_table("material", {"kind": "neo-hookean", "contrast": 10, "nu": 0.5})
     with pytest.raises(ValueError, match="unknown material 'rubber'"):
         plugin_table("material", {"kind": "rubber"})

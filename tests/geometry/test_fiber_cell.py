@@ -304,8 +304,8 @@ def test_rigid_fiber_is_the_default_and_leaves_the_interior_empty():
     ("elastic", 'must be "rigid" or a table naming a solid-material plugin'),
     ({"kind": "steel"}, "unknown material 'steel'"),
     ({"kind": "neo-hookean"}, "neo-hookean.contrast: required"),
-    ({"kind": "neo-hookean", "contrast": -1}, "neo-hookean.contrast: Input should be greater than 0"),
-    ({"kind": "neo-hookean", "contrast": 10, "nu": 0.5}, "neo-hookean.nu: Input should be less than 0.5"),
+    ({"kind": "neo-hookean", "contrast": -1}, "neo-hookean.contrast: must satisfy 0 < contrast"),
+    ({"kind": "neo-hookean", "contrast": 10, "nu": 0.5}, "neo-hookean.nu: must satisfy -1 < nu < 0.5 (got 0.5)"),
 ])
 def test_a_bad_fiber_material_is_refused_naming_the_field(fiber, message):
     with pytest.raises(ValidationError) as err:
