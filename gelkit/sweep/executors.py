@@ -20,6 +20,7 @@ from concurrent.futures import Future, ProcessPoolExecutor
 from pathlib import Path
 
 from gelkit.errors import CaseError, GelkitError
+from gelkit.sizes import usable_cores
 from gelkit.sweep.spec import SweepSpec
 from gelkit.sweep.store import run_point
 
@@ -43,15 +44,6 @@ class Stop(BaseException):
     def __init__(self, signum: int):
         super().__init__(signum)
         self.signum = signum
-
-
-def usable_cores() -> int:
-    """CPUs this process may run on (its affinity mask, e.g. under taskset or a batch scheduler's
-    cgroup), falling back to the machine's count where the platform has no affinity call."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def worker_thread_env(workers: int) -> dict[str, str]:
@@ -93,7 +85,13 @@ class Executor:
                 raise CaseError("sweep.executor: 'dask' needs dask.distributed; install the extra: "
                                 "pip install -e \".[dask]\"") from None
             if spec.scheduler:
-                self.client = Client(spec.scheduler)
+                try:
+                    self.client = Client(spec.scheduler, timeout=spec.timeout)
+                except (OSError, TimeoutError) as exc:
+                    raise CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} "
+                                    f"within {spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: "
+                                    f"{exc}); start it, fix the address, or leave scheduler out to "
+                                    "run on a local cluster") from None
             else:
                 self.client = Client(LocalCluster(n_workers=self.workers,
                                                   threads_per_worker=1, processes=True))

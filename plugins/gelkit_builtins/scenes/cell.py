@@ -55,6 +55,23 @@ def available_memory() -> int | None:
         return None
 
 
+def path_problems(sections) -> list[str]:
+    """The initial and final free-gel states must exist for the case's model (a case-file error
+    found before any mesh is built): the stimulus path of :meth:`CellContraction.stimulus_path`."""
+    _k, model_cls, model_params = sections["model"]
+    try:
+        model = model_cls(model_params)
+    except Exception:  # noqa: BLE001 - reported with the plugin's name when the case is built
+        return []
+    scene = CellContraction(cell_params(sections["scene"][2]), model, None, None)
+    try:
+        scene.stimulus_path()
+    except ValueError as exc:
+        return [f"scene: {exc}; choose phi_i, alpha0 or nv_vm where the free gel of this model "
+                "contracts from phi_i to phi_i/alpha0^3"]
+    return []
+
+
 def cell_params(params) -> "CellContraction.Params":
     """The ``cell`` part of the parameters of a scene that extends it (cell-field, convergence)."""
     return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
@@ -77,6 +94,11 @@ class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    #: summary keys a sweep can refine
+    outputs: ClassVar[tuple[str, ...]] = ("alpha_perp", "alpha_par", "A", "mean_phi", "stimulus_i",
+                                          "stimulus_f", "n_steps", "n_unknowns", "refine",
+                                          *(f"err_{q}" for q in QUANTITIES), "error_order",
+                                          "error_observed_order", "run_s", "estimate_s")
     plot_sweep = staticmethod(cell_plots.plot_sweep)
 
     class Params(StrictModel):
@@ -84,11 +106,13 @@ class CellContraction:
         """initial polymer fraction (free gel; reference state of the FE model)"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """isotropic contraction ratio of the free gel, phi_f = phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0)
+        nv_vm: float = Field(1e-4, gt=0, le=100)
         """network parameter Nv/V_m"""
-        eps_par: float | None = Field(None, gt=-1)
+        eps_par: float | None = Field(None, ge=-0.5, le=10)
         """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
-        None leaves the macroscopic stretch along the fiber free"""
+        None leaves the macroscopic stretch along the fiber free. Compressions beyond -0.5 are
+        refused: with a stiff network the prestretched state's transverse stretch lies within
+        rounding of the dry limit J = phi_i (no representable equilibrium)"""
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
@@ -96,9 +120,9 @@ class CellContraction:
         """a posteriori discretisation error of the result: auto (companion solves on the coarser
         meshes refine m-1, m-2; at refine 1 on refine 2 when it has at most error_max_unknowns
         unknowns), finer (always the next finer mesh) or none (the bare run; "not estimated")"""
-        error_max_unknowns: int = Field(5_000, ge=1)
+        error_max_unknowns: int = Field(5_000, ge=1, le=100_000_000)
         """largest finer companion mesh (unknowns) that error_estimate = "auto" solves at refine 1"""
-        target_error: float | None = Field(None, gt=0)
+        target_error: float | None = Field(None, gt=0, lt=1)
         """walk refine = 1, 2, 3, ... (the geometry's element and formulation) until the estimated
         error of target_quantity is at most this; the result is that mesh's"""
         target_quantity: Literal["alpha_perp", "alpha_par", "A", "mean_phi"] = "A"
@@ -119,11 +143,12 @@ class CellContraction:
 
     @classmethod
     def check(cls, sections) -> list[str]:
-        """target_error needs an estimate, a geometry with ``refine`` and a reachable target."""
+        """The free-gel path exists for the model; target_error needs an estimate, a geometry with
+        ``refine`` and a reachable target."""
         _n, _c, p = sections["scene"]
+        problems = path_problems(sections)
         if p.target_error is None:
-            return []
-        problems = []
+            return problems
         if p.error_estimate == "none":
             problems.append("scene.target_error: needs an error estimate (got error_estimate = \"none\"); "
                             "remove error_estimate or target_error")
