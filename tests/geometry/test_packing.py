@@ -143,3 +143,34 @@ def test_level_k_is_refine_two_to_the_k():
     assert np.array_equal(a.points, b.points) and np.array_equal(a.cells, b.cells)
     with pytest.raises(ValidationError, match="give level or refine, not both"):
         Params(D_over_d=2.0, level=1, refine=2)
+
+
+@pytest.mark.parametrize("geometry", [
+    dict(packing="hexagonal", D_over_d=2.0, element="hex8"),
+    dict(packing="hexagonal", fiber_fraction=0.3, element="hex27", refine=3, part="whole"),
+    dict(packing="square", D_over_d=4.0, element="hex27", level=1, n_layers=2)])
+def test_the_size_estimate_counts_the_cells_exactly_and_bounds_the_nodes(geometry):
+    """The estimate reads the layout only; the built mesh is the independent count."""
+    from gelkit.case import validate_params
+    from gelkit_builtins.geometry.packing import PackedCell, Params
+
+    cell = PackedCell(validate_params(Params, dict(d=10.0, **geometry)))
+    est, mesh = cell.estimate(), cell.build()
+    assert est["cells"] == mesh.n_cells
+    assert mesh.n_points <= est["points"] <= 3 * mesh.n_points
+    assert est["nodes_per_cell"] == mesh.nodes_per_cell
+
+
+def test_a_huge_packed_cell_is_refused_before_it_is_built(tmp_path):
+    """n_arc beyond its range, and a mesh inside the ranges too large for the memory: exit 2
+    at validation, naming the field, with nothing written."""
+
+    from gelkit.runner import case_of
+    from gelkit.errors import CaseError
+
+    base = {"scene": {"kind": "cell"}, "model": {"kind": "constant-chi"}, "solver": {"kind": "hex-fe"},
+            "geometry": {"kind": "packed-cell", "D_over_d": 2.0, "element": "hex8"}}
+    with pytest.raises(CaseError, match=r"geometry\.n_arc"):
+        case_of({**base, "geometry": {**base["geometry"], "n_arc": 10**9}}, "c.toml")
+    with pytest.raises(CaseError, match="memory"):
+        case_of({**base, "geometry": {**base["geometry"], "n_arc": 50_000, "refine": 64}}, "c.toml")

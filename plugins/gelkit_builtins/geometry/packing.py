@@ -75,15 +75,15 @@ class Params(StrictModel):
 
     packing: Literal["square", "hexagonal"] = "hexagonal"
     """fiber lattice: square (spacing D along x and y) or hexagonal (triangular, spacing D)"""
-    d: float = Field(10.0, gt=0)
+    d: float = Field(10.0, gt=0, le=1e6)
     """fiber diameter d (nm)"""
-    D: float | None = Field(None, gt=0)
+    D: float | None = Field(None, gt=0, le=1e9)
     """nearest-neighbour fiber spacing D (nm)"""
-    D_over_d: float | None = Field(None, gt=0)
+    D_over_d: float | None = Field(None, gt=0, le=1e4)
     """reduced spacing D/d (instead of D)"""
     fiber_fraction: float | None = Field(None, gt=0, lt=1)
     """fiber volume fraction (instead of D)"""
-    L: float = Field(30.0, gt=0)
+    L: float = Field(30.0, gt=0, le=1e9)
     """cell length along the fiber (nm); the through-fiber cell is invariant along z"""
     part: Literal["auto", "quarter", "whole"] = "auto"
     """the quarter between the four mirror planes (x 0 <= z <= L/2), or the whole periodic
@@ -95,9 +95,9 @@ class Params(StrictModel):
     refine: int | None = Field(None, ge=1, le=64)
     """split every level-0 element this many ways in x and y instead of ``level`` (level k is
     refine = 2**k; h = h0 / refine)"""
-    n_arc: int = Field(2, ge=1)
+    n_arc: int = Field(2, ge=1, le=100_000)
     """elements along the fiber section of each ray block at refine 1"""
-    n_layers: int = Field(1, ge=1)
+    n_layers: int = Field(1, ge=1, le=100_000)
     """element layers along z (at every refinement)"""
 
     @model_validator(mode="after")
@@ -149,11 +149,29 @@ class PackedCell:
     def part(self) -> str:
         return "whole" if self.params.part == "whole" else "quarter"
 
+    def _sides(self) -> tuple[float, float]:
+        """Half-widths (a, b) of the cell: the quarter is [0, a] x [0, b]."""
+        D = self.params.spacing()
+        return D / 2, (SQRT3 * D / 2 if self.params.packing == "hexagonal" else D / 2)
+
+    def estimate(self) -> dict:
+        """Cells and nodes of the mesh from its layout alone, nothing built (the size check
+        before a run). Nodes are counted block by block, shared faces twice: an upper bound."""
+        p = self.params
+        a, b = self._sides()
+        n_gap, _q = radial_layout(p, a, b / 2 if p.packing == "hexagonal" else b)
+        o, n_arc = bk.ORDER[p.element], p.n_arc * p.factor()
+        blocks = 4 if p.packing == "hexagonal" else 2
+        copies = 8 if p.part == "whole" else 1
+        return {"cells": copies * blocks * n_arc * p.n_layers * n_gap,
+                "points": copies * blocks * (o * n_arc + 1) * (o * p.n_layers + 1) * (o * n_gap + 1),
+                "nodes_per_cell": (o + 1) ** 3,
+                "hint": "lower geometry.level or geometry.refine (or n_arc, n_layers)"}
+
     def build(self) -> Mesh:
         p = self.params
         D = p.spacing()
-        a = D / 2
-        b = SQRT3 * D / 2 if p.packing == "hexagonal" else D / 2
+        a, b = self._sides()
         mesh = build_quarter(p, a, b)
         if p.part == "whole":
             mesh = mirror_whole(mesh)
@@ -201,18 +219,24 @@ def ray_blocks(a: float, c: float, r: float, n_arc: int, n_gap: int, q_gap: floa
     return out
 
 
+def radial_layout(p: Params, a: float, c: float) -> tuple[int, float]:
+    """Radial elements and their geometric ratio from the fiber of radius d/2 to the far edges
+    of the rectangle [0, a] x [0, c]: conformal at refine 1 (first element ~ r dtheta, the mean
+    ray reaching the mean distance of the far edges), then subdivided by the refine factor."""
+    r = p.d / 2
+    dtheta = math.pi / 4 / p.n_arc
+    reach = 0.5 * (math.hypot(a, c) + min(a, c))
+    n_gap0 = max(1, round(math.log(reach / r) / math.log1p(dtheta)))
+    return bk.subdivide(n_gap0, (reach / r) ** (1 / n_gap0), p.factor())
+
+
 def build_quarter(p: Params, a: float, b: float) -> Mesh:
     """The quarter [0, a] x [0, b] x [0, L/2] (module docstring), with fiber-cell's point sets."""
     order = bk.ORDER[p.element]
     r, m = p.d / 2, p.factor()
     hexagonal = p.packing == "hexagonal"
     c = b / 2 if hexagonal else b
-    # conformal radial spacing at refine 1: first element ~ r dtheta, the mean ray reaching
-    # the mean distance of the far edges
-    dtheta = math.pi / 4 / p.n_arc
-    reach = 0.5 * (math.hypot(a, c) + min(a, c))
-    n_gap0 = max(1, round(math.log(reach / r) / math.log1p(dtheta)))
-    n_gap, q_gap = bk.subdivide(n_gap0, (reach / r) ** (1 / n_gap0), m)
+    n_gap, q_gap = radial_layout(p, a, c)
     z = bk.with_midpoints(np.linspace(0.0, p.L / 2, p.n_layers + 1), order)
     blocks = ray_blocks(a, c, r, p.n_arc * m, n_gap, q_gap, z, order)
     bs = bk.BlockSet(order)
