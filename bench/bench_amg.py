@@ -33,7 +33,8 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gelkit.interfaces import CellProblem  # noqa: E402
-from gelkit_builtins.fe.linsolve import AMGSolver, DirectSolver  # noqa: E402
+from gelkit_builtins.fe.amg import AMGSolver  # noqa: E402
+from gelkit_builtins.fe.direct import DirectSolver  # noqa: E402
 from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
 from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
 from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402

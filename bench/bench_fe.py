@@ -45,7 +45,8 @@ def single_solve_ratio(problem, solver, u):
     solve of the same system (for meshes where a whole direct run is too long)."""
     import numpy as np
 
-    from gelkit_builtins.fe.linsolve import AMGSolver, DirectSolver
+    from gelkit_builtins.fe.amg import AMGSolver
+    from gelkit_builtins.fe.direct import DirectSolver
 
     asm, cons, *_ = solver.build(problem)
     _, K = asm.residual(u.ravel(), CHI[1])

@@ -95,6 +95,13 @@ class CellProblem:
     lam_par: float | None = None
     options: dict[str, Any] = field(default_factory=dict)
 
+    def __repr__(self) -> str:
+        s_name = getattr(self.mixing, "stimulus", "stimulus")
+        s_i, s_f = self.stimulus_path
+        par = "free" if self.lam_par is None else f"{self.lam_par:g}"
+        return (f"CellProblem({type(self.mixing).__name__}, {s_name}: {s_i:.6g} -> {s_f:.6g}, "
+                f"nv_vm={self.nv_vm:g}, phi0={self.phi0:g}, lam_par {par}, mesh={self.mesh!r})")
+
 
 @dataclass
 class SolveResult:

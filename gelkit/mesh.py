@@ -71,3 +71,14 @@ class Mesh:
     @property
     def n_cells(self) -> int:
         return len(self.cells)
+
+    def __repr__(self) -> str:
+        """Cells, points, sets and the cell description (not the arrays)."""
+        el = {8: "hex8", 27: "hex27"}[self.nodes_per_cell]
+        ext = np.ptp(self.points, axis=0) if len(self.points) else np.zeros(3)
+        sets = lambda d: ", ".join(f"{k} ({len(v)})" for k, v in d.items()) or "none"  # noqa: E731
+        desc = ", ".join(f"{k}={self.info[k]}" for k in ("part", "fiber", "D", "L", "d", "l") if k in self.info)
+        return (f"Mesh({self.n_cells} {el} cells, {self.n_points} points, extent "
+                f"{' x '.join(f'{e:.4g}' for e in ext)}; point sets: {sets(self.point_sets)}; "
+                f"cell sets: {sets(self.cell_sets)}; periodic: {', '.join(self.periodic_pairs) or 'none'}"
+                + (f"; {desc})" if desc else ")"))

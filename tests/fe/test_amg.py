@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from gelkit.interfaces import CellProblem
+from gelkit_builtins.fe.amg import AMGSolver
 from gelkit_builtins.fe.box import box_mesh
-from gelkit_builtins.fe.linsolve import AMGSolver, DirectSolver
+from gelkit_builtins.fe.direct import DirectSolver
 from gelkit_builtins.fe.solver import HexFESolver
 from gelkit_builtins.geometry.fiber_cell import FiberCell
 
@@ -117,7 +118,7 @@ def test_preconditioner_is_spd_where_the_plain_schur_form_was_indefinite(model):
     step's first hierarchy reused (as the solver does): the macro Schur complement
     K_mm - K_mu Z (Z = one V-cycle on K_um) is indefinite there, because S is ~1e-3 of K_mm.
     The Galerkin form W^T A W keeps the preconditioner SPD, and CG converges."""
-    from gelkit_builtins.fe.linsolve import _Bordered, reduce_blocks
+    from gelkit_builtins.fe.linsolve import Bordered as _Bordered, reduce_blocks
 
     mesh = FiberCell(FiberCell.Params(element="hex27", level=0, n_arc=1, d=10.0, l_over_d=20.0,
                                       L_over_l=2.0, D=40.0)).build()

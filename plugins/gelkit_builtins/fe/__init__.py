@@ -3,7 +3,8 @@
 Layers import only downward:
 ``elements`` (shape functions, quadrature) -> ``material`` (Eq. 22: energy, stress, tangent)
 -> ``assembly`` (vectorised residual and tangent) -> ``constraints`` (u = T q + g: symmetry
-planes, plane faces, periodicity) -> ``linsolve`` (AMG-CG, MINRES, direct) -> ``newton``
+planes, plane faces, periodicity) -> ``linsolve`` (the :class:`LinearSolver` interface; its
+solvers ``direct`` (SuperLU) and ``amg`` (AMG-CG, aggregation from ``geometric_aggregation``)) -> ``newton``
 (adaptive stepping, line search, hooks) -> ``solver`` (:class:`HexFESolver`, the plugin).
 ``output`` writes CSV / VTU / PVD files through the core's output layer; ``box`` builds the
 structured no-fiber boxes used in tests and benchmarks.

@@ -9,17 +9,18 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, InstanceOf, PlainSerializer
 
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem, SolveResult
 from gelkit.schema import StrictModel
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
-from gelkit_builtins.fe.linsolve import DEFAULT_AMG, make_linear_solver
+from gelkit_builtins.fe.amg import DEFAULT_AMG
+from gelkit_builtins.fe.linsolve import LinearSolver, make_linear_solver
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
@@ -67,9 +68,9 @@ class HexFESolver:
         """step growth after an easy step"""
         max_cutbacks: int = Field(12, ge=0)
         """consecutive halvings of a failing step before giving up"""
-        linear: Literal["auto", "amg", "direct"] = "auto"
+        linear: Literal["auto", "amg", "direct"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
         """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
-        AUTO_DIRECT_MAX_DOFS)"""
+        AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
         krylov_maxiter: int = Field(500, ge=1)
         reuse_hierarchy: bool = True
@@ -143,8 +144,12 @@ class HexFESolver:
         cons = constraints_for(mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
-        if kind == "auto":
+        self.linear_choice = {"requested": kind if isinstance(kind, str) else "object"}
+        if isinstance(kind, str) and kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
+            self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
+                f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
+                f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
                                  points=mesh.points)
@@ -221,6 +226,8 @@ class HexFESolver:
                      "n_macro": cons.n_m, "constraints": cons.kind, "nnz": int(asm.nnz),
                      "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber")},
             "linear_solver": lin.name,
+            "linear": {**(lin.describe() if hasattr(lin, "describe") else {"repr": repr(lin)}),
+                       **getattr(self, "linear_choice", {})},
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
                         "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,

@@ -1,0 +1,269 @@
+"""AMG-CG: CG preconditioned by pyamg smoothed aggregation on K_uu, with the exact macro Schur step.
+
+``AMGSolver`` preconditions CG on the whole bordered system (:class:`~gelkit_builtins.fe.linsolve.Bordered`)
+with the exact block factorisation  P^-1 = U diag(M, S^-1) U^T,  M one V-cycle of smoothed
+aggregation on K_uu, Z = M K_um (n_m V-cycles per set-up), S = W^T A W with W = [-Z; I]
+(n_m x n_m, the Galerkin form of K_mm - K_mu K_uu^-1 K_um, SPD for any Z): one V-cycle per CG
+iteration, symmetric, SPD when K is. Negative curvature in CG (an indefinite tangent) switches
+to GMRES with the same preconditioner, then to the direct solver.
+
+Aggregation is a strategy: pyamg's algebraic ones by name, or gelkit's
+:class:`~gelkit_builtins.fe.geometric_aggregation.GeometricAggregation` (the default on the cell
+meshes, where node coordinates are given as ``points=``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from gelkit_builtins.fe.direct import DirectSolver
+from gelkit_builtins.fe.geometric_aggregation import GeometricAggregation, dof_nodes
+from gelkit_builtins.fe.linsolve import Bordered, LinearSolver, pcg, reduce_blocks
+
+#: pyamg configuration ((name, {opts}) pairs); "geometric" aggregation is gelkit's own
+#: (geometric_aggregation.py), measured in bench/bench_amg.py on the capped l/d = 20 cell
+DEFAULT_AMG = {
+    "strength": ("symmetric", {"theta": 0.0}),  # only used where aggregation is algebraic
+    "aggregate": ("geometric", {"beta": 1.5}),
+    "smooth": ("jacobi", {"omega": 4.0 / 3.0}),
+    "presmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 2}),
+    "postsmoother": ("gauss_seidel", {"sweep": "symmetric", "iterations": 2}),
+    "max_coarse": 300,
+    "coarse_solver": "pinv",
+    "max_levels": 10,
+}
+
+
+def _stage(v):
+    """A pyamg stage from a case file: [name, {opts}] -> (name, {opts}); a list of stages (one
+    per level) stays a list."""
+    if isinstance(v, (list, tuple)) and len(v) == 2 and isinstance(v[0], str) and isinstance(v[1], dict):
+        return (v[0], dict(v[1]))
+    if isinstance(v, list):
+        return [_stage(e) for e in v]
+    return v
+
+
+def rigid_body_modes(X, comp):
+    """Six rigid-body modes (3 translations, 3 rotations about the centroid, scaled to O(1)) at
+    DOFs with node coordinates X (n, 3) and components comp (n,)."""
+    n = len(comp)
+    Y = X - X.mean(axis=0)
+    Y = Y / max(float(np.abs(Y).max()), 1e-300)
+    x, y, z = Y.T
+    B = np.zeros((n, 6))
+    B[np.arange(n), comp] = 1.0
+    B[:, 3] = np.select([comp == 1, comp == 2], [-z, y], 0.0)   # about x: (0, -z, y)
+    B[:, 4] = np.select([comp == 0, comp == 2], [z, -x], 0.0)   # about y: (z, 0, -x)
+    B[:, 5] = np.select([comp == 0, comp == 1], [-y, x], 0.0)   # about z: (-y, x, 0)
+    return B
+
+
+def _stage_name(v) -> str:
+    v = _stage(v)
+    if isinstance(v, tuple):
+        opts = ", ".join(f"{k}={o}" for k, o in v[1].items())
+        return f"{v[0]}({opts})"
+    return str(v)
+
+
+class AMGSolver(LinearSolver):
+    """CG preconditioned by pyamg smoothed aggregation on K_uu with the exact macro Schur step.
+
+    ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
+    ``aggregate = ("geometric", {"beta": b})`` (:mod:`gelkit_builtins.fe.geometric_aggregation`);
+    ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
+    tangent on the finest level (same iterations, setup 0.28 s -> 0.05 s on the capped hex27
+    cell);
+    ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
+    ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
+    coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
+    """
+
+    name = "amg"
+
+    def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
+                 fallback: bool = True, points=None, nullspace: str = "translations"):
+        super().__init__()
+        if nullspace not in ("rigid", "translations"):
+            raise ValueError(f"nullspace must be 'rigid' or 'translations', got {nullspace!r}")
+        self.opts = dict(DEFAULT_AMG)
+        self.opts.update(amg or {})
+        self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
+        self.points, self.nullspace = points, nullspace
+        self.ml = None
+        self._geo = None  # (key, B, pyamg aggregate list) of the last mesh
+        self._direct = DirectSolver()
+
+    # ------------------------------------------------------------------ description
+    def summary(self) -> dict:
+        """Levels, unknowns and nonzeros per level, operator complexity of the current hierarchy
+        (empty before the first set-up)."""
+        if self.ml is None:
+            return {}
+        levels = self.ml.levels
+        nnz = [int(lv.A.nnz) for lv in levels]
+        return {"levels": len(levels), "unknowns": [int(lv.A.shape[0]) for lv in levels], "nonzeros": nnz,
+                "operator_complexity": float(sum(nnz) / max(nnz[0], 1)),
+                "grid_complexity": float(sum(lv.A.shape[0] for lv in levels) / max(levels[0].A.shape[0], 1))}
+
+    def __repr__(self):
+        agg = self.opts.get("aggregate")
+        head = (f"AMGSolver(smoothed aggregation, aggregate {_stage_name(agg)}, {self.nullspace}, "
+                f"smoother {_stage_name(self.opts.get('presmoother'))}")
+        s = self.summary()
+        if not s:
+            return head + "; no hierarchy yet)"
+        return (f"{head}; {s['levels']} levels, unknowns {s['unknowns']}, nonzeros {s['nonzeros']}, "
+                f"operator complexity {s['operator_complexity']:.2f})")
+
+    def describe(self) -> dict:
+        return {**super().describe(), **self.summary()}
+
+    # ------------------------------------------------------------------ set-up
+    def new_step(self):
+        """Forget the hierarchy: the next solve builds a fresh one."""
+        self.ml = None
+
+    def _nullspace(self, cons, X=None):
+        node, comp = dof_nodes(cons)
+        if X is not None and self.nullspace == "rigid":
+            return rigid_body_modes(X[node], comp)
+        B = np.zeros((cons.n_u, 3))
+        B[np.arange(cons.n_u), comp] = 1.0
+        return B
+
+    def _strategy(self):
+        """(name, kw, GeometricAggregation or None) of the ``aggregate`` option."""
+        agg = self.opts.get("aggregate")
+        name, kw = (agg if isinstance(agg, (tuple, list)) else (agg, {}))
+        if name == "geometric":
+            return name, kw, GeometricAggregation(**{"beta": 2.0, **dict(kw)})
+        return name, kw, None
+
+    def _geometry(self, K_uu, cons, X):
+        """Near-nullspace and aggregate list for pyamg; cached while the mesh stays the same."""
+        name, kw, strategy = self._strategy()
+        key = (K_uu.shape, K_uu.nnz, id(X), name, tuple(sorted(dict(kw).items())))
+        if self._geo is not None and self._geo[0] == key:
+            return self._geo[1], self._geo[2]
+        B = self._nullspace(cons, X)
+        if strategy is None:
+            aggregate = _stage(self.opts.get("aggregate"))
+        elif X is None:
+            aggregate = "standard"  # no coordinates: algebraic aggregation
+        else:
+            min_nodes = max(1, int(self.opts.get("max_coarse", 300)) // B.shape[1])
+            aggregate = strategy.aggregate(K_uu, cons, X, min_nodes=min_nodes,
+                                           max_levels=int(self.opts.get("max_levels", 10)))
+        self._geo = (key, B, aggregate)
+        return B, aggregate
+
+    def setup(self, K_uu, cons):
+        import pyamg
+
+        t0 = time.perf_counter()
+        if (self.ml is not None and self.reuse and len(self.ml.levels) > 1
+                and self.ml.levels[0].A.shape == K_uu.shape):
+            self.ml.levels[0].A = K_uu
+        else:
+            X = None if self.points is None else np.asarray(self.points, dtype=float)
+            B, aggregate = self._geometry(K_uu, cons, X)
+            opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
+            # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
+            opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
+            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
+            # pyamg leaves coarse A and P, R as BSR (blocks of B's width): its BSR Gauss-Seidel
+            # and BSR products are 2-6x slower per nonzero than CSR here; point GS on CSR instead
+            for lv in self.ml.levels:
+                for attr in ("A", "P", "R"):
+                    M = getattr(lv, attr, None)
+                    if M is not None and M.format != "csr":
+                        setattr(lv, attr, sp.csr_matrix(M))
+        self.timings["setup"] += time.perf_counter() - t0
+        return time.perf_counter() - t0
+
+    # ------------------------------------------------------------------ cycles
+    def vcycle(self, b):
+        """One V-cycle from a zero guess (no residual norms, unlike ``ml.solve``)."""
+        return self._cycle(0, np.asarray(b, dtype=float))
+
+    def _cycle(self, lvl, b):
+        levels = self.ml.levels
+        if len(levels) == 1:  # small enough for the coarse solver alone
+            return self.ml.coarse_solver(levels[0].A, b)
+        L = levels[lvl]
+        x = np.zeros_like(b)
+        L.presmoother(L.A, x, b)
+        bc = L.R @ (b - L.A @ x)
+        if lvl == len(levels) - 2:
+            xc = self.ml.coarse_solver(levels[-1].A, bc)
+        else:
+            xc = self._cycle(lvl + 1, bc)
+        x += L.P @ xc
+        L.postsmoother(L.A, x, b)
+        return x
+
+    def preconditioner(self, A):
+        n_u, n_m = A.n_u, A.n_m
+        if not n_m:
+            return self.vcycle
+        Z = np.column_stack([self.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(n_m)])
+        # Galerkin S = W^T A W, W = [-Z; I]; with the exact Z it is K_mm - K_mu K_uu^-1 K_um.
+        # Not K_mm - K_mu Z: S ~ 1e-3 K_mm (the cell's soft uniform stretches), so the V-cycle's
+        # error in Z spoils that form to first order and can make it indefinite (capped cell,
+        # hex27 Q2/P1, first load step: eigenvalues [-8e-4, 0.048, 0.50] against the exact
+        # [9e-4, 0.021, 0.48]; CG broke down, GMRES needed 100-500 iterations). W^T A W is SPD
+        # for any Z, and its error is quadratic in that of Z.
+        KZ = A.K_um.T @ Z
+        S = A.K_mm - KZ - KZ.T + Z.T @ (A.K_uu @ Z)
+        S_inv = np.linalg.inv(S)
+
+        def apply(r):
+            yu = self.vcycle(r[:n_u])
+            ym = S_inv @ (r[n_u:] - A.K_um.T @ yu)
+            return np.concatenate([yu - Z @ ym, ym])
+
+        return apply
+
+    # ------------------------------------------------------------------ solve
+    def solve(self, K, cons, rhs, rtol=1e-8, indefinite_ok=True):
+        """``indefinite_ok=False``: return at once with status 'indefinite' when CG meets
+        negative curvature (no GMRES or direct fallback; the caller cuts the load step)."""
+        t0 = time.perf_counter()
+        A = Bordered(*reduce_blocks(K, cons))
+        t1 = time.perf_counter()
+        self.timings["reduce"] += t1 - t0
+        setup = self.setup(A.K_uu, cons)
+        t2 = time.perf_counter()
+        prec = self.preconditioner(A)
+        x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
+        method = "amg-cg"
+        if status == "indefinite" and not indefinite_ok:
+            self.timings["solve"] += time.perf_counter() - t2
+            return x, {"method": method, "iterations": it, "status": status, "setup_time": setup,
+                       "solve_time": time.perf_counter() - t2, "reduce_time": t1 - t0}
+        if status != "ok":
+            op = spla.LinearOperator((len(rhs),) * 2, matvec=A.matvec)
+            Mop = spla.LinearOperator((len(rhs),) * 2, matvec=prec)
+            count = [0]
+            x2, info = spla.gmres(op, rhs, M=Mop, rtol=rtol, restart=100, maxiter=max(1, self.maxiter // 100),
+                                  callback=lambda _: count.__setitem__(0, count[0] + 1), callback_type="pr_norm")
+            it += count[0]
+            method = "amg-gmres"
+            if info == 0:
+                x, status = x2, "ok"
+        t3 = time.perf_counter()
+        self.timings["solve"] += t3 - t2
+        out = {"method": method, "iterations": it, "status": status, "setup_time": setup,
+               "solve_time": t3 - t2, "reduce_time": t1 - t0, "cg_history": hist}
+        if status != "ok":
+            if not self.fallback:
+                return x, out
+            x, info = self._direct.solve(K, cons, rhs)
+            out.update(method=f"{method}->direct", status="ok", direct=info)
+        return x, out
