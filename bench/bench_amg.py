@@ -45,12 +45,13 @@ CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
 CASES = {
     "capped_ld20": (dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0),
                     [("hex8", "mixed", 0), ("hex8", "mixed", 1), ("hex8", "mixed", 2),
-                     ("hex27", "full", 0), ("hex27", "full", 1)]),
+                     ("hex27", "full", 0), ("hex27", "full", 1), ("hex27", "mixed", 0), ("hex27", "mixed", 1)]),
     "through_Dd3": (dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0),
                     [("hex8", "mixed", 1), ("hex8", "mixed", 2), ("hex8", "mixed", 3),
                      ("hex27", "full", 0), ("hex27", "full", 1), ("hex27", "full", 2)]),
 }
 GS = lambda n: ("gauss_seidel", {"sweep": "symmetric", "iterations": n})  # noqa: E731
+CHEB = lambda deg: ("chebyshev", {"degree": deg, "iterations": 1})  # noqa: E731
 CONFIGS = {
     # max_coarse counts DOFs in AMGSolver (divided by the near-nullspace size for pyamg): 900 / 3 = the old 300
     "before": ({"aggregate": "standard", "max_coarse": 900, "presmoother": GS(1), "postsmoother": GS(1)},
@@ -61,6 +62,16 @@ CONFIGS = {
                   "translations"),
     "beta2_gs1_rigid": ({"aggregate": ("geometric", {"beta": 2.0}), "presmoother": GS(1), "postsmoother": GS(1)},
                         "rigid"),
+    "gs1": ({"presmoother": GS(1), "postsmoother": GS(1)}, "translations"),
+    "cheb2": ({"presmoother": CHEB(2), "postsmoother": CHEB(2)}, "translations"),
+    "cheb3": ({"presmoother": CHEB(3), "postsmoother": CHEB(3)}, "translations"),
+    # p-multigrid (hex27 only): hex27 -> hex8 on the same vertices -> smoothed aggregation
+    "pmg": ({"p_multigrid": True}, "translations"),
+    "pmg_fine_gs1": ({"p_multigrid": True, "presmoother": [GS(1), GS(2)], "postsmoother": [GS(1), GS(2)]},
+                     "translations"),
+    "pmg_gs1": ({"p_multigrid": True, "presmoother": GS(1), "postsmoother": GS(1)}, "translations"),
+    "pmg_fine_gs3": ({"p_multigrid": True, "presmoother": [GS(3), GS(2)], "postsmoother": [GS(3), GS(2)]},
+                     "translations"),
 }
 
 
@@ -69,14 +80,16 @@ def tangent(geometry, element, formulation, level):
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
     asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation=formulation)).build(problem)
     _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI[0] + 0.004)
-    return K, cons, mesh.points
+    return K, cons, mesh
 
 
-def run_amg(K, cons, b, amg, nullspace, points):
-    solver = AMGSolver(amg, nullspace=nullspace, points=points)
+def run_amg(K, cons, b, amg, nullspace, mesh):
+    solver = AMGSolver(amg, nullspace=nullspace, points=mesh.points, cells=mesh.cells)
+    c0 = time.process_time()
     _, info = solver.solve(K, cons, b, rtol=1e-8)
+    cpu = time.process_time() - c0
     it = info["iterations"]
-    return {"iterations": it, "factor": info["cg_history"][-1] ** (1 / max(it, 1)), "status": info["status"],
+    return {"iterations": it, "factor": info["cg_history"][-1] ** (1 / max(it, 1)), "status": info["status"], "cpu": cpu,
             "setup": info["setup_time"], "krylov": info["solve_time"],
             "complexity": solver.ml.operator_complexity(), "levels": [lv.A.shape[0] for lv in solver.ml.levels]}
 
@@ -89,14 +102,17 @@ def main(argv=None):
     ap.add_argument("--direct", action="store_true", help="also one SuperLU solve per tangent")
     ap.add_argument("--direct-max", type=int, default=60_000)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--only", nargs="*", default=None, help="element:formulation:level, e.g. hex27:mixed:0")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
     rows = []
     print(f"{'case':12} {'el':5} {'lv':>2} {'unknowns':>8} {'config':26} {'it':>4} {'factor':>6} {'setup':>7} "
-          f"{'krylov':>7} {'ms/it':>7} {'cx':>5}  direct/amg", flush=True)
+          f"{'krylov':>7} {'ms/it':>7} {'cx':>5} {'cpu':>6}  direct/amg", flush=True)
     for case in args.cases:
         geometry, plan = CASES[case]
         for element, formulation, level in plan:
+            if args.only is not None and f"{element}:{formulation}:{level}" not in args.only:
+                continue
             K, cons, X = tangent(geometry, element, formulation, level)
             if cons.n_q > args.max_unknowns:
                 continue
@@ -109,9 +125,10 @@ def main(argv=None):
             best = {}
             for _ in range(args.repeat):  # interleaved, minimum of each
                 for name in args.configs:
-                    r = run_amg(K, cons, b, *CONFIGS[name], X)
+                    r = run_amg(K, cons, b, *CONFIGS[name], X)  # X: the mesh
                     if name in best:
                         r["setup"], r["krylov"] = min(r["setup"], best[name]["setup"]), min(r["krylov"], best[name]["krylov"])
+                        r["cpu"] = min(r["cpu"], best[name]["cpu"])
                     best[name] = r
             for name in args.configs:
                 r = best[name]
@@ -121,7 +138,7 @@ def main(argv=None):
                 ratio = f"{direct / total:.2f}" if direct else "-"
                 print(f"{case:12} {element:5} {level:>2} {cons.n_q:>8} {name:26} {r['iterations']:>4} {r['factor']:6.3f} "
                       f"{r['setup']:7.2f} {r['krylov']:7.2f} {1e3 * r['krylov'] / max(r['iterations'], 1):7.2f} "
-                      f"{r['complexity']:5.2f}  {ratio}", flush=True)
+                      f"{r['complexity']:5.2f} {r['cpu']:6.2f}  {ratio}", flush=True)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

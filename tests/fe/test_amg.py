@@ -142,3 +142,62 @@ def test_preconditioner_is_spd_where_the_plain_schur_form_was_indefinite(model):
     assert np.linalg.eigvalsh(0.5 * (P + P.T)).min() > 0
     x, info = amg.solve(K, cons, -R, rtol=1e-8)
     assert info["method"] == "amg-cg" and info["status"] == "ok"
+
+
+def test_q1_interpolation_into_q2_reproduces_trilinear_fields_exactly():
+    """p-multigrid's prolongation: vertex values of a trilinear field f = (1 + x)(2 - y)(3 + z)
+    (any Q1 function) give the same field at every hex27 node of a curved, graded mesh: Q1 is in Q2."""
+    from gelkit_builtins.fe.p_multigrid import node_prolongation, q1_in_q2_weights
+
+    assert np.allclose(q1_in_q2_weights().sum(axis=1), 1.0)  # partition of unity
+    mesh = box_mesh((3, 2, 2), size=(3.0, 2.0, 5.0), element="hex27")
+    P, vertices = node_prolongation(mesh.cells, mesh.n_points)
+    assert len(vertices) == 4 * 3 * 3 and set(P.indices) == set(vertices)
+    x, y, z = mesh.points.T
+    f = (1 + x) * (2 - y) * (3 + z)
+    g = np.zeros(mesh.n_points)
+    g[vertices] = f[vertices]
+    assert np.abs(P @ g - f).max() < 1e-12 * np.abs(f).max()
+
+
+def test_p_multigrid_cg_converges_on_the_capped_hex27_cell_and_agrees_with_direct(model):
+    """hex27 Q2/P1 on the Fig. 7 cell at level 0: the hex27 -> hex8 -> smoothed-aggregation
+    hierarchy preconditions CG to 1e-8 (bench/bench_amg.py: 30 iterations against 21 for
+    aggregation on the Q2 stencil, at an eighth of its set-up), same solution as SuperLU."""
+    mesh = FiberCell(FiberCell.Params(element="hex27", level=0, d=10.0, l_over_d=20.0, L_over_l=2.0,
+                                      D=40.0)).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_I + 0.006))
+    asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation="mixed")).build(problem)
+    _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    amg = AMGSolver({"p_multigrid": True}, points=mesh.points, cells=mesh.cells)
+    x, info = amg.solve(K, cons, b, rtol=1e-8)
+    assert amg.p_multigrid and info["method"] == "amg-cg" and info["status"] == "ok"
+    assert info["iterations"] <= 45
+    s = amg.summary()
+    assert s["unknowns"][1] < s["unknowns"][0] / 5  # the hex8 vertices: about 1/8 of the hex27 nodes
+    xd, _ = DirectSolver().solve(K, cons, b)
+    assert np.abs(x - xd).max() < 1e-6 * np.abs(xd).max()
+
+
+def test_a_hierarchy_kept_across_load_steps_is_rebuilt_when_cg_slows_down(model):
+    K, cons, X = _tangent(model, 8)
+    b = np.random.default_rng(1).standard_normal(cons.n_q)
+    keep = AMGSolver(points=X, reuse="run", rebuild_growth=1e9)  # never slow enough
+    for _ in range(3):
+        keep.new_step()
+        keep.solve(K, cons, b, rtol=1e-8)
+    assert keep.builds == 1
+    eager = AMGSolver(points=X, reuse="run", rebuild_growth=1e-9)  # every kept solve is "slower"
+    for _ in range(3):
+        eager.new_step()
+        _, info = eager.solve(K, cons, b, rtol=1e-8)
+        assert info["status"] == "ok"
+    assert eager.builds == 2  # built, kept once (too slow), rebuilt, kept (too slow: next solve rebuilds)
+    step = AMGSolver(points=X, reuse="step")
+    for _ in range(3):
+        step.new_step()
+        step.solve(K, cons, b, rtol=1e-8)
+    assert step.builds == 3
+    with pytest.raises(ValueError, match="reuse"):
+        AMGSolver(reuse="always")

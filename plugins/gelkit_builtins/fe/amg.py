@@ -76,9 +76,11 @@ class AMGSolver(LinearSolver):
 
     ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
     ``aggregate = ("geometric", {"beta": b})`` (:mod:`gelkit_builtins.fe.geometric_aggregation`);
-    ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
-    tangent on the finest level (same iterations, setup 0.28 s -> 0.05 s on the capped hex27
-    cell);
+    ``reuse`` : ``True`` or ``"step"``: keep the coarse levels of a load step's first tangent
+    and swap in each new tangent on the finest level (same iterations, setup 0.28 s -> 0.05 s
+    on the capped hex27 cell); ``"run"``: keep them across load steps too, and rebuild only when
+    CG needs ``rebuild_growth`` times the iterations per decade of residual that it needed right
+    after the last build (or fails); ``False``: a new hierarchy for every solve;
     ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
     ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
     coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
@@ -86,15 +88,25 @@ class AMGSolver(LinearSolver):
 
     name = "amg"
 
-    def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
-                 fallback: bool = True, points=None, nullspace: str = "translations"):
+    def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool | str = True,
+                 fallback: bool = True, points=None, nullspace: str = "translations",
+                 rebuild_growth: float = 1.5, cells=None):
         super().__init__()
         if nullspace not in ("rigid", "translations"):
             raise ValueError(f"nullspace must be 'rigid' or 'translations', got {nullspace!r}")
+        reuse = {True: "step", False: "none"}.get(reuse, reuse)
+        if reuse not in ("none", "step", "run"):
+            raise ValueError(f"reuse must be True, False, 'step' or 'run', got {reuse!r}")
+        self.rebuild_growth = float(rebuild_growth)
+        self.builds = 0  # hierarchies built so far
+        self._rate0 = None  # CG iterations per decade of residual right after the last build
+        self._fresh = False  # the hierarchy was built for the current solve
         self.opts = dict(DEFAULT_AMG)
         self.opts.update(amg or {})
         self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
         self.points, self.nullspace = points, nullspace
+        self.cells = None if cells is None else np.asarray(cells)
+        self._pmg = None  # (key, P_u, coarse DOFs) of p-multigrid
         self.ml = None
         self._geo = None  # (key, B, pyamg aggregate list) of the last mesh
         self._direct = DirectSolver()
@@ -122,12 +134,14 @@ class AMGSolver(LinearSolver):
                 f"operator complexity {s['operator_complexity']:.2f})")
 
     def describe(self) -> dict:
-        return {**super().describe(), **self.summary()}
+        return {**super().describe(), "hierarchies_built": self.builds, "reuse": self.reuse, **self.summary()}
 
     # ------------------------------------------------------------------ set-up
     def new_step(self):
-        """Forget the hierarchy: the next solve builds a fresh one."""
-        self.ml = None
+        """A new load step: forget the hierarchy (the next solve builds a fresh one), unless it
+        is kept across steps (``reuse = "run"``)."""
+        if self.reuse != "run":
+            self.ml = None
 
     def _nullspace(self, cons, X=None):
         node, comp = dof_nodes(cons)
@@ -145,38 +159,78 @@ class AMGSolver(LinearSolver):
             return name, kw, GeometricAggregation(**{"beta": 2.0, **dict(kw)})
         return name, kw, None
 
-    def _geometry(self, K_uu, cons, X):
-        """Near-nullspace and aggregate list for pyamg; cached while the mesh stays the same."""
+    def _geometry(self, K_uu, cons, X, coarse=None):
+        """Near-nullspace and aggregate list for pyamg; cached while the mesh stays the same.
+        ``coarse``: the local DOFs K_uu is restricted to (p-multigrid), None for all."""
         name, kw, strategy = self._strategy()
         key = (K_uu.shape, K_uu.nnz, id(X), name, tuple(sorted(dict(kw).items())))
         if self._geo is not None and self._geo[0] == key:
             return self._geo[1], self._geo[2]
         B = self._nullspace(cons, X)
+        node = dof_nodes(cons)[0]
+        if coarse is not None:
+            B, node = B[coarse], node[coarse]
         if strategy is None:
             aggregate = _stage(self.opts.get("aggregate"))
         elif X is None:
             aggregate = "standard"  # no coordinates: algebraic aggregation
         else:
             min_nodes = max(1, int(self.opts.get("max_coarse", 300)) // B.shape[1])
-            aggregate = strategy.aggregate(K_uu, cons, X, min_nodes=min_nodes,
+            aggregate = strategy.aggregate(K_uu, node, X, min_nodes=min_nodes,
                                            max_levels=int(self.opts.get("max_levels", 10)))
         self._geo = (key, B, aggregate)
         return B, aggregate
+
+    def _p_prolongation(self, cons):
+        """(P_u, coarse local DOFs) of p-multigrid, cached per constraint set."""
+        from gelkit_builtins.fe.p_multigrid import reduced_prolongation
+
+        key = (id(cons), cons.n_u)
+        if self._pmg is None or self._pmg[0] != key:
+            n_points = len(self.points) if self.points is not None else int(self.cells.max()) + 1
+            self._pmg = (key, *reduced_prolongation(self.cells, n_points, cons))
+        return self._pmg[1], self._pmg[2]
+
+    @property
+    def p_multigrid(self) -> bool:
+        """hex27 -> hex8 first coarsening (p_multigrid.py): asked for, and the mesh is hex27."""
+        return bool(self.opts.get("p_multigrid")) and self.cells is not None and self.cells.shape[1] == 27
 
     def setup(self, K_uu, cons):
         import pyamg
 
         t0 = time.perf_counter()
-        if (self.ml is not None and self.reuse and len(self.ml.levels) > 1
+        if (self.ml is not None and self.reuse != "none" and len(self.ml.levels) > 1
                 and self.ml.levels[0].A.shape == K_uu.shape):
             self.ml.levels[0].A = K_uu
+            if self.p_multigrid and self.opts.get("p_refresh", True):
+                P = self.ml.levels[0].P
+                self.ml.levels[1].A = (P.T @ K_uu @ P).tocsr()
+            self._fresh = False
         else:
+            self.builds += 1
+            self._fresh = True
             X = None if self.points is None else np.asarray(self.points, dtype=float)
-            B, aggregate = self._geometry(K_uu, cons, X)
-            opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
+            opts = {k: _stage(v) for k, v in self.opts.items() if k not in ("aggregate", "p_multigrid", "p_refresh")}
+            if self.p_multigrid:
+                P_u, coarse = self._p_prolongation(cons)
+                A_c = (P_u.T @ K_uu @ P_u).tocsr()
+                B, aggregate = self._geometry(A_c, cons, X, coarse)
+            else:
+                B, aggregate = self._geometry(K_uu, cons, X)
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
             opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
-            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
+            if self.p_multigrid:
+                from pyamg.multilevel import MultilevelSolver
+                from pyamg.relaxation.smoothing import change_smoothers
+
+                ml_c = pyamg.smoothed_aggregation_solver(A_c, B=B, aggregate=aggregate, **opts)
+                fine = MultilevelSolver.Level()
+                fine.A, fine.P, fine.R, fine.B = K_uu, P_u, P_u.T.tocsr(), self._nullspace(cons, X)
+                self.ml = MultilevelSolver([fine, *ml_c.levels], coarse_solver=opts.get("coarse_solver", "pinv"))
+                change_smoothers(self.ml, opts["presmoother"], opts["postsmoother"])
+            else:
+                self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
             # pyamg leaves coarse A and P, R as BSR (blocks of B's width): its BSR Gauss-Seidel
             # and BSR products are 2-6x slower per nonzero than CSR here; point GS on CSR instead
             for lv in self.ml.levels:
@@ -230,6 +284,17 @@ class AMGSolver(LinearSolver):
 
         return apply
 
+    def _watch(self, it, hist, status):
+        """Rate of the CG solve (iterations per decade of residual); a kept hierarchy whose rate
+        grew past ``rebuild_growth`` times that after its build is dropped (rebuilt next solve)."""
+        if status != "ok" or it == 0:
+            return
+        rate = it / max(-np.log10(max(hist[-1], 1e-300)), 1.0)
+        if self._fresh:
+            self._rate0 = rate
+        elif self._rate0 is not None and rate > self.rebuild_growth * self._rate0:
+            self.ml = None
+
     # ------------------------------------------------------------------ solve
     def solve(self, K, cons, rhs, rtol=1e-8, indefinite_ok=True):
         """``indefinite_ok=False``: return at once with status 'indefinite' when CG meets
@@ -242,6 +307,13 @@ class AMGSolver(LinearSolver):
         t2 = time.perf_counter()
         prec = self.preconditioner(A)
         x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
+        if status == "maxiter" and not self._fresh:  # a kept hierarchy that no longer serves: rebuild once
+            self.ml = None
+            setup += self.setup(A.K_uu, cons)
+            prec = self.preconditioner(A)
+            x, it2, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
+            it += it2
+        self._watch(it, hist, status)
         method = "amg-cg"
         if status == "indefinite" and not indefinite_ok:
             self.timings["solve"] += time.perf_counter() - t2

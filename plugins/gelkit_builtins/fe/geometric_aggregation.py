@@ -69,7 +69,7 @@ def dof_nodes(cons):
 
 
 class GeometricAggregation:
-    """The aggregation strategy above: ``aggregate(K_uu, cons, X, ...)`` returns pyamg's
+    """The aggregation strategy above: ``aggregate(K_uu, node, X, ...)`` returns pyamg's
     ``aggregate`` argument (one predefined aggregation per level, then ``standard``)."""
 
     name = "geometric"
@@ -87,8 +87,9 @@ class GeometricAggregation:
     def key(self):
         return (self.name, self.beta)
 
-    def aggregate(self, K_uu, cons, X, min_nodes: int, max_levels: int):
-        node, _ = dof_nodes(cons)
+    def aggregate(self, K_uu, node, X, min_nodes: int, max_levels: int):
+        """pyamg ``aggregate`` list for the operator K_uu whose DOFs sit at nodes ``node``
+        (n_dof,) with coordinates X[node]."""
         un, nid = np.unique(node, return_inverse=True)
         E = sp.csr_matrix((np.ones(len(nid)), (nid, np.arange(len(nid)))), shape=(len(un), len(nid)))
         pat = sp.csr_matrix((np.ones(len(K_uu.indices)), K_uu.indices, K_uu.indptr), shape=K_uu.shape)

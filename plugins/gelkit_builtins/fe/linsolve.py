@@ -138,10 +138,11 @@ def pcg(matvec, b, prec, rtol, maxiter):
 
 
 def make_linear_solver(kind, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
-                       points=None) -> LinearSolver:
+                       points=None, cells=None) -> LinearSolver:
     """The solver a case file names: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU); a
     :class:`LinearSolver` object is returned as it is. ``points``: mesh node coordinates for
-    geometric aggregation and rigid-body modes (without them, algebraic aggregation)."""
+    geometric aggregation and rigid-body modes (without them, algebraic aggregation); ``cells``:
+    the mesh's cells (p-multigrid on hex27)."""
     if isinstance(kind, LinearSolver):
         return kind
     if kind == "direct":
@@ -151,7 +152,7 @@ def make_linear_solver(kind, amg: dict | None = None, maxiter: int = 500, reuse:
     if kind == "amg":
         from gelkit_builtins.fe.amg import AMGSolver
 
-        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points)
+        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points, cells=cells)
     raise ValueError(f"linear solver must be 'amg', 'direct' or a LinearSolver object, got {kind!r}")
 
 

@@ -185,7 +185,7 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, opt.forcing_max))
+            rtol = float(np.clip(max(r, 0.1 * opt.tol / r), 1e-12, opt.forcing_max))  # eta ~ r: quadratic
             try:
                 dq, info = self.lin.solve(K, self.cons, -R, rtol=rtol,
                                           indefinite_ok=not (fail_fast and it == 0))

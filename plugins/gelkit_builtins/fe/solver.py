@@ -50,6 +50,9 @@ class AMGParams(StrictModel):
     max_coarse: int = DEFAULT_AMG["max_coarse"]
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
     max_levels: int = DEFAULT_AMG["max_levels"]
+    p_multigrid: bool = False
+    """hex27 only: coarsen first to the hex8 operator on the same vertices, then smoothed
+    aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it)"""
 
 
 class HexFESolver:
@@ -73,8 +76,9 @@ class HexFESolver:
         AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
         krylov_maxiter: int = Field(500, ge=1)
-        reuse_hierarchy: bool = True
-        """keep a load step's AMG coarse levels for its later Newton iterations"""
+        reuse_hierarchy: bool | Literal["step", "run"] = True
+        """keep a load step's AMG coarse levels for its later Newton iterations (true or "step"), or
+        for the whole run, rebuilt only when CG iterations per decade of residual grow 1.5x ("run")"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
@@ -152,7 +156,7 @@ class HexFESolver:
                 f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-                                 points=mesh.points)
+                                 points=mesh.points, cells=mesh.cells)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability_max_dofs=limit if p.check_stability else 0,
