@@ -1,15 +1,27 @@
-"""Benchmark of the hex-fe solver (not a test).
+"""Benchmark of the hex-fe solver: the error-against-time front of the paper's cells (not a test).
 
-Cases: the through-fiber cell at D/d = 3 (d = 10 nm, L = l = 30 nm, Fig. 5) and the capped cell
-at l/d = 20, L/l = 2, D = 40 nm (Fig. 7), phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4. For each
-element / formulation / level it reports DOFs, steps, Newton and CG iterations, wall time split
-into assembly / AMG setup / Krylov (or factorisation) and the same run with SciPy's direct
-solver, measured in the same process, as ratios.
+Cells (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4, constant chi):
+- ``capped_ld20``: the Fig. 7 cell, l/d = 20, L/l = 2, D = 40 nm, hex27 Q2/P1 (formulation
+  "mixed"); reference A = 1.2555179 +- 1.2e-6, the Richardson extrapolation of hex27 Q2/P1 at
+  refine 1-4 (cases/convergence_fig7_ld20.toml);
+- ``through_Dd3``: the Fig. 5 cell at D/d = 3 (d = 10 nm, L = l = 30 nm), hex27 full
+  integration; reference A = 1.3416052, the Richardson value of its hex27 convergence study.
 
-BLAS threads are pinned to one: OMP_NUM_THREADS, OPENBLAS_NUM_THREADS and MKL_NUM_THREADS are
-set to 1 before numpy is imported (threadpoolctl is not installed here). Run:
+Every configuration (mesh x solver settings) runs in its own Python process, so the numbers
+include what a user waits for: ``process`` is the wall time of the whole process (imports, mesh,
+solve), ``solve`` the solver alone, ``cpu`` the CPU time of the whole process, ``MB`` its peak
+resident memory. The process is single-threaded, so on a quiet machine cpu and process agree; on
+a shared one cpu is the number to compare, and ``ratio`` is each configuration's cpu over
+``today``'s on the same mesh, ``vs best`` over today's fastest on any mesh of the cell. ``today``
+is the same cell run by the baseline source tree (``--baseline DIR``, e.g. a checkout of the
+previous version; the faster of its AMG and direct solvers) or, without it, this tree's defaults
+with a VTU file per step (what a case wrote before ``output_steps``). The front is the set of
+configurations that no other beats in both error and cpu (marked ``*``).
 
-    PYTHONPATH=.:plugins python bench/bench_fe.py [--quick] [--direct-max 20000] [--json out.json]
+BLAS threads are pinned to one (OMP_NUM_THREADS, OPENBLAS_NUM_THREADS, MKL_NUM_THREADS = 1). On a
+shared machine compare ratios of one run; cpu is the steadier column. Run:
+
+    PYTHONPATH=.:plugins python bench/bench_fe.py [--quick] [--cases capped_ld20] [--baseline DIR]
 """
 
 from __future__ import annotations
@@ -21,127 +33,165 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
 import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
-from gelkit.interfaces import CellProblem  # noqa: E402
-from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
-from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
-from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
-from gelkit_builtins.theory.flory_rehner import chi_free  # noqa: E402
-
-NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
-CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
-CASES = {
+GEOMETRY = {
     "through_Dd3": dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0),
     "capped_ld20": dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0),
 }
-#: Richardson references of A (convergence cases, issue 5): through fiber from hex27 (orders
-#: 3.75 / 4.0), capped from hex27 Q2/P1 over three levels (order 4.8)
+#: Richardson references of A (module docstring)
 A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555179}
+FORMULATION = {"through_Dd3": "full", "capped_ld20": "mixed"}
+
+RUN = {"reuse_hierarchy": "run"}
+PMG = {"reuse_hierarchy": "run", "amg": {"p_multigrid": True}}
+#: (label, mesh parameters, solver parameters); "today" rows are added by main()
+PLAN = {
+    "capped_ld20": [
+        ("lv0 direct", {"level": 0}, {"linear": "direct"}),
+        ("lv0 amg", {"level": 0}, {"linear": "amg"}),
+        ("lv0 amg run-reuse", {"level": 0}, {"linear": "amg", **RUN}),
+        ("lv0 amg p-mg", {"level": 0}, {"linear": "amg", **PMG}),
+        ("lv0 auto", {"level": 0}, {}),
+        ("n_arc3 amg run-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
+        ("n_arc3 amg p-mg", {"level": 0, "n_arc": 3}, {"linear": "amg", **PMG}),
+        ("n_arc3 auto", {"level": 0, "n_arc": 3}, {}),
+        ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
+    ],
+    "through_Dd3": [
+        ("lv0 direct", {"level": 0}, {"linear": "direct"}),
+        ("lv0 amg", {"level": 0}, {"linear": "amg"}),
+        ("lv0 auto", {"level": 0}, {}),
+        ("lv1 direct", {"level": 1}, {"linear": "direct"}),
+        ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
+        ("lv1 auto", {"level": 1}, {}),
+    ],
+}
+QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg", "lv0 amg run-reuse", "lv0 auto"),
+         "through_Dd3": ("lv0 direct", "lv0 amg", "lv0 auto")}
 
 
-def single_solve_ratio(problem, solver, u):
-    """One tangent at the final state u: one AMG-CG solve (fresh hierarchy) against one SuperLU
-    solve of the same system (for meshes where a whole direct run is too long)."""
-    import numpy as np
+def child(spec: dict) -> dict:
+    """One configuration in this process (``--child``): imports, mesh, solve; JSON-ready numbers."""
+    import resource
 
-    from gelkit_builtins.fe.amg import AMGSolver
-    from gelkit_builtins.fe.direct import DirectSolver
-
-    asm, cons, *_ = solver.build(problem)
-    _, K = asm.residual(u.ravel(), CHI[1])
-    b = np.random.default_rng(0).standard_normal(cons.n_q)
     t0 = time.perf_counter()
-    _, info = AMGSolver(points=problem.mesh.points).solve(K, cons, b, rtol=1e-8)
-    t_amg = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    DirectSolver().solve(K, cons, b)
-    t_dir = time.perf_counter() - t0
-    return {"amg_s": t_amg, "amg_iterations": info["iterations"], "direct_s": t_dir, "direct_over_amg": t_dir / t_amg}
+    from gelkit.interfaces import CellProblem
+    from gelkit_builtins.fe.solver import HexFESolver
+    from gelkit_builtins.geometry.fiber_cell import FiberCell
+    from gelkit_builtins.models.constant_chi import ConstantChi
+    from gelkit_builtins.theory.flory_rehner import chi_free
+
+    t1 = time.perf_counter()
+    nv_vm, phi_i, alpha0 = 1e-4, 0.125, 0.8
+    chi = (float(chi_free(phi_i, nv_vm)), float(chi_free(phi_i / alpha0**3, nv_vm)))
+    mesh = FiberCell(FiberCell.Params(element="hex27", **GEOMETRY[spec["case"]], **spec["mesh"])).build()
+    problem = CellProblem(mesh, ConstantChi(), nv_vm, phi_i, chi, options={"name": "bench"})
+    params = {"formulation": FORMULATION[spec["case"]], **spec["solver"]}
+    solver = HexFESolver(HexFESolver.Params(**params))
+    run = None
+    if spec.get("out"):
+        from gelkit.output import RunContext
+
+        run = RunContext(Path(spec["out"]))
+    t2 = time.perf_counter()
+    c2 = time.process_time()
+    res = solver.solve(problem, run)
+    t3 = time.perf_counter()
+    st = res.stats
+    return {"import": t1 - t0, "mesh": t2 - t1, "solve": t3 - t2, "solve_cpu": time.process_time() - c2,
+            "cpu": time.process_time(), "MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+            "A": res.steps[-1]["A"], "alpha_perp": res.steps[-1]["alpha_perp"],
+            "unknowns": st["mesh"]["n_unknowns"], "linear": st["linear_solver"],
+            "newton": st["iterations"]["newton"], "krylov": st["iterations"]["krylov"],
+            "steps": len(res.steps) - 1}
 
 
-def run_one(geometry, element, formulation, level, linear, amg=None):
-    mesh = FiberCell(FiberCell.Params(element=element, level=level, **geometry)).build()
-    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
-    solver = HexFESolver(HexFESolver.Params(linear=linear, formulation=formulation, **({"amg": amg} if amg else {})))
+def spawn(spec: dict, src: str | None = None, timeout: float = 1800.0) -> dict:
+    """Run ``child(spec)`` in a fresh interpreter (source tree ``src``, default this one)."""
+    here = Path(__file__).resolve().parent.parent
+    root = Path(src).resolve() if src else here
+    env = {**os.environ, "PYTHONPATH": f"{root}{os.pathsep}{root / 'plugins'}"}
+    code = ("import json, sys; sys.path.insert(0, %r); import bench_fe; "
+            "print('@@' + json.dumps(bench_fe.child(json.loads(sys.argv[1]))))" % str(here / "bench"))
     t0 = time.perf_counter()
-    res = solver.solve(problem)
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], env=env, capture_output=True,
+                         text=True, timeout=timeout)
     wall = time.perf_counter() - t0
-    st, last = res.stats, res.steps[-1]
-    tm = st["timings"]
-    return {"element": element, "formulation": formulation, "level": level,
-            "linear": linear, "unknowns": st["mesh"]["n_unknowns"], "cells": st["mesh"]["n_cells"],
-            "steps": len(res.steps) - 1, "newton": st["iterations"]["newton"],
-            "krylov": st["iterations"]["krylov"], "wall": wall, "assembly": tm["assembly"],
-            "amg_setup": tm["amg_setup"], "krylov_time": tm["krylov"],
-            "factorisation": tm["factorisation_setup"], "linear_solve": tm["linear_solve"],
-            "reduce": tm["reduce"],
-            "us_per_cell_tangent": 1e6 * tm["tangent"] / max(1, st["iterations"]["n_tangents"]) / st["mesh"]["n_cells"],
-            "alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
-            "single_solve": None, "_final": (problem, solver, res.fields["displacement"])}
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("@@")]
+    if out.returncode or not lines:
+        return {"failed": (out.stderr.strip().splitlines() or ["?"])[-1], "process": wall}
+    return {**json.loads(lines[-1][2:]), "process": wall}
+
+
+def front(rows):
+    """Mark the rows no other row beats in both |dA| and cpu time."""
+    for r in rows:
+        r["front"] = "failed" not in r and not any(
+            "failed" not in o and o is not r and o["dA"] <= r["dA"] and o["cpu"] < r["cpu"] for o in rows)
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="coarsest levels only")
-    ap.add_argument("--direct-max", type=int, default=20000,
-                    help="run the direct solver only up to this many unknowns")
-    ap.add_argument("--single-max", type=int, default=60000,
-                    help="above --direct-max, compare one final-state linear solve AMG vs direct up to this size")
+    ap.add_argument("--cases", nargs="*", default=list(PLAN))
+    ap.add_argument("--quick", action="store_true", help="level-0 rows only")
+    ap.add_argument("--only", nargs="*", default=None, help="row labels to run")
+    ap.add_argument("--baseline", default=None, help="source tree of 'today' (its gelkit/ and plugins/)")
     ap.add_argument("--json", default=None)
-    ap.add_argument("--levels", type=int, nargs="*", default=None, help="restrict to these levels")
-    ap.add_argument("--cases", nargs="*", default=list(CASES))
-    ap.add_argument("--only", nargs="*", default=None, help="restrict to element:formulation, e.g. hex8:mixed")
-    ap.add_argument("--amg", default=None,
-                    help='solver.amg section as JSON, e.g. the old settings: \'{"aggregate": "standard", "max_coarse": 900, '
-                    '"presmoother": ["gauss_seidel", {"sweep": "symmetric", "iterations": 1}], "postsmoother": '
-                    '["gauss_seidel", {"sweep": "symmetric", "iterations": 1}]}\'')
     args = ap.parse_args(argv)
-    plan = {
-        "through_Dd3": [("hex27", "full", lv) for lv in ((0, 1) if args.quick else (0, 1, 2))]
-        + [("hex8", "mixed", lv) for lv in ((0, 1) if args.quick else (1, 2, 3))],
-        "capped_ld20": [("hex8", "mixed", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
-        + [("hex8", "full", lv) for lv in ((0,) if args.quick else (0, 1, 2))]
-        + [("hex27", "full", lv) for lv in ((0,) if args.quick else (0, 1))]
-        + [("hex27", "mixed", lv) for lv in ((0,) if args.quick else (0, 1))],
-    }
-    rows = []
-    hdr = ("case", "el", "form", "lv", "unknowns", "steps", "newton", "cg", "wall_amg", "asm", "amg_set",
-           "krylov", "wall_dir", "factor", "dir/amg", "us/cell", "alpha_perp", "alpha_par", "A", "|dA|")
-    print(" ".join(f"{h:>10}" for h in hdr), flush=True)
+    import tempfile
+
+    all_rows = []
     for case in args.cases:
-        for element, formulation, level in plan[case]:
-            if args.levels is not None and level not in args.levels:
+        plan = [p for p in PLAN[case] if (not args.quick or p[0] in QUICK[case])
+                and (args.only is None or p[0] in args.only)]
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            base_meshes = {json.dumps(m, sort_keys=True): m for _, m, _ in plan}
+            for key, m in base_meshes.items():  # today: per mesh, the best of what the baseline offers
+                label = "lv0" if m == {"level": 0} else ("lv1" if m == {"level": 1} else "n_arc3")
+                if args.baseline:
+                    cands = [spawn({"case": case, "mesh": m, "solver": {"linear": lin}}, args.baseline)
+                             for lin in ("amg", "direct")]
+                    ok = [c for c in cands if "failed" not in c] or cands
+                    today = min(ok, key=lambda c: c["cpu"])
+                    today["label"] = f"{label} today ({args.baseline}: {today.get('linear', '?')})"
+                else:
+                    today = spawn({"case": case, "mesh": m, "solver": {}, "out": f"{tmp}/{len(rows)}"})
+                    today["label"] = f"{label} today (auto, VTU every step)"
+                today["today_of"] = key
+                rows.append(today)
+            for label, m, solver in plan:
+                r = spawn({"case": case, "mesh": m, "solver": solver})
+                r["label"], r["today_of"] = label, json.dumps(m, sort_keys=True)
+                rows.append(r)
+        for r in rows:
+            r["case"] = case
+            if "failed" not in r:
+                r["dA"] = abs(r["A"] - A_REF[case])
+        front(rows)
+        today = {r["today_of"]: r for r in rows if "today" in r["label"]}
+        best_today = min((r["cpu"] for r in today.values() if "failed" not in r), default=float("nan"))
+        print(f"\n{case}: |dA| against the Richardson reference A = {A_REF[case]} ({FORMULATION[case]} hex27); "
+              f"'ratio' = cpu / today's on the same mesh, 'vs best' = cpu / today's fastest ({best_today:.1f} s)")
+        print(f"{'configuration':44} {'unknowns':>8} {'|dA|':>8} {'process':>8} {'solve':>7} {'cpu':>7} "
+              f"{'MB':>6} {'newton':>6} {'cg':>5} {'ratio':>6} {'vs best':>7}")
+        for r in sorted(rows, key=lambda r: (r.get("unknowns", 0), r.get("cpu", 0.0))):
+            if "failed" in r:
+                print(f"{r['label']:44} failed: {r['failed']}")
                 continue
-            if args.only is not None and f"{element}:{formulation}" not in args.only:
-                continue
-            amg = run_one(CASES[case], element, formulation, level, "amg", json.loads(args.amg) if args.amg else None)
-            final = amg.pop("_final")
-            direct = None
-            if amg["unknowns"] <= args.direct_max:
-                direct = run_one(CASES[case], element, formulation, level, "direct")
-                direct.pop("_final")
-            elif amg["unknowns"] <= args.single_max:
-                amg["single_solve"] = single_solve_ratio(*final)
-            row = {"case": case, "amg": amg, "direct": direct,
-                   "direct_over_amg_wall": direct["wall"] / amg["wall"] if direct else None,
-                   "alpha_diff": abs(direct["alpha_par"] - amg["alpha_par"]) if direct else None}
-            rows.append(row)
-            vals = (case[:10], element, amg["formulation"], level, amg["unknowns"], amg["steps"], amg["newton"],
-                    amg["krylov"], f"{amg['wall']:.2f}", f"{amg['assembly']:.2f}", f"{amg['amg_setup']:.2f}",
-                    f"{amg['krylov_time']:.2f}", f"{direct['wall']:.2f}" if direct else "-",
-                    f"{direct['factorisation']:.2f}" if direct else "-",
-                    f"{row['direct_over_amg_wall']:.2f}" if direct else "-", f"{amg['us_per_cell_tangent']:.1f}",
-                    f"{amg['alpha_perp']:.8f}", f"{amg['alpha_par']:.8f}", f"{amg['A']:.8f}",
-                    f"{abs(amg['A'] - A_REF[case]):.1e}")
-            print(" ".join(f"{str(v):>10}" for v in vals), flush=True)
-            if amg.get("single_solve"):
-                ss = amg["single_solve"]
-                print(f"{'':>10} one final-state solve: AMG-CG {ss['amg_s']:.2f} s ({ss['amg_iterations']} it), "
-                      f"SuperLU {ss['direct_s']:.2f} s, direct/AMG = {ss['direct_over_amg']:.1f}", flush=True)
+            t = today.get(r["today_of"])
+            ratio = r["cpu"] / t["cpu"] if t and "failed" not in t else float("nan")
+            print(f"{r['label']:44} {r['unknowns']:>8} {r['dA']:8.1e} {r['process']:8.2f} {r['solve']:7.2f} "
+                  f"{r['cpu']:7.2f} {r['MB']:6.0f} {r['newton']:>6} {r['krylov']:>5} {ratio:6.2f} "
+                  f"{r['cpu'] / best_today:7.2f}" + (" *" if r["front"] else ""), flush=True)
+        all_rows.extend(rows)
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
+            json.dump(all_rows, fh, indent=1)
 
 
 if __name__ == "__main__":

@@ -202,11 +202,16 @@ class HexFESolver:
         if run is not None:
             from gelkit_builtins.fe.output import FEOutput
 
+            steps_out = problem.options.get("output_steps", "all" if problem.options.get("vtu", True) else "none")
             writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
-                                     vtu=problem.options.get("vtu", True))
+                                     vtu=steps_out == "all")
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)
+            if writer is not None and steps_out == "last":  # the final state's VTU, the CSV rewritten unchanged
+                final = FEOutput.for_run(run, problem.mesh, name=writer.name, vtu=True)
+                final.rows = writer.rows[:-1]
+                final.after_step(records[-1], cons.expand(newton.last_q), state)
         except ConvergenceError as e:
             e.history["stats"] = self._stats(asm, cons, lin, newton, t_start)
             e.history["steps"] = list(records)

@@ -10,7 +10,7 @@ along the fiber at (1 + eps_par) times the free length (Fig. S4).
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, model_validator
@@ -44,6 +44,9 @@ class CellContraction:
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
+        output_steps: Literal["all", "last", "none"] = "all"
+        """which load steps get a VTU file (NAME/NAME_<k>.vtu in NAME.pvd): every step, the final
+        state only, or none (the CSV and run.json are always written; "none" does not load vtk)"""
 
         @model_validator(mode="after")
         def _final_state_exists(self):
@@ -86,7 +89,7 @@ class CellContraction:
         mesh = self.geometry.build()
         lam_par = None if p.eps_par is None else 1.0 + p.eps_par
         return CellProblem(mesh, self.model, p.nv_vm, p.phi_i, self.stimulus_path(), lam_par=lam_par,
-                           options={"name": p.name})
+                           options={"name": p.name, "output_steps": p.output_steps})
 
     def run(self, run=None) -> dict:
         problem = self.problem()
