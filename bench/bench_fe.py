@@ -88,9 +88,9 @@ def child(spec: dict) -> dict:
     t1 = time.perf_counter()
     nv_vm, phi_i, alpha0 = 1e-4, 0.125, 0.8
     chi = (float(chi_free(phi_i, nv_vm)), float(chi_free(phi_i / alpha0**3, nv_vm)))
-    mesh = FiberCell(FiberCell.Params(element="hex27", **GEOMETRY[spec["case"]], **spec["mesh"])).build()
+    mesh = FiberCell(FiberCell.Params(**{"element": "hex27", **GEOMETRY[spec["case"]], **spec["mesh"]})).build()
     problem = CellProblem(mesh, ConstantChi(), nv_vm, phi_i, chi, options={"name": "bench"})
-    params = {"formulation": FORMULATION[spec["case"]], **spec["solver"]}
+    params = {"formulation": spec.get("formulation", FORMULATION[spec["case"]]), **spec["solver"]}
     solver = HexFESolver(HexFESolver.Params(**params))
     run = None
     if spec.get("out"):

@@ -44,8 +44,8 @@ class NewtonOptions:
     #: check that each converged step is a stable equilibrium (reduced tangent positive definite,
     #: by the inertia of a diagonal-pivoted LU) up to this many unknowns; 0 switches it off
     stability_max_dofs: int = 0
-    #: largest relative tolerance of an iterative linear solve (the forcing term of inexact
-    #: Newton, min(forcing_max, 0.1 tol / |R|)); a direct solve is exact anyway
+    #: largest relative tolerance of an iterative linear solve (inexact Newton's forcing term
+    #: min(forcing_max, max(|R|, 0.1 tol / |R|)), quadratic); a direct solve is exact anyway
     forcing_max: float = 1e-4
     #: give up a step that was grown (longer than the last accepted one) at the first sign that
     #: its predictor lies outside Newton's basin: an indefinite tangent in its first iteration

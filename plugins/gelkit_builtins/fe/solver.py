@@ -26,15 +26,19 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
 Stage = str | tuple[str, dict[str, Any]]
 
-#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
-#: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
-#: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
-#: 6-10k, and SuperLU's fill grows fast beyond (fe-notes: 72 s at 24k))
-AUTO_DIRECT_MAX_DOFS = 8_000
-#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): SuperLU/AMG
-#: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
-#: level (4x unknowns): break-even extrapolated to 40-90k
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells. Measured on whole runs of the
+#: capped l/d = 20 cell (bench/bench_auto.py, process CPU time direct/AMG-CG with the hierarchy kept
+#: for the run): 0.92 (hex8, 0.8k unknowns), 0.72 (hex27 n_arc = 1, 1.3k), 1.43 (hex8, 6.6k), 2.10
+#: (hex27, 6.6k); break-even about 1.2k (hex8) and 2.1k (hex27). SuperLU refactorises every Newton
+#: iteration, AMG-CG keeps its hierarchy, and SuperLU's fill grows fast beyond
+AUTO_DIRECT_MAX_DOFS = 2_000
+#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
+#: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
+#: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
+#: check_stability factorises the tangent once per step on cells up to this many unknowns (3-D,
+#: through-fiber): the direct-solver sizes before the "auto" break-even was measured on whole runs
+STABILITY_MAX_DOFS = (8_000, 50_000)
 
 
 class AMGParams(StrictModel):
@@ -88,7 +92,9 @@ class HexFESolver:
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
-        each solve goes to min(forcing_max, 0.1 tol / |R|))"""
+        each solve goes to min(forcing_max, max(|R|, 0.1 tol / |R|)), with |R| the relative Newton
+        residual: eta ~ |R| keeps Newton quadratic, and 0.1 tol / |R| keeps the last solve accurate
+        enough; on the capped hex27 cell 2.1x fewer CG iterations than 0.1 tol / |R| alone)"""
         fail_fast: bool = True
         """cut a grown load step back at once when its predictor is outside Newton's basin (an
         indefinite tangent in the first iteration, or a line-search step below 1/4), instead of
@@ -96,7 +102,7 @@ class HexFESolver:
         check_stability: bool = False
         """reject a converged step whose reduced tangent is not positive definite (an unstable
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
-        one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
+        one extra factorisation per step, on cells up to STABILITY_MAX_DOFS unknowns,
         skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
         paths lose stability part-way (issue 6 report)"""
 
@@ -159,7 +165,8 @@ class HexFESolver:
                                  points=mesh.points, cells=mesh.cells)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability_max_dofs=limit if p.check_stability else 0,
+                             stability_max_dofs=STABILITY_MAX_DOFS[limit == AUTO_DIRECT_MAX_DOFS_THROUGH]
+                             if p.check_stability else 0,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
