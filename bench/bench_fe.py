@@ -52,26 +52,28 @@ PMG = {"reuse_hierarchy": "run", "amg": {"p_multigrid": True}}
 PLAN = {
     "capped_ld20": [
         ("lv0 direct", {"level": 0}, {"linear": "direct"}),
-        ("lv0 amg", {"level": 0}, {"linear": "amg"}),
+        ("lv0 amg (auto)", {"level": 0}, {"linear": "amg"}),
         ("lv0 amg run-reuse", {"level": 0}, {"linear": "amg", **RUN}),
         ("lv0 amg p-mg", {"level": 0}, {"linear": "amg", **PMG}),
-        ("lv0 auto", {"level": 0}, {}),
+        ("n_arc3 amg (auto)", {"level": 0, "n_arc": 3}, {"linear": "amg"}),
         ("n_arc3 amg run-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
         ("n_arc3 amg p-mg", {"level": 0, "n_arc": 3}, {"linear": "amg", **PMG}),
-        ("n_arc3 auto", {"level": 0, "n_arc": 3}, {}),
         ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
     ],
     "through_Dd3": [
-        ("lv0 direct", {"level": 0}, {"linear": "direct"}),
+        ("lv0 direct (auto)", {"level": 0}, {"linear": "direct"}),
         ("lv0 amg", {"level": 0}, {"linear": "amg"}),
-        ("lv0 auto", {"level": 0}, {}),
-        ("lv1 direct", {"level": 1}, {"linear": "direct"}),
+        ("lv1 direct (auto)", {"level": 1}, {"linear": "direct"}),
         ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
-        ("lv1 auto", {"level": 1}, {}),
+        ("lv2 direct (auto)", {"level": 2}, {"linear": "direct"}),
     ],
 }
-QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg", "lv0 amg run-reuse", "lv0 auto"),
-         "through_Dd3": ("lv0 direct", "lv0 amg", "lv0 auto")}
+QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg (auto)", "lv0 amg run-reuse", "lv0 amg p-mg"),
+         "through_Dd3": ("lv0 direct (auto)", "lv0 amg", "lv1 direct (auto)")}
+#: meshes where the baseline's direct solver is not tried (SuperLU's fill: minutes and gigabytes)
+NO_DIRECT = ({"level": 1}, {"level": 0, "n_arc": 3})
+MESH_LABEL = {json.dumps(m, sort_keys=True): lab for lab, m in
+              (("lv0", {"level": 0}), ("lv1", {"level": 1}), ("lv2", {"level": 2}), ("n_arc3", {"level": 0, "n_arc": 3}))}
 
 
 def child(spec: dict) -> dict:
@@ -118,7 +120,7 @@ def spawn(spec: dict, src: str | None = None, timeout: float = 1800.0) -> dict:
     code = ("import json, sys; sys.path.insert(0, %r); import bench_fe; "
             "print('@@' + json.dumps(bench_fe.child(json.loads(sys.argv[1]))))" % str(here / "bench"))
     t0 = time.perf_counter()
-    out = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], env=env, capture_output=True,
+    out = subprocess.run([sys.executable, "-c", code, json.dumps(spec)], env=env, capture_output=True, cwd=str(root),
                          text=True, timeout=timeout)
     wall = time.perf_counter() - t0
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("@@")]
@@ -152,12 +154,12 @@ def main(argv=None):
         with tempfile.TemporaryDirectory() as tmp:
             base_meshes = {json.dumps(m, sort_keys=True): m for _, m, _ in plan}
             for key, m in base_meshes.items():  # today: per mesh, the best of what the baseline offers
-                label = "lv0" if m == {"level": 0} else ("lv1" if m == {"level": 1} else "n_arc3")
+                label = MESH_LABEL.get(key, key)
                 if args.baseline:
-                    cands = [spawn({"case": case, "mesh": m, "solver": {"linear": lin}}, args.baseline)
-                             for lin in ("amg", "direct")]
-                    ok = [c for c in cands if "failed" not in c] or cands
-                    today = min(ok, key=lambda c: c["cpu"])
+                    lins = ("amg",) if case == "capped_ld20" and m in NO_DIRECT else ("amg", "direct")
+                    cands = [spawn({"case": case, "mesh": m, "solver": {"linear": lin}}, args.baseline) for lin in lins]
+                    ok = [c for c in cands if "failed" not in c]
+                    today = min(ok, key=lambda c: c["cpu"]) if ok else cands[0]
                     today["label"] = f"{label} today ({args.baseline}: {today.get('linear', '?')})"
                 else:
                     today = spawn({"case": case, "mesh": m, "solver": {}, "out": f"{tmp}/{len(rows)}"})

@@ -125,7 +125,8 @@ class AMGSolver(LinearSolver):
 
     def __repr__(self):
         agg = self.opts.get("aggregate")
-        head = (f"AMGSolver(smoothed aggregation, aggregate {_stage_name(agg)}, {self.nullspace}, "
+        head = (f"AMGSolver({'p-multigrid hex27 -> hex8, then ' if self.p_multigrid else ''}smoothed aggregation, "
+                f"aggregate {_stage_name(agg)}, {self.nullspace}, reuse {self.reuse}, "
                 f"smoother {_stage_name(self.opts.get('presmoother'))}")
         s = self.summary()
         if not s:
