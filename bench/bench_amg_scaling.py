@@ -1,0 +1,97 @@
+"""Benchmark: AMG-CG scaling with the problem size on the capped Fig. 7 cell (not a test).
+
+For each level (each level has 8x the unknowns) it builds one tangent of the capped l/d = 20,
+L/l = 2, D = 40 nm cell (the reference state mid-way into the first load step, as in
+tests/fe/test_amg.py), solves it with a seeded random right-hand side to a relative residual of
+1e-8 with the default AMGSolver, and reports: CG iterations and their ratio to the coarsest
+level's (the issue's bound: within +-30 %), the time of one V-cycle per unknown and its ratio to
+the coarsest level's (bound: within 1.5x), the hierarchy's memory (matrices, prolongations,
+restrictions: bytes of their index and value arrays) per unknown, and the process's peak
+resident memory per unknown. CPU times (single thread) are reported because wall time on a
+shared machine is not the solver's. hex8 Q1/P0 levels 1, 2, 3 are 6.6k, 52k and 420k unknowns;
+level 4 (3.4M) is the first beyond a million, hex27 level 2 about 400k. Run:
+
+    PYTHONPATH=.:plugins python bench/bench_amg_scaling.py [--element hex8] [--levels 1 2 3]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import resource  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gelkit.interfaces import CellProblem  # noqa: E402
+from gelkit_builtins.fe.amg import AMGSolver  # noqa: E402
+from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
+from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
+from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
+from gelkit_builtins.theory.flory_rehner import chi_free  # noqa: E402
+
+NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
+CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
+
+
+def hierarchy_bytes(ml) -> int:
+    """Bytes of the index and value arrays of every level's A, P and R."""
+    total = 0
+    for lv in ml.levels:
+        for attr in ("A", "P", "R"):
+            M = getattr(lv, attr, None)
+            if M is not None:
+                total += sum(a.nbytes for a in (M.data, M.indices, M.indptr))
+    return total
+
+
+def one_level(element, formulation, level, pmg):
+    mesh = FiberCell(FiberCell.Params(element=element, level=level, d=10.0, l_over_d=20.0, L_over_l=2.0,
+                                      D=40.0)).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
+    asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation=formulation)).build(problem)
+    _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI[0] + 0.004)
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    amg = AMGSolver({"p_multigrid": pmg}, points=mesh.points, cells=mesh.cells)
+    c0 = time.process_time()
+    _, info = amg.solve(K, cons, b, rtol=1e-8)
+    c1 = time.process_time()
+    r = np.random.default_rng(1).standard_normal(cons.n_u)
+    n_cycles = 5
+    for _ in range(n_cycles):
+        amg.vcycle(r)
+    c2 = time.process_time()
+    s = amg.summary()
+    return {"unknowns": cons.n_q, "iterations": info["iterations"], "status": info["status"],
+            "solve_cpu": c1 - c0, "setup": info["setup_time"], "vcycle_cpu": (c2 - c1) / n_cycles,
+            "levels": s["levels"], "complexity": s["operator_complexity"],
+            "hierarchy_B_per_unknown": hierarchy_bytes(amg.ml) / cons.n_q,
+            "peak_B_per_unknown": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / cons.n_q}
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--element", default="hex8", choices=("hex8", "hex27"))
+    ap.add_argument("--levels", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--p-multigrid", action="store_true", help="hex27 only")
+    args = ap.parse_args(argv)
+    formulation = "mixed"
+    print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8 (one thread; CPU times)")
+    print(f"{'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
+          f"{'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8}", flush=True)
+    base = None
+    for level in args.levels:
+        r = one_level(args.element, formulation, level, args.p_multigrid)
+        per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
+        base = base or (r["iterations"], per)
+        print(f"{level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / base[0]:6.2f} {r['levels']:>6} "
+              f"{r['complexity']:5.2f} {r['vcycle_cpu']:9.4f} {per:10.1f} {per / base[1]:6.2f} "
+              f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
