@@ -130,10 +130,11 @@ def spawn(spec: dict, src: str | None = None, timeout: float = 1800.0) -> dict:
 
 
 def front(rows):
-    """Mark the rows no other row beats in both |dA| and cpu time."""
+    """Mark the rows no other row beats in both |dA| and cpu time (errors equal within 0.1 %: the
+    same mesh solved by another linear solver)."""
     for r in rows:
         r["front"] = "failed" not in r and not any(
-            "failed" not in o and o is not r and o["dA"] <= r["dA"] and o["cpu"] < r["cpu"] for o in rows)
+            "failed" not in o and o is not r and o["dA"] <= r["dA"] * (1 + 1e-3) and o["cpu"] < r["cpu"] for o in rows)
 
 
 def main(argv=None):

@@ -11,7 +11,8 @@ from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.amg import AMGSolver
 from gelkit_builtins.fe.box import box_mesh
 from gelkit_builtins.fe.direct import DirectSolver
-from gelkit_builtins.fe.linsolve import Bordered, LinearSolver, make_linear_solver, reduce_blocks
+from gelkit_builtins.fe.linear_solvers import make_linear_solver
+from gelkit_builtins.fe.linsolve import Bordered, LinearSolver, reduce_blocks
 from gelkit_builtins.fe.solver import HexFESolver
 
 from .conftest import CHI_F, CHI_I, NV_VM, PHI_I

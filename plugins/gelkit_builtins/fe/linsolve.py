@@ -16,7 +16,8 @@ macroscopic DOFs are eliminated by a Schur complement. A linear solver is any
   smoothed aggregation, with the aggregation strategy of
   :mod:`gelkit_builtins.fe.geometric_aggregation` on the cell meshes.
 
-The FE solver takes either the name (through :func:`make_linear_solver`) or a solver object
+The FE solver takes either the name (through
+:func:`gelkit_builtins.fe.linear_solvers.make_linear_solver`) or a solver object
 (``HexFESolver.Params(linear=AMGSolver(...))``).
 """
 
@@ -137,31 +138,14 @@ def pcg(matvec, b, prec, rtol, maxiter):
     return x, maxiter, hist, "maxiter"
 
 
-def make_linear_solver(kind, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
-                       points=None, cells=None) -> LinearSolver:
-    """The solver a case file names: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU); a
-    :class:`LinearSolver` object is returned as it is. ``points``: mesh node coordinates for
-    geometric aggregation and rigid-body modes (without them, algebraic aggregation); ``cells``:
-    the mesh's cells (p-multigrid on hex27)."""
-    if isinstance(kind, LinearSolver):
-        return kind
-    if kind == "direct":
-        from gelkit_builtins.fe.direct import DirectSolver
-
-        return DirectSolver()
-    if kind == "amg":
-        from gelkit_builtins.fe.amg import AMGSolver
-
-        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points, cells=cells)
-    raise ValueError(f"linear solver must be 'amg', 'direct' or a LinearSolver object, got {kind!r}")
-
-
 _MOVED = {"DirectSolver": "direct", "AMGSolver": "amg", "DEFAULT_AMG": "amg", "rigid_body_modes": "amg",
-          "geometric_strength": "geometric_aggregation", "geometric_aggregates": "geometric_aggregation"}
+          "geometric_strength": "geometric_aggregation", "geometric_aggregates": "geometric_aggregation",
+          "make_linear_solver": "linear_solvers"}
 
 
 def __getattr__(name):
-    """The solvers moved to their own modules; importing them from here still works."""
+    """The solvers moved to their own modules; importing them from here still works (resolved at
+    attribute access, so this module imports none of them)."""
     if name in _MOVED:
         import importlib
 

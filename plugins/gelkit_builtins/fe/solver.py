@@ -20,7 +20,8 @@ from gelkit.schema import StrictModel
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
 from gelkit_builtins.fe.amg import DEFAULT_AMG
-from gelkit_builtins.fe.linsolve import LinearSolver, make_linear_solver
+from gelkit_builtins.fe.linear_solvers import make_linear_solver
+from gelkit_builtins.fe.linsolve import LinearSolver
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
