@@ -4,8 +4,8 @@ For each level (each level has 8x the unknowns) it builds one tangent of the cap
 L/l = 2, D = 40 nm cell (the reference state mid-way into the first load step, as in
 tests/fe/test_amg.py), solves it with a seeded random right-hand side to a relative residual of
 1e-8 with the default AMGSolver, and reports: CG iterations and their ratio to the coarsest
-level's (the issue's bound: within +-30 %), the time of one V-cycle per unknown and its ratio to
-the coarsest level's (bound: within 1.5x), the hierarchy's memory (matrices, prolongations,
+level's (the aim: within +-30 %), the time of one V-cycle per unknown and its ratio to
+the coarsest level's (aim: within 1.5x), the hierarchy's memory (matrices, prolongations,
 restrictions: bytes of their index and value arrays) per unknown, and the process's peak
 resident memory per unknown. CPU times (single thread) are reported because wall time on a
 shared machine is not the solver's. hex8 Q1/P0 levels 1, 2, 3 are 6.6k, 52k and 420k unknowns;

@@ -9,7 +9,9 @@ close match; a plugin that fails to import is reported by name and breaks nothin
 from __future__ import annotations
 
 import difflib
+import importlib.util
 import warnings
+from dataclasses import asdict, dataclass
 from importlib.metadata import EntryPoint, entry_points
 
 from gelkit.errors import PluginError
@@ -21,6 +23,9 @@ GROUPS = {
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
 }
+
+#: optional dependencies of the built-in plugins: extra -> modules (pyproject.toml's extras)
+EXTRAS = {"fe": ("pyamg", "vtk", "meshio")}
 
 _local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}
 _loaded: dict[tuple[str, str], object] = {}
@@ -68,6 +73,25 @@ def unknown_name_message(section: str, name: str) -> str:
     return f"unknown {section} {name!r}{hint} Available: {listing}"
 
 
+def _importable(module: str) -> bool:
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
+def missing_extra(modules) -> str | None:
+    """None if every module imports, else what to install: "needs pyamg, vtk (the finite-element
+    extra): pip install 'gelkit[fe]'". A plugin names its optional modules in ``requires_modules``."""
+    missing = [m for m in modules if not _importable(m)]
+    if not missing:
+        return None
+    extras = sorted({e for e, mods in EXTRAS.items() for m in missing if m in mods})
+    how = (f" (the finite-element extra): pip install 'gelkit[{','.join(extras)}]'" if extras
+           else f": pip install {' '.join(missing)}")
+    return f"needs {', '.join(missing)}, not installed{how}"
+
+
 def load(section: str, name: str):
     """The plugin class registered as ``name`` in ``section``."""
     _check_section(section)
@@ -84,30 +108,61 @@ def load(section: str, name: str):
         obj = ep.load()
     except Exception as exc:  # a broken plugin must not take others down
         dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
+        hint = missing_extra([exc.name]) if isinstance(exc, ModuleNotFoundError) and exc.name else None
         raise PluginError(f"{section} plugin {name!r} ({ep.value}{dist}) failed to load: "
-                          f"{type(exc).__name__}: {exc}") from exc
+                          f"{type(exc).__name__}: {exc}" + (f"; it {hint}" if hint else "")) from exc
     _loaded[key] = obj
     return obj
 
 
-def describe() -> list[dict]:
+@dataclass(frozen=True)
+class PluginRecord:
+    """One installed plugin: its section and name, what it points to, where it comes from, and
+    whether it loads (``summary``: the first docstring line, or the load error).
+    Reads like a dict too (``record["name"]``) for table printing."""
+
+    section: str
+    name: str
+    target: str
+    origin: str
+    status: str
+    summary: str
+
+    def __getitem__(self, key: str) -> str:
+        return getattr(self, key)
+
+    def as_dict(self) -> dict[str, str]:
+        return asdict(self)
+
+    def __repr__(self) -> str:
+        return (f"PluginRecord({self.section} {self.name!r} = {self.target} from {self.origin}, "
+                f"{self.status})")
+
+
+def describe() -> list[PluginRecord]:
     """Every plugin with its origin and whether it loads (for ``gelkit plugins`` and run.json)."""
     rows = []
     for section in GROUPS:
         eps = entry_points_of(section)
         for name in names(section):
             ep = eps.get(name)
-            row = {"section": section, "name": name,
-                   "target": ep.value if ep else repr(_local[section].get(name)),
-                   "origin": (f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist
-                              else "registered in-process"),
-                   "status": "ok", "summary": ""}
+            status, summary = "ok", ""
             try:
                 obj = load(section, name)
                 doc = (getattr(obj, "__doc__", "") or "").strip().splitlines()
-                row["summary"] = doc[0] if doc else ""
+                summary = doc[0] if doc else ""
+                missing = missing_extra(getattr(obj, "requires_modules", ()))
+                if missing:
+                    status, summary = "error", f"{summary} ({missing})"
             except PluginError as exc:
-                row["status"] = "error"
-                row["summary"] = str(exc)
-            rows.append(row)
+                status, summary = "error", str(exc)
+            target = ep.value if ep else _target(_local[section].get(name))
+            origin = f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist else "registered in-process"
+            rows.append(PluginRecord(section, name, target, origin, status, summary))
     return rows
+
+
+def _target(obj) -> str:
+    """``module:qualname`` of an in-process plugin (the form of an entry point's value)."""
+    module, qual = getattr(obj, "__module__", None), getattr(obj, "__qualname__", None)
+    return f"{module}:{qual}" if module and qual else repr(obj)

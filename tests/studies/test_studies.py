@@ -192,7 +192,7 @@ def test_slice_y0_tiles_the_gel_on_the_plane():
 
 
 def test_richardson_recovers_order_and_limit():
-    from gelkit_builtins.scenes.convergence import richardson
+    from gelkit_builtins.richardson import richardson
 
     h = 0.5 ** np.arange(4)
     est = richardson(2.0 + 0.3 * h**2 - 0.1 * h**3)
@@ -208,7 +208,7 @@ def test_richardson_recovers_order_and_limit():
 def test_richardson_on_any_decreasing_mesh_sizes():
     """h = 1/m for m = 1, 2, 3, 4: the order and limit of an exact power law come back to
     round-off; with halving sizes the general root equals the closed form log2 of the ratio."""
-    from gelkit_builtins.scenes.convergence import observed_order, richardson
+    from gelkit_builtins.richardson import observed_order, richardson
 
     h = 1.0 / np.arange(1, 5)
     est = richardson(2.0 + 0.3 * h**2.5, h)
@@ -254,7 +254,7 @@ def test_error_note_names_the_mesh_it_was_measured_on():
     its own entry, and a mesh no convergence case ran says so instead of borrowing a number."""
     from gelkit_builtins.fe.solver import HexFESolver
     from gelkit_builtins.geometry.fiber_cell import FiberCell
-    from gelkit_builtins.scenes.convergence import MEASURED_ERROR_A, error_note
+    from gelkit_builtins.scenes.measured_errors import MEASURED_ERROR_A, error_note
 
     fig7 = dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0, element="hex27")
     mixed = HexFESolver(HexFESolver.Params(formulation="mixed"))
@@ -314,3 +314,20 @@ def test_plot_layouts_from_swept_keys():
                         "A": (0.8 + x / 400) / 0.75}) for x in (5, 50)]
     fig = plot_sweep(r7, ["geometry.l_over_d"], [])
     assert len(fig.axes) == 1 and len(fig.axes[0].child_axes) == 1  # main + inset
+
+
+def test_convergence_plot_drops_the_panel_of_a_quantity_exact_on_every_mesh():
+    """Through fiber: alpha_par = 1 on every mesh, so its error is 0 everywhere and it gets no
+    panel (the title names it); a capped fiber's three quantities all get one."""
+    from gelkit_builtins.scenes.cell_plots import plot_error_vs_time
+
+    def rows(err_par):
+        return [{"variant": "hex8", "tol": 1e-8, "refine": m, "level": None, "wall_s": 0.1 * m,
+                 "err_alpha_perp": 1e-3 / m**2, "err_alpha_par": err_par / m**2, "err_A": 2e-3 / m**2}
+                for m in (1, 2, 3)]
+
+    through = plot_error_vs_time(rows(0.0), "hex8", "through")
+    assert [ax.get_title() for ax in through.axes] == ["alpha_perp", "A"]
+    assert "exact on every mesh: alpha_par" in through._suptitle.get_text()
+    capped = plot_error_vs_time(rows(1e-4), "hex8", "capped")
+    assert [ax.get_title() for ax in capped.axes] == ["alpha_perp", "alpha_par", "A"]

@@ -9,7 +9,7 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, InstanceOf, PlainSerializer
@@ -17,9 +17,9 @@ from pydantic import Field, InstanceOf, PlainSerializer
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem, SolveResult
 from gelkit.schema import StrictModel
+from gelkit_builtins.fe.amg import DEFAULT_AMG
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
-from gelkit_builtins.fe.amg import DEFAULT_AMG
 from gelkit_builtins.fe.linear_solvers import make_linear_solver
 from gelkit_builtins.fe.linsolve import LinearSolver
 from gelkit_builtins.fe.material import GelMaterial
@@ -46,10 +46,10 @@ class AMGParams(StrictModel):
     """pyamg ``smoothed_aggregation_solver`` options, each stage as ``name`` or ``[name, {opts}]``."""
 
     strength: Stage = DEFAULT_AMG["strength"]
-    """strength of connection; fe-notes: symmetric with theta = 0"""
+    """strength of connection (default: symmetric with theta = 0)"""
     aggregate: Stage = DEFAULT_AMG["aggregate"]
     smooth: Stage = DEFAULT_AMG["smooth"]
-    """prolongation smoother; fe-notes: jacobi, omega = 4/3"""
+    """prolongation smoother (default: jacobi, omega = 4/3)"""
     presmoother: Stage = DEFAULT_AMG["presmoother"]
     postsmoother: Stage = DEFAULT_AMG["postsmoother"]
     max_coarse: int = DEFAULT_AMG["max_coarse"]
@@ -62,6 +62,9 @@ class AMGParams(StrictModel):
 
 class HexFESolver:
     """Hexahedral FE solver of the fiber-cell contraction (hex8 Q1/P0 or full, hex27 full)."""
+
+    #: the ``gelkit[fe]`` extra: AMG, VTU/PVD output, other formats (checked when a case loads)
+    requires_modules: ClassVar[tuple[str, ...]] = ("pyamg", "vtk", "meshio")
 
     class Params(StrictModel):
         """Solver section of a case file."""
@@ -88,7 +91,7 @@ class HexFESolver:
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
         0.25 nm gel layer of a through-fiber cell at D/d = 1.05; choose it for capped cells, where
-        full hex27 locks: issue 5)"""
+        full hex27 locks: convergence_fig7_ld20.toml)"""
         chunk: int | None = None
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
@@ -105,7 +108,14 @@ class HexFESolver:
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
         one extra factorisation per step, on cells up to STABILITY_MAX_DOFS unknowns,
         skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
-        paths lose stability part-way (issue 6 report)"""
+        paths lose stability part-way"""
+        output_part: Literal["eighth", "whole"] | None = None
+        """cell written to the VTU/PVD files: None the solved mesh; "whole" an eighth-cell solution
+        mirrored onto the whole cell (vectors and tensors reflected); "eighth" the eighth
+        x, y, z >= 0 of a whole-cell solution"""
+        formats: list[Literal["xdmf", "msh"]] = []
+        """the field series again through meshio when the run ends: "xdmf" (NAME.xdmf + NAME.h5,
+        every step), "msh" (Gmsh 4.1, the final step)"""
 
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
@@ -211,15 +221,18 @@ class HexFESolver:
             from gelkit_builtins.fe.output import FEOutput
 
             steps_out = problem.options.get("output_steps", "all" if problem.options.get("vtu", True) else "none")
+            out_kw = dict(model=problem.mixing, nv_vm=problem.nv_vm, output_part=self.params.output_part,
+                          formats=self.params.formats)
             writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
-                                     vtu=steps_out == "all")
+                                     vtu=steps_out == "all", **out_kw)
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)
             if writer is not None and steps_out == "last":  # the final state's VTU, the CSV rewritten unchanged
-                final = FEOutput.for_run(run, problem.mesh, name=writer.name, vtu=True)
+                final = FEOutput.for_run(run, problem.mesh, name=writer.name, vtu=True, **out_kw)
                 final.rows = writer.rows[:-1]
                 final.after_step(records[-1], cons.expand(newton.last_q), state)
+                writer = final  # its finish() converts the series it wrote (formats)
         except ConvergenceError as e:
             e.history["stats"] = self._stats(asm, cons, lin, newton, t_start)
             e.history["steps"] = list(records)

@@ -15,7 +15,7 @@ from typing import ClassVar, Literal
 import numpy as np
 from pydantic import Field, model_validator
 
-from gelkit.interfaces import CellProblem
+from gelkit.interfaces import CellProblem, mixing_trait
 from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
 
@@ -68,7 +68,7 @@ class CellContraction:
         phi = np.array([p.phi_i, p.phi_i / p.alpha0**3])
         if phi[1] >= 1:
             raise ValueError(f"phi_f = phi_i/alpha0^3 = {phi[1]:.4g} must be below 1")
-        if getattr(self.model, "chi_bar_is_stimulus", False):  # constant chi: Eq. 5 directly
+        if mixing_trait(self.model, "chi_bar_is_stimulus"):  # constant chi: Eq. 5 directly
             from gelkit_builtins.theory.flory_rehner import chi_free
 
             s = chi_free(phi, p.nv_vm)
@@ -102,7 +102,7 @@ class CellContraction:
                "n_unknowns": mesh.get("n_unknowns"),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
-        from gelkit_builtins.scenes.convergence import error_note
+        from gelkit_builtins.scenes.measured_errors import error_note
 
         out["A_error_estimate"] = out["headline"]["A error estimate"] = error_note(self.geometry, self.solver)
         if run is not None and hasattr(run, "record"):

@@ -16,13 +16,11 @@ import numpy as np
 from pydantic import Field, field_validator
 
 from gelkit import thermo
+from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
+from gelkit_builtins.labels import model_label, stimulus_label, stimulus_unit, stimulus_value
 from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
-
-
-def _label(model) -> str:
-    return {"T": "T (K)", "chi": r"$\chi$"}.get(model.stimulus, model.stimulus)
 
 
 class ChiCurves:
@@ -32,7 +30,7 @@ class ChiCurves:
 
     class Params(StrictModel):
         stimulus: list[float] = [280.0, 300.0, 340.0, 370.0, 400.0]
-        """stimulus values, one curve each (kelvin for a T-driven model, chi for constant chi)"""
+        """stimulus values, one curve each, in the model's stimulus (T in kelvin for PEO, chi itself for constant chi)"""
         phi: FractionRange = FractionRange(start=0.005, stop=0.8, num=300)
         """polymer fractions, 0 < phi < 1"""
         plot: bool = True
@@ -85,7 +83,7 @@ class ChiCurves:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4), sharex=True)
         for s in self.params.stimulus:
             k = cols["stimulus"] == s
-            (ln,) = axes[0].plot(cols["phi"][k], cols["chi_eff"][k], label=f"{self.model.stimulus} = {s:g}")
+            (ln,) = axes[0].plot(cols["phi"][k], cols["chi_eff"][k], label=stimulus_value(self.model, s))
             axes[1].plot(cols["phi"][k], cols["chi_bar_osmotic"][k], color=ln.get_color())
             axes[1].plot(cols["phi"][k], cols["chi_bar_printed"][k], color=ln.get_color(), ls=":")
         axes[0].set_ylabel(r"$\chi_{\rm eff}$")
@@ -93,6 +91,7 @@ class ChiCurves:
         for ax in axes:
             ax.set_xlabel(r"$\phi$")
         axes[0].legend(fontsize=8)
+        fig.suptitle(rf"{model_label(self.model)}: $\chi_{{\rm eff}}$ and $\bar\chi$ against $\phi$", fontsize=9)
         fig.tight_layout()
         return fig
 
@@ -168,10 +167,11 @@ class TPhiCurves:
         for i, (pc, h) in enumerate(held.items()):
             ax.plot(phi, h["s"], color=f"C{i + 1}", label=rf"held, $\phi_c$ = {pc:g}")
         ax.set_xlabel(r"$\phi$")
-        ax.set_ylabel(_label(self.model))
-        if self.model.stimulus == "T":
-            ax.axhline(generic.T_BOIL, color="k", lw=0.6, ls=":")
-        ax.set_title(f"Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
+        ax.set_ylabel(stimulus_label(self.model))
+        unit = stimulus_unit(self.model)
+        for value, what in mixing_trait(self.model, "stimulus_marks"):
+            ax.axhline(value, color="k", lw=0.6, ls=":", label=f"{value:g}{' ' + unit if unit else ''}: {what}")
+        ax.set_title(f"{model_label(self.model)}: Nv/V$_m$ = {self.params.nv_vm:g}", fontsize=9)
         ax.legend(fontsize=8)
         fig.tight_layout()
         return fig
