@@ -52,13 +52,13 @@ PMG = {"reuse_hierarchy": "run", "amg": {"p_multigrid": True}}
 PLAN = {
     "capped_ld20": [
         ("lv0 direct", {"level": 0}, {"linear": "direct"}),
-        ("lv0 amg (auto)", {"level": 0}, {"linear": "amg"}),
-        ("lv0 amg run-reuse", {"level": 0}, {"linear": "amg", **RUN}),
+        ("lv0 amg step-reuse", {"level": 0}, {"linear": "amg", "reuse_hierarchy": "step"}),
+        ("lv0 amg run-reuse (auto)", {"level": 0}, {"linear": "amg", **RUN}),
         ("lv0 amg p-mg", {"level": 0}, {"linear": "amg", **PMG}),
-        ("n_arc3 amg (auto)", {"level": 0, "n_arc": 3}, {"linear": "amg"}),
-        ("n_arc3 amg run-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
+        ("n_arc3 amg step-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", "reuse_hierarchy": "step"}),
+        ("n_arc3 amg run-reuse (auto)", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
         ("n_arc3 amg p-mg", {"level": 0, "n_arc": 3}, {"linear": "amg", **PMG}),
-        ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
+        ("lv1 amg run-reuse (auto)", {"level": 1}, {"linear": "amg", **RUN}),
     ],
     "through_Dd3": [
         ("lv0 direct (auto)", {"level": 0}, {"linear": "direct"}),
@@ -68,7 +68,7 @@ PLAN = {
         ("lv2 direct (auto)", {"level": 2}, {"linear": "direct"}),
     ],
 }
-QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg (auto)", "lv0 amg run-reuse", "lv0 amg p-mg"),
+QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg step-reuse", "lv0 amg run-reuse (auto)", "lv0 amg p-mg"),
          "through_Dd3": ("lv0 direct (auto)", "lv0 amg", "lv1 direct (auto)")}
 #: meshes where the baseline's direct solver is not tried (SuperLU's fill: minutes and gigabytes)
 NO_DIRECT = ({"level": 1}, {"level": 0, "n_arc": 3})
@@ -125,8 +125,13 @@ def spawn(spec: dict, src: str | None = None, timeout: float = 1800.0) -> dict:
     wall = time.perf_counter() - t0
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("@@")]
     if out.returncode or not lines:
-        return {"failed": (out.stderr.strip().splitlines() or ["?"])[-1], "process": wall}
-    return {**json.loads(lines[-1][2:]), "process": wall}
+        res = {"failed": (out.stderr.strip().splitlines() or ["?"])[-1], "process": wall}
+    else:
+        res = {**json.loads(lines[-1][2:]), "process": wall}
+    print(f"  finished {spec['case']} {spec['mesh']} {spec['solver']} {src or ''}: "
+          + (f"cpu {res['cpu']:.1f} s, A {res['A']:.9f}" if "failed" not in res else f"failed: {res['failed']}"),
+          file=sys.stderr, flush=True)  # progress (the tables come at the end of each cell)
+    return res
 
 
 def front(rows):

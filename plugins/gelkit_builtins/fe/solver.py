@@ -84,9 +84,11 @@ class HexFESolver:
         AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
         krylov_maxiter: int = Field(500, ge=1)
-        reuse_hierarchy: bool | Literal["step", "run"] = True
-        """keep a load step's AMG coarse levels for its later Newton iterations (true or "step"), or
-        for the whole run, rebuilt only when CG iterations per decade of residual grow 1.5x ("run")"""
+        reuse_hierarchy: bool | Literal["step", "run"] = "run"
+        """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
+        residual grow 1.5x ("run"), or for a load step's later Newton iterations (true or "step"); false:
+        a new hierarchy every solve. bench/bench_fe.py, capped Fig. 7 cell: "run" takes 0.82x the CPU
+        time of "step" at 6.6k and 18k unknowns"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
