@@ -8,6 +8,8 @@ planes, plane faces, periodicity) -> ``linsolve`` (the :class:`LinearSolver` int
 solvers ``direct`` (SuperLU) and ``amg`` (AMG-CG with a GMRES fallback, aggregation from
 ``geometric_aggregation``, ``p_multigrid`` for hex27)) -> ``newton``
 (adaptive stepping, line search, hooks) -> ``solver`` (:class:`HexFESolver`, the plugin).
-``output`` writes CSV / VTU / PVD files through the core's output layer; ``box`` builds the
-structured no-fiber boxes used in tests and benchmarks.
+``fiber_material`` (solid materials of an elastic fiber, plugin group ``gelkit.materials``) ->
+``bonded`` (their assembler on the fiber's cells, summed with the gel's). ``output`` writes
+CSV / VTU / PVD files through the core's output layer; ``box`` builds the structured no-fiber
+boxes used in tests and benchmarks.
 """

@@ -149,5 +149,185 @@ def __getattr__(name):
     if name in _MOVED:
         import importlib
 
+<<<<<<< HEAD
         return getattr(importlib.import_module(f"gelkit_builtins.fe.{_MOVED[name]}"), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+=======
+    ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
+    ``aggregate = ("geometric", {"beta": b})`` (module docstring);
+    ``reuse`` : keep the coarse levels of a load step's first tangent and swap in each new
+    tangent on the finest level (same iterations, less set-up time);
+    ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
+    ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
+    coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
+    """
+
+    name = "amg"
+
+    def __init__(self, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
+                 fallback: bool = True, points=None, nullspace: str = "translations"):
+        if nullspace not in ("rigid", "translations"):
+            raise ValueError(f"nullspace must be 'rigid' or 'translations', got {nullspace!r}")
+        self.opts = dict(DEFAULT_AMG)
+        self.opts.update(amg or {})
+        self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
+        self.points, self.nullspace = points, nullspace
+        self.ml = None
+        self._geo = None  # (key, B, pyamg aggregate list) of the last mesh
+        self.timings = {"setup": 0.0, "solve": 0.0, "reduce": 0.0}
+        self._direct = DirectSolver()
+
+    def new_step(self):
+        """Forget the hierarchy: the next solve builds a fresh one."""
+        self.ml = None
+
+    def _nullspace(self, cons, X=None):
+        node, comp = _dof_nodes(cons)
+        if X is not None and self.nullspace == "rigid":
+            return rigid_body_modes(X[node], comp)
+        B = np.zeros((cons.n_u, 3))
+        B[np.arange(cons.n_u), comp] = 1.0
+        return B
+
+    def _geometry(self, K_uu, cons, X):
+        """Near-nullspace and aggregate list for pyamg; cached while the mesh stays the same."""
+        agg = self.opts.get("aggregate")
+        name, kw = (agg if isinstance(agg, (tuple, list)) else (agg, {}))
+        key = (K_uu.shape, K_uu.nnz, id(X), name, tuple(sorted(dict(kw).items())))
+        if self._geo is not None and self._geo[0] == key:
+            return self._geo[1], self._geo[2]
+        B = self._nullspace(cons, X)
+        if name != "geometric":
+            aggregate = _stage(agg)
+        elif X is None:
+            aggregate = "standard"  # no coordinates: algebraic aggregation
+        else:
+            node, _ = _dof_nodes(cons)
+            un, nid = np.unique(node, return_inverse=True)
+            E = sp.csr_matrix((np.ones(len(nid)), (nid, np.arange(len(nid)))), shape=(len(un), len(nid)))
+            pat = sp.csr_matrix((np.ones(len(K_uu.indices)), K_uu.indices, K_uu.indptr), shape=K_uu.shape)
+            G = (E @ pat @ E.T).tocsr()
+            min_nodes = max(1, int(self.opts.get("max_coarse", 300)) // B.shape[1])
+            aggs = geometric_aggregates(G, X[un], beta=float(dict(kw).get("beta", 2.0)), min_nodes=min_nodes,
+                                        max_levels=int(self.opts.get("max_levels", 10)))
+            if aggs:
+                aggs[0] = (E.T @ aggs[0]).tocsr()  # node aggregates -> DOF aggregates
+            aggregate = [("predefined", {"AggOp": a}) for a in aggs] + ["standard"]
+        self._geo = (key, B, aggregate)
+        return B, aggregate
+
+    def setup(self, K_uu, cons):
+        import pyamg
+
+        t0 = time.perf_counter()
+        if (self.ml is not None and self.reuse and len(self.ml.levels) > 1
+                and self.ml.levels[0].A.shape == K_uu.shape):
+            self.ml.levels[0].A = K_uu
+        else:
+            X = None if self.points is None else np.asarray(self.points, dtype=float)
+            B, aggregate = self._geometry(K_uu, cons, X)
+            opts = {k: _stage(v) for k, v in self.opts.items() if k != "aggregate"}
+            # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
+            opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
+            self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
+            # pyamg leaves coarse A and P, R as BSR (blocks of B's width): its BSR Gauss-Seidel
+            # and BSR products are 2-6x slower per nonzero than CSR here; point GS on CSR instead
+            for lv in self.ml.levels:
+                for attr in ("A", "P", "R"):
+                    M = getattr(lv, attr, None)
+                    if M is not None and M.format != "csr":
+                        setattr(lv, attr, sp.csr_matrix(M))
+        self.timings["setup"] += time.perf_counter() - t0
+        return time.perf_counter() - t0
+
+    def vcycle(self, b):
+        """One V-cycle from a zero guess (no residual norms, unlike ``ml.solve``)."""
+        return self._cycle(0, np.asarray(b, dtype=float))
+
+    def _cycle(self, lvl, b):
+        levels = self.ml.levels
+        if len(levels) == 1:  # small enough for the coarse solver alone
+            return self.ml.coarse_solver(levels[0].A, b)
+        L = levels[lvl]
+        x = np.zeros_like(b)
+        L.presmoother(L.A, x, b)
+        bc = L.R @ (b - L.A @ x)
+        if lvl == len(levels) - 2:
+            xc = self.ml.coarse_solver(levels[-1].A, bc)
+        else:
+            xc = self._cycle(lvl + 1, bc)
+        x += L.P @ xc
+        L.postsmoother(L.A, x, b)
+        return x
+
+    def preconditioner(self, A):
+        n_u, n_m = A.n_u, A.n_m
+        if not n_m:
+            return self.vcycle
+        Z = np.column_stack([self.vcycle(A.K_um[:, k].toarray().ravel()) for k in range(n_m)])
+        # Galerkin S = W^T A W, W = [-Z; I]; with the exact Z it is K_mm - K_mu K_uu^-1 K_um.
+        # Not K_mm - K_mu Z: S ~ 1e-3 K_mm (the cell's soft uniform stretches), so the V-cycle's
+        # error in Z spoils that form to first order and can make it indefinite (capped cell,
+        # hex27 Q2/P1, first load step: eigenvalues [-8e-4, 0.048, 0.50] against the exact
+        # [9e-4, 0.021, 0.48]; CG broke down, GMRES needed 100-500 iterations). W^T A W is SPD
+        # for any Z, and its error is quadratic in that of Z.
+        KZ = A.K_um.T @ Z
+        S = A.K_mm - KZ - KZ.T + Z.T @ (A.K_uu @ Z)
+        S_inv = np.linalg.inv(S)
+
+        def apply(r):
+            yu = self.vcycle(r[:n_u])
+            ym = S_inv @ (r[n_u:] - A.K_um.T @ yu)
+            return np.concatenate([yu - Z @ ym, ym])
+
+        return apply
+
+    def solve(self, K, cons, rhs, rtol=1e-8, indefinite_ok=True):
+        """``indefinite_ok=False``: return at once with status 'indefinite' when CG meets
+        negative curvature (no GMRES or direct fallback; the caller cuts the load step)."""
+        t0 = time.perf_counter()
+        A = _Bordered(*reduce_blocks(K, cons))
+        t1 = time.perf_counter()
+        self.timings["reduce"] += t1 - t0
+        setup = self.setup(A.K_uu, cons)
+        t2 = time.perf_counter()
+        prec = self.preconditioner(A)
+        x, it, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
+        method = "amg-cg"
+        if status == "indefinite" and not indefinite_ok:
+            self.timings["solve"] += time.perf_counter() - t2
+            return x, {"method": method, "iterations": it, "status": status, "setup_time": setup,
+                       "solve_time": time.perf_counter() - t2, "reduce_time": t1 - t0}
+        if status != "ok":
+            op = spla.LinearOperator((len(rhs),) * 2, matvec=A.matvec)
+            Mop = spla.LinearOperator((len(rhs),) * 2, matvec=prec)
+            count = [0]
+            x2, info = spla.gmres(op, rhs, M=Mop, rtol=rtol, restart=100, maxiter=max(1, self.maxiter // 100),
+                                  callback=lambda _: count.__setitem__(0, count[0] + 1), callback_type="pr_norm")
+            it += count[0]
+            method = "amg-gmres"
+            if info == 0:
+                x, status = x2, "ok"
+        t3 = time.perf_counter()
+        self.timings["solve"] += t3 - t2
+        out = {"method": method, "iterations": it, "status": status, "setup_time": setup,
+               "solve_time": t3 - t2, "reduce_time": t1 - t0, "cg_history": hist}
+        if status != "ok":
+            if not self.fallback:
+                return x, out
+            x, info = self._direct.solve(K, cons, rhs)
+            out.update(method=f"{method}->direct", status="ok", direct=info)
+        return x, out
+
+
+def make_linear_solver(kind: str, amg: dict | None = None, maxiter: int = 500, reuse: bool = True,
+                       points=None, nullspace: str = "translations"):
+    """Factory: ``"amg"`` (AMG-CG) or ``"direct"`` (SuperLU). ``points``: mesh node coordinates
+    for geometric aggregation and rigid-body modes (without them, algebraic aggregation);
+    ``nullspace``: AMG's near-nullspace, "translations" or "rigid" (:class:`AMGSolver`)."""
+    if kind == "direct":
+        return DirectSolver()
+    if kind == "amg":
+        return AMGSolver(amg, maxiter=maxiter, reuse=reuse, points=points, nullspace=nullspace)
+    raise ValueError(f"linear solver must be 'amg' or 'direct', got {kind!r}")
+>>>>>>> main
