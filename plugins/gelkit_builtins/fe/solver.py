@@ -10,12 +10,8 @@ A = alpha_par/alpha_perp per accepted step. The material comes from the problem'
 from __future__ import annotations
 
 import time
-<<<<<<< HEAD
-from typing import Annotated, Any, ClassVar, Literal
-=======
 from dataclasses import replace
-from typing import Any, ClassVar, Literal
->>>>>>> main
+from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
 from pydantic import Field, InstanceOf, PlainSerializer
@@ -202,11 +198,8 @@ class HexFESolver:
         # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
         # 34-40 with the translations alone)
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-<<<<<<< HEAD
-                                 points=mesh.points, cells=mesh.cells)
-=======
-                                 points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
->>>>>>> main
+                                 points=mesh.points, cells=mesh.cells,
+                                 nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability_max_dofs=STABILITY_MAX_DOFS[limit == AUTO_DIRECT_MAX_DOFS_THROUGH]
