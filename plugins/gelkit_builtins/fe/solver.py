@@ -11,29 +11,36 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import Any, ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field, field_validator
+from pydantic import Field, InstanceOf, PlainSerializer, field_validator
 
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem, SolveResult
 from gelkit.schema import StrictModel
+from gelkit_builtins.fe.amg import DEFAULT_AMG
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
-from gelkit_builtins.fe.linsolve import DEFAULT_AMG, make_linear_solver
+from gelkit_builtins.fe.linear_solvers import make_linear_solver
+from gelkit_builtins.fe.linsolve import LinearSolver
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
-#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
-#: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
-#: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
-#: 6-10k, and SuperLU's fill grows fast beyond (72 s at 24k))
-AUTO_DIRECT_MAX_DOFS = 8_000
-#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): SuperLU/AMG
-#: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
-#: level (4x unknowns): break-even extrapolated to 40-90k
+
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells. Measured on whole runs of the
+#: capped l/d = 20 cell (bench/bench_auto.py, process CPU time direct/AMG-CG with the hierarchy kept
+#: for the run): 0.92 (hex8, 0.8k unknowns), 0.72 (hex27 n_arc = 1, 1.3k), 1.43 (hex8, 6.6k), 2.10
+#: (hex27, 6.6k); break-even about 1.2k (hex8) and 2.1k (hex27). SuperLU refactorises every Newton
+#: iteration, AMG-CG keeps its hierarchy, and SuperLU's fill grows fast beyond
+AUTO_DIRECT_MAX_DOFS = 2_000
+#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
+#: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
+#: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
+#: check_stability factorises the tangent once per step on cells up to this many unknowns (3-D,
+#: through-fiber): the direct-solver sizes before the "auto" break-even was measured on whole runs
+STABILITY_MAX_DOFS = (8_000, 50_000)
 
 #: a pyamg stage: a name, [name, {options}], or a list of those (one per level)
 Option = str | int | float | bool
@@ -71,6 +78,9 @@ class AMGParams(StrictModel):
     max_coarse: int = Field(DEFAULT_AMG["max_coarse"], ge=1, le=100_000)
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
     max_levels: int = Field(DEFAULT_AMG["max_levels"], ge=1, le=50)
+    p_multigrid: bool = False
+    """hex27 only: coarsen first to the hex8 operator on the same vertices, then smoothed
+    aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it)"""
 
     @field_validator(*AMG_STAGE_NAMES)
     @classmethod
@@ -132,13 +142,16 @@ class HexFESolver:
         """step growth after an easy step"""
         max_cutbacks: int = Field(12, ge=0, le=50)
         """consecutive halvings of a failing step before giving up"""
-        linear: Literal["auto", "amg", "direct"] = "auto"
+        linear: Literal["auto", "amg", "direct"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
         """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
-        AUTO_DIRECT_MAX_DOFS)"""
+        AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
         krylov_maxiter: int = Field(500, ge=1, le=100_000)
-        reuse_hierarchy: bool = True
-        """keep a load step's AMG coarse levels for its later Newton iterations"""
+        reuse_hierarchy: bool | Literal["step", "run"] = "run"
+        """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
+        residual grow 1.5x ("run"), or for a load step's later Newton iterations (true or "step"); false:
+        a new hierarchy every solve. bench/bench_fe.py, capped Fig. 7 cell: "run" takes 0.82x the CPU
+        time of "step" at 6.6k and 18k unknowns"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
@@ -148,7 +161,9 @@ class HexFESolver:
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
-        each solve goes to min(forcing_max, 0.1 tol / |R|))"""
+        each solve goes to min(forcing_max, max(|R|, 0.1 tol / |R|)), with |R| the relative Newton
+        residual: eta ~ |R| keeps Newton quadratic, and 0.1 tol / |R| keeps the last solve accurate
+        enough; on the capped hex27 cell 2.1x fewer CG iterations than 0.1 tol / |R| alone)"""
         fail_fast: bool = True
         """cut a grown load step back at once when its predictor is outside Newton's basin (an
         indefinite tangent in the first iteration, or a line-search step below 1/4), instead of
@@ -156,7 +171,7 @@ class HexFESolver:
         check_stability: bool = False
         """reject a converged step whose reduced tangent is not positive definite (an unstable
         equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
-        one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
+        one extra factorisation per step, on cells up to STABILITY_MAX_DOFS unknowns,
         skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
         paths lose stability part-way"""
         output_part: Literal["eighth", "whole"] | None = None
@@ -248,17 +263,23 @@ class HexFESolver:
             asm.fiber.prestretch(lam_g)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
-        if kind == "auto":
+        self.linear_choice = {"requested": kind if isinstance(kind, str) else "object"}
+        if isinstance(kind, str) and kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
+            self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
+                f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
+                f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
         # an elastic fiber: AMG gets the rotations too (bench/bench_elastic_fiber.py, capped l/d = 20
         # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
         # 34-40 with the translations alone)
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-                                 points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
+                                 points=mesh.points, cells=mesh.cells,
+                                 nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability_max_dofs=limit if p.check_stability else 0,
+                             stability_max_dofs=STABILITY_MAX_DOFS[limit == AUTO_DIRECT_MAX_DOFS_THROUGH]
+                             if p.check_stability else 0,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
@@ -301,13 +322,19 @@ class HexFESolver:
         if run is not None:
             from gelkit_builtins.fe.output import FEOutput
 
+            steps_out = problem.options.get("output_steps", "all" if problem.options.get("vtu", True) else "none")
+            out_kw = dict(model=problem.mixing, nv_vm=problem.nv_vm, output_part=self.params.output_part,
+                          formats=self.params.formats)
             writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
-                                      vtu=problem.options.get("vtu", True), model=problem.mixing,
-                                      nv_vm=problem.nv_vm, output_part=self.params.output_part,
-                                      formats=self.params.formats)
+                                     vtu=steps_out == "all", **out_kw)
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)
+            if writer is not None and steps_out == "last":  # the final state's VTU, the CSV rewritten unchanged
+                final = FEOutput.for_run(run, problem.mesh, name=writer.name, vtu=True, **out_kw)
+                final.rows = writer.rows[:-1]
+                final.after_step(records[-1], cons.expand(newton.last_q), state)
+                writer = final  # its finish() converts the series it wrote (formats)
         except ConvergenceError as e:
             e.history["stats"] = self._stats(asm, cons, lin, newton, t_start)
             e.history["steps"] = list(records)
@@ -332,6 +359,8 @@ class HexFESolver:
                      "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber"),
                      "fiber_material": mesh.info.get("fiber_material", "rigid")},
             "linear_solver": lin.name,
+            "linear": {**(lin.describe() if hasattr(lin, "describe") else {"repr": repr(lin)}),
+                       **getattr(self, "linear_choice", {})},
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
                         "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,

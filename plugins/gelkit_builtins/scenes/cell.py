@@ -116,6 +116,9 @@ class CellContraction:
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
+        output_steps: Literal["all", "last", "none"] = "all"
+        """which load steps get a VTU file (NAME/NAME_<k>.vtu in NAME.pvd): every step, the final
+        state only, or none (the CSV and run.json are always written; "none" does not load vtk)"""
         error_estimate: Literal["auto", "finer", "none"] = "auto"
         """a posteriori discretisation error of the result: auto (companion solves on the coarser
         meshes refine m-1, m-2; at refine 1 on refine 2 when it has at most error_max_unknowns
@@ -196,7 +199,7 @@ class CellContraction:
         mesh = self.geometry.build()
         lam_par = None if p.eps_par is None else 1.0 + p.eps_par
         return CellProblem(mesh, self.model, p.nv_vm, p.phi_i, self.stimulus_path(), lam_par=lam_par,
-                           options={"name": p.name})
+                           options={"name": p.name, "output_steps": p.output_steps})
 
     def values(self, result) -> dict[str, float]:
         """The reported quantities of a solve (its last step)."""
