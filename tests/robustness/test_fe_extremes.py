@@ -110,15 +110,16 @@ def test_one_initial_step_is_cut_back_without_inadmissible_states(admissibility_
 
 def test_stability_check_stops_where_the_path_loses_stability(admissibility_spy):
     """Nv/Vm = 1e-6 (hex27 level 0): the converged states have negative tangent eigenvalues from
-    chi ~ 0.5605 on (measured by a dense eigensolver along the path). With check_stability the
-    solver cuts back there and fails cleanly instead of following the unstable branch."""
-    sc, out, err, _ = run_cell(THROUGH, {"nv_vm": 1e-6}, {"check_stability": True})
+    chi ~ 0.5599 on (measured by a dense eigensolver along the path). With on_unstable = "stop"
+    the solver bisects the onset and fails cleanly instead of following the unstable branch."""
+    sc, out, err, _ = run_cell(THROUGH, {"nv_vm": 1e-6}, {"on_unstable": "stop"})
     assert err is not None, "the path was expected to lose stability"
-    assert "unstable equilibrium" in str(err) and "chi =" in str(err)
+    assert "loses stability" in str(err) and "chi =" in str(err)
     chi_i, chi_f = sc.stimulus_path()
     assert 0.559 < err.reached < 0.5606
     assert len(err.history["steps"]) == err.step
-    assert err.history["stats"]["iterations"]["unstable"] >= 1
+    lost = err.history["stats"]["stability"]["lost"]
+    assert err.reached <= lost["stimulus_stable"] < lost["stimulus_unstable"] < 0.5606
     assert admissibility_spy == []
 
 

@@ -38,6 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gelkit_builtins.fe.elements import element_for
+from gelkit.thermo import mixing_density
 from gelkit_builtins.fe.material import det3, inv3
 
 FORMULATIONS = ("full", "mixed")
@@ -160,6 +161,70 @@ class Assembler:
         phi0 = self.material.phi0
         return bool(np.isfinite(vol) and vol > phi0 * (1 + margin) and jmin > 0)
 
+    # ------------------------------------------------------------------ energy / boundary
+    def energy(self, u, s) -> float:
+        """Total energy E(u) of the cell (kT/v times volume), whose gradient is :meth:`residual`.
+
+        Full: sum_c int W(F) dV with W of Eq. 22. Mixed: sum_c int [phi0 W_net(I1, J) + J f_mix at
+        theta = Pi J] dV, the network (Eq. 2, with its -ln J barrier) at the Gauss points and only
+        the mixing energy on the projected volume ratio (module docstring). Requires an admissible
+        u (:meth:`admissible`); the free macroscopic stretch does no external work, so equilibrium
+        is a stationary point of E and a stable one a local minimum.
+        """
+        mat = self.material
+        phi0 = mat.phi0
+        E = 0.0
+        for sl in self._slices:
+            _, F_iJqc = self._kinematics(u, sl)
+            dV_qc = self.dV_qc[:, sl]
+            if self.formulation == "full":
+                W_qc = mat.energy(F_iJqc, s)
+            else:
+                I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
+                J_qc = det3(F_iJqc)
+                theta_qc = self._project(J_qc, sl)
+                W_qc = (phi0 * mat.network.energy(phi0 ** (-2 / 3) * I1_qc, J_qc / phi0)
+                        + mixing_density(mat.mixing, theta_qc, phi0, s)[0])
+            E += float((W_qc * dV_qc).sum())
+        return E
+
+    def max_step(self, u, du, fraction: float = 0.95, margin: float = 0.0, cap: float = 1.0) -> float:
+        """Largest alpha in (0, cap] such that u + a du keeps every Gauss point admissible for all
+        0 <= a <= alpha, with at most ``fraction`` of each point's distance to the boundary used up
+        (fraction-to-boundary rule of interior-point methods):
+
+            J_q(a) - b >= (1 - fraction) (J_q(0) - b),   b = phi0 (1 + margin)   (full: J; mixed: theta)
+            J_q(a) >= (1 - fraction) J_q(0)                                      (mixed: Gauss-point J)
+
+        J_q(a) = det(F + a G) = J (1 + a tr M + a^2 (tr^2 M - tr M^2)/2 + a^3 det M), M = F^-1 G, is a
+        cubic in a; theta = Pi J is the same cubic with projected coefficients. The first root of
+        each cubic in (0, cap] is found directly (:func:`first_root`), so no trial is rejected.
+        """
+        phi0 = self.material.phi0
+        b = phi0 * (1 + margin)
+        alpha = float(cap)
+        for sl in self._slices:
+            dNdX_aJqc, F_iJqc = self._kinematics(u, sl)
+            du_aic = du.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+            G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdX_aJqc)
+            Fi_JiQc, J_qc = inv3(F_iJqc)
+            M_ijqc = np.einsum("iKqc,Kjqc->ijqc", Fi_JiQc, G_iJqc)
+            tr = np.einsum("iiqc->qc", M_ijqc)
+            tr2 = np.einsum("ijqc,jiqc->qc", M_ijqc, M_ijqc)
+            coef_kqc = J_qc * np.stack([np.ones_like(tr), tr, 0.5 * (tr**2 - tr2), det3(M_ijqc)])
+            if self.formulation == "full":
+                vol_kqc, floor = coef_kqc, b
+            else:
+                vol_kqc = np.stack([self._project(c_qc, sl) for c_qc in coef_kqc])
+                floor = b
+                gauss = coef_kqc.copy()
+                gauss[0] *= fraction  # J_q(a) - (1 - fraction) J_q(0)
+                alpha = min(alpha, first_root(gauss.reshape(4, -1), alpha))
+            slack_kqc = vol_kqc.copy()
+            slack_kqc[0] = fraction * (vol_kqc[0] - floor)
+            alpha = min(alpha, first_root(slack_kqc.reshape(4, -1), alpha))
+        return alpha
+
     # ------------------------------------------------------------------ residual / tangent
     def residual(self, u, s, tangent: bool = True):
         """Internal force f (n_dof,) and, if ``tangent``, the CSR tangent K (n_dof, n_dof)."""
@@ -241,6 +306,44 @@ class Assembler:
         w_ac = np.einsum("aqc,qc->ac", w_aqc, self.dV_qc)
         nodal = np.bincount(self.mesh.cells.T.ravel(), weights=w_ac.ravel(), minlength=self.mesh.n_points)
         return self.material.shear_modulus * float(np.linalg.norm(np.repeat(nodal, 3)))
+
+
+def first_root(coef_kn, cap: float, iterations: int = 60) -> float:
+    """Smallest a in (0, cap] where any cubic p_n(a) = sum_k coef_kn[k] a^k (coef_kn[0] > 0) reaches
+    zero, or ``cap`` if none does. Between successive critical points (roots of p', closed form)
+    p is monotone, so the first candidate (critical point or cap) with p <= 0 brackets the first
+    root after the previous candidate; the roots are then bisected for all cubics at once."""
+    c0, c1, c2, c3 = coef_kn
+    pval = lambda a: c0 + a * (c1 + a * (c2 + a * c3))  # noqa: E731
+    # critical points of p: 3 c3 a^2 + 2 c2 a + c1 = 0
+    qa, qb, qc = 3 * c3, 2 * c2, c1
+    disc = qb**2 - 4 * qa * qc
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
+        r1 = np.where(qa != 0, (-qb - sq) / (2 * qa), np.where(qb != 0, -qc / qb, np.nan))
+        r2 = np.where(qa != 0, (-qb + sq) / (2 * qa), np.nan)
+    crit = np.sort(np.stack([r1, r2]), axis=0)  # nan sorts last
+    cand = np.concatenate([crit, np.full((1, len(c0)), float(cap))])
+    cand = np.where((cand > 0) & (cand < cap), cand, np.nan)
+    cand[2] = cap
+    cand = np.sort(cand, axis=0)
+    lo = np.zeros(len(c0))
+    hi = np.full(len(c0), np.nan)
+    for a in cand:  # at most three candidates, ascending
+        ok = np.isfinite(a) & np.isnan(hi)
+        neg = ok & (pval(np.where(ok, a, 0.0)) <= 0)
+        hi = np.where(neg, a, hi)
+        lo = np.where(ok & ~neg, a, lo)
+    bad = np.isfinite(hi)
+    if not np.any(bad):
+        return float(cap)
+    lo, hi = lo[bad], hi[bad]
+    c = [ck[bad] for ck in coef_kn]
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        pos = c[0] + mid * (c[1] + mid * (c[2] + mid * c[3])) > 0
+        lo, hi = np.where(pos, mid, lo), np.where(pos, hi, mid)
+    return float(min(lo.min(), cap))
 
 
 def pressure_basis(X_Iqc, dV_qc, degree: int):

@@ -1,18 +1,38 @@
-"""Adaptive load stepping and Newton's method with an admissible line search.
+"""Adaptive load stepping and Newton's method with an energy line search and a stability check.
 
 The load parameter t runs from 0 to 1; ``stimulus(t)`` gives the model's stimulus (chi or T).
 Each step starts from a secant predictor (kept only if admissible), Newton iterates on the
-reduced residual R = T^T f(T q + g), and a backtracking line search accepts a trial only if
-every Gauss point stays admissible (J > phi0, i.e. phi < 1) and the residual norm falls.
+reduced residual R = T^T f(T q + g) = dE/dq, E the cell's energy (:meth:`Assembler.energy`: the
+free macroscopic stretch does no external work, so equilibria are stationary points of E).
 Residual norms are relative to the force scale mu * ||int |grad N| dV|| (mu the gel's shear
 modulus), so the tolerance is dimensionless. A failed step is halved; easy steps grow x1.5.
 
-No state with J <= phi0 (a collapsed or inverted element) is ever passed to the material: the
-predictor and every line-search trial are checked first and rejected, which shortens the step.
+Line search (``line_search = "energy"``): the step along the Newton direction d starts at the
+fraction-to-boundary length min(1, a_max), a_max the largest step that keeps every Gauss point
+admissible (J > phi0, i.e. phi < 1; theta > phi0 and J > 0 for the mixed elements) with at most
+``boundary_fraction`` of each point's distance to the boundary used up, computed directly from
+the cubic det(F + a dF) (:meth:`Assembler.max_step`); it then backtracks (quadratic
+interpolation) until Armijo's condition E(q + a d) <= E(q) + c a R.d holds. Where d is not a
+descent direction (indefinite tangent) or the energy change is below round-off (near
+convergence), a trial is accepted when the residual norm falls instead. ``"residual"`` keeps the
+older rule: halve from a = 1, rejecting inadmissible trials, until the residual norm falls.
+A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
+``max_step_line_search_cuts`` is cut back.
+
+No state with J <= phi0 (a collapsed or inverted element) is ever passed to the material.
 A non-finite residual or tangent at an admissible state is a fault of the material or mixing
 model, not of the step size: it is not cut back but raised at once as a ConvergenceError that
 names the step, the stimulus and the cells where it appeared (:class:`NonFinite`). A linear
 solve that fails (singular tangent) or returns a non-finite correction cuts the step back.
+
+Stability: every converged step is checked (:mod:`gelkit_builtins.fe.stability`: inertia of
+the reduced tangent up to ``stability_max_dofs`` unknowns, LOBPCG with the AMG preconditioner
+above) unless ``stability = "off"``; its verdict is ``hist["stability"]``. Where the path first
+turns unstable the onset is bisected (``onset_bisections``) and ``on_unstable`` decides:
+"warn" continues and records the stimulus where stability was lost (``self.stability_lost``),
+"stop" raises a ConvergenceError keeping the stable steps, "perturb" pushes the state along the
+unstable mode both ways, relaxes it with descent Newton and follows the lower-energy stable
+branch, reporting both energies.
 
 Hooks (FElupe-style lifecycle): callables attached to ``Newton.hooks[name]`` with names
 ``before_step(t, s)``, ``after_iteration(info)``, ``after_step(record, u)``.
@@ -26,6 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gelkit.errors import ConvergenceError
+from gelkit_builtins.fe.stability import UNSTABLE, StabilityVerdict
 
 
 @dataclass
@@ -41,9 +62,24 @@ class NewtonOptions:
     admissible_margin: float = 1e-10
     predictor: bool = True
     divergence: float = 1e6
-    #: check that each converged step is a stable equilibrium (reduced tangent positive definite,
-    #: by the inertia of a diagonal-pivoted LU) up to this many unknowns; 0 switches it off
-    stability_max_dofs: int = 0
+    #: "auto": check every converged step for stability (stability module); "off": skip (the
+    #: verdict is then "not checked")
+    stability: str = "auto"
+    #: inertia of an exact factorisation up to this many unknowns, LOBPCG (AMG-preconditioned) above
+    stability_max_dofs: int = 8000
+    #: what an unstable converged step does: "warn", "stop" or "perturb" (module docstring)
+    on_unstable: str = "warn"
+    #: bisections of the stimulus interval where the path first turns unstable
+    onset_bisections: int = 8
+    #: "energy" (Armijo on the total energy, fraction-to-boundary start) or "residual"
+    line_search: str = "energy"
+    #: fraction of each Gauss point's distance to the admissibility boundary a Newton step may use
+    boundary_fraction: float = 0.95
+    #: Armijo constant c of E(q + a d) <= E(q) + c a R.d
+    armijo: float = 1e-4
+    #: cut a load step back once its Krylov iterations / line-search cuts exceed these
+    max_step_krylov: int = 5000
+    max_step_line_search_cuts: int = 40
     #: largest relative tolerance of an iterative linear solve (the forcing term of inexact
     #: Newton, min(forcing_max, 0.1 tol / |R|)); a direct solve is exact anyway
     forcing_max: float = 1e-4
@@ -69,32 +105,6 @@ class NonFinite(Exception):
     history: dict = field(default_factory=dict)
 
 
-def negative_pivots(K, cons) -> int:
-    """Number of negative eigenvalues of the reduced tangent T^T K T (Sylvester's law of inertia).
-
-    K_uu is factorised by SuperLU with diagonal pivoting in symmetric mode (P K P^T = L D L^T up to
-    scaling, so the signs of U's diagonal are the inertia); the macroscopic block adds the inertia
-    of its Schur complement (Haynsworth). A zero pivot counts as negative (singular: not stable).
-    """
-    import scipy.sparse.linalg as spla
-
-    from gelkit_builtins.fe.linsolve import reduce_blocks
-
-    K_uu, K_um, K_mm = reduce_blocks(K, cons)
-    K_uu = (0.5 * (K_uu + K_uu.T)).tocsc()
-    try:
-        lu = spla.splu(K_uu, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-    except RuntimeError:  # exactly singular
-        return 1
-    d = lu.U.diagonal()
-    neg = int((d <= 0).sum())
-    if K_mm.shape[0]:
-        S = K_mm - K_um.T @ lu.solve(K_um.toarray())
-        neg += int((np.linalg.eigvalsh(0.5 * (S + S.T)) <= 0).sum())
-    return neg
-
-
 class Newton:
     """Drives an :class:`Assembler` with :class:`Constraints` and a linear solver."""
 
@@ -106,7 +116,14 @@ class Newton:
         self.scale = assembler.force_scale()
         self.hooks = {"before_step": [], "after_iteration": [], "after_step": []}
         self.counters = {"newton": 0, "krylov": 0, "linear_solves": 0, "cutbacks": 0,
-                         "line_search_cuts": 0, "unstable": 0}
+                         "line_search_cuts": 0}
+        #: verdicts so far by status ("stable", "unstable", "not checked")
+        self.stability_counts: dict[str, int] = {}
+        #: where the path first lost stability (set by :meth:`run`), None while it has not
+        self.stability_lost: dict | None = None
+        self._last_mode = None
+        #: reports of the "perturb" escapes (energies of the unstable state and the branches)
+        self.perturbed: list[dict] = []
 
     def _call(self, name, *args):
         for h in self.hooks[name]:
@@ -155,21 +172,51 @@ class Newton:
             parts.append(f"(mixing model {model_name}; no single cell's stress is non-finite)")
         return "; ".join(parts)
 
-    def solve_at(self, q0, s, grown: bool = False):
-        """Newton at fixed stimulus from q0. Returns (q, history); raises StepFailure."""
+    def solve_at(self, q0, s, grown: bool = False, check: bool = True):
+        """Newton at fixed stimulus from q0. Returns (q, history) with the stability verdict in
+        ``history["stability"]`` (``check=False``: "not checked"); raises StepFailure."""
         q, hist = self._newton(q0, s, grown)
-        opt = self.opt
-        if opt.stability_max_dofs and self.cons.n_q <= opt.stability_max_dofs:
-            _, _, K = self.residual_q(q, s, hist=hist)
-            neg = negative_pivots(K, self.cons)
-            hist["negative_pivots"] = neg
-            if neg:
-                self.counters["unstable"] += 1
-                raise StepFailure(f"Newton converged to an unstable equilibrium ({neg} negative "
-                                  "eigenvalue(s) of the tangent)", hist)
+        hist["stability"] = self.stability(q, s) if check else StabilityVerdict.skipped("not asked")
         return q, hist
 
-    def _newton(self, q0, s, grown: bool = False):
+    # ------------------------------------------------------------------ stability
+    def stability(self, q, s) -> StabilityVerdict:
+        """The verdict of the converged state q (module docstring; counted in ``stability_counts``)."""
+        from gelkit_builtins.fe import stability as st
+
+        opt = self.opt
+        if opt.stability == "off":
+            v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
+        else:
+            _, _, K = self.residual_q(q, s)
+            if self.cons.n_q <= opt.stability_max_dofs:
+                v = st.inertia_check(K, self.cons)
+            else:
+                v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)
+        if v.mode is not None:
+            self._last_mode = v.mode
+        return v
+
+    def _count(self, hist):
+        st = hist["stability"].status
+        self.stability_counts[st] = self.stability_counts.get(st, 0) + 1
+
+    def _preconditioner(self, K):
+        """The AMG preconditioner of the linear solver for K (None for a direct solver)."""
+        lin = self.lin
+        if not (hasattr(lin, "setup") and hasattr(lin, "preconditioner")):
+            return None
+        from gelkit_builtins.fe.linsolve import _Bordered, reduce_blocks
+
+        A = _Bordered(*reduce_blocks(K, self.cons))
+        lin.setup(A.K_uu, self.cons)
+        return lin.preconditioner(A)
+
+    # ------------------------------------------------------------------ Newton
+    def _newton(self, q0, s, grown: bool = False, descent: bool = False):
+        """Newton iterations at fixed s. ``descent``: make every direction a descent direction of
+        the energy (shifted tangent K + sigma diag|K| where R.d >= 0), so that Newton runs
+        downhill from a saddle instead of back to it ("perturb")."""
         opt = self.opt
         q = q0.copy()
         hist = {"residual": [], "krylov": [], "line_search": [], "linear": []}
@@ -178,6 +225,7 @@ class Newton:
         hist["residual"].append(r)
         r0 = max(r, 1e-300)
         fail_fast = grown and opt.fail_fast
+        step_krylov = step_cuts = 0
         for it in range(opt.max_iter + 1):
             if r < opt.tol:
                 return q, hist
@@ -186,9 +234,44 @@ class Newton:
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
             rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, opt.forcing_max))
+            dq, info = self._direction(K, R, rtol, not (fail_fast and it == 0), descent, hist)
+            step_krylov += info.get("iterations", 0)
+            if fail_fast and it == 0 and info.get("status") == "indefinite":
+                raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
+            if opt.line_search == "energy":
+                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist)
+            else:
+                qt, rt, alpha, cuts = self._residual_line_search(q, r, dq, s, hist)
+            step_cuts += cuts
+            hist["line_search"].append(alpha)
+            if qt is None:
+                raise StepFailure("line search found no admissible decrease", hist)
+            if fail_fast and alpha < 0.25:
+                raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
+            if step_krylov > opt.max_step_krylov or step_cuts > opt.max_step_line_search_cuts:
+                raise StepFailure(f"the step cost {step_krylov} Krylov iterations and {step_cuts} "
+                                  f"line-search cuts (caps {opt.max_step_krylov}, "
+                                  f"{opt.max_step_line_search_cuts})", hist)
+            q = qt
+            self.counters["newton"] += 1
+            self._call("after_iteration", {"iteration": it + 1, "residual": rt, "alpha": alpha,
+                                           "linear": info})
+            if rt is not None and rt < opt.tol:
+                hist["residual"].append(rt)
+                return q, hist
+            u, R, K = self.residual_q(q, s, hist=hist)
+            r = np.linalg.norm(R) / self.scale
+            hist["residual"].append(r)
+        raise StepFailure(f"no convergence in {opt.max_iter} Newton iterations", hist)
+
+    def _direction(self, K, R, rtol, indefinite_ok, descent, hist):
+        """Newton direction -K^-1 R (with ``descent``: shifted until R.d < 0)."""
+        shift = 0.0
+        diag = None
+        for _ in range(8 if descent else 1):
+            Ks = K if shift == 0.0 else K + shift * diag
             try:
-                dq, info = self.lin.solve(K, self.cons, -R, rtol=rtol,
-                                          indefinite_ok=not (fail_fast and it == 0))
+                dq, info = self.lin.solve(Ks, self.cons, -R, rtol=rtol, indefinite_ok=indefinite_ok)
             except (RuntimeError, np.linalg.LinAlgError) as exc:  # e.g. SuperLU: exactly singular
                 raise StepFailure(f"linear solve failed ({exc})", hist) from None
             if not np.all(np.isfinite(dq)):
@@ -197,36 +280,64 @@ class Newton:
             self.counters["krylov"] += info.get("iterations", 0)
             hist["krylov"].append(info.get("iterations", 0))
             hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
-            if fail_fast and it == 0 and info.get("status") == "indefinite":
-                raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
-            alpha, accepted = 1.0, False
-            for _ in range(opt.max_line_search):
-                qt = q + alpha * dq
-                ut = self.cons.expand(qt)
-                if self.asm.admissible(ut, opt.admissible_margin):
+            if not descent or R @ dq < 0:
+                break
+            import scipy.sparse as sp
+
+            if diag is None:
+                diag = sp.diags(np.abs(K.diagonal()))
+            shift = 1e-3 if shift == 0.0 else 10 * shift
+        return dq, info
+
+    def _energy_line_search(self, q, u, R, r, dq, s, hist):
+        """Armijo backtracking on the energy from the fraction-to-boundary step (module
+        docstring). Returns (q_trial, residual or None, alpha, cuts); q_trial None on failure."""
+        opt, asm = self.opt, self.asm
+        du = self.cons.T @ dq
+        alpha = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
+        slope = float(R @ dq)
+        E0 = asm.energy(u, s)
+        resolvable = slope < 0 and abs(alpha * slope) > 1e-10 * max(abs(E0), 1e-300)
+        cuts = 0
+        for _ in range(opt.max_line_search):
+            qt = q + alpha * dq
+            ut = self.cons.expand(qt)
+            if asm.admissible(ut, opt.admissible_margin):  # holds by construction (round-off guard)
+                if resolvable:
+                    Et = asm.energy(ut, s)
+                    if Et <= E0 + opt.armijo * alpha * slope:
+                        return qt, None, alpha, cuts
+                    # minimiser of the quadratic through E0, slope and Et, kept in [0.1, 0.5] alpha
+                    a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
+                    a_new = float(np.clip(a_new, 0.1 * alpha, 0.5 * alpha))
+                else:
                     _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
                     rt = np.linalg.norm(Rt) / self.scale
                     if rt < (1 - 1e-4 * alpha) * r:
-                        accepted = True
-                        break
-                alpha *= 0.5
-                self.counters["line_search_cuts"] += 1
-            hist["line_search"].append(alpha if accepted else 0.0)
-            if not accepted:
-                raise StepFailure("line search found no admissible decrease", hist)
-            if fail_fast and alpha < 0.25:
-                raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
-            q = qt
-            self.counters["newton"] += 1
-            self._call("after_iteration", {"iteration": it + 1, "residual": rt, "alpha": alpha,
-                                           "linear": info})
-            if rt < opt.tol:
-                hist["residual"].append(rt)
-                return q, hist
-            u, R, K = self.residual_q(q, s, hist=hist)
-            r = np.linalg.norm(R) / self.scale
-            hist["residual"].append(r)
-        raise StepFailure(f"no convergence in {opt.max_iter} Newton iterations", hist)
+                        return qt, rt, alpha, cuts
+                    a_new = 0.5 * alpha
+            else:
+                a_new = 0.5 * alpha
+            alpha = a_new
+            cuts += 1
+            self.counters["line_search_cuts"] += 1
+        return None, None, 0.0, cuts
+
+    def _residual_line_search(self, q, r, dq, s, hist):
+        """The older rule: halve from 1, rejecting inadmissible trials, until |R| falls."""
+        opt = self.opt
+        alpha, cuts = 1.0, 0
+        for _ in range(opt.max_line_search):
+            qt = q + alpha * dq
+            if self.asm.admissible(self.cons.expand(qt), opt.admissible_margin):
+                _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
+                rt = np.linalg.norm(Rt) / self.scale
+                if rt < (1 - 1e-4 * alpha) * r:
+                    return qt, rt, alpha, cuts
+            alpha *= 0.5
+            cuts += 1
+            self.counters["line_search_cuts"] += 1
+        return None, None, 0.0, cuts
 
     def run(self, stimulus, q0=None, record=None):
         """March t from 0 to 1. ``record(t, s, q, u, hist)`` builds each step's record.
@@ -251,6 +362,9 @@ class Newton:
             raise ConvergenceError(f"non-finite material response in the initial state: {e.where}", step=0,
                                    stimulus=s0, history={"newton": e.history, "steps": steps,
                                                          "non_finite": e.where}) from None
+        if hist["stability"].status == UNSTABLE:
+            q, hist = self._on_unstable(stimulus, None, None, 0.0, q, hist, steps)
+        self._count(hist)
         self.last_q = q
         rec = record(0.0, s0, q, self.cons.expand(q), hist, time.perf_counter() - t0)
         steps.append(rec)
@@ -301,6 +415,9 @@ class Newton:
                         step=len(steps), stimulus=s, reached=stimulus(t),
                         history={"failures": failures, "steps": steps}, locate=False) from None
                 continue
+            if hist["stability"].status == UNSTABLE:
+                q_new, hist = self._on_unstable(stimulus, t, q, t_new, q_new, hist, steps)
+            self._count(hist)
             cut = 0
             q_prev, dt_prev = q, t_new - t
             q, t = q_new, t_new
@@ -311,3 +428,107 @@ class Newton:
             if len(hist["residual"]) - 1 <= opt.easy_iterations:
                 dt *= opt.growth
         return steps
+
+    # ------------------------------------------------------------------ unstable states
+    def _on_unstable(self, stimulus, t, q, t_new, q_new, hist, steps):
+        """An accepted step came out unstable: locate the onset (first time), then warn, stop or
+        perturb (``on_unstable``). Returns the state and history to accept."""
+        opt, name = self.opt, self.stimulus_name
+        v = hist["stability"]
+        if self.stability_lost is None:
+            lost = {"step": len(steps), "stimulus_unstable": stimulus(t_new), "negative": v.negative,
+                    "min_eigenvalue": v.min_eigenvalue, "method": v.method}
+            if t is None:
+                lost["stimulus_stable"] = None
+            else:
+                lost.update(self._bisect_onset(stimulus, t, q, t_new))
+            self.stability_lost = lost
+            where = (f"at the initial state {name} = {lost['stimulus_unstable']:.10g}" if t is None else
+                     f"between {name} = {lost['stimulus_stable']:.8g} (stable) and "
+                     f"{lost['stimulus_unstable']:.8g} (unstable)")
+            detail = (f"{v.negative} negative eigenvalue(s) of the reduced tangent"
+                      if v.negative is not None else f"smallest eigenvalue {v.min_eigenvalue:.3g}")
+            lost["message"] = f"the equilibrium path loses stability {where}: {detail}"
+            if opt.on_unstable == "stop":
+                raise ConvergenceError(
+                    f"load step {len(steps)}: {lost['message']}; on_unstable = 'stop' ends the run "
+                    f"there. {len(steps)} stable step(s) are kept.", step=len(steps),
+                    stimulus=stimulus(t_new), reached=stimulus(t) if t is not None else None,
+                    history={"steps": steps, "stability_lost": lost}, locate=False)
+            import warnings
+
+            warnings.warn(f"gelkit: {lost['message']}; on_unstable = '{opt.on_unstable}' "
+                          + ("follows the lower-energy branch where one is found" if opt.on_unstable == "perturb"
+                             else "continues along the unstable branch (the steps are marked in the CSV)"),
+                          StabilityWarning, stacklevel=2)
+        if opt.on_unstable == "perturb":
+            return self._perturb(q_new, stimulus(t_new), hist)
+        return q_new, hist
+
+    def _bisect_onset(self, stimulus, t_lo, q_lo, t_hi) -> dict:
+        """Bisect [t_lo (stable), t_hi (unstable)] for the stimulus where stability is lost."""
+        for _ in range(self.opt.onset_bisections):
+            t_mid = 0.5 * (t_lo + t_hi)
+            try:
+                q_mid, h = self.solve_at(q_lo, stimulus(t_mid))
+            except StepFailure:
+                break
+            if h["stability"].status == UNSTABLE:
+                t_hi = t_mid
+            elif h["stability"].status == "stable":
+                t_lo, q_lo = t_mid, q_mid
+            else:
+                break
+        return {"stimulus_stable": stimulus(t_lo), "stimulus_unstable": stimulus(t_hi)}
+
+    def _perturb(self, q, s, hist):
+        """Push q along its unstable mode both ways, relax each with descent Newton, and follow
+        the lowest-energy stable branch found below the unstable state's energy. The report
+        (energies, branches, where the mode lives) goes to ``hist["perturb"]`` and
+        ``self.perturbed``."""
+        from gelkit_builtins.fe.stability import mode_localisation
+
+        asm, cons, opt = self.asm, self.cons, self.opt
+        v = hist["stability"]
+        u = cons.expand(q)
+        E_u = asm.energy(u, s)
+        size = float(np.ptp(asm.mesh.points, axis=0).max())
+        report = {"stimulus": s, "energy_unstable": E_u, "branches": [], "followed": None,
+                  "mode": mode_localisation(asm, cons, u, v.mode)}
+        best = None
+        for sign in (1.0, -1.0):
+            d = sign * v.mode
+            du = cons.T @ d
+            a = 1e-4 * size / max(float(np.abs(du).max()), 1e-300)
+            a_max = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1e6 * a)
+            a = min(a, 0.5 * a_max)
+            E_a = asm.energy(cons.expand(q + a * d), s)
+            while 2 * a <= a_max:  # follow the mode downhill while the energy falls
+                E_2a = asm.energy(cons.expand(q + 2 * a * d), s)
+                if E_2a >= E_a:
+                    break
+                a, E_a = 2 * a, E_2a
+            try:
+                q_b, h_b = self._newton(q + a * d, s, descent=True)
+            except StepFailure as e:
+                report["branches"].append({"sign": sign, "converged": False, "reason": e.reason})
+                continue
+            v_b = self.stability(q_b, s)
+            h_b["stability"] = v_b
+            E_b = asm.energy(cons.expand(q_b), s)
+            moved = float(np.linalg.norm(cons.T @ (q_b - q), np.inf))
+            report["branches"].append({"sign": sign, "converged": True, "energy": E_b,
+                                       "stability": v_b.status, "max_displacement_change": moved})
+            if v_b.status == "stable" and E_b < E_u - 1e-12 * abs(E_u) and (best is None or E_b < best[0]):
+                best = (E_b, q_b, h_b, sign)
+        self.perturbed.append(report)
+        if best is None:
+            hist["perturb"] = report
+            return q, hist
+        report["followed"] = best[3]
+        best[2]["perturb"] = report
+        return best[1], best[2]
+
+
+class StabilityWarning(UserWarning):
+    """The equilibrium path lost stability (``on_unstable = "warn"`` or ``"perturb"``)."""

@@ -14,7 +14,7 @@ With ``run=None`` nothing is written.
 from __future__ import annotations
 
 CSV_COLUMNS = ("step", "stimulus", "alpha_perp", "alpha_par", "A", "mean_phi", "newton_iterations",
-               "krylov_iterations", "time", "residual", "alpha_perp_y", "t")
+               "krylov_iterations", "time", "residual", "alpha_perp_y", "t", "stability", "min_eigenvalue")
 
 
 class FEOutput:

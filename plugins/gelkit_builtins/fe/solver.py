@@ -88,12 +88,23 @@ class HexFESolver:
         """cut a grown load step back at once when its predictor is outside Newton's basin (an
         indefinite tangent in the first iteration, or a line-search step below 1/4), instead of
         damped Newton (NewtonOptions.fail_fast)"""
-        check_stability: bool = False
-        """reject a converged step whose reduced tangent is not positive definite (an unstable
-        equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
-        one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
-        skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
-        paths lose stability part-way (issue 6 report)"""
+        check_stability: bool = True
+        """check every converged step for stability (the reduced tangent positive definite): the
+        inertia of an exact factorisation on cells up to the direct-solver sizes
+        (AUTO_DIRECT_MAX_DOFS*), an AMG-preconditioned LOBPCG estimate of the smallest eigenvalue
+        above. The CSV's ``stability`` column says "stable", "unstable" or "not checked" per step;
+        false skips the check ("not checked")"""
+        on_unstable: Literal["warn", "stop", "perturb"] = "warn"
+        """what an unstable step does: warn (continue along the unstable branch, mark the steps and
+        warn naming the stimulus where stability was lost), stop (fail there, keeping the stable
+        steps), perturb (push along the unstable mode and follow the lower-energy stable branch)"""
+        line_search: Literal["energy", "residual"] = "energy"
+        """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
+        the older residual-norm backtracking"""
+        max_step_krylov: int = Field(5000, ge=1)
+        """Krylov iterations a load step may use before it is cut back"""
+        max_step_line_search_cuts: int = Field(40, ge=1)
+        """line-search cuts a load step may use before it is cut back"""
 
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
@@ -150,7 +161,10 @@ class HexFESolver:
                                  points=mesh.points)
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability_max_dofs=limit if p.check_stability else 0,
+                             stability="auto" if p.check_stability else "off", stability_max_dofs=limit,
+                             on_unstable=p.on_unstable, line_search=p.line_search,
+                             max_step_krylov=p.max_step_krylov,
+                             max_step_line_search_cuts=p.max_step_line_search_cuts,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
@@ -177,7 +191,8 @@ class HexFESolver:
                     "alpha_perp": float(alpha[0]), "alpha_perp_y": float(alpha[1]), "alpha_par": float(alpha[2]),
                     "A": float(alpha[2] / alpha[0]), "mean_phi": mean_phi,
                     "newton_iterations": int(n_new), "krylov_iterations": int(k_new),
-                    "residual": float(hist["residual"][-1]), "time": float(dt)}
+                    "residual": float(hist["residual"][-1]), "time": float(dt),
+                    **hist["stability"].row()}
 
         records: list = []
 
@@ -228,7 +243,21 @@ class HexFESolver:
                         "krylov": lt["solve"] if lin.name == "amg" else 0.0,
                         "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
             "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},
+            "stability": stability_summary(newton),
         }
+
+
+def stability_summary(newton) -> dict:
+    """run.json's account of the stability checks: steps per verdict, where the path lost
+    stability (None if no checked step was unstable), the "perturb" reports. Only checks that
+    were made are counted: a run with the check off has only "not checked" steps."""
+    counts = {k: newton.stability_counts.get(k, 0) for k in ("stable", "unstable", "not checked")}
+    lost = newton.stability_lost
+    out = {"steps": counts, "on_unstable": newton.opt.on_unstable,
+           "lost": None if lost is None else {k: v for k, v in lost.items()}}
+    if newton.perturbed:
+        out["perturbed"] = newton.perturbed
+    return out
 
 
 def resolve_formulation(formulation: str, nodes_per_cell: int) -> str:

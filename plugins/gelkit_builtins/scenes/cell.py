@@ -99,6 +99,10 @@ class CellContraction:
                "n_unknowns": mesh.get("n_unknowns"),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
+        stab = result.stats.get("stability")
+        if stab is not None:
+            out["stability"] = stab
+            out["headline"]["stability"] = stability_headline(stab)
         from gelkit_builtins.scenes.convergence import error_note
 
         out["A_error_estimate"] = out["headline"]["A error estimate"] = error_note(self.geometry, self.solver)
@@ -106,3 +110,15 @@ class CellContraction:
             run.record("cell", {k: v for k, v in out.items() if k != "headline"})
         self.result = result
         return out
+
+
+def stability_headline(stab: dict) -> str:
+    """One line on the stability checks of a run (solver stats["stability"])."""
+    n = stab["steps"]
+    if stab.get("lost"):
+        return stab["lost"]["message"] + f" ({n['unstable']} unstable step(s), on_unstable = {stab['on_unstable']})"
+    if n["stable"] and not n["not checked"]:
+        return f"stable at all {n['stable']} steps"
+    if not n["stable"] and not n["unstable"]:
+        return "not checked"
+    return f"stable at {n['stable']} checked steps, {n['not checked']} not checked"

@@ -1,0 +1,163 @@
+"""Stability of converged states: the verdict of every step (inertia / LOBPCG) against dense
+eigenvalues of the reduced tangent, and the three ``on_unstable`` modes on a path that loses it."""
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+
+from gelkit.errors import ConvergenceError
+from gelkit.interfaces import CellProblem
+from gelkit_builtins.fe import stability as st
+from gelkit_builtins.fe.newton import StabilityWarning
+from gelkit_builtins.fe.solver import HexFESolver
+from gelkit_builtins.models.constant_chi import ConstantChi
+from gelkit_builtins.scenes.cell import CellContraction
+
+from .conftest import CHI_F, CHI_I, NV_VM, PHI_I
+
+fiber_cell = pytest.importorskip("gelkit_builtins.geometry.fiber_cell")
+
+THROUGH = dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0, element="hex27", level=0)
+
+
+def dense_reduced(K, cons):
+    """T^T K T as a dense array, built without the stability module (independent reference)."""
+    T = cons.T.toarray()
+    return T.T @ K.toarray() @ T
+
+
+def jacobi_eigenvalues(A):
+    d = 1 / np.sqrt(np.abs(np.diag(A)))
+    return np.linalg.eigvalsh(d[:, None] * A * d[None, :])
+
+
+def cell_scene(geometry=THROUGH, scene=None, solver=None):
+    geo = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**geometry))
+    return CellContraction(CellContraction.Params(**(scene or {})), model=ConstantChi(), geometry=geo,
+                           solver=HexFESolver(HexFESolver.Params(**(solver or {}))))
+
+
+def tangent_at(problem, s, solver=None):
+    """(K, constraints) at the equilibrium reached from the initial state at stimulus s."""
+    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params(**(solver or {}))).build(problem)
+    newton.opt.stability = "off"
+    q, _ = newton.solve_at(np.zeros(cons.n_q), problem.stimulus_path[0])
+    for t in np.linspace(0, 1, 9)[1:]:
+        q, _ = newton.solve_at(q, problem.stimulus_path[0] + t * (s - problem.stimulus_path[0]))
+    _, _, K = newton.residual_q(q, s)
+    return K, cons
+
+
+@pytest.mark.parametrize("shift", [0.0, 0.02])
+def test_inertia_counts_the_negative_eigenvalues_of_the_reduced_tangent(model, shift):
+    """Sylvester/Haynsworth inertia (symmetric LDL^T of K_uu plus the macroscopic Schur block)
+    equals the count of a dense eigensolver, also for a tangent shifted to be indefinite; the
+    smallest eigenvalue of the Jacobi-scaled tangent and its mode agree too."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8"})).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    K, cons = tangent_at(problem, CHI_F)
+    K = K - shift * abs(K).max() * __import__("scipy.sparse", fromlist=["identity"]).identity(K.shape[0], format="csr")
+    lam = jacobi_eigenvalues(dense_reduced(K, cons))
+    v = st.inertia_check(K, cons)
+    assert v.negative == int((lam <= 0).sum())
+    assert v.status == (st.UNSTABLE if shift else st.STABLE)
+    assert shift == 0 or v.negative >= 1
+    assert v.min_eigenvalue == pytest.approx(lam[0], rel=1e-6, abs=1e-12)
+    A = dense_reduced(K, cons)
+    rq = v.mode @ A @ v.mode / (v.mode @ (np.abs(np.diag(A)) * v.mode))  # Rayleigh quotient
+    assert rq == pytest.approx(lam[0], rel=1e-5, abs=1e-12)
+
+
+def test_lobpcg_with_the_amg_preconditioner_agrees_with_the_inertia(model):
+    """Above the direct-solver size the verdict comes from LOBPCG preconditioned with the AMG
+    hierarchy: on a cell small enough for both, the same verdict and smallest eigenvalue."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8", "level": 1})).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    _, cons, lin, newton, _ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
+    K, cons = tangent_at(problem, CHI_F, {"linear": "amg"})
+    exact = st.inertia_check(K, cons)
+    est = st.lobpcg_check(K, cons, precond=newton._preconditioner(K))
+    assert exact.status == est.status == st.STABLE
+    assert est.min_eigenvalue == pytest.approx(exact.min_eigenvalue, rel=1e-3)
+    shifted = K - 0.02 * abs(K).max() * __import__("scipy.sparse", fromlist=["identity"]).identity(K.shape[0])
+    assert st.lobpcg_check(shifted, cons, precond=None).status == st.UNSTABLE
+
+
+def test_a_stable_state_passes_every_step():
+    """The paper's through-fiber cell (D/d = 3, Nv/Vm = 1e-4, hex27 level 0): every step is
+    checked and stable, with a positive smallest eigenvalue; nothing is reported lost."""
+    sc = cell_scene()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StabilityWarning)
+        out = sc.run(None)
+    steps = sc.result.steps
+    assert all(r["stability"] == "stable" and r["min_eigenvalue"] > 0 for r in steps)
+    stab = out["stability"]
+    assert stab["steps"] == {"stable": len(steps), "unstable": 0, "not checked": 0}
+    assert stab["lost"] is None and out["headline"]["stability"].startswith("stable at all")
+
+
+def test_not_checked_where_the_check_is_switched_off():
+    """check_stability = false: every row says "not checked" without an eigenvalue, and the
+    summary counts no stable or unstable step (no claim about a check that was not made)."""
+    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"check_stability": False})
+    out = sc.run(None)
+    assert all(r["stability"] == "not checked" and math.isnan(r["min_eigenvalue"]) for r in sc.result.steps)
+    stab = sc.result.stats["stability"]
+    assert stab["steps"]["stable"] == stab["steps"]["unstable"] == 0 and stab["lost"] is None
+    assert "unstable" not in sc.result.stats["iterations"]
+    assert out["headline"]["stability"] == "not checked"
+
+
+def _dense_min_eigenvalue(s):
+    """Smallest Jacobi-scaled eigenvalue of the Nv/Vm = 1e-6 through-fiber tangent at stimulus s,
+    from a dense eigensolver (independent of the stability module)."""
+    sc = cell_scene(scene={"nv_vm": 1e-6})
+    K, cons = tangent_at(sc.problem(), s)
+    return jacobi_eigenvalues(dense_reduced(K, cons))[0]
+
+
+@pytest.fixture(scope="module")
+def onset():
+    """The Nv/Vm = 1e-6 path in "warn" mode (hex27 level 0)."""
+    sc = cell_scene(scene={"nv_vm": 1e-6})
+    with pytest.warns(StabilityWarning, match=r"loses stability between chi = 0\.559"):
+        sc.run(None)
+    return sc
+
+
+def test_warn_marks_the_steps_past_the_onset_and_names_the_stimulus(onset):
+    lost = onset.result.stats["stability"]["lost"]
+    s_lo, s_hi = lost["stimulus_stable"], lost["stimulus_unstable"]
+    assert 0 < s_hi - s_lo < 2e-4
+    assert _dense_min_eigenvalue(s_lo) > 0 > _dense_min_eigenvalue(s_hi)  # the bracket is right
+    verdicts = [(r["stimulus"], r["stability"]) for r in onset.result.steps]
+    assert all((v == "unstable") == (s >= s_hi) for s, v in verdicts)
+    assert verdicts[-1][0] == onset.stimulus_path()[1]  # the run went on to the end
+
+
+def test_stop_fails_at_the_onset_keeping_the_stable_steps(onset):
+    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"on_unstable": "stop"})
+    with pytest.raises(ConvergenceError, match="loses stability") as ei:
+        sc.run(None)
+    err, ref = ei.value, onset.result.stats["stability"]["lost"]
+    steps = err.history["steps"]
+    assert steps and all(r["stability"] == "stable" for r in steps)
+    assert err.history["stability_lost"]["stimulus_unstable"] == pytest.approx(ref["stimulus_unstable"], abs=1e-9)
+    assert steps[-1]["stimulus"] < ref["stimulus_unstable"]
+
+
+def test_perturb_reports_both_energies_at_the_onset(onset):
+    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"on_unstable": "perturb"})
+    with pytest.warns(StabilityWarning, match="lower-energy branch"):
+        sc.run(None)
+    stab = sc.result.stats["stability"]
+    assert stab["lost"]["stimulus_unstable"] == pytest.approx(onset.result.stats["stability"]["lost"]["stimulus_unstable"], abs=1e-9)
+    rep = stab["perturbed"][0]
+    assert rep["stimulus"] >= stab["lost"]["stimulus_unstable"]
+    assert math.isfinite(rep["energy_unstable"]) and rep["branches"]
+    for b in rep["branches"]:
+        if b["converged"] and b["stability"] == "stable":
+            assert b["energy"] < rep["energy_unstable"]  # a stable branch lies below the saddle
