@@ -84,3 +84,124 @@ def test_fail_fast_cuts_a_grown_step_whose_line_search_stalls(model):
         newton.solve_at(q0, CHI_F, grown=True)
     except StepFailure as e:  # the patient path may still fail, but not for the fail-fast reason
         assert "grown" not in e.reason
+
+
+# ---------------------------------------------------------------- energy line search
+from gelkit_builtins.fe import assembly as _assembly  # noqa: E402
+from gelkit_builtins.fe.assembly import Assembler, first_root  # noqa: E402
+from gelkit_builtins.fe.box import box_mesh  # noqa: E402
+from gelkit_builtins.fe.material import GelMaterial  # noqa: E402
+from gelkit_builtins.theory.network import GaussianNetwork  # noqa: E402
+
+from .test_assembly import CASES, _energy  # noqa: E402
+
+
+def _distorted(model, rng, element, formulation):
+    mesh = box_mesh((2, 1, 2), size=(1.0, 1.3, 0.8), element=element)
+    mesh.points[:] += 0.03 * rng.standard_normal(mesh.points.shape)
+    return Assembler(mesh, GelMaterial(model, GaussianNetwork(NV_VM), PHI_I), formulation)
+
+
+@pytest.mark.parametrize("element,formulation", CASES)
+def test_energy_method_is_the_potential_of_the_residual(model, rng, element, formulation):
+    """Assembler.energy: its directional finite difference is f.v, and it equals the energy
+    written independently in test_assembly (full W of Eq. 22; mixed with the projected J)."""
+    asm = _distorted(model, rng, element, formulation)
+    u = 0.03 * rng.standard_normal(asm.n_dof)
+    s = 0.56
+    assert asm.energy(u, s) == pytest.approx(_energy(asm, u, s), rel=1e-12)
+    v = rng.standard_normal(asm.n_dof)
+    h = 1e-5
+    dE = (asm.energy(u + h * v, s) - asm.energy(u - h * v, s)) / (2 * h)
+    assert dE == pytest.approx(asm.residual(u, s, tangent=False) @ v, rel=1e-6)
+
+
+def test_first_root_of_cubics_matches_numpy_roots(rng):
+    coef = rng.standard_normal((4, 400))
+    coef[0] = np.abs(coef[0]) + 0.1
+    cap = 2.0
+    for n in range(coef.shape[1]):
+        r = np.roots(coef[::-1, n])
+        r = r[(np.abs(r.imag) < 1e-12) & (r.real > 0) & (r.real <= cap)].real
+        want = r.min() if r.size else cap
+        assert first_root(coef[:, n:n + 1], cap) == pytest.approx(want, rel=1e-9, abs=1e-12)
+
+
+@pytest.mark.parametrize("element,formulation", CASES)
+def test_fraction_to_boundary_step_keeps_every_point_admissible(model, rng, element, formulation):
+    """max_step: along the whole segment [0, a_max] every Gauss point keeps J > phi0 (theta > phi0
+    and J > 0 mixed), and at a_max the binding point has used exactly the allowed fraction."""
+    asm = _distorted(model, rng, element, formulation)
+    u = 0.02 * rng.standard_normal(asm.n_dof)
+    du = 0.5 * rng.standard_normal(asm.n_dof)
+    tau = 0.9
+    a = asm.max_step(u, du, tau, cap=100.0)
+    assert a < 100.0
+    for x in np.linspace(0, a, 41):
+        assert asm.admissible(u + x * du)
+    vol0, j0 = asm.min_volume_ratio(u)
+    phi0 = asm.material.phi0
+
+    def used(x):  # the largest fraction of its slack any point has used at step x
+        fr = 0.0
+        for sl in asm._slices:
+            J0 = _assembly.det3(asm._kinematics(u, sl)[1])
+            J1 = _assembly.det3(asm._kinematics(u + x * du, sl)[1])
+            if formulation == "mixed":
+                fr = max(fr, float((1 - J1 / J0).max()))
+                J0, J1 = asm._project(J0, sl), asm._project(J1, sl)
+            fr = max(fr, float((1 - (J1 - phi0) / (J0 - phi0)).max()))
+        return fr
+
+    assert used(a) == pytest.approx(tau, abs=1e-6)
+    assert used(1.01 * a) > tau
+
+
+def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monkeypatch):
+    """The whole path as one first step between nearly touching fibers (alpha0 = 0.6, D/d = 1.05):
+    no residual, tangent or energy is ever evaluated at J <= phi0 (theta <= phi0), and the Newton
+    count stays bounded (measured: 139 with the energy line search, 103 with the residual rule)."""
+    bad, seen = [], [0]
+    for name in ("residual", "energy"):
+        orig = getattr(Assembler, name)
+
+        def spy(self, u, s, *a, _orig=orig, **kw):
+            vol, jmin = self.min_volume_ratio(u)
+            seen[0] += 1
+            if not (vol > self.material.phi0 and jmin > 0):
+                bad.append((vol, jmin))
+            return _orig(self, u, s, *a, **kw)
+
+        monkeypatch.setattr(Assembler, name, spy)
+    from gelkit_builtins.scenes.cell import CellContraction
+
+    geo = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10, l=30, L=30, D_over_d=1.05, element="hex27"))
+    sc = CellContraction(CellContraction.Params(alpha0=0.6), model=model, geometry=geo,
+                         solver=HexFESolver(HexFESolver.Params(initial_substeps=1, check_stability=False)))
+    sc.run(None)
+    assert bad == [] and seen[0] > 10
+    assert sc.result.stats["iterations"]["newton"] <= 160
+
+
+def _iterations(geometry, solver):
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**geometry)).build()
+    from .conftest import model as _m  # noqa: F401
+
+    from gelkit_builtins.models.constant_chi import ConstantChi
+
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+    res = HexFESolver(HexFESolver.Params(check_stability=False, **solver)).solve(problem)
+    return res.stats["iterations"], res.steps[-1]["A"]
+
+
+def test_large_first_step_with_amg_stays_within_its_iteration_budget():
+    """The whole path as one step with AMG-CG on the through fiber (indefinite tangent at the
+    start): cut back once, then converged in a bounded number of Newton and Krylov iterations
+    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts, energy rule 15 / 7); the answer
+    is the one of the default stepping with the direct solver."""
+    geo = dict(d=10, l=30, L=30, D_over_d=3, element="hex27")
+    it, A = _iterations(geo, {"linear": "amg", "initial_substeps": 1})
+    _, A_ref = _iterations(geo, {"linear": "direct"})
+    assert it["cutbacks"] <= 2 and it["newton"] <= 24 and it["line_search_cuts"] <= 12
+    assert it["krylov"] <= 1500
+    assert A == pytest.approx(A_ref, abs=1e-8)

@@ -74,12 +74,15 @@ class NewtonOptions:
     #: "energy" (Armijo on the total energy, fraction-to-boundary start) or "residual"
     line_search: str = "energy"
     #: fraction of each Gauss point's distance to the admissibility boundary a Newton step may use
-    boundary_fraction: float = 0.95
+    boundary_fraction: float = 0.99
     #: Armijo constant c of E(q + a d) <= E(q) + c a R.d
     armijo: float = 1e-4
     #: cut a load step back once its Krylov iterations / line-search cuts exceed these
-    max_step_krylov: int = 5000
+    max_step_krylov: int = 2000
     max_step_line_search_cuts: int = 40
+    #: ... or once the residual norm exceeds this multiple of its value at the step's start (the
+    #: energy line search may accept a rising residual: far outside Newton's basin it wanders)
+    max_residual_growth: float = 10.0
     #: largest relative tolerance of an iterative linear solve (the forcing term of inexact
     #: Newton, min(forcing_max, 0.1 tol / |R|)); a direct solve is exact anyway
     forcing_max: float = 1e-4
@@ -233,6 +236,9 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
+            if r > opt.max_residual_growth * r0:
+                raise StepFailure(f"the residual grew {r / r0:.3g}-fold in the step (cap "
+                                  f"max_residual_growth = {opt.max_residual_growth:g})", hist)
             rtol = float(np.clip(0.1 * opt.tol / r, 1e-12, opt.forcing_max))
             dq, info = self._direction(K, R, rtol, not (fail_fast and it == 0), descent, hist)
             step_krylov += info.get("iterations", 0)
@@ -299,7 +305,8 @@ class Newton:
         E0 = asm.energy(u, s)
         resolvable = slope < 0 and abs(alpha * slope) > 1e-10 * max(abs(E0), 1e-300)
         cuts = 0
-        for _ in range(opt.max_line_search):
+        alpha_min = 0.5 ** opt.max_line_search  # as small as the halving rule gets
+        while alpha >= alpha_min and cuts < opt.max_line_search:
             qt = q + alpha * dq
             ut = self.cons.expand(qt)
             if asm.admissible(ut, opt.admissible_margin):  # holds by construction (round-off guard)

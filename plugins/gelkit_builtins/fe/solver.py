@@ -101,7 +101,7 @@ class HexFESolver:
         line_search: Literal["energy", "residual"] = "energy"
         """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
         the older residual-norm backtracking"""
-        max_step_krylov: int = Field(5000, ge=1)
+        max_step_krylov: int = Field(2000, ge=1)
         """Krylov iterations a load step may use before it is cut back"""
         max_step_line_search_cuts: int = Field(40, ge=1)
         """line-search cuts a load step may use before it is cut back"""

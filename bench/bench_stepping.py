@@ -1,0 +1,99 @@
+"""Benchmark of Newton's stepping on extreme cells (not a test): residual-norm backtracking
+(``line_search = "residual"``, the older rule) against the energy line search with the
+fraction-to-boundary start (``"energy"``, the default), both without the stability check, and
+the default (energy + stability check) for the check's overhead. Same process, same machine
+state; times are reported as ratios to the "residual" run.
+
+Cases (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4):
+- ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, hex27 Q2/P1 level 0,
+  tol 1e-8 (d = 10 nm; l = 30 nm by default, ``--l 200`` for the Fig. 6 cell: minutes);
+- ``first_step``: through fiber D/d = 3, hex27 level 0, the whole stimulus path as one first
+  step (``initial_substeps = 1``) with AMG-CG, where the tangent is indefinite at the start.
+
+BLAS threads are pinned to one. Run:
+
+    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ[_v] = "1"
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import time  # noqa: E402
+import warnings  # noqa: E402
+
+from gelkit.errors import ConvergenceError  # noqa: E402
+from gelkit.interfaces import CellProblem  # noqa: E402
+from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
+from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
+from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
+from gelkit_builtins.theory.flory_rehner import chi_free  # noqa: E402
+
+NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
+CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
+
+
+def cases(l_thin: float):
+    return {
+        "thin_gap": (dict(d=10.0, l=l_thin, L_over_l=1.02, D_over_d=5.0, element="hex27", level=0),
+                     dict(formulation="mixed", tol=1e-8)),
+        "first_step": (dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0, element="hex27", level=0),
+                       dict(linear="amg", initial_substeps=1)),
+    }
+
+
+VARIANTS = {
+    "residual": dict(line_search="residual", check_stability=False),
+    "energy": dict(line_search="energy", check_stability=False),
+    "energy+stability": dict(line_search="energy", check_stability=True),
+}
+
+
+def run(geometry, solver):
+    mesh = FiberCell(FiberCell.Params(**geometry)).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
+    t0 = time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            res = HexFESolver(HexFESolver.Params(**solver)).solve(problem)
+            stats, steps, err = res.stats, res.steps, None
+        except ConvergenceError as e:
+            stats, steps, err = e.history.get("stats", {}), e.history.get("steps", []), str(e)[:200]
+    it = stats.get("iterations", {})
+    return {"time": time.perf_counter() - t0, "steps": len(steps) - 1, "newton": it.get("newton"),
+            "line_search_cuts": it.get("line_search_cuts"), "krylov": it.get("krylov"),
+            "cutbacks": it.get("cutbacks"), "n_unknowns": stats.get("mesh", {}).get("n_unknowns"),
+            "A": steps[-1]["A"] if steps else None, "error": err}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--l", type=float, default=30.0, help="fiber length of the thin-gap cell (nm)")
+    ap.add_argument("--only", choices=["thin_gap", "first_step"], default=None)
+    ap.add_argument("--json", default=None)
+    args = ap.parse_args()
+    out = {}
+    for name, (geo, sol) in cases(args.l).items():
+        if args.only and name != args.only:
+            continue
+        rows = {v: run(geo, {**sol, **opts}) for v, opts in VARIANTS.items()}
+        base = rows["residual"]["time"]
+        print(f"{name} ({rows['residual']['n_unknowns']} unknowns)")
+        for v, r in rows.items():
+            print(f"  {v:17s} steps {r['steps']:3d}  newton {r['newton']:4d}  cuts {r['line_search_cuts']:4d}  "
+                  f"krylov {r['krylov']:6d}  cutbacks {r['cutbacks']:2d}  time x{r['time'] / base:5.2f}  "
+                  f"A {r['A']}" + (f"  FAILED {r['error']}" if r["error"] else ""))
+        out[name] = rows
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
