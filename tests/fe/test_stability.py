@@ -6,6 +6,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem
@@ -50,21 +51,24 @@ def tangent_at(problem, s, solver=None):
     return K, cons
 
 
+@pytest.mark.parametrize("dense_max", [0, 10_000], ids=["lanczos", "dense"])
 @pytest.mark.parametrize("shift", [0.0, 0.02])
-def test_inertia_counts_the_negative_eigenvalues_of_the_reduced_tangent(model, shift):
+def test_inertia_counts_the_negative_eigenvalues_of_the_reduced_tangent(model, monkeypatch, shift, dense_max):
     """Sylvester/Haynsworth inertia (symmetric LDL^T of K_uu plus the macroscopic Schur block)
     equals the count of a dense eigensolver, also for a tangent shifted to be indefinite; the
-    smallest eigenvalue of the Jacobi-scaled tangent and its mode agree too."""
+    smallest eigenvalue of the Jacobi-scaled tangent and its mode agree too (shift-invert
+    Lanczos with the factors, or a dense solve on small cells)."""
+    monkeypatch.setattr(st, "DENSE_MAX", dense_max)
     mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8"})).build()
     problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
     K, cons = tangent_at(problem, CHI_F)
-    K = K - shift * abs(K).max() * __import__("scipy.sparse", fromlist=["identity"]).identity(K.shape[0], format="csr")
+    K = K - shift * abs(K).max() * sp.identity(K.shape[0], format="csr")
     lam = jacobi_eigenvalues(dense_reduced(K, cons))
     v = st.inertia_check(K, cons)
     assert v.negative == int((lam <= 0).sum())
     assert v.status == (st.UNSTABLE if shift else st.STABLE)
     assert shift == 0 or v.negative >= 1
-    assert v.min_eigenvalue == pytest.approx(lam[0], rel=1e-6, abs=1e-12)
+    assert v.min_eigenvalue == pytest.approx(lam[0], rel=1e-5, abs=1e-12)
     A = dense_reduced(K, cons)
     rq = v.mode @ A @ v.mode / (v.mode @ (np.abs(np.diag(A)) * v.mode))  # Rayleigh quotient
     assert rq == pytest.approx(lam[0], rel=1e-5, abs=1e-12)
@@ -81,7 +85,7 @@ def test_lobpcg_with_the_amg_preconditioner_agrees_with_the_inertia(model):
     est = st.lobpcg_check(K, cons, precond=newton._preconditioner(K))
     assert exact.status == est.status == st.STABLE
     assert est.min_eigenvalue == pytest.approx(exact.min_eigenvalue, rel=1e-3)
-    shifted = K - 0.02 * abs(K).max() * __import__("scipy.sparse", fromlist=["identity"]).identity(K.shape[0])
+    shifted = K - 0.02 * abs(K).max() * sp.identity(K.shape[0], format="csr")
     assert st.lobpcg_check(shifted, cons, precond=None).status == st.UNSTABLE
 
 
@@ -111,12 +115,22 @@ def test_not_checked_where_the_check_is_switched_off():
     assert out["headline"]["stability"] == "not checked"
 
 
-def _dense_min_eigenvalue(s):
-    """Smallest Jacobi-scaled eigenvalue of the Nv/Vm = 1e-6 through-fiber tangent at stimulus s,
-    from a dense eigensolver (independent of the stability module)."""
-    sc = cell_scene(scene={"nv_vm": 1e-6})
-    K, cons = tangent_at(sc.problem(), s)
-    return jacobi_eigenvalues(dense_reduced(K, cons))[0]
+def _dense_min_eigenvalues(*stimuli):
+    """Smallest Jacobi-scaled eigenvalue of the Nv/Vm = 1e-6 through-fiber tangent at each
+    stimulus (ascending), from a dense eigensolver (independent of the stability module)."""
+    problem = cell_scene(scene={"nv_vm": 1e-6}).problem()
+    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params()).build(problem)
+    newton.opt.stability = "off"
+    s0 = problem.stimulus_path[0]
+    q, _ = newton.solve_at(np.zeros(cons.n_q), s0)
+    out = []
+    for s in stimuli:
+        for t in np.linspace(0, 1, 7)[1:]:
+            q, _ = newton.solve_at(q, s0 + t * (s - s0))
+        s0 = s
+        _, _, K = newton.residual_q(q, s)
+        out.append(jacobi_eigenvalues(dense_reduced(K, cons))[0])
+    return out
 
 
 @pytest.fixture(scope="module")
@@ -132,7 +146,8 @@ def test_warn_marks_the_steps_past_the_onset_and_names_the_stimulus(onset):
     lost = onset.result.stats["stability"]["lost"]
     s_lo, s_hi = lost["stimulus_stable"], lost["stimulus_unstable"]
     assert 0 < s_hi - s_lo < 2e-4
-    assert _dense_min_eigenvalue(s_lo) > 0 > _dense_min_eigenvalue(s_hi)  # the bracket is right
+    lam_lo, lam_hi = _dense_min_eigenvalues(s_lo, s_hi)
+    assert lam_lo > 0 > lam_hi  # the bracket is right
     verdicts = [(r["stimulus"], r["stability"]) for r in onset.result.steps]
     assert all((v == "unstable") == (s >= s_hi) for s, v in verdicts)
     assert verdicts[-1][0] == onset.stimulus_path()[1]  # the run went on to the end

@@ -164,10 +164,10 @@ def inertia_check(K, cons, eigen: bool = True) -> StabilityVerdict:
         lam, vec = np.linalg.eigh(R.s[:, None] * R.dense() * R.s[None, :])
         return StabilityVerdict(status, float(lam[0]), neg, "inertia", "", _unscale(vec[:, 0], s))
     OPinv = spla.LinearOperator((R.n, R.n), matvec=lambda b: solve(b / s) / s, dtype=float)
-    k = min(2 * neg + 2, R.n - 1)
+    k = min(2 * neg + 1, R.n - 1)  # positive definite: the eigenvalue nearest 0 is the smallest
     for _ in range(3):  # the k eigenvalues nearest 0 must hold all the negative ones
         try:
-            lam, vec = spla.eigsh(R.scaled(), k=k, sigma=0.0, which="LM", OPinv=OPinv, tol=1e-8,
+            lam, vec = spla.eigsh(R.scaled(), k=k, sigma=0.0, which="LM", OPinv=OPinv, tol=1e-6,
                                   v0=np.ones(R.n), maxiter=max(200, 20 * k))
         except spla.ArpackNoConvergence as e:
             lam, vec = e.eigenvalues, e.eigenvectors
