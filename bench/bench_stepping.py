@@ -12,7 +12,7 @@ Cases (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4):
 
 BLAS threads are pinned to one. Run:
 
-    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--json out.json]
+    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap] [--json out.json]
 """
 
 from __future__ import annotations
@@ -38,9 +38,9 @@ NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
 CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
 
 
-def cases(l_thin: float):
+def cases(l_thin: float, element: str = "hex27"):
     return {
-        "thin_gap": (dict(d=10.0, l=l_thin, L_over_l=1.02, D_over_d=5.0, element="hex27", level=0),
+        "thin_gap": (dict(d=10.0, l=l_thin, L_over_l=1.02, D_over_d=5.0, element=element, level=0),
                      dict(formulation="mixed", tol=1e-8)),
         "first_step": (dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0, element="hex27", level=0),
                        dict(linear="amg", initial_substeps=1)),
@@ -75,11 +75,13 @@ def run(geometry, solver):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--l", type=float, default=30.0, help="fiber length of the thin-gap cell (nm)")
+    ap.add_argument("--element", choices=["hex8", "hex27"], default="hex27",
+                    help="element of the thin-gap cell (hex8 Q1/P0: the coarse variant of the tests)")
     ap.add_argument("--only", choices=["thin_gap", "first_step"], default=None)
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     out = {}
-    for name, (geo, sol) in cases(args.l).items():
+    for name, (geo, sol) in cases(args.l, args.element).items():
         if args.only and name != args.only:
             continue
         rows = {v: run(geo, {**sol, **opts}) for v, opts in VARIANTS.items()}

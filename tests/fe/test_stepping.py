@@ -184,11 +184,9 @@ def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monk
 
 
 def _iterations(geometry, solver):
-    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**geometry)).build()
-    from .conftest import model as _m  # noqa: F401
-
     from gelkit_builtins.models.constant_chi import ConstantChi
 
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**geometry)).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
     res = HexFESolver(HexFESolver.Params(check_stability=False, **solver)).solve(problem)
     return res.stats["iterations"], res.steps[-1]["A"]
@@ -197,7 +195,8 @@ def _iterations(geometry, solver):
 def test_large_first_step_with_amg_stays_within_its_iteration_budget():
     """The whole path as one step with AMG-CG on the through fiber (indefinite tangent at the
     start): cut back once, then converged in a bounded number of Newton and Krylov iterations
-    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts, energy rule 15 / 7); the answer
+    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts / 725 Krylov, energy rule
+    15 / 7 / 730); the answer
     is the one of the default stepping with the direct solver."""
     geo = dict(d=10, l=30, L=30, D_over_d=3, element="hex27")
     it, A = _iterations(geo, {"linear": "amg", "initial_substeps": 1})
@@ -205,3 +204,15 @@ def test_large_first_step_with_amg_stays_within_its_iteration_budget():
     assert it["cutbacks"] <= 2 and it["newton"] <= 24 and it["line_search_cuts"] <= 12
     assert it["krylov"] <= 1500
     assert A == pytest.approx(A_ref, abs=1e-8)
+
+
+def test_thin_end_gap_converges_within_its_iteration_budget():
+    """Capped fiber with a thin end gap (L/l = 1.02, D/d = 5; hex8 Q1/P0 level 0, l = 30 nm, the
+    coarse variant of bench/bench_stepping.py): the energy line search converges along the whole
+    path without line-search cuts (measured: 9 steps, 64 Newton iterations, 0 cuts, 1 cut-back;
+    the residual rule 57 and 14), to the answer of the residual rule."""
+    geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex8")
+    it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
+    assert it["newton"] <= 75 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 2
+    _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
+    assert A == pytest.approx(A_res, abs=1e-9)

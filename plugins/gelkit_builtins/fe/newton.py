@@ -192,7 +192,7 @@ class Newton:
             v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
         else:
             _, _, K = self.residual_q(q, s)
-            if self.cons.n_q <= opt.stability_max_dofs:
+            if self.cons.n_q <= opt.stability_max_dofs or getattr(self.lin, "name", "") == "direct":
                 v = st.inertia_check(K, self.cons)
             else:
                 v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)

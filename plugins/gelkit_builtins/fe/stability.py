@@ -189,7 +189,7 @@ def _unscale(y, s):
     return x / np.linalg.norm(x)
 
 
-def lobpcg_check(K, cons, precond=None, x0=None, tol: float = 1e-7, maxiter: int = 300,
+def lobpcg_check(K, cons, precond=None, x0=None, tol: float = 1e-7, maxiter: int = 100,
                  reason: str = "") -> StabilityVerdict:
     """Smallest eigenvalue of the scaled T^T K T by LOBPCG (module docstring).
 
