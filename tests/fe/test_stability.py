@@ -101,6 +101,7 @@ def test_a_stable_state_passes_every_step():
     stab = out["stability"]
     assert stab["steps"] == {"stable": len(steps), "unstable": 0, "not checked": 0}
     assert stab["lost"] is None and out["headline"]["stability"].startswith("stable at all")
+    assert out["stability_verdict"] == "stable" and out["unstable_steps"] == 0
 
 
 def test_not_checked_where_the_check_is_switched_off():
@@ -112,7 +113,7 @@ def test_not_checked_where_the_check_is_switched_off():
     stab = sc.result.stats["stability"]
     assert stab["steps"]["stable"] == stab["steps"]["unstable"] == 0 and stab["lost"] is None
     assert "unstable" not in sc.result.stats["iterations"]
-    assert out["headline"]["stability"] == "not checked"
+    assert out["headline"]["stability"] == "not checked" and out["stability_verdict"] == "not checked"
 
 
 def _dense_min_eigenvalues(*stimuli):

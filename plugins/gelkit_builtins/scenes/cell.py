@@ -102,6 +102,12 @@ class CellContraction:
         stab = result.stats.get("stability")
         if stab is not None:
             out["stability"] = stab
+            # scalars for the sweep CSV: the worst verdict of the run and its unstable steps
+            n = stab["steps"]
+            out["stability_verdict"] = ("unstable" if n["unstable"] or stab.get("lost") else
+                                        "stable" if n["stable"] and not n["not checked"] else
+                                        "not checked" if not n["stable"] else "partly checked")
+            out["unstable_steps"] = int(n["unstable"])
             out["headline"]["stability"] = stability_headline(stab)
         from gelkit_builtins.scenes.measured_errors import error_note
 
