@@ -208,11 +208,13 @@ def test_large_first_step_with_amg_stays_within_its_iteration_budget():
 
 def test_thin_end_gap_converges_within_its_iteration_budget():
     """Capped fiber with a thin end gap (L/l = 1.02, D/d = 5; hex8 Q1/P0 level 0, l = 30 nm, the
-    coarse variant of bench/bench_stepping.py): the energy line search converges along the whole
-    path without line-search cuts (measured: 9 steps, 64 Newton iterations, 0 cuts, 1 cut-back;
-    the residual rule 57 and 14), to the answer of the residual rule."""
+    coarse variant of bench/bench_stepping.py): the energy line search, with the secant predictor
+    shortened to the fraction-to-boundary length, converges along the whole path without
+    line-search cuts (measured: 6 steps, 49 Newton iterations, 0 cuts, 0 cut-backs; the residual
+    rule 9 steps, 57 iterations, 14 cuts; 64 iterations when an inadmissible predictor is
+    dropped instead), to the answer of the residual rule."""
     geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex8")
     it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
-    assert it["newton"] <= 75 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 2
+    assert it["newton"] <= 56 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 1
     _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
     assert A == pytest.approx(A_res, abs=1e-9)

@@ -388,7 +388,12 @@ class Newton:
             self._call("before_step", t_new, s)
             q_start = q
             if opt.predictor and q_prev is not None:
-                qp = q + (q - q_prev) * ((t_new - t) / dt_prev)
+                dq = (q - q_prev) * ((t_new - t) / dt_prev)
+                if opt.line_search == "energy":  # shortened to the fraction-to-boundary length
+                    a = self.asm.max_step(self.cons.expand(q), self.cons.T @ dq, opt.boundary_fraction,
+                                          opt.admissible_margin, cap=1.0)
+                    dq = a * dq
+                qp = q + dq
                 if self.asm.admissible(self.cons.expand(qp), opt.admissible_margin):
                     q_start = qp
             self.lin.new_step()
