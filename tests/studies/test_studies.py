@@ -32,9 +32,18 @@ def test_fig5_coarse(tmp_path, ndarrays_regression):
     """Fig. 5: alpha_perp falls monotonically with D/d towards (and above) the lower limit;
     alpha_par = 1 to 1e-10 for a through fiber."""
     name = "fig5_through_fiber.toml"
-    out = run_coarse(coarse(name, {"geometry.D_over_d": [1.5, 3.0, 6.0]}), name, tmp_path)
+    out = run_coarse(coarse(name, {"geometry.D_over_d": [1.5, 3.0, 6.0]}, error_estimate="auto"),
+                     name, tmp_path)
     rows = by(out["rows"], "geometry.D_over_d")
     assert len(rows) == 3
+    # every point carries its own estimate (refine 1: the finer companion refine 2), in sweep.csv
+    import csv
+
+    table = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    assert {"err_alpha_perp", "err_alpha_par", "err_A", "estimate_s"} <= set(table[0])
+    for r in rows:
+        assert r["error_method"] == "refine 1 against refine 2"
+        assert 0 < r["err_alpha_perp"] < 1e-3 and r["err_alpha_par"] < 1e-9 and r["estimate_s"] > 0
     ap = np.array([r["alpha_perp"] for r in rows])
     assert np.all(np.diff(ap) < 0) and np.all(ap > LOWER)
     for r in rows:
@@ -249,27 +258,6 @@ def test_convergence_scene_with_subdivision_factors(tmp_path):
         validate_case(bad, "conv")
 
 
-def test_error_note_names_the_mesh_it_was_measured_on():
-    """The error printed with a result follows the mesh: refine = 2 is level 1, refine = 3 has
-    its own entry, and a mesh no convergence case ran says so instead of borrowing a number."""
-    from gelkit_builtins.fe.solver import HexFESolver
-    from gelkit_builtins.geometry.fiber_cell import FiberCell
-    from gelkit_builtins.scenes.measured_errors import MEASURED_ERROR_A, error_note
-
-    fig7 = dict(d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0, element="hex27")
-    mixed = HexFESolver(HexFESolver.Params(formulation="mixed"))
-
-    def note(**kw):
-        return error_note(FiberCell(FiberCell.Params(**fig7, **kw)), mixed)
-
-    assert note() == note(refine=1)
-    assert f"{MEASURED_ERROR_A['capped', 'hex27', 'mixed', 0, None][0]:.1e}" in note()
-    assert note(n_arc=1, refine=2) == note(n_arc=1, level=1) and "level 1" in note(n_arc=1, refine=2)
-    three = note(n_arc=1, refine=3)
-    assert "refine 3" in three and "measured on the capped" in three
-    assert note(refine=3).startswith("not measured for hex27-mixed refine 3 on a capped cell")
-
-
 def test_convergence_scene_on_the_through_fiber(tmp_path):
     """Convergence scene on the Fig. 5 cell, hex8 mixed levels 0-2: observed order ~2 in alpha_perp
     and A, alpha_par exact, errors fall with level, files written."""
@@ -314,3 +302,20 @@ def test_plot_layouts_from_swept_keys():
                         "A": (0.8 + x / 400) / 0.75}) for x in (5, 50)]
     fig = plot_sweep(r7, ["geometry.l_over_d"], [])
     assert len(fig.axes) == 1 and len(fig.axes[0].child_axes) == 1  # main + inset
+
+
+def test_convergence_plot_drops_the_panel_of_a_quantity_exact_on_every_mesh():
+    """Through fiber: alpha_par = 1 on every mesh, so its error is 0 everywhere and it gets no
+    panel (the title names it); a capped fiber's three quantities all get one."""
+    from gelkit_builtins.scenes.cell_plots import plot_error_vs_time
+
+    def rows(err_par):
+        return [{"variant": "hex8", "tol": 1e-8, "refine": m, "level": None, "wall_s": 0.1 * m,
+                 "err_alpha_perp": 1e-3 / m**2, "err_alpha_par": err_par / m**2, "err_A": 2e-3 / m**2}
+                for m in (1, 2, 3)]
+
+    through = plot_error_vs_time(rows(0.0), "hex8", "through")
+    assert [ax.get_title() for ax in through.axes] == ["alpha_perp", "A"]
+    assert "exact on every mesh: alpha_par" in through._suptitle.get_text()
+    capped = plot_error_vs_time(rows(1e-4), "hex8", "capped")
+    assert [ax.get_title() for ax in capped.axes] == ["alpha_perp", "alpha_par", "A"]

@@ -41,6 +41,25 @@ def _groups(rows, key):
     return dict(sorted(out.items(), key=lambda kv: (kv[0] is None, kv[0] if kv[0] is not None else 0)))
 
 
+def _finite(v) -> float | None:
+    """v as a finite float, None for a missing, empty or nan entry."""
+    try:
+        v = float(v)
+    except (TypeError, ValueError):
+        return None
+    return v if math.isfinite(v) else None
+
+
+def errorbars(ax, x, grp, q, color, **kw) -> None:
+    """Error bars of quantity ``q`` from the rows' estimates ``err_<q>`` (nothing drawn where the
+    runs were not estimated)."""
+    err = np.array([_finite(r.get(f"err_{q}")) or math.nan for r in grp])
+    ok = np.isfinite(err)
+    if ok.any():
+        ax.errorbar(np.asarray(x, dtype=float)[ok], np.array([r[q] for r in grp])[ok], yerr=err[ok],
+                    fmt="none", ecolor=color, elinewidth=0.8, capsize=2, **kw)
+
+
 def lower_limit(row: dict) -> float | None:
     """Uniaxially constrained lower limit of alpha_perp for a row's parameters (None if unknown)."""
     from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
@@ -98,6 +117,7 @@ def _fig5(rows, group):
         x = [r[X_D] for r in grp]
         ax.plot(x, [r["alpha_perp"] for r in grp], "o-", color=f"C{i}", ms=4,
                 label="FE" + (f", {_label(group, g)}" if group else ""))
+        errorbars(ax, x, grp, "alpha_perp", f"C{i}")
         lim = lower_limit(grp[0])
         if lim is not None:
             ax.axhline(lim, color=f"C{i}", ls="--", lw=1,
@@ -133,12 +153,17 @@ def _fig6(rows, group, refined):
         lab = _label(group, g)
         for ax, q in zip(axes, panels):
             ax.plot(x, [r[q] for r in grp], ls, marker="o", ms=3, color=f"C{i}", label=lab)
+            errorbars(ax, x, grp, q, f"C{i}")
         for f in refined:
             q = _extremum(f)[1]
             if (f.get(group) if group else None) != g or q not in panels or f.get("on_boundary", False):
                 continue
             ax = axes[panels.index(q)]
             ax.plot([f[X_D]], [f[q]], "*", ms=11, color=f"C{i}", mec="k", mew=0.5)
+            xe, ye = _finite(f.get(f"err_{X_D}")), _finite(f.get(f"err_{q}"))
+            if xe is not None or ye is not None:  # the extremum's own errors (refined.csv)
+                ax.errorbar([f[X_D]], [f[q]], xerr=xe, yerr=ye, fmt="none", ecolor="k",
+                            elinewidth=0.8, capsize=2)
             if q == "A":  # the alpha_perp minima sit too close together for labels (refined.csv)
                 ax.annotate(f"{f[q]:.4f} @ {f[X_D]:.2f}", (f[X_D], f[q]), fontsize=6,
                             xytext=(3, 4), textcoords="offset points")
@@ -167,18 +192,20 @@ def _fig7(rows, keys):
     others = [k for k in keys if k != X_L]
     group = others[0] if others else None
     fig, ax = plt.subplots(figsize=(5.6, 4.2), constrained_layout=True)
-    ins = ax.inset_axes([0.5, 0.09, 0.47, 0.42])
+    ins = ax.inset_axes([0.5, 0.2, 0.47, 0.36])     # high enough for its l/d label above the axis
     for i, (g, grp) in enumerate(_groups(rows, group).items()):
         grp = sorted(grp, key=lambda r: r[X_L])
         x = [r[X_L] for r in grp]
         ax.plot(x, [r["A"] for r in grp], "o-", ms=4, color=f"C{i}" if group else "k",
                 label=_label(group, g) if group else None)
+        errorbars(ax, x, grp, "A", f"C{i}" if group else "k")
         ins.plot(x, [r["alpha_perp"] for r in grp], "o-", ms=2.5, color="tab:green",
                  label=r"$\alpha_\perp$" if i == 0 else None)
         ins.plot(x, [r["alpha_par"] for r in grp], "s-", ms=2.5, color="tab:red",
                  label=r"$\alpha_\parallel$" if i == 0 else None)
     ins.axhline(PAPER["alpha0"], color="0.5", ls=":", lw=0.8)
-    ins.set_xlabel("l/d", fontsize=7)
+    ins.set_xlabel("l/d", fontsize=7, labelpad=1)
+    ins.set_ylabel(r"$\alpha$", fontsize=7, labelpad=1)
     ins.tick_params(labelsize=6)
     ins.legend(fontsize=6, loc="center right", framealpha=0.8)
     ax.set_xlabel("l/d")
@@ -226,44 +253,46 @@ if __name__ == "__main__":  # python -m gelkit_builtins.scenes.cell_plots RUN_FO
 
 def plot_error_vs_time(rows: list[dict], ref_name: str | None, title: str = ""):
     """Error of alpha_perp, alpha_par and A against wall time, log-log; one line per variant and
-    tolerance, each point labelled with its level (or xm for a subdivision factor m)."""
+    tolerance, each point labelled with its level (or xm for a subdivision factor m). A quantity
+    that is the same on every mesh (alpha_par = 1 of a through fiber) gets no panel; the title
+    says so."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.0), constrained_layout=True)
     variants = list(dict.fromkeys(r["variant"] for r in rows))
     tols = sorted({r["tol"] for r in rows})
     styles = ["-", "--", ":", "-."]
     markers = ["o", "s", "^", "D", "v", "P"]
-    for ax, q in zip(axes, ("alpha_perp", "alpha_par", "A")):
-        any_line = False
+
+    def points(q, v, tol):
+        sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol), key=lambda r: r["refine"])
+        return [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None else f"x{r['refine']}")
+                for r in sel if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+
+    all_q = ("alpha_perp", "alpha_par", "A")
+    shown = [q for q in all_q if any(points(q, v, t) for v in variants for t in tols)] or list(all_q)
+    exact = [q for q in all_q if q not in shown]
+    fig, axes = plt.subplots(1, len(shown), figsize=(4.5 * len(shown), 4.0), constrained_layout=True,
+                             squeeze=False)
+    for ax, q in zip(axes[0], shown):
         for i, v in enumerate(variants):
             for j, tol in enumerate(tols):
-                sel = sorted((r for r in rows if r["variant"] == v and r["tol"] == tol),
-                             key=lambda r: r["refine"])
-                pts = [(r["wall_s"], r[f"err_{q}"], str(r["level"]) if r["level"] is not None
-                        else f"x{r['refine']}") for r in sel
-                       if math.isfinite(r[f"err_{q}"]) and r[f"err_{q}"] > 0]
+                pts = points(q, v, tol)
                 if not pts:
                     continue
-                any_line = True
-                x, y, lv = zip(*pts)
+                x, y, _lv = zip(*pts)
                 ax.loglog(x, y, styles[j % 4], marker=markers[i % 6], color=f"C{i}", ms=4,
                           label=f"{v}" + (f", tol {tol:g}" if len(tols) > 1 else ""))
                 for xx, yy, ll in pts:
                     ax.annotate(ll, (xx, yy), fontsize=6, xytext=(2, 2), textcoords="offset points")
         ax.set_xlabel("wall time (s)")
         ax.set_ylabel(f"|{q} - {q}_ref|")
-        ax.set_title(q if any_line else f"{q}: exact on every level")
-        if not any_line:
-            ax.text(0.5, 0.5, f"{q} is the same on every mesh\n(through fiber: alpha_par = 1)",
-                    ha="center", va="center", transform=ax.transAxes, fontsize=8)
-            ax.set_xticks([])
-            ax.set_yticks([])
+        ax.set_title(q)
         ax.grid(True, which="both", alpha=0.3)
-        if any_line:
+        if ax.get_lines():
             ax.legend(fontsize=6)
-    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}", fontsize=9)
+    note = f"; exact on every mesh: {', '.join(exact)}" if exact else ""
+    fig.suptitle(f"error against run time ({title}); reference: Richardson of {ref_name}{note}", fontsize=9)
     return fig
