@@ -22,6 +22,7 @@ GROUPS = {
     "geometry": "gelkit.geometries",
     "solver": "gelkit.solvers",
     "scene": "gelkit.scenes",
+    "material": "gelkit.materials",   # solid materials of an elastic fiber (geometry.fiber)
 }
 
 #: optional dependencies of the built-in plugins: extra -> modules (pyproject.toml's extras)
@@ -137,6 +138,18 @@ class PluginRecord:
     def __repr__(self) -> str:
         return (f"PluginRecord({self.section} {self.name!r} = {self.target} from {self.origin}, "
                 f"{self.status})")
+
+
+def load_each(section: str) -> dict[str, object]:
+    """Every plugin of ``section`` by name: its class, or the PluginError it failed to load with
+    (contract tests run each installed plugin and fail the broken ones by name)."""
+    found: dict[str, object] = {}
+    for name in names(section):
+        try:
+            found[name] = load(section, name)
+        except PluginError as exc:
+            found[name] = exc
+    return found
 
 
 def describe() -> list[PluginRecord]:
