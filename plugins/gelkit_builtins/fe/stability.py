@@ -243,9 +243,11 @@ def check(K, cons, method: str = "inertia", **kw) -> StabilityVerdict:
 def mode_localisation(asm, cons, u, mode) -> dict:
     """Where a mode lives: the number of cells that carry half of its volume change (sum over
     the cell's Gauss points of |dJ| dV, dJ = J tr(F^-1 dF) for du = T mode at the state u), and
-    those cells, for the report of :class:`Newton` ("perturb")."""
+    those cells (of the gel's assembler where a fiber is bonded to it), for the report of
+    :class:`Newton` ("perturb")."""
     from gelkit_builtins.fe.material import inv3
 
+    asm = getattr(asm, "gel", asm)  # a bonded elastic fiber: the gel's cells
     du = cons.T @ mode
     dJ_c = np.empty(asm.mesh.n_cells)
     for sl in asm._slices:
