@@ -31,7 +31,7 @@ from pathlib import Path
 from gelkit_builtins.labels import stimulus_unit
 
 CSV_COLUMNS = ("step", "stimulus", "alpha_perp", "alpha_par", "A", "mean_phi", "newton_iterations",
-               "krylov_iterations", "time", "residual", "alpha_perp_y", "t")
+               "krylov_iterations", "time", "residual", "alpha_perp_y", "t", "stability", "min_eigenvalue")
 UNITS = {"displacement": "nm", "cauchy_stress": "kT/v", "sigma_zz": "kT/v",
          "cauchy_stress_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",
          "sigma_zz_over_nv_vm": "kT/v per Nv/V_m (sigma / (Nv/V_m))",

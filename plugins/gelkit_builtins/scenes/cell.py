@@ -297,6 +297,16 @@ class CellContraction:
                "fiber_fraction": fiber_fraction_of(problem.mesh),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
+        stab = result.stats.get("stability")
+        if stab is not None:
+            out["stability"] = stab
+            # scalars for the sweep CSV: the worst verdict of the run and its unstable steps
+            n = stab["steps"]
+            out["stability_verdict"] = ("unstable" if n["unstable"] or stab.get("lost") else
+                                        "stable" if n["stable"] and not n["not checked"] else
+                                        "not checked" if not n["stable"] else "partly checked")
+            out["unstable_steps"] = int(n["unstable"])
+            out["headline"]["stability"] = stability_headline(stab)
         out["headline"]["error estimate"] = error_headline(est, run_s)
         if run is not None and hasattr(run, "write_csv"):
             run.write_csv(f"{self.params.name}_error.csv", error_table(out, est))
@@ -308,6 +318,18 @@ class CellContraction:
                                           "run_seconds": run_s, "estimate_seconds": est.seconds})
         self.result = result
         return out
+
+
+def stability_headline(stab: dict) -> str:
+    """One line on the stability checks of a run (solver stats["stability"])."""
+    n = stab["steps"]
+    if stab.get("lost"):
+        return stab["lost"]["message"] + f" ({n['unstable']} unstable step(s), on_unstable = {stab['on_unstable']})"
+    if n["stable"] and not n["not checked"]:
+        return f"stable at all {n['stable']} steps"
+    if not n["stable"] and not n["unstable"]:
+        return "not checked"
+    return f"stable at {n['stable']} checked steps, {n['not checked']} not checked"
 
 
 def error_table(out: dict, est: ErrorEstimate) -> dict[str, list]:
