@@ -100,7 +100,6 @@ class Bordered:
         return sp.bmat([[self.K_uu, self.K_um], [self.K_um.T, sp.csr_matrix(self.K_mm)]], format="csc")
 
 
-_Bordered = Bordered  # the name the tests and benchmarks used before the split
 
 
 def pcg(matvec, b, prec, rtol, maxiter):
@@ -136,18 +135,3 @@ def pcg(matvec, b, prec, rtol, maxiter):
         p = z + (rz_new / rz) * p
         rz = rz_new
     return x, maxiter, hist, "maxiter"
-
-
-_MOVED = {"DirectSolver": "direct", "AMGSolver": "amg", "DEFAULT_AMG": "amg", "rigid_body_modes": "amg",
-          "geometric_strength": "geometric_aggregation", "geometric_aggregates": "geometric_aggregation",
-          "make_linear_solver": "linear_solvers"}
-
-
-def __getattr__(name):
-    """The solvers moved to their own modules; importing them from here still works (resolved at
-    attribute access, so this module imports none of them)."""
-    if name in _MOVED:
-        import importlib
-
-        return getattr(importlib.import_module(f"gelkit_builtins.fe.{_MOVED[name]}"), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

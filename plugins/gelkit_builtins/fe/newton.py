@@ -209,9 +209,9 @@ class Newton:
         lin = self.lin
         if not (hasattr(lin, "setup") and hasattr(lin, "preconditioner")):
             return None
-        from gelkit_builtins.fe.linsolve import _Bordered, reduce_blocks
+        from gelkit_builtins.fe.linsolve import Bordered, reduce_blocks
 
-        A = _Bordered(*reduce_blocks(K, self.cons))
+        A = Bordered(*reduce_blocks(K, self.cons))
         lin.setup(A.K_uu, self.cons)
         return lin.preconditioner(A)
 

@@ -109,7 +109,7 @@ def _stage_options(kind: str, name: str) -> set[str] | None:
     import inspect
 
     if kind == "aggregate" and name == "geometric":
-        return {"beta"}  # gelkit's own (linsolve.geometric_aggregates)
+        return {"beta"}  # gelkit's own (geometric_aggregation.geometric_aggregates)
     where = {"strength": ("pyamg.strength", {"algebraic_distance": "algebraic_distance",
                                              "affinity": "affinity_distance"}.get(name, f"{name}_strength_of_connection")),
              "aggregate": ("pyamg.aggregation.aggregate", f"{name.replace(' ', '_')}_aggregation"),
