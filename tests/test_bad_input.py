@@ -59,7 +59,7 @@ CASES = [
     ("nv-vm-negative", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [-1e-2]"), ["scene.nv_vm", "0 < nv_vm"]),
     ("nv-vm-empty", sub(MAP, "nv_vm = [1e-2]", "nv_vm = []"), ["scene.nv_vm", "at least one"]),
     ("nv-vm-inf", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [inf]"), ["scene.nv_vm"]),
-    ("eps-below-minus-one", sub(MAP, "start = -0.5", "start = -1.5"), ["scene.eps_par", "> -1"]),
+    ("eps-below-minus-one", sub(MAP, "start = -0.5", "start = -1.5"), ["scene.eps_par", "-1 < eps_par <= 1000"]),
     ("range-num-zero", sub(MAP, "num = 4", "num = 0"), ["scene.phi_i.num", "num"]),
     ("range-missing-stop", sub(MAP, "stop = 0.5, ", ""), ["scene.phi_i.stop: required"]),
     ("range-unknown-key", sub(MAP, "num = 4", "num = 4, step = 2"), ["scene.phi_i.step: unknown key", "start"]),
@@ -80,6 +80,65 @@ CASES = [
     ("output-name-absolute", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "/tmp/evil"'), ["scene.name"]),
     ("geometry-unknown-key", sub(CELL, "d = 10", "d = 10\nradius = 5"), ["geometry.radius: unknown key"]),
     ("geometry-ambiguous", sub(CELL, "D = 40", "D = 40\nD_over_d = 4"), ["geometry", "D"]),
+    # strict types: a string or a boolean is not a number, a float is not an integer
+    ("float-as-string", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = \"0.7\""),
+     ["scene.alpha0: must be a number, not the string '0.7' (write the number without quotes)",
+      "0 < alpha0 <= 1"]),
+    ("float-as-bool", sub(MAP, "nv_vm = [1e-2]", "nv_vm = [1e-2]\nalpha0 = true"),
+     ["scene.alpha0: must be a number, not the boolean true"]),
+    ("int-as-string", sub(MAP, "num = 4", 'num = "4"'), ["scene.phi_i.num: must be an integer, not the string '4'"]),
+    ("int-as-float", sub(MAP, "num = 4", "num = 4.0"), ["scene.phi_i.num: must be an integer, not the number 4.0 (write 4)"]),
+    ("bool-as-string", sub(MAP, "nv_vm = [1e-2]", 'nv_vm = [1e-2]\nplot = "yes"'),
+     ["scene.plot: must be true or false, not the string 'yes'"]),
+    ("list-element-as-string", sub(MAP, "nv_vm = [1e-2]", 'nv_vm = ["1e-2"]'), ["scene.nv_vm.0: must be a number"]),
+    ("sweep-workers-as-string", MAP + "[sweep]\nworkers = \"2\"\n[sweep.parameters]\n'scene.alpha0' = [0.5]\n",
+     ["sweep.workers: must be an integer, not the string '2'"]),
+    ("geometry-level-as-float", sub(CELL, "d = 10", "d = 10\nlevel = 1.0"), ["geometry.level: must be an integer"]),
+    # every parameter has a range
+    ("solver-chunk-negative", CELL + "chunk = -1\n", ["solver.chunk: must satisfy 1 <= chunk", "(got -1)"]),
+    ("solver-tol-one", CELL + "tol = 1\n", ["solver.tol: must satisfy 0 < tol < 1"]),
+    ("amg-unknown-stage", CELL + "[solver.amg]\nsmooth = \"jacobo\"\n",
+     ["solver.amg.smooth: unknown pyamg smooth 'jacobo'; allowed: jacobi, richardson, energy"]),
+    ("amg-unknown-stage-with-options", CELL + "[solver.amg]\npresmoother = [\"gauss_sidel\", {iterations = 1}]\n",
+     ["solver.amg.presmoother: unknown pyamg presmoother 'gauss_sidel'", "gauss_seidel"]),
+    ("amg-unknown-option", CELL + "[solver.amg]\nsmooth = [\"jacobi\", {omgea = 1.0}]\n",
+     ["solver.amg.smooth: smooth 'jacobi' has no option 'omgea'; its options:", "omega"]),
+    ("amg-unknown-geometric-option", CELL + "[solver.amg]\naggregate = [\"geometric\", {bta = 1.0}]\n",
+     ["solver.amg.aggregate: aggregate 'geometric' has no option 'bta'; its options: beta"]),
+    ("geometry-grading-inverts", sub(CELL, "d = 10", "d = 10\ngrading = 1e4"), ["geometry.grading: must satisfy 1 <= grading <= 100"]),
+    ("geometry-gap-inverts", sub(CELL, "D = 40", "D = 10.00000001"), ["geometry.D: must exceed d by at least 1e-06 d"]),
+    ("geometry-length-overflows", sub(CELL, "d = 10", "d = 1e300"), ["geometry.d: must satisfy 0 < d <= 1000000.0"]),
+    ("geometry-n-arc-zero", sub(CELL, "d = 10", "d = 10\nn_arc = 0"), ["geometry.n_arc: must satisfy 1 <= n_arc"]),
+    ("cell-eps-par-compression", sub(CELL, 'kind = "cell"', 'kind = "cell"\neps_par = -0.9'),
+     ["scene.eps_par: must satisfy -0.5 <= eps_par <= 10"]),
+    ("peo-f-v-negative", sub(MAP, '"constant-chi"', '"peo"\nf_v = -1'), ["model.f_v: must satisfy 0 < f_v <= 10"]),
+    ("peo-energy-overflows", sub(MAP, '"constant-chi"', '"peo"\ndE_w = -1e6'), ["model.dE_w: must satisfy"]),
+    # the size of the job, before any work
+    ("map-too-large", sub(MAP, "num = 4", "num = 1000000000"),
+     ["scene: the job needs about", "of memory (1 map(s) x phi_i.num 1000000000 x eps_par.num 3 = 3,000,000,000 points)",
+      "this machine has", "lower scene.phi_i.num or scene.eps_par.num"]),
+    ("sweep-too-large", MAP + "[sweep.parameters]\n'scene.alpha0' = {start = 0.5, stop = 0.9, num = 1000000000}\n",
+     ["sweep.parameters: the job needs about", "1,000,000,000 points", "sweep fewer values"]),
+    ("geometry-level-8", sub(CELL, "d = 10", "d = 10\nlevel = 8"),
+     ["geometry: the job needs about", "cells", "unknowns", "lower geometry.level or geometry.refine"]),
+    ("geometry-n-arc-huge", sub(CELL, "d = 10", "d = 10\nn_arc = 100000"), ["geometry: the job needs about", "cells"]),
+    # deep nesting, reserved names, refine targets
+    ("toml-nested-too-deep", "x = " + "[" * 3000 + "]" * 3000 + "\n" + MAP, ["line 1 (x): nested more than 12 levels"]),
+    ("value-nested-too-deep", sub(MAP, "nv_vm = [1e-2]", "nv_vm = " + "[" * 20 + "1e-2" + "]" * 20),
+     ["scene.nv_vm.0.0.0", "nested more than 12 levels"]),
+    ("name-run-json", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "run.json"'),
+     ["scene.name: 'run.json' would write run.json, a name gelkit keeps for its own records"]),
+    ("name-sweep", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "sweep"'), ["scene.name: 'sweep' would write sweep.csv"]),
+    ("name-points", sub(CELL, 'kind = "cell"', 'kind = "cell"\nname = "Points"'), ["scene.name: 'Points' would write Points"]),
+    ("refine-target-not-an-output", MAP + "[sweep.parameters]\n'scene.alpha0' = [0.6, 0.7, 0.8]\n"
+     "[sweep.refine]\nover = 'scene.alpha0'\nmaximize = 'A_max_peek'\n",
+     ["sweep.refine.maximize: 'A_max_peek' is not an output of scene 'amax-map'", "A_max_peak"]),
+    ("sweep-scheduler-not-an-address", MAP + "[sweep]\nexecutor = 'dask'\nscheduler = 'localhost'\n"
+     "[sweep.parameters]\n'scene.alpha0' = [0.5]\n", ["sweep.scheduler", "tcp"]),
+    ("chi-curves-stimulus-outside-model", '[scene]\nkind = "chi-curves"\nstimulus = [100.0, 300.0]\n[model]\nkind = "peo"\n',
+     ["scene.stimulus: T = 100 outside the model's range 200 <= T <= 800"]),
+    ("cell-no-free-state", sub(sub(CELL, '"constant-chi"', '"peo"'), 'kind = "cell"', 'kind = "cell"\nphi_i = 0.5'),
+     ["scene: no free-gel stimulus for phi", "choose phi_i, alpha0 or nv_vm"]),
 ]
 
 
@@ -191,3 +250,48 @@ def test_a_broken_model_plugin_is_named_and_writes_nothing(tmp_path, cls, expect
         assert CliRunner().invoke(app, ["plugins"]).exit_code == 0
     finally:
         registry.unregister("model", "broken")
+
+
+class _NaNWindow:
+    """Constant chi, except that f_mix is NaN for 0.3 < phi < 0.35: finite at the start-up
+    probe's phi (1e-3, 0.1, 0.5, 0.9), broken where a run goes."""
+
+    from gelkit.schema import StrictModel as _S
+
+    class Params(_S):
+        pass
+
+    stimulus = "chi"
+    stimulus_bounds = (-50.0, 50.0)
+
+    def __init__(self, params):
+        pass
+
+    def f_mix(self, phi, chi):
+        import numpy as np
+
+        phi = np.asarray(phi, dtype=float)
+        f = (1 - phi) * np.log1p(-phi) + chi * phi * (1 - phi)
+        return np.where((phi > 0.3) & (phi < 0.35), np.nan, f)
+
+
+@pytest.mark.parametrize("scene", [
+    'kind = "amax-map"\nnv_vm = [1e-3]\nplot = false\nphi_i = {start = 0.2, stop = 0.4, num = 5}\n'
+    'eps_par = {start = 0.0, stop = 0.5, num = 2}',
+    'kind = "t-phi"\nplot = false\nphi = {start = 0.2, stop = 0.4, num = 9}',
+])
+def test_a_model_non_finite_in_a_phi_window_is_blamed_on_the_model(tmp_path, scene):
+    from gelkit import registry
+
+    registry.register("model", "nan-window", _NaNWindow)
+    try:
+        case = tmp_path / "c.toml"
+        case.write_text(f'[scene]\n{scene}\n[model]\nkind = "nan-window"\n')
+        res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out")])
+    finally:
+        registry.unregister("model", "nan-window")
+    msg = res.output
+    assert res.exit_code == 1 and "Traceback" not in msg, msg
+    assert "model plugin 'nan-window'" in msg and "_NaNWindow" in msg, msg
+    assert "f_mix = nan at phi = 0.3" in msg and "chi = " in msg, msg
+    assert "fault of the model" in msg and "no contracting root" not in msg, msg

@@ -11,31 +11,60 @@ from __future__ import annotations
 
 import time
 from dataclasses import replace
-from typing import Any, ClassVar, Literal
+from typing import Annotated, ClassVar, Literal
 
 import numpy as np
-from pydantic import Field
+from pydantic import Field, InstanceOf, PlainSerializer, field_validator
 
 from gelkit.errors import ConvergenceError
 from gelkit.interfaces import CellProblem, SolveResult
 from gelkit.schema import StrictModel
+from gelkit_builtins.fe.amg import DEFAULT_AMG
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
-from gelkit_builtins.fe.linsolve import DEFAULT_AMG, make_linear_solver
+from gelkit_builtins.fe.linear_solvers import make_linear_solver
+from gelkit_builtins.fe.linsolve import LinearSolver
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
-Stage = str | tuple[str, dict[str, Any]]
 
-#: "auto" linear solver: direct up to this many unknowns on 3-D cells (bench/bench_amg.py --direct,
-#: one solve of a first-step tangent, geometric-aggregation AMG: on the capped l/d = 20 cell
-#: SuperLU/AMG time is 0.32 at 0.8k unknowns, 1.28 (hex8) and 0.70 (hex27) at 6.6k; break-even
-#: 6-10k, and SuperLU's fill grows fast beyond (72 s at 24k))
-AUTO_DIRECT_MAX_DOFS = 8_000
-#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): SuperLU/AMG
-#: is 0.06-0.33 up to 6k unknowns and 0.52 (hex8, 13k) / 0.48 (hex27, 23k), about doubling per
-#: level (4x unknowns): break-even extrapolated to 40-90k
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells. Measured on whole runs of the
+#: capped l/d = 20 cell (bench/bench_auto.py, process CPU time direct/AMG-CG with the hierarchy kept
+#: for the run): 0.92 (hex8, 0.8k unknowns), 0.72 (hex27 n_arc = 1, 1.3k), 1.43 (hex8, 6.6k), 2.10
+#: (hex27, 6.6k); break-even about 1.2k (hex8) and 2.1k (hex27). SuperLU refactorises every Newton
+#: iteration, AMG-CG keeps its hierarchy, and SuperLU's fill grows fast beyond
+AUTO_DIRECT_MAX_DOFS = 2_000
+#: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
+#: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
+#: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
+#: check_stability counts the negative eigenvalues of an exact factorisation of the reduced tangent
+#: on cells up to this many unknowns (3-D, through-fiber), and estimates the smallest eigenvalue with
+#: AMG-preconditioned LOBPCG above (the direct-solver sizes before the "auto" break-even was
+#: measured on whole runs)
+STABILITY_MAX_DOFS = (8_000, 50_000)
+
+#: a pyamg stage: a name, [name, {options}], or a list of those (one per level)
+Option = str | int | float | bool
+Stage = str | tuple[str, dict[str, Option]] | list[str | tuple[str, dict[str, Option]]]
+
+#: the stage names of pyamg's smoothed_aggregation_solver (pyamg 5) that work without extra
+#: input (no "predefined" C or AggOp), plus gelkit's own "geometric" aggregation
+_RELAX = ("gauss_seidel", "jacobi", "schwarz", "strength_based_schwarz", "block_jacobi",
+          "block_gauss_seidel", "richardson", "sor", "chebyshev", "jacobi_ne", "gauss_seidel_ne",
+          "gauss_seidel_nr", "gmres", "cg")
+AMG_STAGE_NAMES = {
+    "strength": ("symmetric", "classical", "distance", "ode", "evolution", "energy_based",
+                 "algebraic_distance", "affinity"),
+    "aggregate": ("geometric", "standard", "naive", "lloyd", "balanced lloyd", "metis", "pairwise"),
+    "smooth": ("jacobi", "richardson", "energy"),
+    "presmoother": _RELAX,
+    "postsmoother": _RELAX,
+    "coarse_solver": ("pinv", "pinv2", "lu", "cholesky", "splu", "bicg", "bicgstab", "cg", "cgs",
+                      "gmres", "qmr", "minres", "gauss_seidel", "jacobi", "block_gauss_seidel",
+                      "schwarz", "block_jacobi", "richardson", "sor", "chebyshev", "jacobi_ne",
+                      "gauss_seidel_ne", "gauss_seidel_nr"),
+}
 
 
 class AMGParams(StrictModel):
@@ -48,9 +77,52 @@ class AMGParams(StrictModel):
     """prolongation smoother (default: jacobi, omega = 4/3)"""
     presmoother: Stage = DEFAULT_AMG["presmoother"]
     postsmoother: Stage = DEFAULT_AMG["postsmoother"]
-    max_coarse: int = DEFAULT_AMG["max_coarse"]
+    max_coarse: int = Field(DEFAULT_AMG["max_coarse"], ge=1, le=100_000)
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
-    max_levels: int = DEFAULT_AMG["max_levels"]
+    max_levels: int = Field(DEFAULT_AMG["max_levels"], ge=1, le=50)
+    p_multigrid: bool = False
+    """hex27 only: coarsen first to the hex8 operator on the same vertices, then smoothed
+    aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it)"""
+
+    @field_validator(*AMG_STAGE_NAMES)
+    @classmethod
+    def _known_stage(cls, v, info):
+        kind, allowed = info.field_name, AMG_STAGE_NAMES[info.field_name]
+        if isinstance(v, list) and not v:
+            raise ValueError(f"{kind} needs a stage name or a list of stages (one per level)")
+        for stage in (v if isinstance(v, list) else [v]):
+            name, opts = (stage, {}) if isinstance(stage, str) else stage
+            if name not in allowed:
+                raise ValueError(f"unknown pyamg {kind} {name!r}; allowed: " + ", ".join(allowed))
+            known = None if stage == DEFAULT_AMG[kind] else _stage_options(kind, name)
+            unknown = sorted(set(opts) - known) if known is not None else []
+            if unknown:
+                raise ValueError(f"{kind} {name!r} has no option {', '.join(map(repr, unknown))}; its "
+                                 f"options: {', '.join(sorted(known)) or 'none'}")
+        return v
+
+
+def _stage_options(kind: str, name: str) -> set[str] | None:
+    """The keyword options of a pyamg stage (from the signature of the pyamg function that sets it
+    up), or None where they are not known (coarse solvers, a function taking **kwargs)."""
+    import importlib
+    import inspect
+
+    if kind == "aggregate" and name == "geometric":
+        return {"beta"}  # gelkit's own (geometric_aggregation.geometric_aggregates)
+    where = {"strength": ("pyamg.strength", {"algebraic_distance": "algebraic_distance",
+                                             "affinity": "affinity_distance"}.get(name, f"{name}_strength_of_connection")),
+             "aggregate": ("pyamg.aggregation.aggregate", f"{name.replace(' ', '_')}_aggregation"),
+             "smooth": ("pyamg.aggregation.smooth", f"{name}_prolongation_smoother"),
+             "presmoother": ("pyamg.relaxation.smoothing", f"setup_{name}"),
+             "postsmoother": ("pyamg.relaxation.smoothing", f"setup_{name}")}.get(kind)
+    fn = getattr(importlib.import_module(where[0]), where[1], None) if where else None
+    if fn is None:
+        return None
+    params = inspect.signature(fn).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return None
+    return {p.name for p in params if p.default is not inspect.Parameter.empty}
 
 
 class HexFESolver:
@@ -62,43 +134,58 @@ class HexFESolver:
     class Params(StrictModel):
         """Solver section of a case file."""
 
-        tol: float = Field(1e-10, gt=0)
+        tol: float = Field(1e-10, gt=0, lt=1)
         """Newton tolerance on ||T^T f|| / (mu ||int |grad N| dV||), mu = nv_vm phi0^(1/3)"""
-        max_newton: int = Field(25, ge=1)
+        max_newton: int = Field(25, ge=1, le=1000)
         """Newton iterations per step before the step is cut back"""
-        initial_substeps: int = Field(10, ge=1)
+        initial_substeps: int = Field(10, ge=1, le=100_000)
         """initial number of load steps from the initial to the final stimulus"""
-        growth: float = Field(1.5, ge=1.0)
+        growth: float = Field(1.5, ge=1.0, le=10.0)
         """step growth after an easy step"""
-        max_cutbacks: int = Field(12, ge=0)
+        max_cutbacks: int = Field(12, ge=0, le=50)
         """consecutive halvings of a failing step before giving up"""
-        linear: Literal["auto", "amg", "direct"] = "auto"
+        linear: Literal["auto", "amg", "direct"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
         """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
-        AUTO_DIRECT_MAX_DOFS)"""
+        AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
-        krylov_maxiter: int = Field(500, ge=1)
-        reuse_hierarchy: bool = True
-        """keep a load step's AMG coarse levels for its later Newton iterations"""
+        krylov_maxiter: int = Field(500, ge=1, le=100_000)
+        reuse_hierarchy: bool | Literal["step", "run"] = "run"
+        """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
+        residual grow 1.5x ("run"), or for a load step's later Newton iterations (true or "step"); false:
+        a new hierarchy every solve. bench/bench_fe.py, capped Fig. 7 cell: "run" takes 0.82x the CPU
+        time of "step" at 6.6k and 18k unknowns"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the
         0.25 nm gel layer of a through-fiber cell at D/d = 1.05; choose it for capped cells, where
         full hex27 locks: convergence_fig7_ld20.toml)"""
-        chunk: int | None = None
+        chunk: int | None = Field(None, ge=1, le=1_000_000)
         """cells per vectorised assembly block (memory bound); default automatic"""
         forcing_max: float = Field(1e-4, gt=0, lt=1)
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
-        each solve goes to min(forcing_max, 0.1 tol / |R|))"""
+        each solve goes to min(forcing_max, max(|R|, 0.1 tol / |R|)), with |R| the relative Newton
+        residual: eta ~ |R| keeps Newton quadratic, and 0.1 tol / |R| keeps the last solve accurate
+        enough; on the capped hex27 cell 2.1x fewer CG iterations than 0.1 tol / |R| alone)"""
         fail_fast: bool = True
         """cut a grown load step back at once when its predictor is outside Newton's basin (an
         indefinite tangent in the first iteration, or a line-search step below 1/4), instead of
         damped Newton (NewtonOptions.fail_fast)"""
-        check_stability: bool = False
-        """reject a converged step whose reduced tangent is not positive definite (an unstable
-        equilibrium) and cut it back, failing with a ConvergenceError where no stable state is found;
-        one extra factorisation per step, on cells up to the direct-solver sizes (AUTO_DIRECT_MAX_DOFS*),
-        skipped above. Off by default: at hex27 level 0 the alpha0 = 0.6 and Nv/Vm = 1e-6 through-fiber
-        paths lose stability part-way"""
+        check_stability: bool = True
+        """check every converged step for stability (the reduced tangent positive definite): the
+        inertia of an exact factorisation on cells up to STABILITY_MAX_DOFS unknowns, an
+        AMG-preconditioned LOBPCG estimate of the smallest eigenvalue above. The CSV's ``stability`` column says "stable", "unstable" or "not checked" per step;
+        false skips the check ("not checked")"""
+        on_unstable: Literal["warn", "stop", "perturb"] = "warn"
+        """what an unstable step does: warn (continue along the unstable branch, mark the steps and
+        warn naming the stimulus where stability was lost), stop (fail there, keeping the stable
+        steps), perturb (push along the unstable mode and follow the lower-energy stable branch)"""
+        line_search: Literal["energy", "residual"] = "energy"
+        """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
+        the older residual-norm backtracking"""
+        max_step_krylov: int = Field(2000, ge=1, le=10_000_000)
+        """Krylov iterations a load step may use before it is cut back"""
+        max_step_line_search_cuts: int = Field(40, ge=1, le=10_000)
+        """line-search cuts a load step may use before it is cut back"""
         output_part: Literal["eighth", "whole"] | None = None
         """cell written to the VTU/PVD files: None the solved mesh; "whole" an eighth-cell solution
         mirrored onto the whole cell (vectors and tensors reflected); "eighth" the eighth
@@ -110,6 +197,21 @@ class HexFESolver:
     def __init__(self, params: "HexFESolver.Params | None" = None):
         self.params = params or self.Params()
         self.hooks: dict[str, list] = {"before_step": [], "after_iteration": [], "after_step": []}
+
+    #: peak bytes per entry of the element matrices (the CSR pattern set-up holds rows, cols and
+    #: the entry map of every cell at once) and per unknown (vectors, AMG hierarchy, factor):
+    #: 88 MB measured at the peak of a hex8 level-1 capped cell (2112 cells, 6.6k unknowns)
+    #: against 105 MB estimated
+    BYTES_PER_MATRIX_ENTRY = 64
+    BYTES_PER_UNKNOWN = 4096
+
+    def estimate(self, mesh: dict) -> dict:
+        """Unknowns and peak memory of a solve on a mesh of ``mesh["cells"]`` cells and
+        ``mesh["points"]`` nodes (:meth:`GeometryGenerator.estimate`), nothing built."""
+        unknowns = 3 * mesh["points"]
+        entries = mesh["cells"] * (3 * mesh["nodes_per_cell"]) ** 2
+        return {"unknowns": unknowns,
+                "bytes": entries * self.BYTES_PER_MATRIX_ENTRY + unknowns * self.BYTES_PER_UNKNOWN}
 
     def add_hook(self, name: str, fn):
         """Attach ``fn`` to a lifecycle event: before_step(t, s), after_iteration(info),
@@ -152,8 +254,8 @@ class HexFESolver:
             F = np.diag([l, l, lam_par])[:, :, None]
             return float(material.cauchy(F, s0)[0, 0, 0])
 
-        lo = (material.phi0 / lam_par) ** 0.5 * (1 + 1e-12)
-        hi = 1.0
+        lo = (material.phi0 / lam_par) ** 0.5 * (1 + 1e-12)  # J = l^2 lam_par > phi0 (not dry)
+        hi = max(1.0, 2.0 * lo)  # a strong compression (lam_par < phi0) needs l_perp > 1
         while sxx(hi) < 0:
             hi *= 1.5
         return np.array([brentq(sxx, lo, hi, xtol=1e-15, rtol=1e-15), 0, lam_par])[[0, 0, 2]]
@@ -173,17 +275,25 @@ class HexFESolver:
             asm.fiber.prestretch(lam_g)
         kind = p.linear
         limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
-        if kind == "auto":
+        self.linear_choice = {"requested": kind if isinstance(kind, str) else "object"}
+        if isinstance(kind, str) and kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
+            self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
+                f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
+                f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
         # an elastic fiber: AMG gets the rotations too (bench/bench_elastic_fiber.py, capped l/d = 20
         # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
         # 34-40 with the translations alone)
         lin = make_linear_solver(kind, amg, maxiter=p.krylov_maxiter, reuse=p.reuse_hierarchy,
-                                 points=mesh.points, nullspace="translations" if cons_mesh is mesh else "rigid")
+                                 points=mesh.points, cells=mesh.cells,
+                                 nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability_max_dofs=limit if p.check_stability else 0,
+                             stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[limit == AUTO_DIRECT_MAX_DOFS_THROUGH],
+                             on_unstable=p.on_unstable, line_search=p.line_search,
+                             max_step_krylov=p.max_step_krylov,
+                             max_step_line_search_cuts=p.max_step_line_search_cuts,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
@@ -210,7 +320,8 @@ class HexFESolver:
                     "alpha_perp": float(alpha[0]), "alpha_perp_y": float(alpha[1]), "alpha_par": float(alpha[2]),
                     "A": float(alpha[2] / alpha[0]), "mean_phi": mean_phi,
                     "newton_iterations": int(n_new), "krylov_iterations": int(k_new),
-                    "residual": float(hist["residual"][-1]), "time": float(dt)}
+                    "residual": float(hist["residual"][-1]), "time": float(dt),
+                    **hist["stability"].row()}
 
         records: list = []
 
@@ -226,13 +337,19 @@ class HexFESolver:
         if run is not None:
             from gelkit_builtins.fe.output import FEOutput
 
+            steps_out = problem.options.get("output_steps", "all" if problem.options.get("vtu", True) else "none")
+            out_kw = dict(model=problem.mixing, nv_vm=problem.nv_vm, output_part=self.params.output_part,
+                          formats=self.params.formats)
             writer = FEOutput.for_run(run, problem.mesh, name=problem.options.get("name", "cell"),
-                                      vtu=problem.options.get("vtu", True), model=problem.mixing,
-                                      nv_vm=problem.nv_vm, output_part=self.params.output_part,
-                                      formats=self.params.formats)
+                                     vtu=steps_out == "all", **out_kw)
             newton.hooks["after_step"].append(lambda rec, u: writer.after_step(rec, u, state))
         try:
             newton.run(stimulus, record=rec_and_keep)
+            if writer is not None and steps_out == "last":  # the final state's VTU, the CSV rewritten unchanged
+                final = FEOutput.for_run(run, problem.mesh, name=writer.name, vtu=True, **out_kw)
+                final.rows = writer.rows[:-1]
+                final.after_step(records[-1], cons.expand(newton.last_q), state)
+                writer = final  # its finish() converts the series it wrote (formats)
         except ConvergenceError as e:
             e.history["stats"] = self._stats(asm, cons, lin, newton, t_start)
             e.history["steps"] = list(records)
@@ -257,6 +374,8 @@ class HexFESolver:
                      "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber"),
                      "fiber_material": mesh.info.get("fiber_material", "rigid")},
             "linear_solver": lin.name,
+            "linear": {**(lin.describe() if hasattr(lin, "describe") else {"repr": repr(lin)}),
+                       **getattr(self, "linear_choice", {})},
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
                         "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,
@@ -264,7 +383,21 @@ class HexFESolver:
                         "krylov": lt["solve"] if lin.name == "amg" else 0.0,
                         "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
             "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},
+            "stability": stability_summary(newton),
         }
+
+
+def stability_summary(newton) -> dict:
+    """run.json's account of the stability checks: steps per verdict, where the path lost
+    stability (None if no checked step was unstable), the "perturb" reports. Only checks that
+    were made are counted: a run with the check off has only "not checked" steps."""
+    counts = {k: newton.stability_counts.get(k, 0) for k in ("stable", "unstable", "not checked")}
+    lost = newton.stability_lost
+    out = {"steps": counts, "on_unstable": newton.opt.on_unstable,
+           "lost": None if lost is None else {k: v for k, v in lost.items()}}
+    if newton.perturbed:
+        out["perturbed"] = newton.perturbed
+    return out
 
 
 def resolve_formulation(formulation: str, nodes_per_cell: int) -> str:

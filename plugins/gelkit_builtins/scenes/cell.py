@@ -55,6 +55,23 @@ def available_memory() -> int | None:
         return None
 
 
+def path_problems(sections) -> list[str]:
+    """The initial and final free-gel states must exist for the case's model (a case-file error
+    found before any mesh is built): the stimulus path of :meth:`CellContraction.stimulus_path`."""
+    _k, model_cls, model_params = sections["model"]
+    try:
+        model = model_cls(model_params)
+    except Exception:  # noqa: BLE001 - reported with the plugin's name when the case is built
+        return []
+    scene = CellContraction(cell_params(sections["scene"][2]), model, None, None)
+    try:
+        scene.stimulus_path()
+    except ValueError as exc:
+        return [f"scene: {exc}; choose phi_i, alpha0 or nv_vm where the free gel of this model "
+                "contracts from phi_i to phi_i/alpha0^3"]
+    return []
+
+
 def cell_params(params) -> "CellContraction.Params":
     """The ``cell`` part of the parameters of a scene that extends it (cell-field, convergence)."""
     return CellContraction.Params(**{k: getattr(params, k) for k in CellContraction.Params.model_fields})
@@ -77,6 +94,11 @@ class CellContraction:
     """Solve the cell from the initial to the final stimulus; report alpha_perp, alpha_par, A."""
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
+    #: summary keys a sweep can refine
+    outputs: ClassVar[tuple[str, ...]] = ("alpha_perp", "alpha_par", "A", "mean_phi", "stimulus_i",
+                                          "stimulus_f", "n_steps", "n_unknowns", "refine",
+                                          *(f"err_{q}" for q in QUANTITIES), "error_order",
+                                          "error_observed_order", "run_s", "estimate_s")
     plot_sweep = staticmethod(cell_plots.plot_sweep)
 
     class Params(StrictModel):
@@ -84,21 +106,26 @@ class CellContraction:
         """initial polymer fraction (free gel; reference state of the FE model)"""
         alpha0: float = Field(0.8, gt=0, lt=1)
         """isotropic contraction ratio of the free gel, phi_f = phi_i / alpha0^3 (Eq. 9)"""
-        nv_vm: float = Field(1e-4, gt=0)
+        nv_vm: float = Field(1e-4, gt=0, le=100)
         """network parameter Nv/V_m"""
-        eps_par: float | None = Field(None, gt=-1)
+        eps_par: float | None = Field(None, ge=-0.5, le=10)
         """prestrain along the fiber relative to the free gel at the initial stimulus (Eq. 8);
-        None leaves the macroscopic stretch along the fiber free"""
+        None leaves the macroscopic stretch along the fiber free. Compressions beyond -0.5 are
+        refused: with a stiff network the prestretched state's transverse stretch lies within
+        rounding of the dry limit J = phi_i (no representable equilibrium)"""
         name: FileStem = "cell"
         """base name of the output files (NAME.csv, NAME.pvd, NAME/NAME_0000.vtu, ...); letters,
         digits, '_', '.', '-' only"""
+        output_steps: Literal["all", "last", "none"] = "all"
+        """which load steps get a VTU file (NAME/NAME_<k>.vtu in NAME.pvd): every step, the final
+        state only, or none (the CSV and run.json are always written; "none" does not load vtk)"""
         error_estimate: Literal["auto", "finer", "none"] = "auto"
         """a posteriori discretisation error of the result: auto (companion solves on the coarser
         meshes refine m-1, m-2; at refine 1 on refine 2 when it has at most error_max_unknowns
         unknowns), finer (always the next finer mesh) or none (the bare run; "not estimated")"""
-        error_max_unknowns: int = Field(5_000, ge=1)
+        error_max_unknowns: int = Field(5_000, ge=1, le=100_000_000)
         """largest finer companion mesh (unknowns) that error_estimate = "auto" solves at refine 1"""
-        target_error: float | None = Field(None, gt=0)
+        target_error: float | None = Field(None, gt=0, lt=1)
         """walk refine = 1, 2, 3, ... (the geometry's element and formulation) until the estimated
         error of target_quantity is at most this; the result is that mesh's"""
         target_quantity: Literal["alpha_perp", "alpha_par", "A", "mean_phi"] = "A"
@@ -119,11 +146,12 @@ class CellContraction:
 
     @classmethod
     def check(cls, sections) -> list[str]:
-        """target_error needs an estimate, a geometry with ``refine`` and a reachable target."""
+        """The free-gel path exists for the model; target_error needs an estimate, a geometry with
+        ``refine`` and a reachable target."""
         _n, _c, p = sections["scene"]
+        problems = path_problems(sections)
         if p.target_error is None:
-            return []
-        problems = []
+            return problems
         if p.error_estimate == "none":
             problems.append("scene.target_error: needs an error estimate (got error_estimate = \"none\"); "
                             "remove error_estimate or target_error")
@@ -171,7 +199,7 @@ class CellContraction:
         mesh = self.geometry.build()
         lam_par = None if p.eps_par is None else 1.0 + p.eps_par
         return CellProblem(mesh, self.model, p.nv_vm, p.phi_i, self.stimulus_path(), lam_par=lam_par,
-                           options={"name": p.name})
+                           options={"name": p.name, "output_steps": p.output_steps})
 
     def values(self, result) -> dict[str, float]:
         """The reported quantities of a solve (its last step)."""
@@ -269,6 +297,16 @@ class CellContraction:
                "fiber_fraction": fiber_fraction_of(problem.mesh),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
+        stab = result.stats.get("stability")
+        if stab is not None:
+            out["stability"] = stab
+            # scalars for the sweep CSV: the worst verdict of the run and its unstable steps
+            n = stab["steps"]
+            out["stability_verdict"] = ("unstable" if n["unstable"] or stab.get("lost") else
+                                        "stable" if n["stable"] and not n["not checked"] else
+                                        "not checked" if not n["stable"] else "partly checked")
+            out["unstable_steps"] = int(n["unstable"])
+            out["headline"]["stability"] = stability_headline(stab)
         out["headline"]["error estimate"] = error_headline(est, run_s)
         if run is not None and hasattr(run, "write_csv"):
             run.write_csv(f"{self.params.name}_error.csv", error_table(out, est))
@@ -280,6 +318,18 @@ class CellContraction:
                                           "run_seconds": run_s, "estimate_seconds": est.seconds})
         self.result = result
         return out
+
+
+def stability_headline(stab: dict) -> str:
+    """One line on the stability checks of a run (solver stats["stability"])."""
+    n = stab["steps"]
+    if stab.get("lost"):
+        return stab["lost"]["message"] + f" ({n['unstable']} unstable step(s), on_unstable = {stab['on_unstable']})"
+    if n["stable"] and not n["not checked"]:
+        return f"stable at all {n['stable']} steps"
+    if not n["stable"] and not n["unstable"]:
+        return "not checked"
+    return f"stable at {n['stable']} checked steps, {n['not checked']} not checked"
 
 
 def error_table(out: dict, est: ErrorEstimate) -> dict[str, list]:
