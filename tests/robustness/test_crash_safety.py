@@ -5,7 +5,8 @@ Each test starts ``gelkit run`` on a small FE case in a subprocess, waits until 
 exist (or a random time), kills it with SIGKILL and checks what is left: every VTU the .pvd lists
 reads back with vtk with the full mesh and data, every CSV and JSON present parses (the CSV with
 one complete row per step), and no partially written file carries a final name (temporary files are
-``.NAME.*.part``).
+``.NAME.gelkit-<run id>.*.part``), and the manifest proves every file the run left to be
+gelkit's, so that the next run may replace them.
 """
 
 import csv
@@ -15,38 +16,25 @@ import random
 import signal
 import subprocess
 import sys
-import textwrap
 import time
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import pytest
 
+from gelkit.output import plan_clear
+
 vtk = pytest.importorskip("vtk")
 
 GELKIT = [sys.executable, "-c", "import sys; from gelkit.cli import main; sys.exit(main())"]
 
-# 40 accepted steps on a small through-fiber cell (hex27 level 1, one layer): each step is quick,
-# so a kill lands during a VTU, CSV or PVD write often enough
-CASE = """\
-title = "crash-safety test: many small steps"
-[scene]
-kind = "cell"
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = 3.0
-element = "hex27"
-level = 1
-[solver]
-kind = "hex-fe"
-initial_substeps = 40
-growth = 1.0
-"""
+
+
+def crash_case(kit) -> str:
+    """40 accepted steps on a small through-fiber cell (hex27 level 1, one layer): each step is
+    quick, so a kill lands during a VTU, CSV or PVD write often enough."""
+    return ('title = "crash-safety test: many small steps"\n'
+            + kit.SLOW_FE_CASE.format(steps=40).replace('"hex8"', '"hex27"').replace("level = 0", "level = 1"))
 
 
 def _start(case: Path, out: Path) -> subprocess.Popen:
@@ -80,8 +68,9 @@ def _read_vtu(path: Path):
 def check_run_folder(out: Path) -> dict:
     """Assert that everything with a final name in ``out`` is complete; return counts."""
     final = [p for p in out.rglob("*") if p.is_file() and not p.name.endswith(".part")]
-    for p in final:
-        assert not p.name.startswith("."), f"hidden non-temporary file {p}"
+    for p in final:  # gelkit's manifest, and the lock of a run that was killed
+        assert not p.name.startswith(".") or p.name in (".gelkit-run", ".gelkit-lock"), \
+            f"hidden non-temporary file {p}"
     pvd_rows = []
     pvd = out / "cell.pvd"
     if pvd.exists():
@@ -117,6 +106,12 @@ def check_run_folder(out: Path) -> dict:
         assert [int(r["step"]) for r in rows] == list(range(len(rows)))
     for path in out.rglob("*.json"):
         json.loads(path.read_text())
+    info = json.loads((out / "run.json").read_text()) if (out / "run.json").exists() else None
+    if info is not None:  # run.json names only files that exist
+        assert all((out / f).is_file() for f in info["files"]), info["files"]
+    # everything a killed run left is provably gelkit's: the next run may clear all of it
+    plan = plan_clear(out)
+    assert plan.foreign == [] and len(plan.files) >= len(vtus), plan
     # the CSV is written before the step's VTU: it has the same number of steps or one more
     if pvd_rows:
         assert len(rows) - len(pvd_rows) in (0, 1), (len(rows), len(pvd_rows))
@@ -125,9 +120,9 @@ def check_run_folder(out: Path) -> dict:
 
 
 @pytest.fixture
-def case(tmp_path):
+def case(tmp_path, kit):
     path = tmp_path / "crash.toml"
-    path.write_text(textwrap.dedent(CASE))
+    path.write_text(crash_case(kit))
     return path
 
 
@@ -160,11 +155,11 @@ def test_kill_at_random_moments_leaves_complete_files(case, tmp_path):
     assert any(r["pvd"] >= 1 for r in results), results
 
 
-def test_failed_run_exits_1_keeps_finished_steps_and_records_the_error(tmp_path):
+def test_failed_run_exits_1_keeps_finished_steps_and_records_the_error(tmp_path, kit):
     """A run that cannot finish: one step over the whole path with no cut-back allowed stagnates
     (fe-notes). gelkit exits 1 with one paragraph naming step and chi; run.json says failed."""
     case = tmp_path / "fail.toml"
-    case.write_text(textwrap.dedent(CASE).replace("initial_substeps = 40\ngrowth = 1.0\n",
+    case.write_text(crash_case(kit).replace("initial_substeps = 40\ngrowth = 1.0\n",
                                                   "initial_substeps = 1\nmax_cutbacks = 0\n")
                     .replace("level = 1", "level = 0"))
     out = tmp_path / "run"
