@@ -50,6 +50,11 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
     scene = case.build()  # plugins start (and a model is probed) before anything is written
+    if is_sweep:  # an unreachable Dask scheduler is refused before any folder is touched
+        from gelkit.sweep.executors import check_scheduler
+        from gelkit.sweep.spec import parse_spec
+
+        check_scheduler(parse_spec(data, str(case_file)), str(case_file))
     if out.exists() and not out.is_dir():
         raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
                         file=str(case_file))

@@ -119,3 +119,4 @@ def test_an_unreachable_dask_scheduler_is_refused_within_its_timeout(tmp_path):
     assert res.exit_code == 2, res.output
     assert "sweep.scheduler: no Dask scheduler answered at tcp://127.0.0.1:9 within 1 s" in res.output, res.output
     assert "Traceback" not in res.output
+    assert res.output.startswith(str(case)) and not (tmp_path / "out").exists()  # nothing written

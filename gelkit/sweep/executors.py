@@ -43,6 +43,26 @@ def worker_thread_env(workers: int) -> dict[str, str]:
     return dict.fromkeys(THREAD_VARS, str(max(1, usable_cores() // workers)))
 
 
+def check_scheduler(spec: SweepSpec, file: str) -> None:
+    """Before any folder is touched: a TCP connection to ``spec.scheduler`` (a Dask sweep with a
+    scheduler address) within ``spec.timeout`` s, else CaseError at ``sweep.scheduler``. The
+    Client connection inside :class:`Executor` keeps its own time-out for what this cannot see."""
+    if spec.executor != "dask" or not spec.scheduler:
+        return
+    import socket
+    from urllib.parse import urlsplit
+
+    where = urlsplit(spec.scheduler if "://" in spec.scheduler else f"tcp://{spec.scheduler}")
+    try:
+        with socket.create_connection((where.hostname, where.port or 8786), timeout=spec.timeout):
+            pass
+    except OSError as exc:
+        raise CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} within "
+                        f"{spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: {exc}); start it, "
+                        "fix the address, or leave scheduler out to run on a local cluster",
+                        file=file) from None
+
+
 class Executor:
     """Submits run_point calls to local processes (:class:`gelkit.sweep.pool.PointPool`), this
     process, or Dask."""
