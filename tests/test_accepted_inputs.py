@@ -3,8 +3,9 @@
 Hypothesis draws the parameters of the built-in theory scenes (and of their models) from well
 beyond their ranges, small grids only. A case that validation refuses must be refused with exit 2
 and a line naming a field; a case it accepts must finish with exit 0, or exit 1 with a message,
-and never with a traceback. For the fiber cell the property is checked on the geometry alone:
-an accepted geometry gives a mesh without inverted elements (its size is checked first).
+and never with a traceback. For the fiber cell the property is checked on the geometry (an
+accepted geometry gives a mesh without inverted elements, its size checked first) and on the
+cell scene end to end with small hex8 cells (scene, geometry and solver parameters drawn).
 """
 
 import math
@@ -157,3 +158,34 @@ def test_an_accepted_fiber_cell_geometry_meshes_without_inverted_elements():
 
     check()
     assert len(built) >= 3, f"only {len(built)} accepted geometries were meshed"
+
+
+FE_SETTINGS = settings(max_examples=14, deadline=None, derandomize=True,
+                       suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+
+cells = st.fixed_dictionaries(
+    {"kind": st.just("cell"), "output_steps": st.just("none"), "error_estimate": st.just("none")},
+    optional={"phi_i": numbers(0.02, 0.3), "alpha0": numbers(0.5, 0.99), "nv_vm": numbers(1e-5, 1e-2),
+              "eps_par": numbers(-0.3, 0.5)})
+small_geometries = st.fixed_dictionaries(
+    {"kind": st.just("fiber-cell"), "element": st.just("hex8"), "d": st.just(10.0),
+     "l_over_d": numbers(1.5, 4), "D_over_d": numbers(1.3, 5), "L_over_l": numbers(1, 2)})
+solvers = st.fixed_dictionaries({"kind": st.just("hex-fe")},
+                                optional={"tol": numbers(1e-10, 1e-6), "initial_substeps": st.integers(0, 4),
+                                          "on_unstable": st.sampled_from(["warn", "stop", "perturb", "maybe"])})
+
+
+def test_what_validation_accepts_of_a_cell_runs_or_fails_cleanly(tmp_path_factory):
+    """The FE cell scene end to end on small hex8 cells: refused with exit 2 and nothing written,
+    or run to exit 0, or failed with exit 1 and a message; never a traceback."""
+    accepted = []
+
+    @FE_SETTINGS
+    @given(scene=cells, geometry=small_geometries, solver=solvers)
+    def check(scene, geometry, solver):
+        accepted.append(_check_accepted_runs_or_fails_cleanly(
+            tmp_path_factory.mktemp("cell"), {"scene": scene, "model": {"kind": "constant-chi"},
+                                              "geometry": geometry, "solver": solver}))
+
+    check()
+    assert sum(accepted) >= 4, f"only {sum(accepted)} of {len(accepted)} drawn cases were accepted"
