@@ -168,6 +168,26 @@ def _owner_of(path: Path) -> Manifest | None:
 
 
 @contextlib.contextmanager
+def amending(folder: str | os.PathLike) -> Iterator[Path]:
+    """Edit a finished run folder as gelkit: the folder is locked (one writer) and every file
+    written through :func:`atomic_path` / :func:`atomic_write` meanwhile is entered in the
+    folder's manifest, so a later run still clears it as gelkit's own. Raises CaseError when
+    the folder is not a gelkit run folder or another run holds it."""
+    from gelkit.lock import FolderLock
+
+    root = Path(os.path.realpath(folder))
+    manifest = Manifest.load(root)
+    if manifest is None:
+        raise CaseError(f"{root} is not a gelkit run folder (no {MANIFEST}); nothing was changed")
+    with FolderLock.acquire(root):
+        _ACTIVE[root] = manifest
+        try:
+            yield root
+        finally:
+            _ACTIVE.pop(root, None)
+
+
+@contextlib.contextmanager
 def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``. Inside a
     run folder the file is entered in the run's manifest before it takes its name (``record``

@@ -221,7 +221,8 @@ def _fig7(rows, keys):
 
 
 def replot(folder: str) -> str:
-    """Redraw ``sweep.png`` of a finished ``cell`` sweep from its sweep.csv and refined.csv."""
+    """Redraw ``sweep.png`` of a finished ``cell`` sweep from its sweep.csv and refined.csv. The
+    new figure is entered in the folder's manifest, so a rerun still replaces it."""
     import csv
     import json
     from pathlib import Path
@@ -243,7 +244,10 @@ def replot(folder: str) -> str:
     info = json.loads((folder / "run.json").read_text())
     keys = list(info["case"]["sweep"]["parameters"])
     fig = plot_sweep(rows, keys, refined)
-    fig.savefig(folder / "sweep.png", dpi=150, bbox_inches="tight")
+    from gelkit.output import amending, atomic_path
+
+    with amending(folder) as root, atomic_path(root / "sweep.png") as tmp:  # stays gelkit's file
+        fig.savefig(tmp, dpi=150, bbox_inches="tight", format="png")
     plt.close(fig)
     return str(folder / "sweep.png")
 
