@@ -8,7 +8,6 @@ load steps where a run has to last long enough to be hit midway. Sweeps whose wo
 run a test scene whose points wait for a gate file, so the test decides when they finish (the
 same on an FE sweep is marked slow)."""
 
-import json
 import os
 import signal
 import subprocess

@@ -5,7 +5,6 @@ import copy
 import tomllib
 from pathlib import Path
 
-import pytest
 
 from gelkit.output import RunContext
 

@@ -202,7 +202,7 @@ class PEODormidontova(MixingModelBase):
         return self._df(self._state(phi, T))
 
     def _df(self, st):
-        phi, w = st["phi"], st["w"]
+        phi = st["phi"]
         f_v = self.params.f_v
         return (-np.log1p(-phi) - 1 + st["chi"] * (1 - 2 * phi) - 2 * f_v * np.log1p(st["a"])
                 - 2 * self._log_ratio(st) + 2 * st["y0"])

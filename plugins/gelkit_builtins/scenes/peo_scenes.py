@@ -19,7 +19,6 @@ from gelkit import thermo
 from gelkit.interfaces import mixing_trait
 from gelkit.schema import FractionRange, Fractions, StrictModel
 from gelkit_builtins.labels import model_label, stimulus_label, stimulus_unit, stimulus_value
-from gelkit_builtins.theory import flory_rehner as fr
 from gelkit_builtins.theory import generic
 
 
@@ -210,7 +209,7 @@ class TPhiCurves:
 
 def _runs(x, mask):
     """[(x_start, x_end)] of the consecutive True stretches of mask."""
-    out, start = [], None
+    out, start, prev = [], None, None
     for xi, mi in zip(x, mask):
         if mi and start is None:
             start = xi
