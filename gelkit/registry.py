@@ -102,8 +102,9 @@ def missing_extra(modules) -> str | None:
     if not missing:
         return None
     extras = sorted({e for e, mods in EXTRAS.items() for m in missing if m in mods})
-    how = (f" (the finite-element extra): pip install 'gelkit[{','.join(extras)}]'" if extras
-           else f": pip install {' '.join(missing)}")
+    names = ",".join(extras)
+    how = (f" (the finite-element extra): pip install 'gelkit[{names}]' (from a checkout of gelkit: "
+           f"pip install -e '.[{names}]')" if extras else f": pip install {' '.join(missing)}")
     return f"needs {', '.join(missing)}, not installed{how}"
 
 
