@@ -72,6 +72,13 @@ MIN_GAP = 1e-6
 CORE = 0.5             # half-width of the square core of a meshed fiber, in fiber radii
 
 
+def check_level_or_refine(params) -> None:
+    """A mesh is refined by ``level`` or by ``refine``, not both (shared by the cell geometries)."""
+    if params.refine is not None and params.level != 0:
+        raise ValueError(f"give level or refine, not both (got level = {params.level}, "
+                         f"refine = {params.refine}); level k is refine = 2**k")
+
+
 class Params(StrictModel):
     """Fiber cell geometry and mesh density. Give each length either in nm or as a ratio."""
 
@@ -138,9 +145,7 @@ class Params(StrictModel):
     @model_validator(mode="after")
     def _check_geometry(self):
         self.lengths()
-        if self.refine is not None and self.level != 0:
-            raise ValueError(f"give level or refine, not both (got level = {self.level}, "
-                             f"refine = {self.refine}); level k is refine = 2**k")
+        check_level_or_refine(self)
         return self
 
     def factor(self) -> int:

@@ -48,7 +48,7 @@ from gelkit.schema import StrictModel
 
 from . import blocks as bk
 from .fiber_cell import Params as FiberParams
-from .fiber_cell import face_sets, mirror_whole
+from .fiber_cell import check_level_or_refine, face_sets, mirror_whole
 from .quality import quality
 
 SQRT3 = math.sqrt(3.0)
@@ -103,9 +103,7 @@ class Params(StrictModel):
     @model_validator(mode="after")
     def _check_geometry(self):
         self.spacing()
-        if self.refine is not None and self.level != 0:
-            raise ValueError(f"give level or refine, not both (got level = {self.level}, "
-                             f"refine = {self.refine}); level k is refine = 2**k")
+        check_level_or_refine(self)
         return self
 
     factor = FiberParams.factor     # m = refine, else 2**level, as fiber-cell
