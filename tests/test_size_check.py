@@ -71,22 +71,27 @@ def test_byte_sizes_read_and_print():
     assert format_bytes(2.5e9) == "2.5 GB" and format_bytes(999) == "999 B"
 
 
-@pytest.mark.parametrize("geometry", [
-    dict(l_over_d=20, D_over_d=4, L_over_l=2, element="hex27"),
-    dict(l_over_d=20, D_over_d=4, L_over_l=2, element="hex8", level=1),
-    dict(l_over_d=3, D_over_d=1.5, L_over_l=1, element="hex8", refine=3, part="whole"),
-    dict(l_over_d=3, D_over_d=8, L_over_l=1.5, element="hex27", n_arc=1, n_out=2),
-    dict(l_over_d=4, D_over_d=3, L_over_l=1.5, element="hex8", fiber={"kind": "neo-hookean", "contrast": 1e3}),
-    dict(l_over_d=3, D_over_d=3, L_over_l=1, element="hex27", fiber={"kind": "neo-hookean", "contrast": 1e3}),
+@pytest.mark.parametrize("kind, geometry", [
+    ("fiber-cell", dict(l_over_d=20, D_over_d=4, L_over_l=2, element="hex27")),
+    ("fiber-cell", dict(l_over_d=20, D_over_d=4, L_over_l=2, element="hex8", level=1)),
+    ("fiber-cell", dict(l_over_d=3, D_over_d=1.5, L_over_l=1, element="hex8", refine=3, part="whole")),
+    ("fiber-cell", dict(l_over_d=3, D_over_d=8, L_over_l=1.5, element="hex27", n_arc=1, n_out=2)),
+    ("fiber-cell", dict(l_over_d=4, D_over_d=3, L_over_l=1.5, element="hex8",
+                        fiber={"kind": "neo-hookean", "contrast": 1e3})),
+    ("fiber-cell", dict(l_over_d=3, D_over_d=3, L_over_l=1, element="hex27",
+                        fiber={"kind": "neo-hookean", "contrast": 1e3})),
+    ("packed-cell", dict(packing="hexagonal", D_over_d=2.0, element="hex8")),
+    ("packed-cell", dict(packing="hexagonal", fiber_fraction=0.3, element="hex27", refine=3, part="whole")),
+    ("packed-cell", dict(packing="square", D_over_d=4.0, element="hex27", level=1, n_layers=2)),
 ])
-def test_the_mesh_estimate_counts_the_cells_exactly_and_bounds_the_nodes(geometry):
+def test_the_mesh_estimate_counts_the_cells_exactly_and_bounds_the_nodes(kind, geometry):
     """The estimate reads the block layout only; the built mesh is the independent count."""
-    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
-
+    from gelkit import registry
     from gelkit.case import validate_params
 
-    fc = FiberCell(validate_params(Params, dict(d=10.0, **geometry)))
-    est, mesh = fc.estimate(), fc.build()
+    cls = registry.load("geometry", kind)
+    cell = cls(validate_params(cls.Params, dict(d=10.0, **geometry)))
+    est, mesh = cell.estimate(), cell.build()
     assert est["cells"] == mesh.n_cells
     assert mesh.n_points <= est["points"] <= 3 * mesh.n_points
     assert est["nodes_per_cell"] == mesh.nodes_per_cell

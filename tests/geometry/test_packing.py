@@ -145,22 +145,6 @@ def test_level_k_is_refine_two_to_the_k():
         Params(D_over_d=2.0, level=1, refine=2)
 
 
-@pytest.mark.parametrize("geometry", [
-    dict(packing="hexagonal", D_over_d=2.0, element="hex8"),
-    dict(packing="hexagonal", fiber_fraction=0.3, element="hex27", refine=3, part="whole"),
-    dict(packing="square", D_over_d=4.0, element="hex27", level=1, n_layers=2)])
-def test_the_size_estimate_counts_the_cells_exactly_and_bounds_the_nodes(geometry):
-    """The estimate reads the layout only; the built mesh is the independent count."""
-    from gelkit.case import validate_params
-    from gelkit_builtins.geometry.packing import PackedCell, Params
-
-    cell = PackedCell(validate_params(Params, dict(d=10.0, **geometry)))
-    est, mesh = cell.estimate(), cell.build()
-    assert est["cells"] == mesh.n_cells
-    assert mesh.n_points <= est["points"] <= 3 * mesh.n_points
-    assert est["nodes_per_cell"] == mesh.nodes_per_cell
-
-
 def test_a_huge_packed_cell_is_refused_before_it_is_built(tmp_path):
     """n_arc beyond its range, and a mesh inside the ranges too large for the memory: exit 2
     at validation, naming the field, with nothing written."""
