@@ -145,12 +145,11 @@ def test_level_k_is_refine_two_to_the_k():
         Params(D_over_d=2.0, level=1, refine=2)
 
 
-def test_a_huge_packed_cell_is_refused_before_it_is_built(tmp_path):
-    """n_arc beyond its range, and a mesh inside the ranges too large for the memory: exit 2
-    at validation, naming the field, with nothing written."""
-
-    from gelkit.runner import case_of
+def test_a_huge_packed_cell_is_refused_before_it_is_built():
+    """n_arc beyond its range, and a mesh inside the ranges too large for the memory: refused by
+    validation (a CaseError naming the field or the memory), before any mesh is built."""
     from gelkit.errors import CaseError
+    from gelkit.runner import case_of
 
     base = {"scene": {"kind": "cell"}, "model": {"kind": "constant-chi"}, "solver": {"kind": "hex-fe"},
             "geometry": {"kind": "packed-cell", "D_over_d": 2.0, "element": "hex8"}}
