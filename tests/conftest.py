@@ -19,3 +19,19 @@ def write_case(tmp_path):
         return path
 
     return _write
+
+
+def assert_stress_and_tangent_are_derivatives(material, H, mu_ref, atol_P=0.0, atol_A=0.0, h=1e-6):
+    """A solid material's P = dW/dF and A = dP/dF, checked by central differences in each
+    component of H = F - I (rtol 1e-6; absolute floors ``atol_P``, ``atol_A``)."""
+    import numpy as np
+
+    P, A = material.first_piola(H, mu_ref), material.tangent(H, mu_ref)
+    for k, L in np.ndindex(3, 3):
+        dH = np.zeros_like(H)
+        dH[k, L] = h
+        dW = (material.energy(H + dH, mu_ref) - material.energy(H - dH, mu_ref)) / (2 * h)
+        np.testing.assert_allclose(dW, P[k, L], rtol=1e-6, atol=atol_P)
+        dP = (material.first_piola(H + dH, mu_ref) - material.first_piola(H - dH, mu_ref)) / (2 * h)
+        np.testing.assert_allclose(dP, A[:, :, k, L], rtol=1e-6, atol=atol_A)
+    return P, A

@@ -15,6 +15,8 @@ from gelkit.schema import StrictModel
 from gelkit.case import plugin_table
 from gelkit_builtins.fe.fiber_material import NeoHookean
 
+from .conftest import assert_stress_and_tangent_are_derivatives
+
 MU_REF = 1e-4 * 0.125 ** (1 / 3)          # the gel of the paper's cells: (Nv/V_m) phi_i^(1/3)
 
 
@@ -56,16 +58,8 @@ def test_reference_is_stress_free(material):
 def test_stress_and_tangent_are_the_derivatives_of_the_energy(material, rng):
     H = _H(rng, 5)
     mu = material.shear_modulus(MU_REF)
-    P, A = material.first_piola(H, MU_REF), material.tangent(H, MU_REF)
+    P, A = assert_stress_and_tangent_are_derivatives(material, H, MU_REF, atol_P=1e-8 * mu, atol_A=1e-7 * mu)
     assert P.shape == (3, 3, 5) and A.shape == (3, 3, 3, 3, 5)
-    h = 1e-6
-    for k, L in np.ndindex(3, 3):
-        dH = np.zeros_like(H)
-        dH[k, L] = h
-        dW = (material.energy(H + dH, MU_REF) - material.energy(H - dH, MU_REF)) / (2 * h)
-        np.testing.assert_allclose(dW, P[k, L], rtol=1e-6, atol=1e-8 * mu)
-        dP = (material.first_piola(H + dH, MU_REF) - material.first_piola(H - dH, MU_REF)) / (2 * h)
-        np.testing.assert_allclose(dP, A[:, :, k, L], rtol=1e-6, atol=1e-7 * mu)
     np.testing.assert_allclose(A, A.transpose(2, 3, 0, 1, 4), rtol=1e-12, atol=1e-12 * mu)
 
 

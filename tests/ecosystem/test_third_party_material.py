@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..conftest import assert_stress_and_tangent_are_derivatives
+
 README = Path(__file__).resolve().parents[2] / "README.md"
 GELKIT = [sys.executable, "-c", "from gelkit.cli import main; main()"]
 
@@ -61,14 +63,7 @@ def test_readme_material_installs_lists_and_runs_like_neo_hookean(tmp_path):
     spec.loader.exec_module(mod)
     svk = mod.SaintVenantKirchhoff(mod.SaintVenantKirchhoff.Params(contrast=10.0))
     H = 0.1 * np.random.default_rng(3).standard_normal((3, 3, 2))
-    h = 1e-6
-    for k, L in np.ndindex(3, 3):  # P and A are the derivatives of W (central differences)
-        dH = np.zeros_like(H)
-        dH[k, L] = h
-        np.testing.assert_allclose((svk.energy(H + dH, 1.0) - svk.energy(H - dH, 1.0)) / (2 * h),
-                                   svk.first_piola(H, 1.0)[k, L], rtol=1e-6)
-        np.testing.assert_allclose((svk.first_piola(H + dH, 1.0) - svk.first_piola(H - dH, 1.0)) / (2 * h),
-                                   svk.tangent(H, 1.0)[:, :, k, L], rtol=1e-6, atol=1e-6)
+    assert_stress_and_tangent_are_derivatives(svk, H, 1.0, atol_A=1e-6)
 
     A_svk = _cell(tmp_path, env, '{ kind = "svk", contrast = 1e3 }', "svk")
     A_nh = _cell(tmp_path, env, '{ kind = "neo-hookean", contrast = 1e3 }', "nh")

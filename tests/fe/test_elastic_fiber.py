@@ -22,6 +22,7 @@ from gelkit_builtins.geometry.fiber_cell import FiberCell, Params
 from gelkit_builtins.models.constant_chi import ConstantChi
 from gelkit_builtins.richardson import richardson
 
+from ..conftest import assert_stress_and_tangent_are_derivatives
 from .conftest import CHI_F, CHI_I, NV_VM, PHI_I
 
 THROUGH = dict(l=30.0, L=30.0, D_over_d=3.0)                 # Fig. 5 at D/d = 3
@@ -361,15 +362,7 @@ def test_a_third_party_material_runs_and_agrees_with_neo_hookean_at_small_fiber_
     from gelkit import registry
 
     svk = SaintVenantKirchhoff(NeoHookean.Params(contrast=1e3))
-    H = 0.1 * rng.standard_normal((3, 3, 4))
-    h = 1e-6
-    for k, L in np.ndindex(3, 3):                       # P and A are the derivatives (FD)
-        dH = np.zeros_like(H)
-        dH[k, L] = h
-        np.testing.assert_allclose((svk.energy(H + dH, 1.0) - svk.energy(H - dH, 1.0)) / (2 * h),
-                                   svk.first_piola(H, 1.0)[k, L], rtol=1e-6)
-        np.testing.assert_allclose((svk.first_piola(H + dH, 1.0) - svk.first_piola(H - dH, 1.0)) / (2 * h),
-                                   svk.tangent(H, 1.0)[:, :, k, L], rtol=1e-6, atol=1e-9)
+    assert_stress_and_tangent_are_derivatives(svk, 0.1 * rng.standard_normal((3, 3, 4)), 1.0, atol_A=1e-9)
     registry.register("material", "svk-test", SaintVenantKirchhoff)
     try:
         A_svk = solve(mesh_of(THROUGH, "hex8", {"kind": "svk-test", "contrast": 1e3})).steps[-1]["A"]
