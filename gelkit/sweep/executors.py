@@ -57,10 +57,14 @@ def check_scheduler(spec: SweepSpec, file: str) -> None:
         with socket.create_connection((where.hostname, where.port or 8786), timeout=spec.timeout):
             pass
     except OSError as exc:
-        raise CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} within "
-                        f"{spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: {exc}); start it, "
-                        "fix the address, or leave scheduler out to run on a local cluster",
-                        file=file) from None
+        raise unreachable_scheduler(spec, exc, file) from None
+
+
+def unreachable_scheduler(spec: SweepSpec, exc: BaseException, file: str | None = None) -> CaseError:
+    """The refusal of a Dask scheduler that did not answer within ``spec.timeout``."""
+    return CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} within "
+                     f"{spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: {exc}); start it, "
+                     "fix the address, or leave scheduler out to run on a local cluster", file=file)
 
 
 class Executor:
@@ -85,10 +89,7 @@ class Executor:
                 try:
                     self.client = Client(spec.scheduler, timeout=spec.timeout)
                 except (OSError, TimeoutError) as exc:
-                    raise CaseError(f"sweep.scheduler: no Dask scheduler answered at {spec.scheduler} "
-                                    f"within {spec.timeout:g} s (sweep.timeout) ({type(exc).__name__}: "
-                                    f"{exc}); start it, fix the address, or leave scheduler out to "
-                                    "run on a local cluster") from None
+                    raise unreachable_scheduler(spec, exc) from None
             else:
                 self.client = Client(LocalCluster(n_workers=self.workers,
                                                   threads_per_worker=1, processes=True))
