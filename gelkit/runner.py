@@ -25,12 +25,19 @@ def load_case(path: str | Path) -> Case:
 def case_of(data: dict, file: str) -> Case:
     """Validate a parsed case. For a sweep, every point is validated and the first point's
     case is returned."""
+    return _validated(data, file)[0]
+
+
+def _validated(data: dict, file: str):
+    """(case, spec, points): the case; for a sweep also its spec and every point validated,
+    [(point, Case)], else None, None."""
     if SWEEP_KEY in data:
         from gelkit import sweep
 
         spec = sweep.parse_spec(data, file)
-        return sweep.validate_points(data, file, sweep.expand(spec))[0][1]
-    return validate_case(data, file)
+        points = sweep.validate_points(data, file, sweep.expand(spec))
+        return points[0][1], spec, points
+    return validate_case(data, file), None, None
 
 
 def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool = True) -> dict:
@@ -46,15 +53,14 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
 
     case_file = Path(case_file)
     data = read_toml(case_file)
-    case = case_of(data, str(case_file))  # every point of a sweep is validated here
+    case, spec, points = _validated(data, str(case_file))  # every point of a sweep, once
     out = Path(out) if out is not None else Path("runs") / case_file.stem
     is_sweep = SWEEP_KEY in data
     scene = case.build()  # plugins start (and a model is probed) before anything is written
     if is_sweep:  # an unreachable Dask scheduler is refused before any folder is touched
         from gelkit.sweep.executors import check_scheduler
-        from gelkit.sweep.spec import parse_spec
 
-        check_scheduler(parse_spec(data, str(case_file)), str(case_file))
+        check_scheduler(spec, str(case_file))
     if out.exists() and not out.is_dir():
         raise CaseError(f"--out: {out} exists and is not a folder; choose another output folder",
                         file=str(case_file))
@@ -63,7 +69,7 @@ def run_case(case_file: str | Path, out: str | Path | None = None, quiet: bool =
         if is_sweep:  # point folders that hold a user's files refuse the sweep before any change
             from gelkit.sweep.run import sweep_jobs
 
-            jobs = sweep_jobs(data, str(case_file), lock.folder)
+            jobs = sweep_jobs(data, str(case_file), lock.folder, points)
         folder = prepare_out_dir(lock.folder, str(case_file), keep=("points",) if is_sweep else ())
         resolved = case.resolved() | ({SWEEP_KEY: data[SWEEP_KEY]} if is_sweep else {})
         run = RunContext(folder, case=resolved, case_file=str(case_file), quiet=quiet)

@@ -44,12 +44,13 @@ def scalars(summary: dict) -> dict[str, Any]:
             if isinstance(v, (int, float, str, bool)) and not isinstance(v, dict)}
 
 
-def sweep_jobs(data: dict, case_file: str, out: Path) -> list[tuple]:
-    """The grid points as (point, raw case, folder, input hash), every point validated; a point
-    folder to be run again that holds files gelkit did not write refuses the sweep here, before
-    anything is written (CaseError naming them)."""
-    spec = parse_spec(data, case_file)
-    cases = validate_points(data, case_file, expand(spec))
+def sweep_jobs(data: dict, case_file: str, out: Path, cases: list | None = None) -> list[tuple]:
+    """The grid points as (point, raw case, folder, input hash), every point validated (``cases``:
+    the [(point, Case)] of a validation already made); a point folder to be run again that holds
+    files gelkit did not write refuses the sweep here, before anything is written (CaseError
+    naming them)."""
+    if cases is None:
+        cases = validate_points(data, case_file, expand(parse_spec(data, case_file)))
     jobs = []
     for i, (point, case) in enumerate(cases):
         h = point_hash(case.resolved())
