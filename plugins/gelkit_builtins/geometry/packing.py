@@ -47,6 +47,7 @@ from gelkit.mesh import Mesh
 from gelkit.schema import StrictModel
 
 from . import blocks as bk
+from .capped_packing import Column, build_cell
 from .fiber_cell import Params as FiberParams
 from .fiber_cell import check_level_or_refine, face_sets, mirror_whole
 from .quality import quality
@@ -57,16 +58,27 @@ SQRT3 = math.sqrt(3.0)
 MIN_D_OVER_D_HEX = 1.2
 
 
-def fiber_fraction(packing: str, D: float, d: float) -> float:
-    """Fiber volume fraction of through fibers: pi d^2/4 over the area per fiber (D^2 square,
-    sqrt(3) D^2 / 2 hexagonal)."""
+def fiber_section(d: float, l: float | None = None, L: float | None = None) -> float:
+    """Fiber volume per cell length: pi d^2 / 4 for a through fiber (l None or l = L), else the
+    capped fiber's pi d^2 / 4 (l - d) + pi d^3 / 6 over L."""
+    if l is None or L is None or math.isclose(l, L, rel_tol=1e-12):
+        return math.pi * d * d / 4
+    return (math.pi * d * d / 4 * (l - d) + math.pi * d ** 3 / 6) / L
+
+
+def fiber_fraction(packing: str, D: float, d: float, l: float | None = None,
+                   L: float | None = None) -> float:
+    """Fiber volume fraction: the fiber's volume per cell length (:func:`fiber_section`) over
+    the area per fiber (D^2 square, sqrt(3) D^2 / 2 hexagonal)."""
     area = D * D if packing == "square" else SQRT3 * D * D / 2
-    return math.pi * d * d / 4 / area
+    return fiber_section(d, l, L) / area
 
 
-def spacing_for_fraction(packing: str, phi_fib: float, d: float) -> float:
-    """The spacing D at which through fibers of diameter d fill the fraction ``phi_fib``."""
-    area = math.pi * d * d / 4 / phi_fib
+def spacing_for_fraction(packing: str, phi_fib: float, d: float, l: float | None = None,
+                         L: float | None = None) -> float:
+    """The spacing D at which fibers of diameter d (length l in cells of length L) fill the
+    fraction ``phi_fib``."""
+    area = fiber_section(d, l, L) / phi_fib
     return math.sqrt(area) if packing == "square" else math.sqrt(2 * area / SQRT3)
 
 
@@ -83,11 +95,21 @@ class Params(StrictModel):
     """reduced spacing D/d (instead of D)"""
     fiber_fraction: float | None = Field(None, gt=0, lt=1)
     """fiber volume fraction (instead of D)"""
-    L: float = Field(30.0, gt=0, le=1e9)
-    """cell length along the fiber (nm); the through-fiber cell is invariant along z"""
+    L: float | None = Field(None, gt=0, le=1e9)
+    """cell length along the fiber (nm), the fibers' period; default 30 nm for through fibers
+    (their cell is invariant along z)"""
+    l: float | None = Field(None, gt=0, le=1e9)
+    """fiber length tip to tip (nm, hemispherical caps) when l < L; default: through fibers
+    (l = L)"""
+    L_over_l: float | None = Field(None, ge=1, le=1e4)
+    """L / l (instead of L, with l); 1 gives through fibers"""
+    stagger: float | bool = False
+    """capped fibers: shift of the fibers of neighbouring columns (square: x = D, 2 D, ...;
+    hexagonal: alternate rows) along their axis, as a fraction of L; true means 1/2. 0 and 1/2
+    keep mirror planes at z = 0 and L/2 (the cells used here); other offsets are refused"""
     part: Literal["auto", "quarter", "whole"] = "auto"
-    """the quarter between the four mirror planes (x 0 <= z <= L/2), or the whole periodic
-    cell; auto = quarter"""
+    """the smallest cell between mirror planes (the quarter; a staggered square array needs
+    x in [0, D]), or the whole periodic cell; auto = quarter"""
     element: Literal["hex8", "hex27"] = "hex27"
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
     level: int = Field(0, ge=0, le=6)
@@ -102,9 +124,47 @@ class Params(StrictModel):
 
     @model_validator(mode="after")
     def _check_geometry(self):
+        self.lengths()
         self.spacing()
+        self.offset()
         check_level_or_refine(self)
         return self
+
+    def lengths(self) -> tuple[float, float]:
+        """(L, l) in nm; l = L for through fibers."""
+        if self.l is None:
+            if self.L_over_l is not None and self.L_over_l != 1:
+                raise ValueError(f"L_over_l = {self.L_over_l:g} needs the fiber length l (nm)")
+            L = 30.0 if self.L is None else float(self.L)
+            return L, L
+        l = float(self.l)
+        if (self.L is None) == (self.L_over_l is None):
+            raise ValueError("with l give exactly one of L (nm) or L_over_l (got "
+                             f"{'both' if self.L is not None else 'neither'})")
+        L = float(self.L) if self.L is not None else float(self.L_over_l) * l
+        if l < self.d * (1 - 1e-12):
+            raise ValueError(f"l must be at least d (got l = {l:g}, d = {self.d:g})")
+        if L < l * (1 - 1e-12):
+            raise ValueError(f"L must be at least l (got L = {L:g}, l = {l:g}); L = l gives "
+                             "through fibers")
+        return L, max(l, self.d)
+
+    @property
+    def capped(self) -> bool:
+        L, l = self.lengths()
+        return not math.isclose(L, l, rel_tol=1e-9)
+
+    def offset(self) -> float:
+        """The stagger s as a fraction of L (0 or 1/2; s and 1 - s are the same packing)."""
+        s = 0.5 if self.stagger is True else float(self.stagger)
+        if not 0 <= s <= 1:
+            raise ValueError(f"stagger must lie in [0, 1] (a fraction of L) or be true (1/2); got {s:g}")
+        s = min(s, 1 - s)
+        if s not in (0.0, 0.5):
+            raise ValueError(f"stagger = {s:g}: only 0 (aligned) and 1/2 are available; they keep the "
+                             "mirror planes z = 0 and z = L/2 the cells here use (other offsets "
+                             "need a cell periodic along z)")
+        return s
 
     factor = FiberParams.factor     # m = refine, else 2**level, as fiber-cell
 
@@ -119,13 +179,14 @@ class Params(StrictModel):
         elif self.D_over_d is not None:
             D = float(self.D_over_d) * self.d
         else:
-            D = spacing_for_fraction(self.packing, self.fiber_fraction, self.d)
+            D = spacing_for_fraction(self.packing, self.fiber_fraction, self.d, *self.lengths()[::-1])
         low = MIN_D_OVER_D_HEX if self.packing == "hexagonal" else 1.0
         if not D > low * self.d:
-            top = fiber_fraction(self.packing, low * self.d, self.d)
+            top = fiber_fraction(self.packing, low * self.d, self.d, *self.lengths()[::-1])
             raise ValueError(f"the {self.packing} packing needs D/d > {low:g} (D_over_d > {low:g}, "
                              f"D > {low * self.d:g} nm or fiber_fraction < {top:.4g}); got D/d = "
-                             f"{D / self.d:.6g} (fiber_fraction {fiber_fraction(self.packing, D, self.d):.6g})")
+                             f"{D / self.d:.6g} (fiber_fraction "
+                             f"{fiber_fraction(self.packing, D, self.d, *self.lengths()[::-1]):.6g})")
         return D
 
 
@@ -140,7 +201,10 @@ class PackedCell:
 
     def __repr__(self) -> str:
         p = self.params
-        return (f"PackedCell({p.packing}, D = {p.spacing():.6g} nm, d = {p.d:g} nm, part = "
+        L, l = p.lengths()
+        fiber = (f", l = {l:g} nm, L = {L:g} nm" + (f", stagger {p.offset():g}" if p.offset() else "")
+                 if p.capped else "")
+        return (f"PackedCell({p.packing}, D = {p.spacing():.6g} nm, d = {p.d:g} nm{fiber}, part = "
                 f"{self.part}, {p.element}, refine {p.factor()})")
 
     @property
@@ -156,6 +220,8 @@ class PackedCell:
         """Cells and nodes of the mesh from its layout alone, nothing built (the size check
         before a run). Nodes are counted block by block, shared faces twice: an upper bound."""
         p = self.params
+        if p.capped:
+            return capped_estimate(p)
         a, b = self._sides()
         n_gap, _q = radial_layout(p, a, b / 2 if p.packing == "hexagonal" else b)
         o, n_arc = bk.ORDER[p.element], p.n_arc * p.factor()
@@ -167,6 +233,8 @@ class PackedCell:
                 "hint": "lower geometry.level or geometry.refine (or n_arc, n_layers)"}
 
     def build(self) -> Mesh:
+        if self.params.capped:
+            return build_capped(self.params)
         p = self.params
         D = p.spacing()
         a, b = self._sides()
@@ -252,3 +320,119 @@ def build_quarter(p: Params, a: float, b: float) -> Mesh:
     point_sets = {**flags, **bk.plane_sets(points, (a, b, p.L / 2), tol)}
     cells = bk.orient_positive(points, cells)
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
+
+
+# ---------------------------------------------------------------- capped fibers
+
+def _column(p: Params) -> tuple[Column, list, tuple, dict]:
+    """The column of the first fiber, the maps of the others' images, the reduced cell's box and
+    its symmetry (cell, mirror planes, periodic directions) for capped fibers."""
+    D = p.spacing()
+    L, l = p.lengths()
+    s = p.offset()
+    a, H = D / 2, L / 2
+    order, m = bk.ORDER[p.element], p.factor()
+    flip = np.array([-1.0, 1.0, -1.0])
+    if p.packing == "square":
+        col = Column(a, a, H, p.d, l, p.n_arc, m, order, mirror_z=bool(s))
+        if not s:
+            images, box, cell = [], (a, a, H), "[0, D/2] x [0, D/2] x [0, L/2]"
+            planes = ["x = 0", "x = D/2", "y = 0", "y = D/2", "z = 0", "z = L/2"]
+        else:   # second fiber at x = D, shifted by L/2: (x, y, z) -> (D - x, y, L/2 - z)
+            images = [lambda q: q * flip + [D, 0.0, H]]
+            box, cell = (D, a, H), "[0, D] x [0, D/2] x [0, L/2]"
+            planes = ["x = 0", "x = D", "y = 0", "y = D/2", "z = 0", "z = L/2"]
+    else:
+        b = SQRT3 * D / 2
+        c = b / 2
+        col = Column(a, c, H, p.d, l, p.n_arc, m, order, mirror_z=bool(s))
+        sign = np.array([-1.0, -1.0, -1.0 if s else 1.0])
+        images = [lambda q: q * sign + [a, 2 * c, H if s else 0.0]]
+        box, cell = (a, b, H), "[0, D/2] x [0, sqrt(3) D/2] x [0, L/2]"
+        planes = ["x = 0", "x = D/2", "y = 0", "y = sqrt(3) D/2", "z = 0", "z = L/2"]
+    sym = {"cell": cell, "mirror_planes": planes, "periodic": []}
+    return col, images, box, sym
+
+
+def symmetry_text(sym: dict) -> str:
+    """One line for run.json and the sweep table: the cell, its mirror planes, periodic axes."""
+    return (f"cell {sym['cell']}; mirror planes: {', '.join(sym['mirror_planes']) or 'none'}; "
+            f"periodic: {', '.join(sym['periodic']) or 'none'}")
+
+
+def capped_estimate(p: Params) -> dict:
+    col, images, _box, _sym = _column(p)
+    o = col.order
+    n = {k: len(v) - 1 for k, v in col.lines.items()}
+    inner = {k: int(np.sum(col.lines[k] < lim - col.tol)) for k, lim in
+             (("x", col.w), ("y", col.w), ("z", col.z_c + col.h))}
+    n_cap = int(np.sum((col.lines["z"] > col.z_c + col.tol) & (col.lines["z"] < col.z_c + col.h + col.tol)))
+    n_cyl = inner["z"] - n_cap
+    blocks = [(inner["y"], n_cyl), (inner["x"], n_cyl), (inner["y"], n_cap), (inner["x"], n_cap),
+              (inner["x"], inner["y"])]
+    cells = sum(u * v * col.n_gap for u, v in blocks) + n["x"] * n["y"] * n["z"] \
+        - inner["x"] * inner["y"] * inner["z"]
+    points = sum((o * u + 1) * (o * v + 1) * (o * col.n_gap + 1) for u, v in blocks) \
+        + (o * n["x"] + 1) * (o * n["y"] + 1) * (o * n["z"] + 1)
+    copies = (1 + len(images)) * (8 if p.part == "whole" else 1)
+    return {"cells": copies * cells, "points": copies * points, "nodes_per_cell": (o + 1) ** 3,
+            "hint": "lower geometry.level or geometry.refine (or n_arc)"}
+
+
+def build_capped(p: Params) -> Mesh:
+    """Capped fibers: the reduced cell between mirror planes (module docstring of
+    :mod:`gelkit_builtins.geometry.capped_packing`), or the whole periodic cell it mirrors into."""
+    D = p.spacing()
+    L, l = p.lengths()
+    col, images, box, sym = _column(p)
+    mesh = build_cell(col, images, box)
+    n_octants = 1 + len(images)
+    if p.part == "whole":
+        mesh = _mirror_two_fibers(mesh, p.d / 2, D)
+        sym = {"cell": " x ".join(f"[-{hi}, {hi}]" for hi in _box_names(p, len(images))),
+               "mirror_planes": [], "periodic": ["x", "y", "z"]}
+    q = quality(mesh.points, mesh.cells)
+    parts = 1 if p.part == "whole" else 8
+    v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
+    gel_exact = 8 * (box[0] * box[1] * box[2] - n_octants * v_fiber / 8) / parts
+    mesh.info.update(
+        D=D, L=L, d=p.d, l=l, part="whole" if p.part == "whole" else "eighth",
+        cell="whole" if p.part == "whole" else "quarter", fiber="capped",
+        packing=p.packing, stagger=p.offset(),
+        fiber_fraction=fiber_fraction(p.packing, D, p.d, l, L),
+        cell_area=4 * box[0] * box[1],
+        symmetry=sym, symmetry_text=symmetry_text(sym),
+        element=p.element, level=p.level, refine=p.factor(),
+        counts={"w": col.w, "h": col.h, "n_gap": col.n_gap,
+                **{f"n_{k}": len(v) - 1 for k, v in col.lines.items()},
+                "min_break_gap": col.min_break_gap},
+        min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
+        max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
+        gel_volume_exact=gel_exact, params=p.model_dump())
+    if q["min_jacobian"] <= 0:
+        raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
+                           f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
+    return mesh
+
+
+def _box_names(p: Params, n_images: int) -> list[str]:
+    if p.packing == "square":
+        return ["D" if n_images else "D/2", "D/2", "L/2"]
+    return ["D/2", "sqrt(3) D/2", "L/2"]
+
+
+def _mirror_two_fibers(mesh: Mesh, r: float, D: float) -> Mesh:
+    """Mirror the reduced cell into the whole periodic one; the first fiber (on the z axis) keeps
+    ``fiber``, the pieces of the others are ``fiber_free``."""
+    sets = dict(mesh.point_sets)
+    sets["fiber"] = np.union1d(sets["fiber"], sets.pop("fiber_free", np.zeros(0, dtype=np.int64)))
+    whole = mirror_whole(Mesh(mesh.points, mesh.cells, sets, {}, info=dict(mesh.info)))
+    fib = whole.point_sets["fiber"]
+    first = np.hypot(whole.points[fib, 0], whole.points[fib, 1]) <= r * (1 + 1e-9) + 1e-9 * D
+    whole.point_sets["fiber"] = fib[first]
+    if not first.all():
+        whole.point_sets["fiber_free"] = fib[~first]
+    whole.cell_sets.update(face_sets(whole.cells, {k: whole.point_sets[k] for k in
+                                                   ("fiber", "fiber_free") if k in whole.point_sets},
+                                     whole.n_points))
+    return whole
