@@ -196,3 +196,146 @@ def test_hex27_hexagonal_cell_converges_and_its_two_cells_agree(model):
     whole = _solve(model, PackedCell(Params(D_over_d=3.0, element="hex27", part="whole")).build())
     for key in ("alpha_perp", "alpha_perp_y", "mean_phi"):
         assert whole.steps[-1][key] == pytest.approx(quarter[key], abs=1e-9)
+
+
+# ---------------------------------------------------------------- capped fibers
+
+CAPPED = dict(d=10.0, l=20.0, L_over_l=1.5)
+
+
+def _capped(model, **kw):
+    return _packed(model, **CAPPED, **kw)
+
+
+def _two_mesh(a1, a2, order=2.0):
+    """Extrapolated value and error estimate of the finer of h, h/2 at the nominal order."""
+    extrap = a2 + (a2 - a1) / (2 ** order - 1)
+    return extrap, abs(a2 - extrap)
+
+
+@pytest.fixture(scope="module")
+def capped_hex_family():
+    from gelkit_builtins.models.constant_chi import ConstantChi
+
+    return [_capped(ConstantChi(), D_over_d=2.0, refine=m) for m in (1, 2)]
+
+
+def test_capped_square_packed_cell_equals_fiber_cell_on_the_same_mesh(model):
+    """At D/d = 3 the packed cell's column has fiber-cell's node lines: the same state."""
+    packed = _capped(model, packing="square", D_over_d=3.0)
+    ref = _solve(model, FiberCell(FiberCell.Params(**CAPPED, D_over_d=3.0, element="hex8")).build())
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A"):
+        assert packed[key] == pytest.approx(ref.steps[-1][key], abs=1e-10)
+
+
+def test_capped_square_packed_cell_is_a_second_discretisation_of_fiber_cell(model):
+    """At D/d = 5 the packed cell's x line (uniform in the inner box and its mirror image, graded
+    between) differs from fiber-cell's: two meshes of one problem. Their extrapolated A and
+    alpha_perp (h, h/2, hex8 Q1/P0 second order) agree within the sum of the estimates."""
+    fc = [FiberCell(FiberCell.Params(**CAPPED, D_over_d=5.0, element="hex8", refine=m)).build()
+          for m in (1, 2)]
+    pc = [PackedCell(Params(packing="square", **CAPPED, D_over_d=5.0, element="hex8", refine=m)).build()
+          for m in (1, 2)]
+    assert fc[0].n_cells != pc[0].n_cells
+    a_fc = [_solve(model, m).steps[-1] for m in fc]
+    a_pc = [_solve(model, m).steps[-1] for m in pc]
+    for key in ("A", "alpha_perp", "alpha_par"):
+        e_fc, err_fc = _two_mesh(*(r[key] for r in a_fc))
+        e_pc, err_pc = _two_mesh(*(r[key] for r in a_pc))
+        assert abs(e_fc - e_pc) < err_fc + err_pc, key
+        assert abs(e_fc - e_pc) < 0.1 * (err_fc + err_pc), key    # far inside: the meshes agree well
+
+
+def test_capped_hexagonal_array_contracts_equally_along_x_and_y(capped_hex_family):
+    """Aligned capped fibers on the triangular lattice: alpha_x = alpha_y up to a mesh error that
+    falls faster than first order, and below the two-mesh estimate of alpha_x itself."""
+    gap = [abs(r["alpha_perp"] - r["alpha_perp_y"]) for r in capped_hex_family]
+    assert math.log2(gap[0] / gap[1]) > 1.5
+    _, err = _two_mesh(*(r["alpha_perp"] for r in capped_hex_family))
+    assert gap[1] < err
+
+
+def test_capped_hexagonal_quarter_and_whole_cell_agree(model, capped_hex_family):
+    whole = _solve(model, PackedCell(Params(**CAPPED, D_over_d=2.0, element="hex8", part="whole")).build())
+    assert whole.stats["mesh"]["constraints"] == "periodic"
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert whole.steps[-1][key] == pytest.approx(capped_hex_family[0][key], abs=1e-9)
+
+
+def test_staggered_hexagonal_mirror_cell_equals_the_whole_periodic_cell(model):
+    """Stagger 1/2 (alternate rows shifted by L/2): the quarter with six mirror planes and the
+    second fiber riding the faces x = D/2, y = sqrt(3) D/2, z = L/2, against the whole periodic
+    cell (free gradient, the second fiber a rigid body in eight corner pieces)."""
+    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", stagger=True)
+    quarter = _solve(model, PackedCell(Params(**kw)).build()).steps[-1]
+    whole = _solve(model, PackedCell(Params(part="whole", **kw)).build()).steps[-1]
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert whole[key] == pytest.approx(quarter[key], abs=1e-9)
+
+
+def test_through_fibers_ignore_the_stagger(model):
+    """L = l: a through fiber is invariant along z, so shifting it changes nothing: alpha_par = 1
+    and the same state as aligned, in both packings."""
+    for packing in ("square", "hexagonal"):
+        s = _packed(model, packing=packing, D_over_d=2.0, l=30.0, L=30.0, stagger=True)
+        a = _packed(model, packing=packing, D_over_d=2.0)
+        assert s["alpha_par"] == pytest.approx(1.0, abs=1e-12)
+        assert s["alpha_perp"] == pytest.approx(a["alpha_perp"], abs=1e-12)
+
+
+@pytest.mark.slow
+def test_capped_arrangements_meet_at_low_fiber_fraction(model):
+    """At a fiber fraction of 1 % the four arrangements (square, hexagonal, each aligned and
+    staggered by L/2) give the same A within the mesh error (two-mesh estimate), while at 15 %
+    they differ by more than it."""
+    spread = {}
+    for frac in (0.01, 0.15):
+        vals, errs = [], []
+        for kw in (dict(packing="square"), dict(packing="hexagonal"),
+                   dict(packing="square", stagger=True), dict(packing="hexagonal", stagger=True)):
+            e, err = _two_mesh(*(_capped(model, fiber_fraction=frac, refine=m, **kw)["A"] for m in (1, 2)))
+            vals.append(e)
+            errs.append(err)
+        spread[frac] = (max(vals) - min(vals), max(errs))
+    assert spread[0.01][0] < spread[0.01][1]
+    assert spread[0.15][0] > spread[0.15][1]
+
+
+def test_capped_staggered_hexagonal_a_converges(model):
+    """Mesh convergence of A, hex8 Q1/P0, h, h/2, h/3 (coarse; the slow test runs h/4): the
+    observed order is about 2."""
+    a = [_capped(model, packing="hexagonal", stagger=True, D_over_d=2.0, refine=m)["A"] for m in (1, 2, 3)]
+    order = _order_123(*a)
+    assert 1.5 < order < 2.6
+
+
+def _order_123(a1, a2, a3):
+    """Observed order p from h, h/2, h/3: (a1 - a2) / (a2 - a3) = (1 - 2^-p) / (2^-p - 3^-p)."""
+    from scipy.optimize import brentq
+
+    q = (a1 - a2) / (a2 - a3)
+    return brentq(lambda p: (1 - 2 ** -p) / (2 ** -p - 3 ** -p) - q, 0.3, 8.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kw", [dict(packing="square"), dict(packing="hexagonal"),
+                                dict(packing="square", stagger=True),
+                                dict(packing="hexagonal", stagger=True)],
+                         ids=["square", "hexagonal", "square-staggered", "hexagonal-staggered"])
+def test_capped_arrangements_converge_at_second_order(model, kw):
+    """A, alpha_x, alpha_y at h, h/2, h/4 (hex8 Q1/P0): observed order near 2, error estimate of A
+    at h/4 below 1e-3; in the aligned hexagonal array alpha_x = alpha_y within the estimates."""
+    fam = [_capped(model, D_over_d=2.0, refine=m, **kw) for m in (1, 2, 4)]
+    order, _, err = _richardson(*(r["A"] for r in fam))
+    assert 1.6 < order < 2.5 and err < 1e-3
+    if kw == dict(packing="hexagonal"):
+        _assert_x_equals_y(fam)
+
+
+@pytest.mark.slow
+def test_staggered_square_mirror_cell_equals_the_whole_periodic_cell(model):
+    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", packing="square", stagger=True)
+    cell = _solve(model, PackedCell(Params(**kw)).build()).steps[-1]
+    whole = _solve(model, PackedCell(Params(part="whole", **kw)).build()).steps[-1]
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert whole[key] == pytest.approx(cell[key], abs=1e-9)

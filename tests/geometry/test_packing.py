@@ -157,3 +157,124 @@ def test_a_huge_packed_cell_is_refused_before_it_is_built():
         case_of({**base, "geometry": {**base["geometry"], "n_arc": 10**9}}, "c.toml")
     with pytest.raises(CaseError, match="memory"):
         case_of({**base, "geometry": {**base["geometry"], "n_arc": 50_000, "refine": 64}}, "c.toml")
+
+
+# ---------------------------------------------------------------- capped fibers
+
+CAPPED = {"square": dict(packing="square"), "hexagonal": dict(packing="hexagonal"),
+          "square-staggered": dict(packing="square", stagger=True),
+          "hexagonal-staggered": dict(packing="hexagonal", stagger=0.5)}
+
+
+def _capsule_distance(points, centre, z_c):
+    """Distance of points to the axis segment of a capped fiber (cylinder part |z - zc| <= z_c)."""
+    rel = points - centre
+    dz = np.maximum(np.abs(rel[:, 2]) - z_c, 0.0)
+    return np.sqrt(rel[:, 0] ** 2 + rel[:, 1] ** 2 + dz ** 2)
+
+
+def _second_centre(info):
+    D, L = info["D"], info["L"]
+    if info["packing"] == "square":
+        return np.array([D, 0.0, L / 2]) if info["stagger"] else None
+    return np.array([D / 2, SQ3 * D / 2, L / 2 if info["stagger"] else 0.0])
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+@pytest.mark.parametrize("Dd", [1.3, 3.0, 8.0])
+@pytest.mark.parametrize("arrangement", list(CAPPED))
+def test_capped_cells_are_body_fitted_and_conforming(arrangement, Dd, element):
+    """Every fiber node (hex27 mid-nodes too) lies on its exact capsule (cylinder and sphere), the
+    nodes on a capsule are exactly the fiber sets, and the only faces of one element lie on the
+    cell's six planes or a fiber: the blocks, and the two fibers' columns, meet node to node."""
+    mesh = build(d=10, l=30, L_over_l=1.5, D_over_d=Dd, element=element, refine=2, **CAPPED[arrangement])
+    info = mesh.info
+    z_c = (info["l"] - info["d"]) / 2
+    r = info["d"] / 2
+    dist_a = _capsule_distance(mesh.points, np.zeros(3), z_c)
+    fib = mesh.point_sets["fiber"]
+    assert np.abs(dist_a[fib] - r).max() < 1e-12 * info["D"]
+    on = np.abs(dist_a - r) < 1e-9 * info["D"]
+    second = _second_centre(info)
+    if second is not None:
+        free = mesh.point_sets["fiber_free"]
+        dist_b = _capsule_distance(mesh.points, second, z_c)
+        assert np.abs(dist_b[free] - r).max() < 1e-12 * info["D"]
+        assert len(free) == len(fib)
+        on |= np.abs(dist_b - r) < 1e-9 * info["D"]
+        assert set(np.flatnonzero(on)) == set(fib) | set(free)
+    else:
+        assert "fiber_free" not in mesh.point_sets
+        assert set(np.flatnonzero(on)) == set(fib)
+    faces = np.sort(mesh.cells[:, bk.HEX_FACES].reshape(-1, 4), axis=1)
+    uniq, count = np.unique(faces, axis=0, return_counts=True)
+    assert np.all(count <= 2)
+    planes = np.zeros(mesh.n_points, dtype=bool)
+    for name in ("sym_x", "sym_y", "sym_z", "face_x", "face_y", "face_z", "fiber", "fiber_free"):
+        planes[mesh.point_sets.get(name, [])] = True
+    assert planes[uniq[count == 1]].all(axis=1).all()
+    assert info["min_jacobian"] > 0 and info["min_scaled_jacobian"] > 0.5
+    assert info["fiber"] == "capped"
+
+
+@pytest.mark.parametrize("arrangement", list(CAPPED))
+def test_capped_gel_volume_converges_to_the_exact_one(arrangement):
+    """Cell minus its fiber octants: hex8 at second order, hex27 far more accurate."""
+    kw = dict(d=10, l=30, L_over_l=1.5, D_over_d=2.0, **CAPPED[arrangement])
+    err = [abs((i := build(element="hex8", refine=m, **kw).info)["gel_volume"] / i["gel_volume_exact"] - 1)
+           for m in (1, 2, 4)]
+    assert 1.8 < math.log2(err[1] / err[2]) < 2.2
+    info = build(element="hex27", refine=2, **kw).info
+    assert abs(info["gel_volume"] / info["gel_volume_exact"] - 1) < err[2] / 100
+
+
+def test_capped_fiber_fraction_and_spacing():
+    """The capped fiber's volume pi d^2/4 (l - d) + pi d^3/6 per cell length L over the area per
+    fiber; the fraction can be given instead of D and is reported back."""
+    v = math.pi * 100 / 4 * 20 + math.pi * 1000 / 6
+    for packing, area in (("square", lambda D: D * D), ("hexagonal", lambda D: SQ3 * D * D / 2)):
+        D = spacing_for_fraction(packing, 0.1, 10.0, 30.0, 45.0)
+        assert v / 45.0 / area(D) == pytest.approx(0.1, rel=1e-14)
+        assert fiber_fraction(packing, D, 10.0, 30.0, 45.0) == pytest.approx(0.1, rel=1e-14)
+        mesh = build(packing=packing, d=10, l=30, L=45, fiber_fraction=0.1, element="hex8")
+        assert mesh.info["D"] == pytest.approx(D) and mesh.info["fiber_fraction"] == pytest.approx(0.1)
+
+
+def test_staggered_cells_record_their_symmetry():
+    """The cell, its mirror planes and periodic directions are in info (run.json gets them): the
+    staggered square array needs x in [0, D] (x = D/2 is no mirror plane); the whole cell has
+    none and is periodic along x, y and z."""
+    sq = build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", packing="square", stagger=True)
+    assert sq.info["symmetry"] == {"cell": "[0, D] x [0, D/2] x [0, L/2]", "periodic": [],
+                                   "mirror_planes": ["x = 0", "x = D", "y = 0", "y = D/2", "z = 0", "z = L/2"]}
+    assert np.allclose(sq.points.max(axis=0), [30.0, 15.0, 22.5])
+    hx = build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=True)
+    assert hx.info["symmetry"]["mirror_planes"] == ["x = 0", "x = D/2", "y = 0", "y = sqrt(3) D/2",
+                                                   "z = 0", "z = L/2"]
+    whole = build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", packing="square",
+                  stagger=True, part="whole")
+    assert whole.info["symmetry"] == {"cell": "[-D, D] x [-D/2, D/2] x [-L/2, L/2]",
+                                      "mirror_planes": [], "periodic": ["x", "y", "z"]}
+    assert "periodic: x, y, z" in whole.info["symmetry_text"]
+    # the second fiber's pieces sit at x = +-D, z = +-L/2
+    free = whole.points[whole.point_sets["fiber_free"]]
+    assert sorted(set(map(tuple, np.sign(free[:, [0, 2]]).astype(int)))) == [(-1, -1), (-1, 1), (1, -1), (1, 1)]
+
+
+@pytest.mark.parametrize("kw, message", [
+    (dict(l=30, L=45, stagger=0.3), "stagger = 0.3: only 0 (aligned) and 1/2 are available"),
+    (dict(l=30, L=45, stagger=1.5), "stagger must lie in [0, 1]"),
+    (dict(l=30), "with l give exactly one of L (nm) or L_over_l (got neither)"),
+    (dict(l=30, L=20), "L must be at least l"),
+    (dict(L_over_l=1.5), "L_over_l = 1.5 needs the fiber length l"),
+])
+def test_bad_capped_input_is_refused_with_a_clear_message(kw, message):
+    with pytest.raises(ValidationError) as err:
+        Params(D_over_d=3.0, **kw)
+    assert message in str(err.value), str(err.value)
+
+
+def test_a_stagger_of_one_is_aligned_and_true_is_one_half():
+    assert Params(D_over_d=3, l=30, L=45, stagger=1.0).offset() == 0.0
+    assert Params(D_over_d=3, l=30, L=45, stagger=True).offset() == 0.5
+    assert Params(D_over_d=3, l=30, L=45, stagger=0.5).offset() == 0.5

@@ -299,11 +299,105 @@ def _rigid_pieces(mesh, body):
     return o_piece[piece], np.array(periods).reshape(-1, 3)
 
 
+def zperiodic_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
+    """Mirror planes across the fibers, periodic along them (packed-cell's staggered fibers).
+
+    In x and y as the eighth cell: u_d = 0 on ``sym_d``, the plane faces ``face_d`` move by one
+    free q_d each (a rigid fiber touching face_d fixes it). Along z the cell is periodic:
+    u(x, y, L) - u(x, y, 0) = (H_zz - H_g,zz) L e_z + H_g (L e_z) for the pairs ``periodic_pairs['z']``,
+    H_zz one more macroscopic unknown (fixed by ``fix_z``); x and y displacements repeat (the
+    mirror planes make H_xz = H_yz = 0). The rigid ``fiber`` is held (u = g); a rigid
+    ``fiber_free`` moves with the faces it touches in x and y (held on a mirror plane) and
+    translates freely along z (one more unknown t_z). Neither fiber may cross z = 0 or L.
+    """
+    n = mesh.n_points
+    ps = mesh.point_sets
+    Hg = np.zeros((3, 3)) if Hg is None else np.asarray(Hg, float)
+    g = _affine(mesh.points, Hg)
+    pairs = np.asarray(mesh.periodic_pairs["z"], dtype=np.int64)
+    master, slave = pairs[:, 0], pairs[:, 1]
+    period = float(mesh.points[slave[0], 2] - mesh.points[master[0], 2])
+    status = np.zeros((n, 3), dtype=np.int64)  # 0 free, -1 fixed, 1+d macro face d, 3 t_z
+    fiber = np.asarray(ps.get("fiber", []), dtype=np.int64)
+    body = np.asarray(ps.get("fiber_free", []), dtype=np.int64)
+    for rigid in (fiber, body):
+        if np.isin(rigid, pairs).any():
+            raise ValueError("a rigid fiber crosses the periodic faces z = 0, L of a z-periodic cell")
+    macro_fixed = np.zeros(3, dtype=bool)
+    for d, name in enumerate("xy"):
+        face = np.asarray(ps[f"face_{name}"], dtype=np.int64)
+        status[face, d] = 1 + d
+        if np.any(np.isin(fiber, face)):
+            macro_fixed[d] = True
+        status[np.asarray(ps[f"sym_{name}"], dtype=np.int64), d] = -1
+    status[fiber, :] = -1
+    for d, name in enumerate("xy"):
+        on_face = np.isin(body, ps[f"face_{name}"]).any()
+        on_sym = np.isin(body, ps[f"sym_{name}"]).any()
+        if on_sym:
+            status[body, d] = -1
+            macro_fixed[d] |= bool(on_face)
+        elif on_face:
+            status[body, d] = 1 + d
+        elif len(body):
+            raise ValueError(f"fiber_free touches neither sym_{name} nor face_{name}: its rigid "
+                             f"translation along {name} is not supported by the z-periodic constraints")
+    status[body, 2] = 3
+    for d in range(2):
+        if macro_fixed[d]:
+            status[status[:, d] == 1 + d, d] = -1
+    is_slave = np.zeros(n, dtype=bool)
+    is_slave[slave] = True
+    own = status.copy()
+    own[slave] = -2                                  # slaves take their masters' columns
+    free = np.flatnonzero(own.ravel() == 0)
+    col = -np.ones(3 * n, dtype=np.int64)
+    col[free] = np.arange(len(free))
+    n_u = len(free)
+    col = col.reshape(n, 3)
+    col[slave] = np.where(status[slave] == 0, col[master], -1)
+    macro = [d for d in range(2) if not macro_fixed[d]]
+    names = [f"face_{'xy'[d]}" for d in macro]
+    mcol = {d: n_u + k for k, d in enumerate(macro)}
+    k = n_u + len(macro)
+    zz = None if fix_z else k
+    k += 0 if fix_z else 1
+    names += [] if fix_z else ["H_zz"]
+    tz = k if len(body) else None
+    k += 1 if len(body) else 0
+    names += ["t_z"] if len(body) else []
+    r_idx = 3 * np.arange(n)[:, None] + np.arange(3)
+    rows, cols, vals = [r_idx[col >= 0]], [col[col >= 0]], [np.ones(int((col >= 0).sum()))]
+    for d in macro:
+        r = r_idx[status[:, d] == 1 + d, d]
+        rows.append(r), cols.append(np.full(len(r), mcol[d])), vals.append(np.ones(len(r)))
+    if zz is not None:
+        rows.append(r_idx[slave, 2]), cols.append(np.full(len(slave), zz)), vals.append(np.full(len(slave), period))
+    if tz is not None:
+        rows.append(r_idx[body, 2]), cols.append(np.full(len(body), tz)), vals.append(np.ones(len(body)))
+    T = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(3 * n, k))
+    face_nodes = [np.asarray(ps[f"face_{c}"], dtype=np.int64)[0] for c in "xy"]
+    X_face = np.array([mesh.points[face_nodes[d], d] for d in range(2)])
+    m0, s0 = master[0], slave[0]
+
+    def stretch_of(u):
+        U = u.reshape(-1, 3)
+        return np.array([1 + U[face_nodes[0], 0] / X_face[0], 1 + U[face_nodes[1], 1] / X_face[1],
+                         1 + (U[s0, 2] - U[m0, 2]) / period])
+
+    return Constraints(T, g, n_u, k - n_u, "z-periodic", stretch_of,
+                       {"macro": names, "fixed_faces": macro_fixed[:2].tolist()})
+
+
 def constraints_for(mesh, Hg=None, fix_par: bool = False) -> Constraints:
-    """The eighth-cell or periodic constraints, by ``mesh.info['part']`` (default: eighth)."""
+    """The eighth-cell, z-periodic or periodic constraints, by ``mesh.info['part']`` (default:
+    eighth)."""
     part = mesh.info.get("part", "eighth")
     if part == "eighth":
         return eighth_constraints(mesh, Hg, fix_par)
+    if part == "z-periodic":
+        return zperiodic_constraints(mesh, Hg, fix_par)
     if part == "whole":
         if not mesh.periodic_pairs:
             raise ValueError("a whole cell needs mesh.periodic_pairs for periodic BCs")

@@ -104,7 +104,8 @@ class Column:
     (centred at z = H) to the z line."""
 
     def __init__(self, a: float, c: float, H: float, d: float, l: float, n_arc: int, m: int,
-                 order: int, mirror_z: bool):
+                 order: int, mirror_z: bool, zline0: np.ndarray | None = None,
+                 h: float | None = None):
         self.a, self.c, self.H, self.r, self.order, self.m = a, c, H, d / 2, order, m
         r = self.r
         self.z_c = (l - d) / 2
@@ -125,6 +126,9 @@ class Column:
         # z: the cap zone [z_c, z_c + h] (and its mirror image); h = min(w, H - z_c) as
         # fiber-cell, or moved onto a neighbouring break point off a sliver
         h_max = H - self.z_c
+        if zline0 is not None:     # a given z line (a half of a z-periodic column)
+            self._given(zline0, h, x0, y0, m, n_arc)
+            return
         cands = [min(w, h_max)]
         ess = [0.0, self.z_c, H] + ([H - self.z_c, H / 2] if mirror_z else [])
         cands += [e - self.z_c for e in ess if 1.1 * r <= e - self.z_c <= min(w, h_max) * (1 + 1e-12)]
@@ -151,6 +155,15 @@ class Column:
         n_gap0 = max(1, round(math.log(w / r) / math.log1p(dtheta)))
         self.n_gap, self.q_gap = bk.subdivide(n_gap0, (w / r) ** (1 / n_gap0), m)
         self.min_break_gap = min_gap(self._zbreaks(h, mirror_z)) / hz
+
+    def _given(self, z0, h, x0, y0, m, n_arc):
+        self.h = h
+        self.lines = {k: split(v, m) for k, v in (("x", x0), ("y", y0), ("z", z0))}
+        dtheta = math.pi / 4 / n_arc
+        w, r = self.w, self.r
+        n_gap0 = max(1, round(math.log(w / r) / math.log1p(dtheta)))
+        self.n_gap, self.q_gap = bk.subdivide(n_gap0, (w / r) ** (1 / n_gap0), m)
+        self.min_break_gap = float(np.diff(z0).min()) / (h / n_arc)
 
     def _zbreaks(self, h, mirror_z):
         H, zc = self.H, self.z_c
@@ -255,3 +268,35 @@ def build_cell(col: Column, images: list, box: tuple[float, float, float]) -> Me
                   **bk.plane_sets(points, box, tol)}
     cells = bk.orient_positive(points, cells)
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
+
+
+def periodic_z_line(L: float, s: float, z_c: float, h: float, n_arc: int, tol: float):
+    """Level-0 z line of the z-periodic cell of two fibers centred at z = 0 and z = s L: the
+    window [m - L, m] with m the middle of the gel gap between the second fiber's inner box and
+    the first fiber's next image; cap zones uniform (h / n_arc), graded elsewhere."""
+    e = z_c + h
+    m = 0.5 * ((s * L + e) + (L - e))
+    lo, hi = m - L, m
+    zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
+    breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
+    refined = {v for z in zones for v in z}
+    return line(sorted(breaks), zones, refined, h / n_arc, tol), lo, hi
+
+
+def periodic_column(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,
+                    zline: np.ndarray, centre: float, h: float):
+    """The blocks of a column whose fiber is centred at z = ``centre`` inside the window of the
+    level-0 ``zline``: its upper half (a Column over [centre, top]) and its lower half (a Column
+    over the window's part below the centre, mirrored), as (xyz, mask, candidates, flag)."""
+    out = []
+    for sign in (1.0, -1.0):
+        part = zline[zline >= centre - 1e-12 * abs(zline).max()] if sign > 0 else \
+            zline[zline <= centre + 1e-12 * abs(zline).max()]
+        local = np.sort(sign * (part - centre))
+        local[0] = 0.0
+        col = Column(a, c, float(local[-1]), d, l, n_arc, m, order, False, zline0=local, h=h)
+        for xyz, mask, cand, flag in col.arrays():
+            pts = xyz.copy()
+            pts[..., 2] = centre + sign * xyz[..., 2]
+            out.append((pts, mask, cand, flag))
+    return col, out

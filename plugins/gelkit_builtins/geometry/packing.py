@@ -105,11 +105,13 @@ class Params(StrictModel):
     """L / l (instead of L, with l); 1 gives through fibers"""
     stagger: float | bool = False
     """capped fibers: shift of the fibers of neighbouring columns (square: x = D, 2 D, ...;
-    hexagonal: alternate rows) along their axis, as a fraction of L; true means 1/2. 0 and 1/2
-    keep mirror planes at z = 0 and L/2 (the cells used here); other offsets are refused"""
-    part: Literal["auto", "quarter", "whole"] = "auto"
+    hexagonal: alternate rows) along their axis, as a fraction of L in [0, 1] (s and 1 - s are
+    the same packing); true means 1/2"""
+    part: Literal["auto", "quarter", "z-periodic", "whole"] = "auto"
     """the smallest cell between mirror planes (the quarter; a staggered square array needs
-    x in [0, D]), or the whole periodic cell; auto = quarter"""
+    x in [0, D]; only stagger 0 or 1/2), the cell periodic along z with mirror planes across
+    (any stagger), or the whole periodic cell (stagger 0 or 1/2); auto = the quarter for
+    stagger 0 and 1/2, else z-periodic"""
     element: Literal["hex8", "hex27"] = "hex27"
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
     level: int = Field(0, ge=0, le=6)
@@ -160,11 +162,16 @@ class Params(StrictModel):
         if not 0 <= s <= 1:
             raise ValueError(f"stagger must lie in [0, 1] (a fraction of L) or be true (1/2); got {s:g}")
         s = min(s, 1 - s)
-        if s not in (0.0, 0.5):
-            raise ValueError(f"stagger = {s:g}: only 0 (aligned) and 1/2 are available; they keep the "
-                             "mirror planes z = 0 and z = L/2 the cells here use (other offsets "
-                             "need a cell periodic along z)")
+        if s not in (0.0, 0.5) and self.part in ("quarter", "whole"):
+            raise ValueError(f"stagger = {s:g} keeps no mirror plane across the fibers: part = "
+                             f"{self.part!r} needs stagger 0 or 1/2; use part = \"z-periodic\" (or auto)")
         return s
+
+    def cell_kind(self) -> str:
+        """quarter, z-periodic or whole (``part`` resolved against the stagger)."""
+        if self.part == "auto":
+            return "quarter" if self.offset() in (0.0, 0.5) or not self.capped else "z-periodic"
+        return self.part
 
     factor = FiberParams.factor     # m = refine, else 2**level, as fiber-cell
 
@@ -209,7 +216,8 @@ class PackedCell:
 
     @property
     def part(self) -> str:
-        return "whole" if self.params.part == "whole" else "quarter"
+        return self.params.cell_kind() if self.params.capped else (
+            "whole" if self.params.part == "whole" else "quarter")
 
     def _sides(self) -> tuple[float, float]:
         """Half-widths (a, b) of the cell: the quarter is [0, a] x [0, b]."""
@@ -250,9 +258,10 @@ class PackedCell:
         q = quality(mesh.points, mesh.cells)
         area = 4 * a * b
         n_fibers = 2 if p.packing == "hexagonal" else 1
-        gel_exact = (area - n_fibers * math.pi * p.d ** 2 / 4) * p.L / (1 if p.part == "whole" else 8)
+        L = p.lengths()[0]
+        gel_exact = (area - n_fibers * math.pi * p.d ** 2 / 4) * L / (1 if p.part == "whole" else 8)
         mesh.info.update(
-            D=D, L=p.L, d=p.d, l=p.L, part="whole" if p.part == "whole" else "eighth",
+            D=D, L=L, d=p.d, l=L, stagger=0.0, part="whole" if p.part == "whole" else "eighth",
             cell="quarter" if p.part != "whole" else "whole", fiber="through",
             packing=p.packing, fiber_fraction=fiber_fraction(p.packing, D, p.d), cell_area=area,
             element=p.element, level=p.level, refine=p.factor(),
@@ -303,7 +312,8 @@ def build_quarter(p: Params, a: float, b: float) -> Mesh:
     hexagonal = p.packing == "hexagonal"
     c = b / 2 if hexagonal else b
     n_gap, q_gap = radial_layout(p, a, c)
-    z = bk.with_midpoints(np.linspace(0.0, p.L / 2, p.n_layers + 1), order)
+    L = p.lengths()[0]
+    z = bk.with_midpoints(np.linspace(0.0, L / 2, p.n_layers + 1), order)
     blocks = ray_blocks(a, c, r, p.n_arc * m, n_gap, q_gap, z, order)
     bs = bk.BlockSet(order)
     first = np.zeros(blocks[0].shape[:3], dtype=bool)
@@ -315,9 +325,9 @@ def build_quarter(p: Params, a: float, b: float) -> Mesh:
             image = blk.copy()
             image[..., 0], image[..., 1] = a - blk[..., 0], 2 * c - blk[..., 1]
             bs.add(image, flags={"fiber_free": first})
-    tol = 1e-9 * max(a, b, p.L)
+    tol = 1e-9 * max(a, b, L)
     points, cells, flags = bs.merge(tol)
-    point_sets = {**flags, **bk.plane_sets(points, (a, b, p.L / 2), tol)}
+    point_sets = {**flags, **bk.plane_sets(points, (a, b, L / 2), tol)}
     cells = bk.orient_positive(points, cells)
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
 
@@ -381,7 +391,10 @@ def capped_estimate(p: Params) -> dict:
 
 def build_capped(p: Params) -> Mesh:
     """Capped fibers: the reduced cell between mirror planes (module docstring of
-    :mod:`gelkit_builtins.geometry.capped_packing`), or the whole periodic cell it mirrors into."""
+    :mod:`gelkit_builtins.geometry.capped_packing`), the z-periodic cell, or the whole periodic
+    cell the reduced one mirrors into."""
+    if p.cell_kind() == "z-periodic":
+        return build_zperiodic(p)
     D = p.spacing()
     L, l = p.lengths()
     col, images, box, sym = _column(p)
@@ -436,3 +449,72 @@ def _mirror_two_fibers(mesh: Mesh, r: float, D: float) -> Mesh:
                                                    ("fiber", "fiber_free") if k in whole.point_sets},
                                      whole.n_points))
     return whole
+
+
+def build_zperiodic(p: Params) -> Mesh:
+    """Two capped fibers, the second shifted by s L, in the cell periodic along z with mirror
+    planes across: square [0, D] x [0, D/2] x [0, L] (mirror planes x = 0, D and y = 0, D/2),
+    hexagonal [0, D/2] x [0, sqrt(3) D/2] x [0, L]. The window along z starts in the middle of the
+    gel gap between the second fiber and the first's next image, so no fiber crosses z = 0, L."""
+    from .capped_packing import periodic_column, periodic_z_line
+    from .fiber_cell import periodic_pairs
+
+    D = p.spacing()
+    L, l = p.lengths()
+    s = p.offset()
+    order, m = bk.ORDER[p.element], p.factor()
+    a = D / 2
+    hexagonal = p.packing == "hexagonal"
+    b = SQRT3 * D / 2 if hexagonal else a
+    c = b / 2 if hexagonal else a
+    r, z_c = p.d / 2, (l - p.d) / 2
+    probe = Column(a, c, L / 2, p.d, l, p.n_arc, 1, order, mirror_z=False)
+    w = probe.w
+    # the inner boxes of both fibers must leave a gel gap of one cap element before the next image
+    h = min(w, ((L - s * L) / 2 - z_c) / (1 + 0.5 / p.n_arc))
+    if h < 1.1 * r:
+        s_max = (L - 2 * z_c - 2.2 * r * (1 + 0.5 / p.n_arc)) / L
+        raise ValueError(f"stagger = {s:g} at L/l = {L / l:.4g}: the second fiber's end comes within a "
+                         f"fiber radius of the next image of the first along z, which the z-periodic cell "
+                         f"cannot mesh; use a stagger up to {max(s_max, 0):.4g}, exactly 1/2, or a longer L")
+    tol = 1e-9 * max(D, L)
+    G, lo, hi = periodic_z_line(L, s, z_c, h, p.n_arc, tol)
+    flip = (lambda q: q * [-1.0, 1.0, 1.0] + [D, 0.0, 0.0]) if not hexagonal else \
+        (lambda q: q * [-1.0, -1.0, 1.0] + [a, b, 0.0])
+    bs = bk.BlockSet(order)
+    for name, centre, f in (("fiber", 0.0, None), ("fiber_free", s * L, flip)):
+        col, arrays = periodic_column(a, c, p.d, l, p.n_arc, m, order, G, centre, h)
+        for xyz, mask, cand, flag in arrays:
+            pts = xyz if f is None else f(xyz)
+            pts = pts - [0.0, 0.0, lo]
+            bs.add(pts, mask=mask, candidates=cand, flags=None if flag is None else {name: flag})
+    box = (D if not hexagonal else a, b if hexagonal else a, L)
+    points, cells, flags = bs.merge(tol)
+    planes = bk.plane_sets(points, box, tol)
+    point_sets = {"fiber": flags["fiber"], "fiber_free": flags["fiber_free"],
+                  **{k: v for k, v in planes.items() if not k.endswith("_z")},
+                  "face_z-": planes["sym_z"], "face_z+": planes["face_z"]}
+    cells = bk.orient_positive(points, cells)
+    pairs = {"z": periodic_pairs(points, point_sets["face_z-"], point_sets["face_z+"], 2)}
+    mesh = Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)), pairs)
+    q = quality(points, cells)
+    v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
+    names = ["D" if not hexagonal else "D/2", "sqrt(3) D/2" if hexagonal else "D/2"]
+    sym = {"cell": f"[0, {names[0]}] x [0, {names[1]}] x [0, L]",
+           "mirror_planes": [f"x = 0", f"x = {names[0]}", "y = 0", f"y = {names[1]}"],
+           "periodic": ["z"]}
+    mesh.info.update(
+        D=D, L=L, d=p.d, l=l, part="z-periodic", cell="z-periodic", fiber="capped",
+        packing=p.packing, stagger=s, fiber_centres_z=[-lo, s * L - lo],
+        fiber_fraction=fiber_fraction(p.packing, D, p.d, l, L), cell_area=4 * box[0] * box[1],
+        symmetry=sym, symmetry_text=symmetry_text(sym),
+        element=p.element, level=p.level, refine=m,
+        counts={"w": w, "h": h, "n_gap": col.n_gap, "n_x": len(col.lines["x"]) - 1,
+                "n_y": len(col.lines["y"]) - 1, "n_z": len(G) - 1},
+        min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
+        max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
+        gel_volume_exact=box[0] * box[1] * L - v_fiber / 2, params=p.model_dump())
+    if q["min_jacobian"] <= 0:
+        raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
+                           f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
+    return mesh
