@@ -301,6 +301,7 @@ def test_capped_arrangements_meet_at_low_fiber_fraction(model):
     assert spread[0.15][0] > spread[0.15][1]
 
 
+@pytest.mark.slow
 def test_capped_staggered_hexagonal_a_converges(model):
     """Mesh convergence of A, hex8 Q1/P0, h, h/2, h/3 (coarse; the slow test runs h/4): the
     observed order is about 2."""
@@ -339,3 +340,32 @@ def test_staggered_square_mirror_cell_equals_the_whole_periodic_cell(model):
     whole = _solve(model, PackedCell(Params(part="whole", **kw)).build()).steps[-1]
     for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
         assert whole[key] == pytest.approx(cell[key], abs=1e-9)
+
+
+ZP = dict(d=10.0, l=20.0, L_over_l=2.5, D_over_d=2.0)
+
+
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+def test_z_periodic_cell_at_stagger_zero_equals_the_aligned_mirror_cell(model, packing):
+    """The z-periodic cell (two fibers, periodic along z, free H_zz, the second fiber's free
+    translation t_z) at stagger 0 gives the aligned quarter's state."""
+    res = _solve(model, PackedCell(Params(**ZP, element="hex8", packing=packing, stagger=0.0,
+                                          part="z-periodic")).build())
+    assert res.stats["mesh"]["constraints"] == "z-periodic"
+    aligned = _packed(model, **ZP, packing=packing)
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert res.steps[-1][key] == pytest.approx(aligned[key], abs=1e-9)
+
+
+@pytest.mark.slow
+def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model):
+    """Stagger 1/2 on two different cells and meshes: the mirror cell (six mirror planes) and the
+    z-periodic cell (its inner boxes lower, to keep the fibers' ends apart): A, alpha_x and
+    alpha_y agree within the sum of their two-mesh error estimates (h, h/2)."""
+    kw = dict(**ZP, packing="hexagonal", stagger=0.5)
+    mirror = [_packed(model, refine=m, **kw) for m in (1, 2)]
+    zper = [_packed(model, refine=m, part="z-periodic", **kw) for m in (1, 2)]
+    for key in ("A", "alpha_perp", "alpha_perp_y"):
+        e1, err1 = _two_mesh(*(r[key] for r in mirror))
+        e2, err2 = _two_mesh(*(r[key] for r in zper))
+        assert abs(e1 - e2) < err1 + err2, key

@@ -262,7 +262,8 @@ def test_staggered_cells_record_their_symmetry():
 
 
 @pytest.mark.parametrize("kw, message", [
-    (dict(l=30, L=45, stagger=0.3), "stagger = 0.3: only 0 (aligned) and 1/2 are available"),
+    (dict(l=30, L=45, stagger=0.3, part="quarter"), "stagger = 0.3 keeps no mirror plane across the fibers"),
+    (dict(l=30, L=45, stagger=0.3, part="whole"), 'use part = "z-periodic" (or auto)'),
     (dict(l=30, L=45, stagger=1.5), "stagger must lie in [0, 1]"),
     (dict(l=30), "with l give exactly one of L (nm) or L_over_l (got neither)"),
     (dict(l=30, L=20), "L must be at least l"),
@@ -278,3 +279,45 @@ def test_a_stagger_of_one_is_aligned_and_true_is_one_half():
     assert Params(D_over_d=3, l=30, L=45, stagger=1.0).offset() == 0.0
     assert Params(D_over_d=3, l=30, L=45, stagger=True).offset() == 0.5
     assert Params(D_over_d=3, l=30, L=45, stagger=0.5).offset() == 0.5
+
+
+def test_a_stagger_the_z_periodic_cell_cannot_mesh_is_refused_before_building():
+    """At L/l = 1.5 a stagger of 0.45 brings the second fiber's end within a radius of the first
+    fiber's next image: refused with the largest stagger that works."""
+    with pytest.raises(ValueError, match=r"stagger = 0.45 at L/l = 1.5: .* use a stagger up to 0\.2"):
+        build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=0.45)
+    build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=0.2)
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element):
+    """Any stagger (here 0.3 of L): both fibers whole inside [0, L], their nodes on the exact
+    capsules, faces of one element only on the four mirror planes, the two periodic faces or a
+    fiber; the periodic faces match node for node."""
+    mesh = build(d=10, l=20, L_over_l=2.5, D_over_d=2.5, element=element, refine=2, packing=packing,
+                 stagger=0.3)
+    info = mesh.info
+    assert info["part"] == "z-periodic" and info["symmetry"]["periodic"] == ["z"]
+    D, L, r, z_c = info["D"], info["L"], 5.0, 5.0
+    za, zb = info["fiber_centres_z"]
+    assert zb - za == pytest.approx(0.3 * L)
+    second = np.array([D, 0.0, zb]) if packing == "square" else np.array([D / 2, SQ3 * D / 2, zb])
+    dist_a = _capsule_distance(mesh.points, np.array([0.0, 0.0, za]), z_c)
+    dist_b = _capsule_distance(mesh.points, second, z_c)
+    fib, free = mesh.point_sets["fiber"], mesh.point_sets["fiber_free"]
+    assert np.abs(dist_a[fib] - r).max() < 1e-12 * D and np.abs(dist_b[free] - r).max() < 1e-12 * D
+    on = (np.abs(dist_a - r) < 1e-9 * D) | (np.abs(dist_b - r) < 1e-9 * D)
+    assert set(np.flatnonzero(on)) == set(fib) | set(free)
+    faces = np.sort(mesh.cells[:, bk.HEX_FACES].reshape(-1, 4), axis=1)
+    uniq, count = np.unique(faces, axis=0, return_counts=True)
+    assert np.all(count <= 2)
+    planes = np.zeros(mesh.n_points, dtype=bool)
+    for name in ("sym_x", "sym_y", "face_x", "face_y", "face_z-", "face_z+", "fiber", "fiber_free"):
+        planes[mesh.point_sets[name]] = True
+    assert planes[uniq[count == 1]].all(axis=1).all()
+    pairs = mesh.periodic_pairs["z"]
+    assert np.allclose(mesh.points[pairs[:, 1]] - mesh.points[pairs[:, 0]], [0, 0, L], atol=1e-12 * L)
+    # the inner box is lower than wide (h < w) to keep the fibers apart along z: fiber-cell's bound
+    assert info["min_jacobian"] > 0 and info["min_scaled_jacobian"] > 0.2
+    assert abs(info["gel_volume"] / info["gel_volume_exact"] - 1) < (2e-3 if element == "hex8" else 1e-5)
