@@ -369,3 +369,61 @@ def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model):
         e1, err1 = _two_mesh(*(r[key] for r in mirror))
         e2, err2 = _two_mesh(*(r[key] for r in zper))
         assert abs(e1 - e2) < err1 + err2, key
+
+
+def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
+    import copy
+    import tomllib
+    from pathlib import Path
+
+    from gelkit import sweep
+    from gelkit.output import RunContext
+
+    case = Path(__file__).resolve().parents[2] / "cases" / name
+    data = copy.deepcopy(tomllib.loads(case.read_text()))
+    data["sweep"]["parameters"].update(parameters)
+    data["geometry"].update(geometry or {})
+    data["sweep"]["executor"] = "serial"
+    data["sweep"].pop("workers", None)
+    if drop_refine:
+        data["sweep"].pop("refine", None)
+    out = tmp_path / "o"
+    out.mkdir()
+    res = sweep.run_sweep(data, str(case), out, RunContext(out, case={}, case_file=str(case), quiet=True))
+    return data, res["rows"]
+
+
+def test_stagger_case_coarse(tmp_path):
+    """The shipped stagger case (shorter fibers, l = 40 nm) at one L/l and packing, s = 0 (mirror
+    cell) and 0.2 (z-periodic): the rows record their cell and symmetry, and the figure has its
+    three panels."""
+    data, rows = _run_case(tmp_path, "packing_stagger.toml", {
+        "geometry.stagger": [0.0, 0.2], "geometry.L_over_l": [2.0], "geometry.packing": ["hexagonal"]},
+        geometry={"l": 40.0})
+    assert [r["status"] for r in rows] == ["ok", "ok"]
+    cells = {r["geometry.stagger"]: r["cell_symmetry"] for r in rows}
+    assert cells[0.0].startswith("cell [0, D/2] x [0, sqrt(3) D/2] x [0, L/2]") and "periodic: none" in cells[0.0]
+    assert cells[0.2].endswith("periodic: z")
+    for r in rows:
+        assert 1.0 < r["A"] and r["alpha_par"] < 1.0
+    from gelkit_builtins.scenes.cell_plots import plot_sweep
+
+    fig = plot_sweep(rows, list(data["sweep"]["parameters"]), [])
+    fig.savefig(tmp_path / "stagger.png")
+    assert len(fig.axes) == 3 and fig.axes[0].get_ylabel() == "A"
+
+
+def test_capped_fraction_case_coarse(tmp_path):
+    """The shipped fraction case at one fraction, square aligned and staggered by L/2: the fiber
+    fraction asked for is the one reported, and the figure is written."""
+    data, rows = _run_case(tmp_path, "packing_capped_fraction.toml", {
+        "geometry.fiber_fraction": [0.045], "geometry.packing": ["square"]}, drop_refine=True)
+    assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
+    for r in rows:
+        assert r["fiber_fraction"] == pytest.approx(0.045, rel=1e-12)
+    from gelkit_builtins.scenes.cell_plots import plot_sweep
+
+    fig = plot_sweep(rows, list(data["sweep"]["parameters"]), [])
+    fig.savefig(tmp_path / "fraction.png")
+    assert (tmp_path / "fraction.png").stat().st_size > 10_000
+    assert fig.axes[0].get_ylabel() == "A"

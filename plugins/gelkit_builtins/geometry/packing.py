@@ -1,7 +1,26 @@
-"""Geometry plugin ``packed-cell``: through fibers on a square or hexagonal (triangular) lattice.
+"""Geometry plugin ``packed-cell``: fibers on a square or hexagonal (triangular) lattice.
 
-Rigid fibers of diameter d run through the cell along z (L = l, the paper's Fig. 5 fiber) and sit
-on a lattice of nearest-neighbour spacing D:
+Rigid fibers of diameter d run along z and sit on a lattice of nearest-neighbour spacing D. With
+``l`` unset they run through the cell (L = l, the paper's Fig. 5 fiber; described below). With
+l < L they are capped (cylinder l - d and two hemispherical caps, the paper's Figs. 6-7 fiber)
+and their ends may be staggered: the fibers of neighbouring columns (square: x = D, 3 D, ...;
+hexagonal: alternate rows) shifted along z by ``stagger`` s L. The cells used (recorded in
+``info["symmetry"]``, and in run.json as ``cell_symmetry``):
+
+* s = 0 or 1/2: every mirror plane survives (z = 0 and z = L/2 too), so the cell between mirror
+  planes: square aligned [0, D/2]^2 x [0, L/2] (fiber-cell's eighth); square staggered
+  [0, D] x [0, D/2] x [0, L/2] (x = D/2 is no mirror plane when the columns differ), the second
+  half fiber at x = D centred at z = L/2; hexagonal [0, D/2] x [0, sqrt(3) D/2] x [0, L/2], the
+  second quarter fiber at the corner (D/2, sqrt(3) D/2), centred at z = 0 or L/2. The second
+  fiber rides the faces it touches (``fiber_free``).
+* any other s: the mirror planes across the fibers survive, those along z do not; the cell is
+  periodic along z, [0, D] x [0, D/2] x [0, L] (square) or [0, D/2] x [0, sqrt(3) D/2] x [0, L]
+  (hexagonal), with a free H_zz and a free translation of the second fiber along z
+  (``part = "z-periodic"``; the window along z is chosen so that no fiber crosses z = 0, L).
+* ``part = "whole"`` (s = 0 or 1/2): the reduced cell mirrored into the periodic one.
+
+The meshes of capped fibers are :mod:`gelkit_builtins.geometry.capped_packing`'s columns. Through
+fibers:
 
 * ``square``: fibers at (i D, j D); periodic cell D x D, one fiber; fiber fraction
   phi_fib = pi d^2 / (4 D^2).

@@ -295,6 +295,9 @@ class CellContraction:
                # in-plane contraction per direction (alpha_perp is alpha_x) and the fiber content
                "alpha_x": last["alpha_perp"], "alpha_y": last.get("alpha_perp_y", last["alpha_perp"]),
                "fiber_fraction": fiber_fraction_of(problem.mesh),
+               # the cell a packed geometry solved and the symmetries it used (packed-cell)
+               **({"cell_symmetry": problem.mesh.info["symmetry_text"]}
+                  if "symmetry_text" in getattr(problem.mesh, "info", {}) else {}),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
         stab = result.stats.get("stability")

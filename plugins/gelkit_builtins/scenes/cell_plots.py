@@ -94,6 +94,14 @@ def plot_sweep(rows: list[dict], keys: list[str], refined: list[dict]):
     good = _ok(rows)
     if not good:
         return None
+    if "geometry.stagger" in keys and "geometry.fiber_fraction" not in keys:   # packed-cell, capped
+        from gelkit_builtins.scenes.packing_plots import plot_stagger
+
+        return plot_stagger(good, keys)
+    if "geometry.fiber_fraction" in keys and any(abs(r["alpha_par"] - 1.0) > 1e-9 for r in good):
+        from gelkit_builtins.scenes.packing_plots import plot_capped_fraction
+
+        return plot_capped_fraction(good, keys, refined)
     if "geometry.fiber_fraction" in keys:       # packed-cell: square against hexagonal
         from gelkit_builtins.scenes.packing_plots import plot_packing
 

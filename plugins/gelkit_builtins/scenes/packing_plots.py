@@ -89,3 +89,79 @@ def plot_packing(rows: list[dict], keys: list[str], lower_limit=None):
     bx.set_ylabel(r"$\alpha_\perp$(hexagonal) $-$ $\alpha_\perp$(square)")
     bx.set_title("packing effect at equal fiber content (bars: mesh error estimate)", fontsize=9)
     return fig
+
+
+# ---------------------------------------------------------------- capped fibers
+
+STAGGER = "geometry.stagger"
+LL = "geometry.L_over_l"
+
+
+def _arrangement(row: dict) -> str:
+    s = float(row.get(STAGGER, 0.0) or 0.0)
+    return f"{row.get(PACK, 'hexagonal')}" + (f", stagger {s:g}" if s else ", aligned")
+
+
+def plot_stagger(rows: list[dict], keys: list[str]):
+    """A, the in-plane contractions alpha_x, alpha_y and alpha_par against the stagger s, one
+    curve per packing and L/l."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    good = [r for r in rows if r.get("status") == "ok" and STAGGER in r]
+    if not good:
+        return None
+    fig, axes = plt.subplots(1, 3, figsize=(13.0, 4.0), constrained_layout=True)
+    groups: dict = {}
+    for r in good:
+        groups.setdefault((r.get(PACK, "hexagonal"), r.get(LL)), []).append(r)
+    for i, ((packing, ll), grp) in enumerate(sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1] or 0))):
+        grp = sorted(grp, key=lambda r: r[STAGGER])
+        s = [r[STAGGER] for r in grp]
+        style = dict(color=f"C{i}", ms=4, label=f"{packing}, L/l = {ll:g}" if ll else packing)
+        axes[0].plot(s, [r["A"] for r in grp], "o-", **style)
+        axes[1].plot(s, [r["alpha_x"] for r in grp], "o-", **style)
+        axes[1].plot(s, [r["alpha_y"] for r in grp], "s:", color=f"C{i}", ms=3)
+        axes[2].plot(s, [r["alpha_par"] for r in grp], "o-", **style)
+    for ax, label in zip(axes, ("A", r"$\alpha_x$ (solid), $\alpha_y$ (dotted)", r"$\alpha_\parallel$")):
+        ax.set_xlabel("stagger s (fraction of L)")
+        ax.set_ylabel(label)
+    axes[0].legend(fontsize=7)
+    axes[0].set_title("capped fibers: A against the stagger of their ends", fontsize=9)
+    return fig
+
+
+def plot_capped_fraction(rows: list[dict], keys: list[str], refined: list[dict]):
+    """A against the fiber fraction per arrangement (packing, stagger) with the rows' error
+    estimates as bars, and the refined maxima of A as stars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    good = [r for r in rows if r.get("status") == "ok" and X in r]
+    if not good:
+        return None
+    fig, ax = plt.subplots(figsize=(6.2, 4.4), constrained_layout=True)
+    groups: dict = {}
+    for r in good:
+        groups.setdefault(_arrangement(r), []).append(r)
+    colour = {}
+    for i, (name, grp) in enumerate(sorted(groups.items())):
+        grp = sorted(grp, key=lambda r: r[X])
+        colour[name] = f"C{i}"
+        err = [r.get("err_A") if r.get("err_A") is not None else 0.0 for r in grp]
+        ax.errorbar([r[X] for r in grp], [r["A"] for r in grp], yerr=err, fmt="o-", ms=4,
+                    capsize=2, color=colour[name], label=name)
+    for best in refined or []:
+        if str(best.get("extremum", "max A")) == "max A" and X in best and "A" in best:
+            name = _arrangement(best)
+            ax.plot(best[X], best["A"], "*", ms=11, color=colour.get(name, "k"), mec="k")
+    ax.set_xscale("log")
+    ax.set_xlabel("fiber volume fraction")
+    ax.set_ylabel("A")
+    ax.set_title("capped fibers: A against fiber content (stars: refined maxima)", fontsize=9)
+    ax.legend(fontsize=7)
+    return fig
