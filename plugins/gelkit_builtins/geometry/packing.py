@@ -403,8 +403,11 @@ def capped_estimate(p: Params) -> dict:
         - inner["x"] * inner["y"] * inner["z"]
     points = sum((o * u + 1) * (o * v + 1) * (o * col.n_gap + 1) for u, v in blocks) \
         + (o * n["x"] + 1) * (o * n["y"] + 1) * (o * n["z"] + 1)
-    copies = (1 + len(images)) * (8 if p.part == "whole" else 1)
-    return {"cells": copies * cells, "points": copies * points, "nodes_per_cell": (o + 1) ** 3,
+    copies = (1 + len(images)) * (8 if p.cell_kind() == "whole" else 1)
+    if p.cell_kind() == "z-periodic":    # both fibers whole along z: scale by the z lines' lengths
+        _probe, _h, G, _lo, _hi = _zperiodic_layout(p)
+        copies *= 1.5 * (len(G) - 1) * p.factor() / n["z"]
+    return {"cells": int(copies * cells), "points": int(copies * points), "nodes_per_cell": (o + 1) ** 3,
             "hint": "lower geometry.level or geometry.refine (or n_arc)"}
 
 
@@ -470,12 +473,35 @@ def _mirror_two_fibers(mesh: Mesh, r: float, D: float) -> Mesh:
     return whole
 
 
+def _zperiodic_layout(p: Params):
+    """The z-periodic cell's in-plane column (its lines), cap-zone height h and level-0 z line
+    with its window [lo, hi]."""
+    from .capped_packing import periodic_z_line
+
+    D = p.spacing()
+    L, l = p.lengths()
+    s = p.offset()
+    a = D / 2
+    c = SQRT3 * D / 4 if p.packing == "hexagonal" else a
+    r, z_c = p.d / 2, (l - p.d) / 2
+    probe = Column(a, c, L / 2, p.d, l, p.n_arc, 1, bk.ORDER[p.element], mirror_z=False)
+    # the inner boxes of both fibers must leave a gel gap of one cap element before the next image
+    h = min(probe.w, ((L - s * L) / 2 - z_c) / (1 + 0.5 / p.n_arc))
+    if h < 1.1 * r:
+        s_max = (L - 2 * z_c - 2.2 * r * (1 + 0.5 / p.n_arc)) / L
+        raise ValueError(f"stagger = {s:g} at L/l = {L / l:.4g}: the second fiber's end comes within a "
+                         f"fiber radius of the next image of the first along z, which the z-periodic cell "
+                         f"cannot mesh; use a stagger up to {max(s_max, 0):.4g}, exactly 1/2, or a longer L")
+    G, lo, hi = periodic_z_line(L, s, z_c, h, p.n_arc, 1e-9 * max(D, L))
+    return probe, h, G, lo, hi
+
+
 def build_zperiodic(p: Params) -> Mesh:
     """Two capped fibers, the second shifted by s L, in the cell periodic along z with mirror
     planes across: square [0, D] x [0, D/2] x [0, L] (mirror planes x = 0, D and y = 0, D/2),
     hexagonal [0, D/2] x [0, sqrt(3) D/2] x [0, L]. The window along z starts in the middle of the
     gel gap between the second fiber and the first's next image, so no fiber crosses z = 0, L."""
-    from .capped_packing import periodic_column, periodic_z_line
+    from .capped_packing import periodic_column
     from .fiber_cell import periodic_pairs
 
     D = p.spacing()
@@ -486,18 +512,9 @@ def build_zperiodic(p: Params) -> Mesh:
     hexagonal = p.packing == "hexagonal"
     b = SQRT3 * D / 2 if hexagonal else a
     c = b / 2 if hexagonal else a
-    r, z_c = p.d / 2, (l - p.d) / 2
-    probe = Column(a, c, L / 2, p.d, l, p.n_arc, 1, order, mirror_z=False)
+    probe, h, G, lo, hi = _zperiodic_layout(p)
     w = probe.w
-    # the inner boxes of both fibers must leave a gel gap of one cap element before the next image
-    h = min(w, ((L - s * L) / 2 - z_c) / (1 + 0.5 / p.n_arc))
-    if h < 1.1 * r:
-        s_max = (L - 2 * z_c - 2.2 * r * (1 + 0.5 / p.n_arc)) / L
-        raise ValueError(f"stagger = {s:g} at L/l = {L / l:.4g}: the second fiber's end comes within a "
-                         f"fiber radius of the next image of the first along z, which the z-periodic cell "
-                         f"cannot mesh; use a stagger up to {max(s_max, 0):.4g}, exactly 1/2, or a longer L")
     tol = 1e-9 * max(D, L)
-    G, lo, hi = periodic_z_line(L, s, z_c, h, p.n_arc, tol)
     flip = (lambda q: q * [-1.0, 1.0, 1.0] + [D, 0.0, 0.0]) if not hexagonal else \
         (lambda q: q * [-1.0, -1.0, 1.0] + [a, b, 0.0])
     bs = bk.BlockSet(order)
