@@ -255,6 +255,7 @@ def test_capped_hexagonal_array_contracts_equally_along_x_and_y(capped_hex_famil
     assert gap[1] < err
 
 
+@pytest.mark.slow
 def test_capped_hexagonal_quarter_and_whole_cell_agree(model, capped_hex_family):
     whole = _solve(model, PackedCell(Params(**CAPPED, D_over_d=2.0, element="hex8", part="whole")).build())
     assert whole.stats["mesh"]["constraints"] == "periodic"
