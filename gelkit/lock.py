@@ -7,6 +7,13 @@ taken over and the old holder is reported. A second run into a folder that is he
 once. The holder removes the file when it is done; the file is opened close-on-exec, so worker
 processes never inherit the lock.
 
+A run folder inside another run's folder (a sweep's ``points/<name>/``) belongs to that run
+while it runs: :meth:`FolderLock.acquire` refuses a folder with a held lock in any folder above
+it, naming the holder, so a ``gelkit run --out`` into a point folder of a running sweep is
+refused. A sweep's worker locks each point folder while it runs the point (``inside`` names the
+sweep's folder, whose lock its parent holds), so a sweep does not write into a point folder
+another run is using either.
+
 ``flock`` is local to one machine on some network file systems (older NFS): two machines writing
 into one shared folder are not kept apart there.
 """
@@ -48,30 +55,32 @@ class FolderLock:
         return f"FolderLock({str(self.folder)!r}, {state}, {describe_holder(self.info)})"
 
     @classmethod
-    def acquire(cls, folder: Path, case_file: str | None = None) -> "FolderLock":
+    def acquire(cls, folder: Path, case_file: str | None = None,
+                inside: Path | None = None, what: str = "--out") -> "FolderLock":
         """Lock ``folder`` (created if missing). Raises CaseError naming the holder when another
-        run holds it, or naming the system's reason when the folder cannot be written."""
-        import fcntl
-
+        run holds it or a folder above it (except ``inside`` and the folders above that: the
+        sweep whose point this is), or naming the system's reason when the folder cannot be
+        written. ``what`` names the folder in messages."""
         folder = Path(folder)
         path = folder / LOCK_FILE
+        _refuse_if_inside_a_run(folder, case_file, inside, what)
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            raise CaseError(f"--out: cannot create {folder}: {exc.strerror}; choose a writable "
+            raise CaseError(f"{what}: cannot create {folder}: {exc.strerror}; choose a writable "
                             "output folder", file=case_file) from None
         for _attempt in range(20):
             try:
                 fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
             except OSError as exc:
-                raise CaseError(f"--out: cannot write to {folder} ({exc.strerror}); choose a "
+                raise CaseError(f"{what}: cannot write to {folder} ({exc.strerror}); choose a "
                                 "writable output folder", file=case_file) from None
             try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                _flock_briefly(fd)
             except BlockingIOError:
                 holder = _read(fd)
                 os.close(fd)
-                raise CaseError(f"--out: {folder} is in use by another gelkit run "
+                raise CaseError(f"{what}: {folder} is in use by another gelkit run "
                                 f"({describe_holder(holder)}); wait for it to finish or choose "
                                 "another output folder", file=case_file) from None
             try:
@@ -84,7 +93,7 @@ class FolderLock:
             old = _read(fd)
             if old is None and os.fstat(fd).st_size:
                 os.close(fd)
-                raise CaseError(f"--out: {path} exists and was not written by gelkit; nothing "
+                raise CaseError(f"{what}: {path} exists and was not written by gelkit; nothing "
                                 "was changed. Move it away or choose another output folder",
                                 file=case_file)
             info = {MARKER: 1, "pid": os.getpid(), "host": socket.gethostname(),
@@ -95,10 +104,10 @@ class FolderLock:
                 os.fsync(fd)
             except OSError as exc:
                 os.close(fd)
-                raise CaseError(f"--out: cannot write to {folder} ({exc.strerror}); choose a "
+                raise CaseError(f"{what}: cannot write to {folder} ({exc.strerror}); choose a "
                                 "writable output folder", file=case_file) from None
             return cls(folder, fd, info, old if old and old.get("pid") != os.getpid() else None)
-        raise CaseError(f"--out: {folder}: the lock file {LOCK_FILE} keeps changing; another "
+        raise CaseError(f"{what}: {folder}: the lock file {LOCK_FILE} keeps changing; another "
                         "gelkit run is starting there", file=case_file)
 
     def note(self) -> str | None:
@@ -125,6 +134,58 @@ class FolderLock:
     def __exit__(self, *exc):
         self.release()
         return False
+
+
+def _flock_briefly(fd: int, tries: int = 5) -> None:
+    """Take the exclusive lock, trying again for a few milliseconds: :func:`held_by` takes a
+    shared lock for an instant when it looks. Raises BlockingIOError when the lock is held."""
+    import fcntl
+
+    for k in range(tries):
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            return
+        except BlockingIOError:
+            if k == tries - 1:
+                raise
+            time.sleep(0.005 * (k + 1))
+
+
+def held_by(folder: Path) -> dict | None:
+    """The holder record of ``folder``'s lock if a running gelkit run holds it, else None
+    (no lock file, or one left by a run that is gone). Looks without taking the lock over."""
+    import fcntl
+
+    try:
+        fd = os.open(Path(folder) / LOCK_FILE, os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _read(fd) or {}
+        except OSError:
+            return None
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
+
+
+def _refuse_if_inside_a_run(folder: Path, case_file: str | None, inside: Path | None,
+                            what: str) -> None:
+    """CaseError if a folder above ``folder`` (below ``inside``) is held by a running run."""
+    folder = Path(os.path.realpath(folder))
+    stop = Path(os.path.realpath(inside)) if inside is not None else None
+    for above in folder.parents:
+        if stop is not None and (above == stop or above in stop.parents):
+            break
+        holder = held_by(above)
+        if holder is not None:
+            raise CaseError(f"{what}: {folder} is inside {above}, the output folder of a gelkit "
+                            f"run in progress ({describe_holder(holder)}); wait for it to finish "
+                            "or choose an output folder outside it", file=case_file)
 
 
 def _read(fd: int) -> dict | None:

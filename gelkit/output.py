@@ -310,6 +310,8 @@ def _plan_into(plan: ClearPlan, root: Path, manifest: Manifest | None, prefix: s
         if not sub and e.name in keep:
             continue
         if not sub and e.name == LOCK_FILE:
+            if prefix:  # a nested run's lock left by a killed run (a held one refused before)
+                plan.files.append(Path(e.path))
             continue
         if e.is_symlink():
             plan.foreign.append((shown, "a symbolic link"))
@@ -339,6 +341,13 @@ def _plan_dir(plan, root, manifest, prefix, sub, rel, path: Path) -> bool:
     owned = manifest is not None and rel in manifest.dirs
     nested = Manifest.load(path) if owned or sub else None
     if nested is not None:  # a run of its own inside an owned folder (a sweep point)
+        from gelkit.lock import describe_holder, held_by
+
+        holder = held_by(path)
+        if holder is not None:
+            plan.foreign.append((prefix + rel + "/", "in use by a gelkit run in progress, "
+                                 + describe_holder(holder)))
+            return False
         return _plan_into(plan, path, nested, prefix + rel + "/")
     if owned:
         return _plan_into(plan, root, manifest, prefix, (), rel)

@@ -78,11 +78,18 @@ def run_sweep(data: dict, case_file: str, out: Path, run, quiet: bool = True,
 def _check_point_folders(jobs, case_file: str) -> None:
     """A point folder to be run again that holds files gelkit did not write refuses the sweep
     (CaseError naming them), so no point fails on it later."""
+    from gelkit.lock import describe_holder, held_by
     from gelkit.output import plan_clear
 
     problems = []
     for _p, _raw, folder, h in jobs:
         if folder.is_dir() and finished(folder, h) is None:
+            holder = held_by(folder)
+            if holder is not None:
+                problems.append(f"sweep point folder {folder.name}: {folder} is in use by another "
+                                f"gelkit run ({describe_holder(holder)}); wait for it to finish "
+                                "or choose another output folder")
+                continue
             plan = plan_clear(folder)
             if plan.foreign:
                 problems += plan.problem(None, f"sweep point folder {folder.name}").problems

@@ -25,10 +25,21 @@ REFINE = "refine-"
 
 def run_point(raw: dict, file: str, folder: str, status_queue=None) -> dict:
     """Run one point's case into ``folder`` (in a worker); returns its result record."""
-    from gelkit.output import RunContext, checked_summary, prepare_out_dir, strict_json
+    from gelkit.output import prepare_out_dir
+    from gelkit.lock import FolderLock
 
     case = validate_case(raw, file)
-    folder = prepare_out_dir(Path(folder), file, what=f"sweep point folder {Path(folder).name}")
+    what = f"sweep point folder {Path(folder).name}"
+    # the point folder is locked while the point runs: a run started into it is refused, and a
+    # run already using it fails this point (the sweep's own lock is on the sweep's folder)
+    with FolderLock.acquire(Path(folder), file, inside=Path(folder).parent.parent, what=what):
+        return _run_point_locked(case, file, prepare_out_dir(Path(folder), file, what=what),
+                                 status_queue)
+
+
+def _run_point_locked(case, file: str, folder: Path, status_queue) -> dict:
+    from gelkit.output import RunContext, checked_summary, strict_json
+
     cb = (lambda info: status_queue.put((folder.name, info))) if status_queue is not None else None
     run = RunContext(folder, case=case.resolved(), case_file=file, quiet=True, status_callback=cb)
     run.start()

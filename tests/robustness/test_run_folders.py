@@ -127,6 +127,67 @@ def test_a_folder_in_use_is_refused_at_once_naming_the_holder(cli, kit, tmp_path
     assert not (out / LOCK_FILE).exists()
 
 
+GATED_SWEEP = PLAIN + """wait = true
+[sweep]
+workers = 2
+[sweep.parameters]
+"scene.i" = [0, 1, 2]
+"""
+
+
+def test_a_run_into_a_point_folder_of_a_running_sweep_is_refused(cli, kit, tmp_path):
+    """The sweep's lock covers its point folders: a ``gelkit run --out`` into a point at work,
+    into one not started yet, or into ``points/`` is refused (exit 2, naming the sweep's
+    process) and writes nothing; each point folder is locked by the worker running it."""
+    out = tmp_path / "o"
+    sweep = cli.start("run", cli.case(GATED_SWEEP), "--out", out, "-q", scenes=True)
+    busy, info = kit.wait_for(lambda: kit.run_json_with("points/*/run.json", out, "running"), 120,
+                              "a point at work", sweep)
+    assert (busy.parent / LOCK_FILE).is_file()  # the worker's lock on the point folder
+    plain = cli.case(PLAIN, "plain.toml")
+    for target in (busy.parent, out / "points" / "9-not-started", out / "points"):
+        existed = target.exists()
+        before = kit.snapshot(target) if existed else None
+        proc = cli.run("run", plain, "--out", target, "-q", scenes=True, timeout=120)
+        assert proc.returncode == 2, proc.stdout + proc.stderr
+        msg = proc.stderr.strip()
+        assert "\n" not in msg and f"is inside {out}, the output folder of a gelkit run in " \
+            f"progress (pid {sweep.pid} on host" in msg, msg
+        if existed:  # the point at work goes on; the refused run left no file of its own
+            assert not any(k.endswith("note.txt") and k not in before for k in kit.snapshot(target))
+        else:
+            assert not target.exists()
+    cli.gate.touch()
+    assert sweep.wait(timeout=120) == 0, sweep.stderr_file.read_text()
+    assert kit.strict_load(out / "run.json")["status"] == "ok"
+    assert not list(out.rglob(LOCK_FILE))  # every lock released
+
+
+def test_a_sweep_does_not_write_into_a_point_folder_another_run_holds(cli, kit, tmp_path):
+    """The other way round: a run holding a point folder (started there while no sweep ran)
+    refuses the sweep that would rerun that point, and a run that would clear the whole sweep
+    folder, naming its holder; nothing changes."""
+    out = tmp_path / "o"
+    case = cli.case(GATED_SWEEP.replace("wait = true\n", ""))
+    assert cli.run("run", case, "--out", out, "-q", scenes=True).returncode == 0
+    p0 = sorted((out / "points").iterdir())[0]
+    other = cli.start("run", cli.case(PLAIN + "wait = true\n", "wait.toml"), "--out", p0, "-q",
+                      scenes=True)
+    kit.wait_for(lambda: kit.run_json_with("run.json", p0, "running"), 120, "the run in a point "
+                 "folder at work", other)
+    before = kit.snapshot(out)
+    proc = cli.run("run", case, "--out", out, "-q", scenes=True, timeout=120)
+    _refused(kit, proc, out, before, f"sweep point folder {p0.name}: {p0} is in use by another "
+             f"gelkit run (pid {other.pid} on host")
+    proc = cli.run("run", cli.case(PLAIN, "plain.toml"), "--out", out, "-q", scenes=True, timeout=120)
+    _refused(kit, proc, out, before, f"points/{p0.name}/ (in use by a gelkit run in progress, pid "
+             f"{other.pid} on host", "nothing was deleted")
+    cli.gate.touch()
+    assert other.wait(timeout=120) == 0, other.stderr_file.read_text()
+    assert cli.run("run", case, "--out", out, "-q", scenes=True).returncode == 0
+    assert [r["status"] for r in kit.strict_load(out / "run.json")["summary"]["rows"]] == ["ok"] * 3
+
+
 def test_a_stale_lock_is_taken_over_with_a_note(cli, kit, tmp_path):
     out = tmp_path / "o"
     case = cli.case(PLAIN)
