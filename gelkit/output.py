@@ -59,7 +59,18 @@ def file_digest(path: str | os.PathLike) -> str:
 
 
 class Manifest:
-    """The files and folders one run wrote into its folder (``.gelkit-run``)."""
+    """The files and folders one run wrote into its folder (``.gelkit-run``).
+
+    The file is a journal, one JSON object a line: a header (marker, run id, and the files and
+    folders known when it was written), then one line per file registered or folders made, each
+    appended and flushed to disk before the file it names takes its final name, so registering
+    a file costs the same however many the run has written. :meth:`close` (the end of a run)
+    compacts it into the header alone, by an atomic rewrite. A run killed while appending
+    leaves a torn last line without its newline: that file never took its final name (its
+    temporary file is the run's own), so the line is ignored. A complete line that is not a
+    manifest entry makes the whole manifest untrusted (:meth:`load` returns None), and the next
+    run then refuses the folder rather than guess.
+    """
 
     def __init__(self, root: Path, run_id: str | None = None, files: dict | None = None,
                  dirs: list | None = None, started: str | None = None):
@@ -69,6 +80,7 @@ class Manifest:
         self.dirs: set[str] = set(dirs or ())
         self.started = started or time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self._lock = threading.Lock()
+        self._fd: int | None = None  # the journal, open for appending once the first entry comes
 
     def __repr__(self) -> str:
         return (f"Manifest({str(self.root)!r}, run {self.run_id}, {len(self.files)} files, "
@@ -76,18 +88,49 @@ class Manifest:
 
     @classmethod
     def load(cls, root: Path) -> "Manifest | None":
-        """The manifest of ``root``, or None if there is none or it is not gelkit's."""
+        """The manifest of ``root`` (its journal replayed), or None if there is none or it is
+        not gelkit's."""
         path = Path(root) / MANIFEST
         if path.is_symlink() or not path.is_file():
             return None
         try:
-            data = json.loads(path.read_text())
+            text = path.read_text()
         except (OSError, ValueError):
             return None
-        if not (isinstance(data, dict) and data.get(MARKER) == 1 and isinstance(data.get("run_id"), str)
-                and isinstance(data.get("files"), dict) and isinstance(data.get("dirs"), list)):
+        try:  # compacted (one line), or written by gelkit before the journal (indented)
+            head, entries = json.loads(text), []
+        except ValueError:
+            lines = text.split("\n")
+            entries = lines[1:-1]  # lines[-1]: "" after the last newline, or a torn line
+            try:
+                head = json.loads(lines[0])
+            except ValueError:
+                return None
+        if not (isinstance(head, dict) and head.get(MARKER) == 1 and isinstance(head.get("run_id"), str)
+                and isinstance(head.get("files"), dict) and isinstance(head.get("dirs"), list)):
             return None
-        return cls(root, data["run_id"], data["files"], data["dirs"], data.get("started"))
+        manifest = cls(root, head["run_id"], head["files"], head["dirs"], head.get("started"))
+        for line in entries:
+            if not manifest._replay(line):
+                return None
+        return manifest
+
+    def _replay(self, line: str) -> bool:
+        """Apply one journal line; False if it is not an entry gelkit writes."""
+        try:
+            e = json.loads(line)
+        except ValueError:
+            return False
+        if not isinstance(e, dict):
+            return False
+        if isinstance(e.get("file"), str) and isinstance(e.get("size"), int) \
+                and isinstance(e.get("hash"), str):
+            self.files[e["file"]] = {k: e[k] for k in ("size", "hash", "prev") if k in e}
+        elif isinstance(e.get("dirs"), list) and all(isinstance(d, str) for d in e["dirs"]):
+            self.dirs |= set(e["dirs"])
+        else:
+            return False
+        return True
 
     def temp_prefix(self, name: str) -> str:
         return f".{name}.gelkit-{self.run_id}."
@@ -101,7 +144,7 @@ class Manifest:
             new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
             if new:
                 self.dirs |= new
-                self.save()
+                self._append({"dirs": sorted(new)})
 
     def register(self, path: Path, content: Path) -> None:
         """Record that ``content`` (a complete temporary file) becomes ``path``; called before the
@@ -111,12 +154,15 @@ class Manifest:
         entry = {"size": os.path.getsize(content), "hash": file_digest(content)}
         with self._lock:
             old = self.files.get(rel)
-            if old is not None and old != entry:
-                entry["prev"] = {"size": old["size"], "hash": old["hash"]}
+            if isinstance(old, dict) and (old.get("size"), old.get("hash")) != (entry["size"], entry["hash"]):
+                entry["prev"] = {"size": old.get("size"), "hash": old.get("hash")}
             self.files[rel] = entry
             parts = Path(rel).parts[:-1]
-            self.dirs |= {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)}
-            self.save()
+            new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
+            self.dirs |= new
+            if new:
+                self._append({"dirs": sorted(new)})
+            self._append({"file": rel} | entry)
 
     def owns(self, rel: str, path: Path) -> str | None:
         """None if the file at ``path`` is one this run wrote, unchanged; else why not."""
@@ -144,12 +190,39 @@ class Manifest:
             return False
         return isinstance(data, dict) and data.get("run_id") == self.run_id
 
-    def save(self) -> None:
+    def _append(self, entry: dict) -> None:
+        """Append one line to the journal and flush it to disk (the lock is held). The first
+        entry writes the header with everything known so far (an earlier run's manifest being
+        amended is compacted then, so a torn line it may end with is gone)."""
+        if self._fd is None:
+            self._write_compacted()
+            try:
+                self._fd = os.open(self.root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
+            except OSError as exc:
+                raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
+            return  # the header holds this entry already
+        try:
+            os.write(self._fd, (json.dumps(entry, sort_keys=True) + "\n").encode())
+            (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(self._fd)
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
+
+    def _write_compacted(self) -> None:
         data = {MARKER: 1, "run_id": self.run_id, "started": self.started, "pid": os.getpid(),
                 "files": self.files, "dirs": sorted(self.dirs)}
-        text = json.dumps(data, indent=1, sort_keys=True) + "\n"
         with atomic_path(self.root / MANIFEST, record=False) as tmp:
-            tmp.write_text(text)
+            tmp.write_text(json.dumps(data, sort_keys=True) + "\n")
+
+    def close(self) -> None:
+        """Compact the journal into its header (at the end of a run). If that cannot be written
+        (a full disk), the journal stays as it is: it says the same."""
+        with self._lock:
+            if self._fd is None:
+                return
+            os.close(self._fd)
+            self._fd = None
+            with contextlib.suppress(OutputError):
+                self._write_compacted()
 
 
 _ACTIVE: dict[Path, Manifest] = {}  # run folder -> the manifest of the run writing there
@@ -185,6 +258,7 @@ def amending(folder: str | os.PathLike) -> Iterator[Path]:
             yield root
         finally:
             _ACTIVE.pop(root, None)
+            manifest.close()
 
 
 @contextlib.contextmanager
@@ -583,11 +657,15 @@ class RunContext:
                 self.record_error = str(exc)
                 if status == "running":
                     _ACTIVE.pop(self.out, None)
+                    if self.manifest is not None:
+                        self.manifest.close()
                     raise
                 self._short_record(status, error)
             finally:
                 if status != "running":
                     _ACTIVE.pop(self.out, None)
+                    if self.manifest is not None:
+                        self.manifest.close()
         return info
 
     def _short_record(self, status: str, error: str | None) -> None:
