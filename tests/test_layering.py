@@ -94,6 +94,6 @@ def test_the_hex_basis_sits_below_geometry_and_the_fe_solver():
     graph = _graph(REPO / "plugins" / "gelkit_builtins", "gelkit_builtins")
     geometry = {m for m in graph if m.startswith("gelkit_builtins.geometry")}
     assert "gelkit_builtins.lagrange" in set().union(*(graph[m] for m in geometry))
-    assert "gelkit_builtins.lagrange" in graph["gelkit_builtins.fe.elements"]
+    assert "gelkit_builtins.lagrange" in graph["gelkit_builtins.fe.assembly"]
     for m in geometry | {"gelkit_builtins.lagrange"}:
         assert not any(d.startswith("gelkit_builtins.fe") for d in graph[m]), (m, graph[m])

@@ -1,8 +1,8 @@
 """Lagrange hexahedra in VTK node order and their Gauss quadrature (numpy only).
 
 The one home of the hex basis: it sits below both the geometry generator (element quality,
-volumes: :mod:`gelkit_builtins.geometry.quality`) and the FE solver (:mod:`gelkit_builtins.fe`,
-which re-exports it as ``fe.elements``), so neither imports the other.
+volumes: :mod:`gelkit_builtins.geometry.quality`) and the FE solver (:mod:`gelkit_builtins.fe`),
+so neither imports the other.
 
 ``hex8`` is VTK_HEXAHEDRON (trilinear), ``hex27`` VTK_TRIQUADRATIC_HEXAHEDRON (triquadratic).
 Reference coordinates are xi in [-1, 1]^3. Shape-function arrays carry the node index first and

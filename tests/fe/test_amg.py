@@ -201,3 +201,20 @@ def test_a_hierarchy_kept_across_load_steps_is_rebuilt_when_cg_slows_down(model)
     assert step.builds == 3
     with pytest.raises(ValueError, match="reuse"):
         AMGSolver(reuse="always")
+
+
+@pytest.mark.parametrize("coarse", [("cg", {"maxiter": 200}), ("pinv", {"rtol": 1e-12}),
+                                    ("gauss_seidel", {"iterations": 20}), ("splu", {})],
+                         ids=lambda c: c[0])
+def test_a_coarse_solver_with_options_the_validator_accepts_solves(model, coarse):
+    """Coarse solvers with options AMGParams accepts (it refuses options their pyamg or scipy
+    function does not take) run in pyamg and give the direct solution of the same system."""
+    from gelkit_builtins.fe.solver import AMGParams
+
+    K, cons, X = _tangent(model, 4)
+    b = np.random.default_rng(1).standard_normal(cons.n_q)
+    params = AMGParams(coarse_solver=coarse, max_coarse=50)
+    x, info = AMGSolver(params.model_dump(), points=X).solve(K, cons, b, rtol=1e-10)
+    assert info["status"] == "ok", info
+    xd, _ = DirectSolver().solve(K, cons, b)
+    assert np.linalg.norm(x - xd) <= 1e-7 * np.linalg.norm(xd)

@@ -5,7 +5,7 @@ import pytest
 
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.box import box_mesh
-from gelkit_builtins.fe.elements import HEX8, HEX27
+from gelkit_builtins.lagrange import HEX8, HEX27
 from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.theory.network import GaussianNetwork
 

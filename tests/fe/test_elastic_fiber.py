@@ -15,7 +15,7 @@ import scipy.sparse.linalg as spla
 
 from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.bonded import BondedAssembler, SolidAssembler, cells_of
-from gelkit_builtins.fe.elements import element_for
+from gelkit_builtins.lagrange import element_for
 from gelkit_builtins.fe.fiber_material import NeoHookean, jacobian_minus_one
 from gelkit_builtins.fe.solver import HexFESolver
 from gelkit_builtins.geometry.fiber_cell import FiberCell, Params

@@ -35,3 +35,21 @@ def test_t_phi(tmp_path, model, nv):
     r = rows[k]
     if abs(float(r["phi"]) - 0.1) < 1e-12:
         assert float(r["s_held_phi_c=0.1"]) == pytest.approx(float(r["s_free"]), rel=1e-9)
+
+
+def test_t_phi_where_no_phi_has_a_free_state_says_so(tmp_path):
+    """Nv/Vm = 100: chi_free(phi) is below -6e4 on phi = 0.02 .. 0.05, out of the constant-chi
+    model's bounds, so no phi has a free state. The summary says so (no NaN min/max, no numpy
+    warning); the held curves are still written."""
+    import warnings
+
+    sc = TPhiCurves(TPhiCurves.Params(nv_vm=100, phi={"start": 0.02, "stop": 0.05, "num": 5},
+                                      phi_c=[0.03], plot=False), model=ConstantChi())
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = sc.run(RunContext(tmp_path))
+    assert out["free"]["s_min"] is None and out["free"]["s_max"] is None
+    assert out["free"]["n_phi_with_free_state"] == 0
+    (shown,) = [v for k, v in out["headline"].items() if k.startswith("free chi")]
+    assert shown.startswith("none: no contracting root of the free relation for chi in (-50.0, 50.0)")
+    assert (tmp_path / "t_phi.csv").exists()

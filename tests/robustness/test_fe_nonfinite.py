@@ -56,3 +56,27 @@ def test_nan_in_the_initial_state_names_step_0():
     with pytest.raises(ConvergenceError) as info:
         HexFESolver(HexFESolver.Params(linear="direct")).solve(problem)
     assert info.value.step == 0 and "NaNEverywhere" in str(info.value)
+
+
+def test_a_fiber_cells_nonfinite_stress_is_not_described_as_a_polymer_fraction():
+    """An elastic fiber's cells (the bonded assembler's ``body``) have a J but no polymer
+    fraction: the diagnosis names them as fiber cells; a gel cell keeps its phi."""
+    from types import SimpleNamespace
+
+    from gelkit_builtins.fe.newton import Newton
+
+    def diagnose(bad_cell):
+        sig = np.zeros((4, 3, 3))
+        sig[bad_cell] = np.nan
+        asm = SimpleNamespace(material=SimpleNamespace(phi0=PHI_I, mixing=ConstantChi()),
+                              body=np.array([2, 3]),
+                              cell_fields=lambda u, s: {"J": np.array([1.0, 1.25, 0.5, 0.9]),
+                                                        "cauchy_stress": sig})
+        return Newton.where_nonfinite(SimpleNamespace(asm=asm, stimulus_name="chi"), None, CHI_I,
+                                      None, "tangent")
+
+    msg = diagnose(2)
+    assert "1 of 4 cells have a non-finite stress (1 in the fiber; first: cell 2, a fiber cell, " \
+           "J = 0.5;" in msg and "phi" not in msg, msg
+    msg = diagnose(1)
+    assert f"(0 in the fiber; first: cell 1, J = 1.25, phi = {PHI_I / 1.25:.6g};" in msg, msg

@@ -135,6 +135,7 @@ def test_figS4_coarse(tmp_path, ndarrays_regression):
     out = run_coarse(coarse(name, {"geometry.D_over_d": [2.0, 6.0], "scene.eps_par": [0.2]}),
                      name, tmp_path)
     rows = by(out["rows"], "geometry.D_over_d")
+    assert all(r["chi_bar_is_stimulus"] is True for r in rows)  # constant chi, recorded
     lim = lower_limit(rows[0])
     assert lim is not None and lim < rows[1]["alpha_perp"] < rows[0]["alpha_perp"]
     assert all(abs(r["alpha_par"] - 1.0) < 1e-10 for r in rows)
@@ -293,10 +294,14 @@ def test_plot_layouts_from_swept_keys():
     from gelkit_builtins.scenes.cell_plots import lower_limit, plot_sweep
 
     chi_i = float(chi_free(PHI_I, NV_VM))
-    base = {"status": "ok", "stimulus_i": chi_i, "stimulus_f": CHI_F}
+    base = {"status": "ok", "stimulus_i": chi_i, "stimulus_f": CHI_F, "chi_bar_is_stimulus": True}
     r5 = [dict(base, **{"geometry.D_over_d": x, "alpha_perp": 0.72 + 0.1 / x, "alpha_par": 1.0,
                         "A": 1 / (0.72 + 0.1 / x)}) for x in (2, 4, 8)]
     assert lower_limit(r5[0]) == pytest.approx(LOWER, abs=1e-12)
+    # the row's model decides, not its numbers: a phi-dependent chi gets no constant-chi line
+    # (the same stimuli, as a model may well give), and a row without the flag neither
+    assert lower_limit(r5[0] | {"chi_bar_is_stimulus": False}) is None
+    assert lower_limit({k: v for k, v in r5[0].items() if k != "chi_bar_is_stimulus"}) is None
     assert len(plot_sweep(r5, ["geometry.D_over_d"], []).axes) == 1
     r7 = [dict(base, **{"geometry.l_over_d": x, "alpha_perp": 0.75, "alpha_par": 0.8 + x / 400,
                         "A": (0.8 + x / 400) / 0.75}) for x in (5, 50)]

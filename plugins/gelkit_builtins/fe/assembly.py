@@ -37,9 +37,9 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from gelkit_builtins.fe.elements import element_for
 from gelkit.thermo import mixing_density
 from gelkit_builtins.fe.material import det3, inv3
+from gelkit_builtins.lagrange import element_for
 
 FORMULATIONS = ("full", "mixed")
 

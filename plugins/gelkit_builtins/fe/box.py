@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from gelkit.mesh import Mesh
-from gelkit_builtins.fe.elements import element_for
+from gelkit_builtins.lagrange import element_for
 
 
 def box_mesh(n=(2, 2, 2), size=(1.0, 1.0, 1.0), element: str = "hex8", part: str = "eighth",

@@ -158,8 +158,11 @@ class Newton:
             parts.append(f"{int((~np.isfinite(f)).sum())} of {f.size} force components")
         if bad.size:
             c = int(bad[0])
-            parts.append(f"{bad.size} of {len(J_c)} cells have a non-finite stress (first: cell {c}, "
-                         f"J = {J_c[c]:.6g}, phi = {mat.phi0 / J_c[c]:.6g}; cells {bad[:8].tolist()})")
+            in_fiber = np.isin(bad, getattr(asm, "body", ()))  # an elastic fiber's cells: no phi
+            first = (f"a fiber cell, J = {J_c[c]:.6g}" if in_fiber[0] else
+                     f"J = {J_c[c]:.6g}, phi = {mat.phi0 / J_c[c]:.6g}")
+            parts.append(f"{bad.size} of {len(J_c)} cells have a non-finite stress ({int(in_fiber.sum())} in "
+                         f"the fiber; first: cell {c}, {first}; cells {bad[:8].tolist()})")
             phi = np.clip(mat.phi0 / J_c[bad], 1e-300, None)
             try:
                 from gelkit.thermo import f_mix, pi_mix

@@ -90,6 +90,9 @@ class AMGParams(StrictModel):
         kind, allowed = info.field_name, AMG_STAGE_NAMES[info.field_name]
         if isinstance(v, list) and not v:
             raise ValueError(f"{kind} needs a stage name or a list of stages (one per level)")
+        if kind == "coarse_solver" and isinstance(v, list):
+            raise ValueError("coarse_solver is one solver (of the coarsest level): a name or "
+                             f"[name, {{options}}], not a list of {len(v)}")
         for stage in (v if isinstance(v, list) else [v]):
             name, opts = (stage, {}) if isinstance(stage, str) else stage
             if name not in allowed:
@@ -103,20 +106,35 @@ class AMGParams(StrictModel):
 
 
 def _stage_options(kind: str, name: str) -> set[str] | None:
-    """The keyword options of a pyamg stage (from the signature of the pyamg function that sets it
-    up), or None where they are not known (coarse solvers, a function taking **kwargs)."""
+    """The keyword options of a pyamg stage (from the signature of the pyamg or scipy function
+    that sets it up, as pyamg's coarse_grid_solver calls it for a coarse solver), or None where
+    they are not known (a function taking **kwargs)."""
     import importlib
-    import inspect
 
     if kind == "aggregate" and name == "geometric":
         return {"beta"}  # gelkit's own (geometric_aggregation.geometric_aggregates)
+    if kind == "coarse_solver":
+        krylov = importlib.import_module("pyamg.krylov")
+        where = {"pinv": ("scipy.linalg", "pinv"), "pinv2": ("scipy.linalg", "pinv"),
+                 "lu": ("scipy.linalg", "lu_factor"), "cholesky": ("scipy.linalg", "cho_factor"),
+                 "splu": ("scipy.sparse.linalg", "splu")}.get(name) or (
+            ("pyamg.krylov" if hasattr(krylov, name) else "scipy.sparse.linalg", name)
+            if name in ("bicg", "bicgstab", "cg", "cgs", "gmres", "qmr", "minres")
+            else ("pyamg.relaxation.smoothing", f"setup_{name}"))
+        return _keywords(getattr(importlib.import_module(where[0]), where[1], None))
     where = {"strength": ("pyamg.strength", {"algebraic_distance": "algebraic_distance",
                                              "affinity": "affinity_distance"}.get(name, f"{name}_strength_of_connection")),
              "aggregate": ("pyamg.aggregation.aggregate", f"{name.replace(' ', '_')}_aggregation"),
              "smooth": ("pyamg.aggregation.smooth", f"{name}_prolongation_smoother"),
              "presmoother": ("pyamg.relaxation.smoothing", f"setup_{name}"),
              "postsmoother": ("pyamg.relaxation.smoothing", f"setup_{name}")}.get(kind)
-    fn = getattr(importlib.import_module(where[0]), where[1], None) if where else None
+    return _keywords(getattr(importlib.import_module(where[0]), where[1], None) if where else None)
+
+
+def _keywords(fn) -> set[str] | None:
+    """The keyword options (parameters with a default) of ``fn``; None if unknown."""
+    import inspect
+
     if fn is None:
         return None
     params = inspect.signature(fn).parameters.values()

@@ -183,11 +183,8 @@ class CellContraction:
 
             s = chi_free(phi, p.nv_vm)
         else:
-            try:
-                from gelkit_builtins.theory.generic import free_stimulus
-            except ImportError as e:  # pragma: no cover
-                raise NotImplementedError("a model with phi-dependent chi needs "
-                                          "gelkit_builtins.theory.generic.free_stimulus") from e
+            from gelkit_builtins.theory.generic import free_stimulus
+
             out = free_stimulus(self.model, p.nv_vm, phi)
             s = np.asarray(out["s"], dtype=float)
             if not np.all(np.isfinite(s)):
@@ -286,7 +283,9 @@ class CellContraction:
         mesh = result.stats.get("mesh", {})
         out = {"alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
                "mean_phi": last["mean_phi"], "stimulus_i": problem.stimulus_path[0],
-               "stimulus_f": problem.stimulus_path[1], "n_steps": len(result.steps) - 1,
+               "stimulus_f": problem.stimulus_path[1],
+               "chi_bar_is_stimulus": bool(mixing_trait(self.model, "chi_bar_is_stimulus")),
+               "n_steps": len(result.steps) - 1,
                "n_unknowns": mesh.get("n_unknowns"), "refine": CompanionEstimator.factor(self.geometry),
                **{f"err_{q}": est.errors[q] for q in QUANTITIES},
                "error_method": est.method, "error_order": est.order,

@@ -61,9 +61,17 @@ def errorbars(ax, x, grp, q, color, **kw) -> None:
 
 
 def lower_limit(row: dict) -> float | None:
-    """Uniaxially constrained lower limit of alpha_perp for a row's parameters (None if unknown)."""
+    """Uniaxially constrained lower limit of alpha_perp for a row's parameters (None if unknown).
+
+    The closed form (Eq. 5 with the length held) holds for a model whose chi_bar is the stimulus
+    (constant chi): the row says so in ``chi_bar_is_stimulus``, which the ``cell`` scene records
+    from its model. Parameters the sweep does not vary are the scene's defaults (the paper's);
+    a row whose initial stimulus is not chi_free(phi_i) of those was run with others, and gets
+    no line."""
     from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
 
+    if row.get("chi_bar_is_stimulus") is not True:
+        return None
     phi_i = float(row.get("scene.phi_i", PAPER["phi_i"]))
     nv = float(row.get("scene.nv_vm", PAPER["nv_vm"]))
     eps = float(row.get("scene.eps_par", PAPER["eps_par"]))
@@ -71,7 +79,7 @@ def lower_limit(row: dict) -> float | None:
     if chi_i is None or chi_f is None:
         return None
     if not math.isclose(float(chi_free(phi_i, nv)), float(chi_i), rel_tol=0, abs_tol=1e-9):
-        return None  # not the assumed phi_i / nv_vm (or not constant chi)
+        return None  # phi_i or nv_vm set in the case, not swept: not known here
     lam = phi_i ** (-1 / 3) * (1 + eps)
     phi_ci = phi_i if eps == 0 else float(phi_constrained_roots(chi_i, nv, lam)[..., 0])
     phi_cf = float(phi_constrained_roots(chi_f, nv, lam)[..., 0])

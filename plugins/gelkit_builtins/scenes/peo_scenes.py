@@ -173,12 +173,20 @@ class TPhiCurves:
         if self.params.plot:
             run.save_figure(self.plot(cols, free, held, stretches), "t_phi.png")
         two = phi[free["n_roots"] > 1]
-        return {"free": {"s_min": float(np.nanmin(free["s"])), "s_max": float(np.nanmax(free["s"])),
+        found = np.isfinite(free["s"])
+        where = f"free {self.model.stimulus} at phi={phi[0]:.4g} .. {phi[-1]:.4g}"
+        if found.any():
+            s_range, shown = [float(free["s"][found].min()), float(free["s"][found].max())], (
+                f"{free['s'][0]:.6g} .. {free['s'][-1]:.6g}")
+        else:  # e.g. Nv/Vm so large that the free gel would need a stimulus out of bounds
+            s_range, shown = [None, None], f"none: {free['reason'][0]} at any phi of the range"
+            run.log(f"no free swollen state at phi = {phi[0]:.4g} .. {phi[-1]:.4g} "
+                    f"(Nv/Vm = {self.params.nv_vm:g}): {free['reason'][0]}; only the held "
+                    "curves are drawn")
+        return {"free": {"s_min": s_range[0], "s_max": s_range[1], "n_phi_with_free_state": int(found.sum()),
                          "non_monotonic_stretches": stretches,
                          "phi_with_two_or_more_roots": [float(two.min()), float(two.max())] if two.size else None},
-                "headline": {f"free {self.model.stimulus} at phi={phi[0]:.4g} .. {phi[-1]:.4g}":
-                             f"{free['s'][0]:.6g} .. {free['s'][-1]:.6g}",
-                             "non-monotonic stretches": str(stretches or "none")}}
+                "headline": {where: shown, "non-monotonic stretches": str(stretches or "none")}}
 
     def plot(self, cols, free, held, stretches):
         import matplotlib
