@@ -47,7 +47,7 @@ def _fail(exc: Exception, code: int) -> typer.Exit:
     return typer.Exit(code)
 
 
-CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: case-file reference).",
+CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: Case files).",
                                          show_default=False)]
 
 

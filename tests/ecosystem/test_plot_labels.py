@@ -1,5 +1,7 @@
 """Plots name the model (not its class), give the stimulus with its unit (T in K), show Fig. S2's
-373 K line in the legend, and keep Fig. 7's inset label inside the figure."""
+373 K line in the legend, and keep Fig. 7's inset label inside the figure; the convergence
+plot's title describes the geometry by its parameters. (The convergence plot's dropped panel
+for a quantity exact on every mesh is tested in tests/studies/test_studies.py.)"""
 
 import matplotlib
 
@@ -60,7 +62,8 @@ def test_fig_s2_has_t_in_kelvin_and_the_373_k_line_in_its_legend():
     scene = TPhiCurves(TPhiCurves.Params(phi={"start": 0.05, "stop": 0.5, "num": 12}, phi_c=[0.1]),
                        model=PEODormidontova())
     run = _Run()
-    scene.run(run)
+    summary = scene.run(run)
+    assert summary["headline"]["free T at phi=0.05 .. 0.5"].endswith(" K")  # the summary too
     texts = _texts(run.figures["t_phi.png"])
     assert "T (K)" in texts
     assert "373.15 K: water boils (1 atm)" in texts
@@ -90,3 +93,54 @@ def test_fig7_inset_label_is_not_clipped():
     assert label.y0 > main.get_window_extent(r).y0              # above the main axis line
     assert all(label.y0 > t.y1 for t in ticks)                  # clear of the main tick labels
     assert inset.get_ylabel() == r"$\alpha$"
+
+
+CLASS_NAMES = ("PEODormidontova", "ConstantChi", "PackedCell", "FiberCell")
+
+
+def test_fig3_names_both_models_and_no_class():
+    scene = AmaxMap(AmaxMap.Params(nv_vm=[0.002], alpha0=0.8, compare_constant_chi=True,
+                                   phi_i={"start": 0.05, "stop": 0.2, "num": 3},
+                                   eps_par={"start": 0.0, "stop": 0.5, "num": 3}), model=PEODormidontova())
+    run = _Run()
+    scene.run(run)
+    (fig,) = run.figures.values()
+    titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
+    assert [t.split(":")[0] for t in titles] == ["PEO (Dormidontova)", "constant chi"], titles
+    assert not any(c in t for t in _texts(fig) for c in CLASS_NAMES)
+
+
+def test_convergence_title_describes_a_geometry_without_fiber_cell_lengths():
+    """The convergence plot's title gives the cell's lengths; a geometry without them (packed
+    cells) is described by its own parameters, never by its class name."""
+    from types import SimpleNamespace
+
+    from gelkit_builtins.geometry.fiber_cell import FiberCell, Params as FiberParams
+    from gelkit_builtins.geometry.packing import PackedCell, Params as PackedParams
+    from gelkit_builtins.scenes.convergence import Convergence
+
+    def title(geometry):
+        return Convergence._title(SimpleNamespace(geometry=geometry))
+
+    fiber = title(FiberCell(FiberParams(d=10.0, l=30.0, L=30.0, D_over_d=3.0)))
+    assert fiber == "d = 10 nm, l = 30 nm, D = 30 nm, L = 30 nm"
+    packed = title(PackedCell(PackedParams(packing="square", fiber_fraction=0.3)))
+    assert packed.startswith("packing = square, d = 10") and "fiber_fraction = 0.3" in packed
+    assert not any(c in packed for c in CLASS_NAMES)
+
+
+def test_fig7_png_keeps_the_inset_label_inside_the_saved_image(tmp_path):
+    """Rendered as the run saves it (bbox_inches="tight"): the inset's l/d label lies inside the
+    image and inside the main axes."""
+    from gelkit_builtins.scenes.cell_plots import _fig7
+
+    rows = [{"geometry.l_over_d": x, "A": 1.0 + 0.25 * (1 - 2.0 ** (-x / 10)), "alpha_perp": 0.8 - 0.001 * x,
+             "alpha_par": 0.84 + 0.002 * x} for x in (5, 10, 20, 50)]
+    fig = _fig7(rows, ["geometry.l_over_d"])
+    fig.savefig(tmp_path / "fig7.png", dpi=100, bbox_inches="tight")
+    r = fig.canvas.get_renderer()
+    main, inset = fig.axes[0], fig.axes[0].child_axes[0]
+    label, box = inset.xaxis.label.get_window_extent(r), main.get_window_extent(r)
+    assert inset.get_xlabel() == "l/d"
+    assert box.x0 < label.x0 < label.x1 < box.x1 and box.y0 < label.y0 < label.y1 < box.y1
+    assert (tmp_path / "fig7.png").stat().st_size > 5_000

@@ -1,6 +1,7 @@
-"""User-visible text (docstrings and messages of gelkit and its built-in plugins, case files,
-the README) cites only what ships: no notes or issue numbers, no solver options that do not
-exist, no case-file advice the validator refuses, and every cited file is in the repository."""
+"""User-visible text (docstrings and messages of gelkit, its built-in plugins and the bench
+scripts, case files, the README) cites only what ships: no notes or issue numbers, no solver
+options that do not exist, no case-file advice the validator refuses; every cited file and
+README section is in the repository, and --help prints the case sections it names."""
 
 import ast
 import re
@@ -24,7 +25,8 @@ def _python_strings(path: Path):
 
 
 def shipped_text():
-    for path in sorted((REPO / "gelkit").rglob("*.py")) + sorted((REPO / "plugins").rglob("*.py")):
+    for path in (sorted((REPO / "gelkit").rglob("*.py")) + sorted((REPO / "plugins").rglob("*.py"))
+                 + sorted((REPO / "bench").glob("*.py"))):  # bench: their docstrings are their --help
         for line, text in _python_strings(path):
             yield path, line, text
     for path in sorted((REPO / "cases").glob("*.toml")) + [REPO / "README.md"]:
@@ -67,3 +69,43 @@ def test_the_checks_find_what_they_look_for(tmp_path):
     mod = tmp_path / "m.py"
     mod.write_text('"""Docstring citing fe-notes."""\nx = 1  # a comment is not shipped text\n')
     assert [t for _, t in _python_strings(mod)] == ["Docstring citing fe-notes."]
+
+
+README_CITATION = re.compile(r"""README(?::\s*|,\s*")([^"()\n;]+?)["),.;]""")
+
+
+def cited_readme_sections(text: str) -> list[str]:
+    """The README sections ``text`` cites ("README: Case files", '(README, "Error estimate")')."""
+    return [m.strip() for m in README_CITATION.findall(text)]
+
+
+def test_every_cited_readme_section_exists():
+    headings = [h.lstrip("#").strip().lower() for h in (REPO / "README.md").read_text().splitlines()
+                if h.startswith("##")]
+    bad = [f"{p.relative_to(REPO)}:{line}: README section {s!r}"
+           for p, line, text in shipped_text() if p.name != "README.md"
+           for s in cited_readme_sections(text) if not any(s.lower() in h for h in headings)]
+    assert not bad, "cited README sections that do not exist:\n" + "\n".join(bad)
+    assert cited_readme_sections('see README: case-file reference).') == ["case-file reference"]
+    assert cited_readme_sections('(README, "Error estimate")') == ["Error estimate"]
+
+
+def test_help_texts_print_every_bracketed_name():
+    """Help texts name case sections as ``[geometry]``; the rendered --help of every command
+    must print them (rich markup would eat a bare ``[word]``)."""
+    import typer
+    from typer.testing import CliRunner
+
+    from gelkit.cli import app
+
+    group = typer.main.get_command(app)
+    runner = CliRunner()
+    lost = []
+    for name, cmd in [("", group), *group.commands.items()]:
+        texts = [cmd.help or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
+        wanted = {b for t in texts for b in re.findall(r"\[[\w.]+\]", t)}
+        res = runner.invoke(app, [name, "--help"] if name else ["--help"], env={"COLUMNS": "200"},
+                            terminal_width=200)
+        shown = " ".join(res.output.split())
+        lost += [f"gelkit {name} --help: {b}" for b in sorted(wanted) if b not in shown]
+    assert not lost, "\n".join(lost)

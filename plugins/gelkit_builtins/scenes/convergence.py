@@ -382,8 +382,11 @@ class Convergence:
         try:
             D, L, d, l = g.lengths()
             return f"d = {d:g} nm, l = {l:g} nm, D = {D:g} nm, L = {L:g} nm"
-        except Exception:  # noqa: BLE001 - a title only
-            return type(self.geometry).__name__
+        except Exception:  # noqa: BLE001 - a title only: the geometry's own parameters then
+            shown = [(k, getattr(g, k, None)) for k in ("packing", "d", "D", "D_over_d",
+                                                         "fiber_fraction", "l", "L", "file")]
+            return ", ".join(f"{k} = {v:g}" if isinstance(v, float) else f"{k} = {v}"
+                             for k, v in shown if v is not None) or "the case's geometry"
 
 
 class _NullBar:

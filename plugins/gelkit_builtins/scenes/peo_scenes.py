@@ -176,8 +176,9 @@ class TPhiCurves:
         found = np.isfinite(free["s"])
         where = f"free {self.model.stimulus} at phi={phi[0]:.4g} .. {phi[-1]:.4g}"
         if found.any():
+            unit = f" {stimulus_unit(self.model)}" if stimulus_unit(self.model) else ""
             s_range, shown = [float(free["s"][found].min()), float(free["s"][found].max())], (
-                f"{free['s'][0]:.6g} .. {free['s'][-1]:.6g}")
+                f"{free['s'][0]:.6g} .. {free['s'][-1]:.6g}{unit}")
         else:  # e.g. Nv/Vm so large that the free gel would need a stimulus out of bounds
             s_range, shown = [None, None], f"none: {free['reason'][0]} at any phi of the range"
             run.log(f"no free swollen state at phi = {phi[0]:.4g} .. {phi[-1]:.4g} "
