@@ -4,9 +4,10 @@ Every file is written to a temporary name in its folder and renamed into place, 
 killed at any moment leaves complete files or none.
 
 gelkit clears only what it can prove it wrote. A run folder holds a manifest, ``.gelkit-run``
-(JSON with the marker ``"gelkit-run": 1`` and the run's id) listing every file the run wrote
-there with its size and hash, recorded before the file takes its final name, and the folders
-that hold them. A rerun into the folder removes exactly the listed files whose content is
+(JSON lines: a header with the marker ``"gelkit-run": 1`` and the run's id, then one line per
+entry, compacted into the header when the run ends; see :class:`Manifest`) listing every file
+the run wrote there with its size and hash, recorded before the file takes its final name, and
+the folders that hold them. A rerun into the folder removes exactly the listed files whose content is
 unchanged, that run's own temporary files (``.NAME.gelkit-<run id>.*.part``) and the folders they
 leave empty. Anything else (a ``run.json`` another tool wrote, a file added or edited since)
 makes the run refuse, with a list of what is there; then nothing is deleted. Empty folders
