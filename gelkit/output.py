@@ -82,6 +82,7 @@ class Manifest:
         self.started = started or time.strftime("%Y-%m-%dT%H:%M:%S%z")
         self._lock = threading.Lock()
         self._fd: int | None = None  # the journal, open for appending once the first entry comes
+        self._size: int | None = 0  # its length after the last complete entry (None: unknown)
 
     def __repr__(self) -> str:
         return (f"Manifest({str(self.root)!r}, run {self.run_id}, {len(self.files)} files, "
@@ -199,13 +200,26 @@ class Manifest:
             self._write_compacted()
             try:
                 self._fd = os.open(self.root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
+                self._size = os.fstat(self._fd).st_size
             except OSError as exc:
                 raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
             return  # the header holds this entry already
+        data = (json.dumps(entry, sort_keys=True) + "\n").encode()
         try:
-            os.write(self._fd, (json.dumps(entry, sort_keys=True) + "\n").encode())
+            if self._size is None:
+                raise OSError(0, "an earlier entry could not be written")
+            if os.write(self._fd, data) != len(data):  # a full disk: part of the line
+                raise OSError(28, os.strerror(28))
             (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(self._fd)
+            self._size += len(data)
         except OSError as exc:
+            # cut the line off again, so that no later entry follows a torn one; if that fails
+            # too, no further entry is written (the file it would name is not renamed either)
+            try:
+                if self._size is not None:
+                    os.ftruncate(self._fd, self._size)
+            except OSError:
+                self._size = None
             raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
 
     def _write_compacted(self) -> None:

@@ -113,3 +113,30 @@ def test_a_manifest_written_before_the_journal_still_loads(tmp_path):
          "files": {"a.txt": {"size": 2, "hash": file_digest(out / "a.txt")}}, "dirs": []},
         indent=1))
     assert plan_clear(out).foreign == []
+
+
+def test_a_short_append_on_a_full_disk_is_cut_off_and_its_file_keeps_no_name(tmp_path, monkeypatch):
+    """A full disk lets half a line through: the write fails (OutputError), the half line is
+    cut off again, and the next entry is appended after a complete line."""
+    from gelkit.errors import OutputError
+
+    out = tmp_path / "o"
+    run = _killed_run(out, ("a.txt",), killed=False)
+    real, calls = os.write, []
+
+    def half(fd, data):
+        if fd == run.manifest._fd and not calls:
+            calls.append(data)
+            return real(fd, data[: len(data) // 2])
+        return real(fd, data)
+
+    monkeypatch.setattr(os, "write", half)
+    with pytest.raises(OutputError, match=MANIFEST):
+        run.write_text("b.txt", "b\n")
+    assert calls and not (out / "b.txt").exists()
+    assert (out / MANIFEST).read_text().endswith("\n")  # no torn line left behind
+    run.write_text("c.txt", "c\n")
+    m = Manifest.load(out)
+    assert m is not None and {"a.txt", "c.txt"} <= set(m.files)
+    assert plan_clear(out).foreign == []
+    run.finish({})
