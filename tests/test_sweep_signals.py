@@ -264,3 +264,62 @@ def test_a_worker_ends_with_its_parent_without_the_kernels_help():
         time.sleep(0.05)
     os.kill(pid, signal.SIGKILL)
     raise AssertionError("the watched process outlived its parent by 5 s")
+
+
+SLOW_START = '''
+import os
+import sys
+import time
+
+if __name__ == "__mp_main__":  # a worker re-importing this file: hold its start-up at a gate
+    open(os.environ["STARTED"], "w").write(str(os.getpid()))
+    while not os.path.exists(os.environ["GATE"]):
+        time.sleep(0.01)
+
+
+def task(x):
+    return os.getpid()
+
+
+if __name__ == "__main__":
+    from gelkit.sweep.pool import PointPool
+
+    pool = PointPool(1)
+    pid = pool.submit(task, 1).result(timeout=120)
+    print(pid, len(pool.lost))
+    pool.close()
+'''
+
+
+def test_ctrl_c_during_a_workers_start_up_is_ignored_by_the_worker(tmp_path):
+    """A SIGINT that reaches a worker while it is still starting (importing the user's main
+    module) stays pending until the worker ignores it: no KeyboardInterrupt traceback, no lost
+    worker. (multiprocessing's resource tracker unblocks SIGINT in the starting thread, which
+    once let a Ctrl-C kill half-started workers with a traceback.)"""
+    script = tmp_path / "slow_start.py"
+    script.write_text(SLOW_START)
+    started, gate = tmp_path / "started", tmp_path / "gate"
+    env = {k: v for k, v in os.environ.items() if k not in THREAD_VARS}
+    env |= {"STARTED": str(started), "GATE": str(gate)}
+    err = tmp_path / "stderr.txt"
+    with open(err, "w") as fh:
+        proc = subprocess.Popen([sys.executable, str(script)], env=env, stdout=subprocess.PIPE,
+                                stderr=fh, text=True, start_new_session=True)
+    try:
+        t0 = time.monotonic()
+        while not (started.exists() and started.read_text()):
+            assert proc.poll() is None, err.read_text()
+            assert time.monotonic() - t0 < 60, "the worker did not start in 60 s"
+            time.sleep(0.02)
+        worker = int(started.read_text())
+        os.kill(worker, signal.SIGINT)
+        time.sleep(0.2)
+        gate.write_text("")
+        out, _ = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, err.read_text()
+    assert "Traceback" not in err.read_text(), err.read_text()
+    pid, lost = out.split()
+    assert int(pid) == worker and lost == "0", out

@@ -92,6 +92,21 @@ def _worker(conn, parent_pid: int) -> None:
                                                       f"result could not be sent back)")))
 
 
+def _block_sigint_for_children() -> None:
+    """Block SIGINT in the calling (dispatcher) thread so that a worker inherits the mask across
+    exec and a Ctrl-C during its start-up stays pending until :func:`_worker` ignores it.
+
+    multiprocessing starts its resource tracker on the first spawn and *unblocks* SIGINT in the
+    calling thread afterwards, before it spawns the worker itself; so the tracker is started
+    here first, and the mask is set after it."""
+    if not hasattr(signal, "pthread_sigmask"):
+        return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()
+    signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+
+
 class _Task:
     __slots__ = ("id", "fn", "args", "status", "future", "label", "attempts")
 
@@ -206,8 +221,6 @@ class PointPool:
     def _run(self) -> None:
         """The dispatcher; should it fail, every point still waiting fails with its error
         (nobody waits forever) and the workers are ended."""
-        if hasattr(signal, "pthread_sigmask"):  # workers start with it blocked (see _worker)
-            signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
         try:
             self._loop()
         except BaseException as exc:  # noqa: BLE001 - a bug here must not hang the sweep
@@ -281,6 +294,7 @@ class PointPool:
         parent_end, child_end = self.ctx.Pipe(duplex=True)
         proc = self.ctx.Process(target=_worker, args=(child_end, os.getpid()), daemon=True,
                                 name="gelkit-sweep-worker")
+        _block_sigint_for_children()
         proc.start()
         child_end.close()
         self._procs[proc] = [parent_end, None]
