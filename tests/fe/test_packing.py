@@ -407,18 +407,32 @@ def test_stagger_case_coarse(tmp_path):
     assert cells[0.2].endswith("periodic: z")
     for r in rows:
         assert 1.0 < r["A"] and r["alpha_par"] < 1.0
+        # the case's own estimate (refine 2 against refine 1), on the mirror and z-periodic cells
+        assert r["refine"] == 2 and r["error_method"] == "refine 2 against refine 1"
+        for q in ("A", "alpha_perp", "alpha_par", "alpha_y", "A_y"):
+            assert 0.0 < r[f"err_{q}"] < 0.05, q
+        # A is alpha_par / alpha_x; A_y the same along y
+        assert r["A_x"] == r["A"] == pytest.approx(r["alpha_par"] / r["alpha_x"], rel=1e-12)
+        assert r["A_y"] == pytest.approx(r["alpha_par"] / r["alpha_y"], rel=1e-12)
+    from matplotlib.container import ErrorbarContainer
+
     from gelkit_builtins.scenes.cell_plots import plot_sweep
 
     fig = plot_sweep(rows, list(data["sweep"]["parameters"]), [])
     fig.savefig(tmp_path / "stagger.png")
     assert len(fig.axes) == 3 and fig.axes[0].get_ylabel() == "A"
+    bars = [c for c in fig.axes[0].containers if isinstance(c, ErrorbarContainer)]
+    assert bars and bars[0].has_yerr
+    seg = bars[0].lines[2][0].get_segments()          # the error bars of A, one per point
+    assert [abs(s[1][1] - s[0][1]) / 2 for s in seg] == pytest.approx([r["err_A"] for r in rows], rel=1e-9)
 
 
 def test_capped_fraction_case_coarse(tmp_path):
     """The shipped fraction case at one fraction, square aligned and staggered by L/2: the fiber
     fraction asked for is the one reported, and the figure is written."""
     data, rows = _run_case(tmp_path, "packing_capped_fraction.toml", {
-        "geometry.fiber_fraction": [0.045], "geometry.packing": ["square"]}, drop_refine=True)
+        "geometry.fiber_fraction": [0.045], "geometry.packing": ["square"]}, drop_refine=True,
+        geometry={"refine": 1})                         # the case's refine 2 is slow here
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
     for r in rows:
         assert r["fiber_fraction"] == pytest.approx(0.045, rel=1e-12)

@@ -96,7 +96,8 @@ class CellContraction:
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
     #: summary keys a sweep can refine
     outputs: ClassVar[tuple[str, ...]] = ("alpha_perp", "alpha_par", "A", "mean_phi", "stimulus_i",
-                                          "stimulus_f", "n_steps", "n_unknowns", "refine",
+                                          "stimulus_f", "n_steps", "n_unknowns", "refine", "alpha_x",
+                                          "alpha_y", "A_x", "A_y",
                                           *(f"err_{q}" for q in QUANTITIES), "error_order",
                                           "error_observed_order", "run_s", "estimate_s")
     plot_sweep = staticmethod(cell_plots.plot_sweep)
@@ -200,7 +201,9 @@ class CellContraction:
 
     def values(self, result) -> dict[str, float]:
         """The reported quantities of a solve (its last step)."""
-        last = result.steps[-1]
+        last = dict(result.steps[-1])
+        last.setdefault("alpha_y", last.get("alpha_perp_y", last["alpha_perp"]))
+        last.setdefault("A_y", last["alpha_par"] / last["alpha_y"])
         return {q: float(last[q]) for q in QUANTITIES}
 
     def on_geometry(self, geometry) -> "CellContraction":
@@ -293,6 +296,8 @@ class CellContraction:
                "run_s": run_s, "estimate_s": est.seconds,
                # in-plane contraction per direction (alpha_perp is alpha_x) and the fiber content
                "alpha_x": last["alpha_perp"], "alpha_y": last.get("alpha_perp_y", last["alpha_perp"]),
+               # A is alpha_par / alpha_x; per direction A_x (= A) and A_y = alpha_par / alpha_y
+               "A_x": last["A"], "A_y": last["alpha_par"] / last.get("alpha_perp_y", last["alpha_perp"]),
                "fiber_fraction": fiber_fraction_of(problem.mesh),
                # the cell a packed geometry solved and the symmetries it used (packed-cell)
                **({"cell_symmetry": problem.mesh.info["symmetry_text"]}

@@ -27,8 +27,9 @@ from dataclasses import dataclass, field
 
 from gelkit_builtins.richardson import observed_order
 
-#: quantities of a cell result that carry an error estimate
-QUANTITIES = ("alpha_perp", "alpha_par", "A", "mean_phi")
+#: quantities of a cell result that carry an error estimate (alpha_y = alpha_perp_y, the in-plane
+#: contraction along y, and A_y = alpha_par / alpha_y beside A = alpha_par / alpha_x)
+QUANTITIES = ("alpha_perp", "alpha_par", "A", "mean_phi", "alpha_y", "A_y")
 #: nominal order of the error in alpha_perp, alpha_par, A per (element, formulation): the
 #: asymptotic rate measured on a through-fiber and a capped cell (README, "Error estimate")
 NOMINAL_ORDER = {("hex8", "mixed"): 2.0, ("hex8", "full"): 2.0,

@@ -102,9 +102,19 @@ def _arrangement(row: dict) -> str:
     return f"{row.get(PACK, 'hexagonal')}" + (f", stagger {s:g}" if s else ", aligned")
 
 
+def _err(grp: list[dict], q: str) -> list[float]:
+    """The rows' error estimates of q (err_q; 0 where a row has none, e.g. error_estimate = "none")."""
+    out = []
+    for r in grp:
+        e = r.get(f"err_{q}")
+        out.append(float(e) if e is not None and e == e else 0.0)
+    return out
+
+
 def plot_stagger(rows: list[dict], keys: list[str]):
-    """A, the in-plane contractions alpha_x, alpha_y and alpha_par against the stagger s, one
-    curve per packing and L/l."""
+    """A (A = alpha_par / alpha_x solid, A_y = alpha_par / alpha_y dotted), the in-plane
+    contractions alpha_x, alpha_y and alpha_par against the stagger s, one curve per packing and
+    L/l, with each point's error estimate as bars."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -121,15 +131,22 @@ def plot_stagger(rows: list[dict], keys: list[str]):
         grp = sorted(grp, key=lambda r: r[STAGGER])
         s = [r[STAGGER] for r in grp]
         style = dict(color=f"C{i}", ms=4, label=f"{packing}, L/l = {ll:g}" if ll else packing)
-        axes[0].plot(s, [r["A"] for r in grp], "o-", **style)
-        axes[1].plot(s, [r["alpha_x"] for r in grp], "o-", **style)
-        axes[1].plot(s, [r["alpha_y"] for r in grp], "s:", color=f"C{i}", ms=3)
-        axes[2].plot(s, [r["alpha_par"] for r in grp], "o-", **style)
-    for ax, label in zip(axes, ("A", r"$\alpha_x$ (solid), $\alpha_y$ (dotted)", r"$\alpha_\parallel$")):
+        bars = dict(capsize=2)
+        axes[0].errorbar(s, [r["A"] for r in grp], yerr=_err(grp, "A"), fmt="o-", **bars, **style)
+        if "A_y" in grp[0]:
+            axes[0].errorbar(s, [r["A_y"] for r in grp], yerr=_err(grp, "A_y"), fmt="s:", ms=3,
+                             color=f"C{i}", **bars)
+        axes[1].errorbar(s, [r["alpha_x"] for r in grp], yerr=_err(grp, "alpha_perp"), fmt="o-", **bars, **style)
+        axes[1].errorbar(s, [r["alpha_y"] for r in grp], yerr=_err(grp, "alpha_y"), fmt="s:", ms=3,
+                         color=f"C{i}", **bars)
+        axes[2].errorbar(s, [r["alpha_par"] for r in grp], yerr=_err(grp, "alpha_par"), fmt="o-", **bars, **style)
+    for ax, label in zip(axes, ("A",
+                                r"$\alpha_x$ (solid), $\alpha_y$ (dotted)", r"$\alpha_\parallel$")):
         ax.set_xlabel("stagger s (fraction of L)")
         ax.set_ylabel(label)
     axes[0].legend(fontsize=7)
-    axes[0].set_title("capped fibers: A against the stagger of their ends", fontsize=9)
+    axes[0].set_title("A = $\\alpha_\\parallel/\\alpha_x$ (solid), $A_y = \\alpha_\\parallel/\\alpha_y$ (dotted)\n"
+                      "against the stagger of the fiber ends (bars: error estimate)", fontsize=9)
     return fig
 
 
