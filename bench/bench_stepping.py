@@ -1,8 +1,11 @@
 """Benchmark of Newton's stepping on extreme cells (not a test): residual-norm backtracking
 (``line_search = "residual"``, the older rule) against the energy line search with the
 fraction-to-boundary start (``"energy"``, the default), both without the stability check, and
-the default (energy + stability check) for the check's overhead. Same process, same machine
-state; times are reported as ratios to the "residual" run.
+the default (energy + stability check) for the check's overhead, and, with ``--before COMMIT``,
+the code of an older commit (extracted with ``git archive`` into a temporary directory and run
+in a subprocess, without its opt-in stability check): the stepping before the energy line search
+was written. CPU time (process_time of the solve) is reported as a ratio to the "residual" run
+of the same invocation.
 
 Cases (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4):
 - ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, hex27 Q2/P1 level 0,
@@ -12,7 +15,8 @@ Cases (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4):
 
 BLAS threads are pinned to one. Run:
 
-    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap] [--json out.json]
+    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap]
+        [--before 7063e54] [--json out.json]
 """
 
 from __future__ import annotations
@@ -24,6 +28,9 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 import warnings  # noqa: E402
 
@@ -57,7 +64,9 @@ VARIANTS = {
 def run(geometry, solver):
     mesh = FiberCell(FiberCell.Params(**geometry)).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
-    t0 = time.perf_counter()
+    # an older commit's solver knows fewer options (no line_search: it had the residual rule)
+    solver = {k: v for k, v in solver.items() if k in HexFESolver.Params.model_fields}
+    t0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -66,10 +75,27 @@ def run(geometry, solver):
         except ConvergenceError as e:
             stats, steps, err = e.history.get("stats", {}), e.history.get("steps", []), str(e)[:200]
     it = stats.get("iterations", {})
-    return {"time": time.perf_counter() - t0, "steps": len(steps) - 1, "newton": it.get("newton"),
+    return {"time": time.process_time() - t0, "steps": len(steps) - 1, "newton": it.get("newton"),
             "line_search_cuts": it.get("line_search_cuts"), "krylov": it.get("krylov"),
             "cutbacks": it.get("cutbacks"), "n_unknowns": stats.get("mesh", {}).get("n_unknowns"),
             "A": steps[-1]["A"] if steps else None, "error": err}
+
+
+def before(commit: str, case: str, args) -> dict:
+    """The case run by the code of ``commit`` (this script's run() on that tree's modules)."""
+    root = subprocess.run(["git", "rev-parse", "--show-toplevel"], capture_output=True, text=True,
+                          check=True, cwd=os.path.dirname(os.path.abspath(__file__))).stdout.strip()
+    with tempfile.TemporaryDirectory() as tmp:
+        archive = subprocess.run(["git", "archive", commit], cwd=root, capture_output=True, check=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        env = {**os.environ, "PYTHONPATH": f"{tmp}:{tmp}/plugins"}
+        cmd = [sys.executable, os.path.abspath(__file__), "--one", case, "--l", str(args.l),
+               "--element", args.element]
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=tmp)
+        if res.returncode:
+            return {"time": float("nan"), "steps": -1, "newton": -1, "line_search_cuts": -1, "krylov": -1,
+                    "cutbacks": -1, "n_unknowns": None, "A": None, "error": res.stderr[-300:]}
+        return json.loads(res.stdout.strip().splitlines()[-1])
 
 
 def main():
@@ -78,13 +104,22 @@ def main():
     ap.add_argument("--element", choices=["hex8", "hex27"], default="hex27",
                     help="element of the thin-gap cell (hex8 Q1/P0: the coarse variant of the tests)")
     ap.add_argument("--only", choices=["thin_gap", "first_step"], default=None)
+    ap.add_argument("--before", default=None, metavar="COMMIT",
+                    help="also run the code of this older commit (git archive into a temporary directory)")
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # subprocess: one case, JSON on stdout
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    if args.one:
+        geo, sol = cases(args.l, args.element)[args.one]
+        print(json.dumps(run(geo, {**sol, "check_stability": False})))
+        return
     out = {}
     for name, (geo, sol) in cases(args.l, args.element).items():
         if args.only and name != args.only:
             continue
         rows = {v: run(geo, {**sol, **opts}) for v, opts in VARIANTS.items()}
+        if args.before:
+            rows[f"before {args.before}"] = before(args.before, name, args)
         base = rows["residual"]["time"]
         print(f"{name} ({rows['residual']['n_unknowns']} unknowns)")
         for v, r in rows.items():

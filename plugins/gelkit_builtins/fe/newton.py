@@ -27,7 +27,12 @@ solve that fails (singular tangent) or returns a non-finite correction cuts the 
 
 Stability: every converged step is checked (:mod:`gelkit_builtins.fe.stability`: inertia of
 the reduced tangent up to ``stability_max_dofs`` unknowns, LOBPCG with the AMG preconditioner
-above) unless ``stability = "off"``; its verdict is ``hist["stability"]``. Where the path first
+above) unless ``stability = "off"``; its verdict is ``hist["stability"]``. The check uses
+Newton's last tangent, not a new one: the tangent at the converged state when Newton stopped on
+its residual there (it is assembled with the residual anyway), else the tangent of the last
+iterate, when that iterate's relative residual is at most ``stability_reuse_residual`` (the
+converged state is then one quadratically convergent correction away), with the direct
+solver's symmetric L D L^T factorisation of it, whose inertia is then free. Where the path first
 turns unstable the onset is bisected (``onset_bisections``) and ``on_unstable`` decides:
 "warn" continues and records the stimulus where stability was lost (``self.stability_lost``),
 "stop" raises a ConvergenceError keeping the stable steps, "perturb" pushes the state along the
@@ -71,6 +76,9 @@ class NewtonOptions:
     on_unstable: str = "warn"
     #: bisections of the stimulus interval where the path first turns unstable
     onset_bisections: int = 8
+    #: the stability check reuses the last Newton iterate's tangent (and factorisation) when that
+    #: iterate's relative residual is at most this; else it assembles the converged state's
+    stability_reuse_residual: float = 1e-4
     #: "energy" (Armijo on the total energy, fraction-to-boundary start) or "residual"
     line_search: str = "energy"
     #: fraction of each Gauss point's distance to the admissibility boundary a Newton step may use
@@ -125,6 +133,11 @@ class Newton:
         #: where the path first lost stability (set by :meth:`run`), None while it has not
         self.stability_lost: dict | None = None
         self._last_mode = None
+        #: (q, K, relative residual) of the last tangent Newton assembled
+        self._tangent = None
+        #: what the stability checks cost: tangents assembled for them, Newton tangents and
+        #: factorisations reused
+        self.stability_cost = {"tangents_assembled": 0, "tangents_reused": 0, "factorisations_reused": 0}
         #: reports of the "perturb" escapes (energies of the unstable state and the branches)
         self.perturbed: list[dict] = []
 
@@ -191,14 +204,31 @@ class Newton:
         if opt.stability == "off":
             v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
         else:
-            _, _, K = self.residual_q(q, s)
+            K, lu, source = self._tangent_for(q, s)
             if self.cons.n_q <= opt.stability_max_dofs or getattr(self.lin, "name", "") == "direct":
-                v = st.inertia_check(K, self.cons)
+                v = st.inertia_check(K, self.cons, lu=lu)
             else:
                 v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)
+            v.tangent = source
         if v.mode is not None:
             self._last_mode = v.mode
         return v
+
+    def _tangent_for(self, q, s):
+        """(K, symmetric factorisation of K_uu or None, which tangent) for the check of q: Newton's
+        last tangent where it is q's or its iterate is within ``stability_reuse_residual``."""
+        tan, cost = self._tangent, self.stability_cost
+        if tan is not None and (tan[0] is q or tan[2] <= self.opt.stability_reuse_residual):
+            K = tan[1]
+            factor = getattr(self.lin, "factor", None)
+            lu = factor[1] if factor is not None and factor[0] is K else None
+            cost["tangents_reused"] += 1
+            cost["factorisations_reused"] += lu is not None
+            return K, lu, ("converged state" if tan[0] is q else
+                           f"last Newton iterate (relative residual {tan[2]:.1e})")
+        _, _, K = self.residual_q(q, s)
+        cost["tangents_assembled"] += 1
+        return K, None, "converged state"
 
     def _count(self, hist):
         st = hist["stability"].status
@@ -225,6 +255,7 @@ class Newton:
         hist = {"residual": [], "krylov": [], "line_search": [], "linear": []}
         u, R, K = self.residual_q(q, s, hist=hist)
         r = np.linalg.norm(R) / self.scale
+        self._tangent = (q, K, r)
         hist["residual"].append(r)
         r0 = max(r, 1e-300)
         fail_fast = grown and opt.fail_fast
@@ -267,6 +298,7 @@ class Newton:
                 return q, hist
             u, R, K = self.residual_q(q, s, hist=hist)
             r = np.linalg.norm(R) / self.scale
+            self._tangent = (q, K, r)
             hist["residual"].append(r)
         raise StepFailure(f"no convergence in {opt.max_iter} Newton iterations", hist)
 

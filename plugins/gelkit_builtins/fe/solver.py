@@ -393,7 +393,7 @@ def stability_summary(newton) -> dict:
     were made are counted: a run with the check off has only "not checked" steps."""
     counts = {k: newton.stability_counts.get(k, 0) for k in ("stable", "unstable", "not checked")}
     lost = newton.stability_lost
-    out = {"steps": counts, "on_unstable": newton.opt.on_unstable,
+    out = {"steps": counts, "on_unstable": newton.opt.on_unstable, "cost": dict(newton.stability_cost),
            "lost": None if lost is None else {k: v for k, v in lost.items()}}
     if newton.perturbed:
         out["perturbed"] = newton.perturbed

@@ -46,6 +46,7 @@ class StabilityVerdict:
     method : "inertia", "lobpcg" or "none"
     reason : why the check was skipped or not decisive
     mode : eigenvector of ``min_eigenvalue`` in the unknowns q (unit norm), or None
+    tangent : whose tangent was checked ("converged state" or Newton's last iterate), "" if none
     """
 
     status: str
@@ -54,6 +55,7 @@ class StabilityVerdict:
     method: str = "none"
     reason: str = ""
     mode: np.ndarray | None = field(default=None, repr=False)
+    tangent: str = ""
 
     def __repr__(self):
         lam = "" if self.min_eigenvalue is None else f", min_eigenvalue={self.min_eigenvalue:.4g}"
@@ -130,12 +132,16 @@ def _symmetric_ldl(K_uu):
     return lu
 
 
-def inertia_check(K, cons, eigen: bool = True) -> StabilityVerdict:
+def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
     """Exact count of the negative eigenvalues of T^T K T (module docstring), and the smallest
-    eigenvalue of the scaled tangent with its mode if ``eigen``."""
+    eigenvalue of the scaled tangent with its mode if ``eigen``. ``lu``: a symmetric-mode
+    SuperLU factorisation of K's block K_uu already made (the direct solver's, perm_r == perm_c),
+    used instead of a new one."""
     R = _Reduced(K, cons)
+    if lu is not None and not np.array_equal(lu.perm_r, lu.perm_c):
+        lu = None
     try:
-        lu = _symmetric_ldl(R.K_uu)
+        lu = lu if lu is not None else _symmetric_ldl(R.K_uu)
     except RuntimeError:  # an exactly zero pivot: singular, so not positive definite
         return StabilityVerdict(UNSTABLE, 0.0, None, "inertia", "the tangent is exactly singular")
     if lu is None:
