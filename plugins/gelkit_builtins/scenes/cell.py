@@ -9,8 +9,9 @@ along the fiber at (1 + eps_par) times the free length (Fig. S4).
 
 Every result carries an a posteriori estimate of its discretisation error, computed for that
 run by companion solves on coarser (or, at refine 1, the next finer) meshes of the same family
-(:mod:`gelkit_builtins.scenes.estimate`), with the time it cost. ``target_error`` instead walks
-refine = 1, 2, 3, ... until the estimate meets the target.
+(:mod:`gelkit_builtins.scenes.estimate`), with the time it cost. ``target_error`` instead picks
+the cheapest discretisation (element, formulation, refine) predicted from cheap runs to meet the
+target and verifies it with its own estimate (:meth:`CellContraction.run_to_target`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from pydantic import Field, model_validator
 from gelkit.interfaces import CellProblem, mixing_trait
 from gelkit.schema import FileStem, StrictModel
 from gelkit_builtins.scenes import cell_plots
-from gelkit_builtins.scenes.estimate import QUANTITIES, CompanionEstimator, ErrorEstimate, extrapolated_error
+from gelkit_builtins.scenes.estimate import QUANTITIES, CompanionEstimator, ErrorEstimate
 
 #: the smallest target_error a Newton tolerance allows, as a multiple of tol: the quantities of a
 #: cell move by at most 0.02 tol between a run at tol and one at 1e-13 (hex8 refine 2, through
@@ -126,12 +127,16 @@ class CellContraction:
         error_max_unknowns: int = Field(5_000, ge=1, le=100_000_000)
         """largest finer companion mesh (unknowns) that error_estimate = "auto" solves at refine 1"""
         target_error: float | None = Field(None, gt=0, lt=1)
-        """walk refine = 1, 2, 3, ... (the geometry's element and formulation) until the estimated
-        error of target_quantity is at most this; the result is that mesh's"""
+        """choose the cheapest discretisation (element, formulation, refine) whose own estimated
+        error of target_quantity is at most this, predicted from cheap runs and verified by its
+        estimate; the result is that mesh's (README, "target_error")"""
+        target_candidates: list[Literal["hex8/mixed", "hex8/full", "hex27/mixed", "hex27/full"]] | None = None
+        """the element/formulation families target_error chooses from; None: the case's own,
+        hex8/mixed and hex27/mixed"""
         target_quantity: Literal["alpha_perp", "alpha_par", "A", "mean_phi"] = "A"
         """the quantity target_error applies to"""
         max_refine: int = Field(16, ge=2, le=64)
-        """largest subdivision factor the target_error walk may try"""
+        """largest subdivision factor the target_error search may try"""
 
         @model_validator(mode="after")
         def _final_state_exists(self):
@@ -227,59 +232,209 @@ class CellContraction:
         est = self.estimator().estimate(self, self.values(result), self._solve_values)
         return self._summary(problem, result, run_s, est, run)
 
+    def families(self) -> list[tuple[str, str]]:
+        """The (element, formulation) families target_error chooses from (``target_candidates``;
+        by default the case's own, hex8 Q1/P0 and hex27 Q2/P1), those the geometry can build."""
+        from gelkit_builtins.fe.solver import resolve_formulation
+
+        gp = self.geometry.params
+        own_el = getattr(gp, "element", None)
+        own = (own_el or "hex8", resolve_formulation(getattr(self.solver.params, "formulation", "auto"),
+                                                     27 if own_el == "hex27" else 8))
+        if own_el is None or "element" not in type(gp).model_fields:
+            return [own]  # a geometry without an element choice: its own family only
+        wanted = self.params.target_candidates
+        fams = [own, ("hex8", "mixed"), ("hex27", "mixed")] if wanted is None else [
+            tuple(c.split("/")) for c in wanted]
+        return list(dict.fromkeys(fams))
+
+    def on_family(self, family: tuple[str, str], m: int) -> "CellContraction":
+        """The same cell on refine m of the (element, formulation) family, without output."""
+        element, formulation = family
+        gp = self.geometry.params
+        upd = {"level": 0, "refine": m}
+        if "element" in type(gp).model_fields:
+            upd["element"] = element
+        geometry = type(self.geometry)(gp.model_copy(update=upd))
+        sp = self.solver.params
+        solver = type(self.solver)(sp.model_copy(update={"formulation": formulation})
+                                   if "formulation" in type(sp).model_fields else sp)
+        return CellContraction(self.params, self.model, geometry, solver)
+
     def run_to_target(self, run=None) -> dict:
-        """Walk refine = 1, 2, ... until the estimate of target_quantity meets target_error; the
-        estimate of refine m uses the walk's own coarser solves (no companion beyond the walk)."""
+        """The cheapest discretisation whose own estimate of target_quantity meets target_error.
+
+        1. Cheap runs: refine 1 and 2 of every candidate family (:meth:`families`). Each gives
+           the estimate of refine 2 from refine 1 (and of refine 1 from refine 2) with the
+           family's nominal order p; a family that already meets the target there is a candidate
+           answer at that run's cost.
+        2. Otherwise predict, per family, the error e(m) = e(m0) (m0/m)^p from its finest
+           estimated mesh m0 and the smallest refine m meeting the target, and the cost of that
+           run and its missing companions (m-1, m-2) from the family's own CPU times,
+           t(m) = t(2) (n(m)/n(2))^beta with beta the exponent seen between refine 1 and 2 (kept
+           in [1, 2]), n the unknowns. Solve the predicted cheapest; its estimate (from its
+           coarser companions, observed order with three meshes) verifies it. Not met: its
+           family's prediction restarts from that estimate, and the choice is made again.
+
+        The result is the chosen mesh's run (its files are written by a solve of it with
+        ``run``), with the error reached, its run time and the search's (``walk_s``);
+        run.json records every family's solves and predictions and the reason of the choice."""
         p = self.params
         q, target = p.target_quantity, p.target_error
         free = available_memory()
-        solved: dict[int, tuple[dict, float]] = {}
         walk_t0 = time.perf_counter()
-        last = None
-        for m in range(1, p.max_refine + 1):
-            geometry = CompanionEstimator.on_factor(self.geometry, m)
-            n = CompanionEstimator.unknowns(geometry)
-            if free is not None and n * BYTES_PER_UNKNOWN > free:
-                raise MemoryError(
-                    f"target_error = {target:g} on {q} not reached: refine {m} has {n} unknowns, about "
-                    f"{n * BYTES_PER_UNKNOWN / 2**30:.1f} GiB, over the {free / 2**30:.1f} GiB available; "
-                    + (f"refine {m - 1} reached {last[1].errors[q]:.2e}. " if last else "")
-                    + "Raise target_error, or choose a formulation of higher order (hex27 with "
-                    "formulation = \"mixed\" converges at order 4)")
-            scene = self.on_geometry(geometry)
-            t0 = time.perf_counter()
+        fams = self.families()
+        solved: dict[tuple, dict] = {}  # (family, m) -> values, seconds, unknowns, problem, result
+        latest: dict[tuple, tuple[int, float, float]] = {}  # family -> (m0, error at m0, order)
+        log: dict[str, dict] = {f"{e}/{fo}": {"solves": {}, "predictions": []} for e, fo in fams}
+        skipped: dict[str, str] = {}
+
+        def fits(fam, m):
+            n = CompanionEstimator.unknowns(self.on_family(fam, m).geometry)
+            return n, free is None or n * BYTES_PER_UNKNOWN <= free
+
+        def solve(fam, m, with_run=None):
+            scene = self.on_family(fam, m)
+            n, ok = fits(fam, m)
+            if not ok:
+                raise MemoryError(n)
+            t0, c0 = time.perf_counter(), time.process_time()
             problem = scene.problem()
-            result = scene.solver.solve(problem, run)
-            solved[m] = (scene.values(result), time.perf_counter() - t0)
-            if m == 1:
+            result = scene.solver.solve(problem, with_run)
+            rec = {"values": scene.values(result), "seconds": time.perf_counter() - t0,
+                   "cpu": time.process_time() - c0, "unknowns": n,
+                   "problem": problem, "result": result, "scene": scene, "output": with_run is not None}
+            solved[fam, m] = rec
+            log[f"{fam[0]}/{fam[1]}"]["solves"][m] = {"seconds": rec["seconds"], "cpu_seconds": rec["cpu"], "unknowns": n,
+                                                      q: rec["values"][q]}
+            return rec
+
+        def estimate(fam, m) -> ErrorEstimate:
+            scene = solved[fam, m]["scene"]
+            mode = "finer" if m == 1 else "auto"
+            est = CompanionEstimator(mode, 10**12).estimate(
+                scene, solved[fam, m]["values"], lambda g, f=fam: solved[f, g.params.factor()]["values"])
+            est.companions = [(k, solved[fam, k]["seconds"]) for k, _t in est.companions]
+            return est
+
+        def others(chosen):  # what the other families were predicted to need
+            out = []
+            for g in latest:
+                if g != chosen:
+                    pr = log[f"{g[0]}/{g[1]}"]["predictions"][-1]
+                    out.append(f"{g[0]}/{g[1]} " + (f"refine {pr['refine']} {pr['seconds']:.2f} s" if pr.get("refine")
+                                                    else pr["why"]))
+            return out
+
+        met = []  # (run CPU seconds, family, m, estimate)
+        for fam in fams:
+            key = f"{fam[0]}/{fam[1]}"
+            try:
+                for m in (1, 2):
+                    solve(fam, m)
+            except MemoryError as e:
+                skipped[key] = f"refine {m} has {e.args[0]} unknowns, over the available memory"
                 continue
-            coarser = CompanionEstimator("auto", p.error_max_unknowns)  # m >= 2: the walk's own meshes
-            est = coarser.estimate(scene, solved[m][0], lambda g, s=solved: s[g.params.factor()][0])
-            est.companions = [(k, solved[k][1]) for k, _t in est.companions]
-            last = (scene, est, problem, result)
-            if est.errors[q] <= target:
-                break
+            for m in (1, 2):
+                est = estimate(fam, m)
+                log[key]["solves"][m]["error"] = est.errors[q]
+                if est.errors[q] <= target:
+                    met.append((solved[fam, m]["cpu"], fam, m, est))
+            latest[fam] = (2, estimate(fam, 2).errors[q], CompanionEstimator.nominal(
+                solved[fam, 2]["scene"].geometry, solved[fam, 2]["scene"].solver))
+        if not latest:
+            raise MemoryError(
+                f"target_error = {target:g} on {q} not reached: refine 1 or 2 of every candidate "
+                f"discretisation needs more than the {free / 2**30:.1f} GiB available "
+                f"({BYTES_PER_UNKNOWN / 1000:.0f} kB per unknown): " + "; ".join(f"{k}: {v}" for k, v in skipped.items())
+                + ". Raise target_error or run on a machine with more memory")
+        if met:
+            t_run, fam, m, est = min(met, key=lambda x: x[0])
+            reason = (f"the cheap runs already meet the target: {fam[0]}/{fam[1]} refine {m} "
+                      f"({est.errors[q]:.2e} <= {target:g}) is the fastest of "
+                      + ", ".join(f"{f[0]}/{f[1]} refine {k} ({t:.2f} s)" for t, f, k, _e in sorted(met, key=lambda x: x[0])))
         else:
-            raise RuntimeError(
-                f"target_error = {target:g} on {q} not reached by refine {p.max_refine} (max_refine): "
-                f"its estimate is {last[1].errors[q]:.2e}; raise max_refine or target_error")
-        scene, est, problem, result = last
-        self.geometry, self.result = scene.geometry, result
+            fam = m = est = None
+            while True:
+                preds = []
+                for f, (m0, e0, order) in latest.items():
+                    pred = self._predict(f, m0, e0, order, target, solved, fits)
+                    log[f"{f[0]}/{f[1]}"]["predictions"].append(pred)
+                    if pred.get("refine") is not None:
+                        preds.append((pred["seconds"], f, pred))
+                if not preds:
+                    best = min(latest.items(), key=lambda kv: kv[1][1])
+                    (bf, (bm, be, _o)) = best
+                    why = "; ".join(f"{f[0]}/{f[1]}: {log[f'{f[0]}/{f[1]}']['predictions'][-1]['why']}"
+                                    for f in latest)
+                    exc = MemoryError if "memory" in why else RuntimeError
+                    raise exc(f"target_error = {target:g} on {q} not reached: {why}. The smallest "
+                              f"estimate reached is {be:.2e} ({bf[0]}/{bf[1]} refine {bm}); raise "
+                              "target_error or max_refine" + (", or run on a machine with more memory"
+                                                               if exc is MemoryError else ""))
+                cost, f, pred = min(preds, key=lambda x: x[0])
+                k = pred["refine"]
+                for c in (k - 2, k - 1):
+                    if c >= 1 and (f, c) not in solved:
+                        solve(f, c)
+                solve(f, k, run)
+                est = estimate(f, k)
+                log[f"{f[0]}/{f[1]}"]["solves"][k]["error"] = est.errors[q]
+                order = est.order if math.isfinite(est.order) else latest[f][2]
+                latest[f] = (k, est.errors[q], order)
+                if est.errors[q] <= target:
+                    fam, m = f, k
+                    reason = (f"predicted cheapest: {f[0]}/{f[1]} refine {k} (predicted {pred['error']:.2e} "
+                              f"in {pred['seconds']:.2f} s CPU with its companions; against "
+                              + "; ".join(others(f))
+                              + f"); its own estimate {est.errors[q]:.2e} meets {target:g}")
+                    break
+        rec = solved[fam, m]
+        if not rec["output"] and run is not None:  # the chosen run's files: a solve of it with run
+            rec_out = solve(fam, m, run)
+            rec.update(problem=rec_out["problem"], result=rec_out["result"], output=True)
+        scene = rec["scene"]
+        self.geometry, self.solver = scene.geometry, scene.solver
         walk_s = time.perf_counter() - walk_t0
-        out = self._summary(problem, result, solved[m][1], est, run)
-        # the cheapest mesh of the walk meeting the target (refine 1 from its finer companion)
-        e1 = None
-        if m == 2:
-            nominal = CompanionEstimator.nominal(self.geometry, self.solver)
-            e1 = extrapolated_error(1, solved[1][0][q], {2: solved[2][0][q]}, nominal)[0]
-        chosen = 1 if e1 is not None and e1 <= target else m
+        out = self._summary(rec["problem"], rec["result"], rec["seconds"], est, run)
+        chosen = f"{fam[0]}/{fam[1]}"
         out.update(target_error=target, target_quantity=q, target_refine=m, walk_s=walk_s,
-                   cheapest_refine=chosen)
-        out["headline"]["target"] = (f"|d{q}| <= {target:g}: refine {m} reached {est.errors[q]:.2e} "
-                                     f"({solved[m][1]:.2f} s; walk refine 1..{m} {walk_s:.2f} s)"
-                                     + (f"; refine 1 already meets it ({e1:.2e} from refine 2)"
-                                        if chosen == 1 else ""))
+                   target_discretisation=chosen, target_reason=reason)
+        out["headline"]["target"] = (f"|d{q}| <= {target:g}: {chosen} refine {m} reached {est.errors[q]:.2e} "
+                                     f"({rec['seconds']:.2f} s; search {walk_s:.2f} s over "
+                                     f"{len(solved)} solve(s)); {reason}")
+        if run is not None and hasattr(run, "record"):
+            run.record("target_error", {"target": target, "quantity": q, "chosen": {
+                "discretisation": chosen, "element": fam[0], "formulation": fam[1], "refine": m,
+                "error": est.errors[q], "seconds": rec["seconds"]}, "reason": reason, "search_seconds": walk_s,
+                "families": log, "skipped": skipped})
         return out
+
+    def _predict(self, fam, m0, e0, order, target, solved, fits) -> dict:
+        """The smallest refine m > m0 of ``fam`` predicted to meet ``target`` (e(m) = e0 (m0/m)^p)
+        and the seconds of it and its missing companions (run_to_target's cost model)."""
+        p = self.params
+        if e0 <= target:  # pragma: no cover - met families end the search
+            return {"refine": None, "why": "met"}
+        if not (math.isfinite(e0) and math.isfinite(order) and order > 0):
+            return {"refine": None, "why": f"no usable estimate at refine {m0}"}
+        m = max(m0 + 1, math.ceil(m0 * (e0 / target) ** (1.0 / order) - 1e-9))
+        if m > p.max_refine:
+            return {"refine": None, "why": f"refine {m} predicted (e(refine {m0}) = {e0:.2e}, order "
+                                           f"{order:.2f}), beyond max_refine = {p.max_refine}"}
+        n_m, ok = fits(fam, m)
+        if not ok:
+            return {"refine": None, "why": f"refine {m} predicted, {n_m} unknowns over the available memory"}
+        s1, s2 = solved[fam, 1], solved[fam, 2]
+        beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["unknowns"] / s1["unknowns"])
+        beta = min(max(beta, 1.0), 2.0)
+        seconds = 0.0
+        for k in (m - 2, m - 1, m):
+            if k >= 1 and (fam, k) not in solved:
+                n_k = n_m if k == m else fits(fam, k)[0]
+                seconds += s2["cpu"] * (n_k / s2["unknowns"]) ** beta
+        return {"refine": m, "error": e0 * (m0 / m) ** order, "seconds": seconds, "beta": beta,
+                "from_refine": m0, "order": order}
 
     def _summary(self, problem, result, run_s: float, est: ErrorEstimate, run) -> dict:
         last = result.steps[-1]
