@@ -148,19 +148,72 @@ def test_companions_are_the_coarser_meshes():
     assert CompanionEstimator("finer").companion_factors(3) == [4]
 
 
-def test_target_error_is_met_on_a_cell_the_test_did_not_tune():
-    """A prestretched through fiber at D/d = 2.7: the walk stops at the first mesh whose
-    estimate meets the target, refine 1 (estimated from refine 2) does not meet it, and the true
-    error (Richardson of finer meshes) meets it too."""
+def _target_run(tmp_path, cell, params, target, **kw):
+    """A target_error run from a hex8 refine 1 case, and run.json's record of the choice."""
+    import json
+
+    from gelkit.output import RunContext
+
+    run = RunContext(tmp_path)
+    out = scene(cell, 1, target_error=target, name="t", **params, **kw).run(run)
+    run.finish(out)
+    return out, json.loads((tmp_path / "run.json").read_text())["records"]["target_error"]
+
+
+def test_target_error_predicts_the_cheapest_family_on_a_through_fiber(tmp_path):
+    """A prestretched through fiber at D/d = 2.7, target 1e-7 on A: no cheap run (refine 1, 2 of
+    hex8 Q1/P0 and hex27 Q2/P1) meets it; hex8 would need refine > max_refine, so the search
+    predicts hex27 Q2/P1 refine 3 and its own estimate (from refine 2, 1) verifies it. The true
+    error, against Richardson of hex27 Q2/P1 refine 4, 5 (finer than any mesh the search ran),
+    meets the target, and run.json records the choice and why."""
     cell, params = {"d": 10, "l": 30, "L": 30, "D_over_d": 2.7}, {"eps_par": 0.05}
-    target = 1e-3
-    out = scene(cell, 1, target_error=target, error_estimate="finer", **params).run(None)
+    target = 1e-7
+    out, rec = _target_run(tmp_path, cell, params, target)
     m = out["target_refine"]
-    assert out["err_A"] <= target and out["refine"] == m >= 2 and out["walk_s"] >= out["run_s"]
-    assert out["cheapest_refine"] == m == 2, "refine 1 misses 1e-3 on this cell (error ~1.3e-3)"
+    assert out["err_A"] <= target and out["refine"] == m >= 3
+    assert out["target_discretisation"] == "hex27/mixed" and out["walk_s"] >= out["run_s"]
+    assert rec["chosen"] == {"discretisation": "hex27/mixed", "element": "hex27", "formulation": "mixed",
+                             "refine": m, "error": out["err_A"], "seconds": out["run_s"]}
+    assert rec["reason"].startswith("predicted cheapest: hex27/mixed") and "max_refine" in rec["reason"]
+    assert set(rec["families"]) == {"hex8/mixed", "hex27/mixed"}
+    assert rec["families"]["hex8/mixed"]["solves"]["2"]["error"] > target  # its cheap runs miss it
+    vals = [_values(cell, k, "hex27", "mixed", params)["A"] for k in (m + 1, m + 2)]
+    ref = richardson(vals, [1 / (m + 1), 1 / (m + 2)], nominal=NOMINAL_ORDER["hex27", "mixed"])
+    assert ref["uncertainty"] < 0.3 * target
+    assert abs(out["A"] - ref["value"]) <= target
+
+
+def test_target_error_is_met_on_a_capped_cell_the_test_did_not_tune(tmp_path):
+    """A capped cell (l/d = 2.5, L/l = 1.6, D/d = 2.2, Nv/Vm = 5e-4), target 1e-3 on A: the
+    cheapest cheap run that meets it is the answer. Its true error is bounded against hex27
+    Q2/P1 refine 3 (one mesh finer than the search ran) plus three times that mesh's own
+    estimate (the estimator's validated factor)."""
+    cell = {"d": 10, "l_over_d": 2.5, "L_over_l": 1.6, "D_over_d": 2.2, "n_arc": 1}
+    params, target = {"nv_vm": 5e-4}, 1e-3
+    out, rec = _target_run(tmp_path, cell, params, target)
+    assert out["err_A"] <= target and rec["chosen"]["refine"] == out["refine"] <= 2
+    assert rec["reason"].startswith("the cheap runs already meet the target")
+    assert rec["chosen"]["discretisation"] == out["target_discretisation"] in rec["reason"]
+    ref = scene(cell, 3, "hex27", "mixed", **params).run(None)
+    assert 3 * ref["err_A"] < 0.3 * target
+    assert abs(out["A"] - ref["A"]) + 3 * ref["err_A"] <= target
+
+
+def test_target_error_on_one_family_walks_on_when_the_prediction_misses(tmp_path):
+    """Only hex8 Q1/P0: refine 2 of the through fiber misses 1e-4; the prediction from it (order
+    2) gives the first refine to try, and the search ends at a mesh whose own estimate meets the
+    target, estimated from its coarser companions; the true error (Richardson of finer hex8
+    meshes) meets it too."""
+    cell, params = {"d": 10, "l": 30, "L": 30, "D_over_d": 2.7}, {"eps_par": 0.05}
+    target = 1e-4
+    out, rec = _target_run(tmp_path, cell, params, target, target_candidates=["hex8/mixed"])
+    m = out["target_refine"]
+    assert out["err_A"] <= target and m >= 3 and out["target_discretisation"] == "hex8/mixed"
+    first = rec["families"]["hex8/mixed"]["predictions"][0]
+    assert first["from_refine"] == 2 and first["refine"] >= 3 and m >= first["refine"]
+    assert out["error_method"] == f"refine {m} against refine {m - 1}, refine {m - 2}"
     ref = _reference(cell, "hex8", "mixed", params, (m + 1, m + 2, m + 3))
     assert abs(out["A"] - ref["A"]["value"]) <= target
-    assert "refine 2 reached" in out["headline"]["target"]
 
 
 def _case(**scene_kw):
@@ -183,7 +236,7 @@ def test_target_beyond_the_memory_is_refused(monkeypatch):
 
     monkeypatch.setattr(cell_mod, "available_memory", lambda: 300 * cell_mod.BYTES_PER_UNKNOWN)
     s = scene({"d": 10, "l": 30, "L": 30, "D_over_d": 2}, 1, target_error=1e-7)
-    with pytest.raises(MemoryError, match="target_error = 1e-07 on A not reached: refine .* GiB available"):
+    with pytest.raises(MemoryError, match="target_error = 1e-07 on A not reached: hex8/mixed: refine .* GiB available"):
         s.run(None)
 
 

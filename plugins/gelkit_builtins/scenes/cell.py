@@ -333,7 +333,9 @@ class CellContraction:
                 for m in (1, 2):
                     solve(fam, m)
             except MemoryError as e:
-                skipped[key] = f"refine {m} has {e.args[0]} unknowns, over the available memory"
+                skipped[key] = (f"refine {m} has {e.args[0]} unknowns, about "
+                                f"{e.args[0] * BYTES_PER_UNKNOWN / 2**30:.2g} GiB, over the "
+                                f"{(free or 0) / 2**30:.2g} GiB available")
                 continue
             for m in (1, 2):
                 est = estimate(fam, m)
@@ -345,8 +347,8 @@ class CellContraction:
         if not latest:
             raise MemoryError(
                 f"target_error = {target:g} on {q} not reached: refine 1 or 2 of every candidate "
-                f"discretisation needs more than the {free / 2**30:.1f} GiB available "
-                f"({BYTES_PER_UNKNOWN / 1000:.0f} kB per unknown): " + "; ".join(f"{k}: {v}" for k, v in skipped.items())
+                f"discretisation needs more than the memory ({BYTES_PER_UNKNOWN / 1000:.0f} kB per "
+                "unknown): " + "; ".join(f"{k}: {v}" for k, v in skipped.items())
                 + ". Raise target_error or run on a machine with more memory")
         if met:
             t_run, fam, m, est = min(met, key=lambda x: x[0])
@@ -365,9 +367,9 @@ class CellContraction:
                 if not preds:
                     best = min(latest.items(), key=lambda kv: kv[1][1])
                     (bf, (bm, be, _o)) = best
-                    why = "; ".join(f"{f[0]}/{f[1]}: {log[f'{f[0]}/{f[1]}']['predictions'][-1]['why']}"
-                                    for f in latest)
-                    exc = MemoryError if "memory" in why else RuntimeError
+                    why = "; ".join([f"{f[0]}/{f[1]}: {log[f'{f[0]}/{f[1]}']['predictions'][-1]['why']}"
+                                     for f in latest] + [f"{k}: {v}" for k, v in skipped.items()])
+                    exc = MemoryError if "GiB available" in why else RuntimeError
                     raise exc(f"target_error = {target:g} on {q} not reached: {why}. The smallest "
                               f"estimate reached is {be:.2e} ({bf[0]}/{bf[1]} refine {bm}); raise "
                               "target_error or max_refine" + (", or run on a machine with more memory"
@@ -419,12 +421,15 @@ class CellContraction:
         if not (math.isfinite(e0) and math.isfinite(order) and order > 0):
             return {"refine": None, "why": f"no usable estimate at refine {m0}"}
         m = max(m0 + 1, math.ceil(m0 * (e0 / target) ** (1.0 / order) - 1e-9))
+        n_m, ok = fits(fam, min(m, p.max_refine))
+        if not ok:
+            free = available_memory() or 0
+            return {"refine": None, "why": (
+                f"refine {min(m, p.max_refine)} {'(predicted) ' if m <= p.max_refine else ''}has {n_m} unknowns, "
+                f"about {n_m * BYTES_PER_UNKNOWN / 2**30:.2g} GiB, over the {free / 2**30:.2g} GiB available")}
         if m > p.max_refine:
             return {"refine": None, "why": f"refine {m} predicted (e(refine {m0}) = {e0:.2e}, order "
                                            f"{order:.2f}), beyond max_refine = {p.max_refine}"}
-        n_m, ok = fits(fam, m)
-        if not ok:
-            return {"refine": None, "why": f"refine {m} predicted, {n_m} unknowns over the available memory"}
         s1, s2 = solved[fam, 1], solved[fam, 2]
         beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["unknowns"] / s1["unknowns"])
         beta = min(max(beta, 1.0), 2.0)
