@@ -104,6 +104,8 @@ def main():
     ap.add_argument("--element", choices=["hex8", "hex27"], default="hex27",
                     help="element of the thin-gap cell (hex8 Q1/P0: the coarse variant of the tests)")
     ap.add_argument("--only", choices=["thin_gap", "first_step"], default=None)
+    ap.add_argument("--variants", default=",".join(VARIANTS),
+                    help=f"comma-separated subset of {', '.join(VARIANTS)} (the first is the time baseline)")
     ap.add_argument("--before", default=None, metavar="COMMIT",
                     help="also run the code of this older commit (git archive into a temporary directory)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # subprocess: one case, JSON on stdout
@@ -117,14 +119,14 @@ def main():
     for name, (geo, sol) in cases(args.l, args.element).items():
         if args.only and name != args.only:
             continue
-        rows = {v: run(geo, {**sol, **opts}) for v, opts in VARIANTS.items()}
+        rows = {v: run(geo, {**sol, **VARIANTS[v]}) for v in args.variants.split(",") if v}
         if args.before:
             rows[f"before {args.before}"] = before(args.before, name, args)
-        base = rows["residual"]["time"]
-        print(f"{name} ({rows['residual']['n_unknowns']} unknowns)")
+        base = next(iter(rows.values()))["time"]
+        print(f"{name} ({next(iter(rows.values()))['n_unknowns']} unknowns; time: CPU over the first variant's)")
         for v, r in rows.items():
-            print(f"  {v:17s} steps {r['steps']:3d}  newton {r['newton']:4d}  cuts {r['line_search_cuts']:4d}  "
-                  f"krylov {r['krylov']:6d}  cutbacks {r['cutbacks']:2d}  time x{r['time'] / base:5.2f}  "
+            print(f"  {v:17s} steps {r['steps']:3d}  newton {r['newton'] or -1:4d}  cuts {r['line_search_cuts'] or -1:4d}  "
+                  f"krylov {r['krylov'] or -1:6d}  cutbacks {r['cutbacks'] or -1:2d}  time x{r['time'] / base:5.2f}  "
                   f"A {r['A']}" + (f"  FAILED {r['error']}" if r["error"] else ""))
         out[name] = rows
     if args.json:

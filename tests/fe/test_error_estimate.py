@@ -106,6 +106,17 @@ def test_estimate_lies_within_a_factor_3_of_the_true_error(cell, element, formul
     _check_factor_3(cell, element, formulation, params, ms, m_run=2)
 
 
+#: the smallest capped cell with hex27 full integration (its nominal order 3 is a compromise:
+#: the order seen on capped cells runs from 2.3 to 7.7, README)
+CAPPED27_FULL = {"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}
+
+
+def test_estimate_within_a_factor_3_on_a_capped_hex27_full_cell():
+    """Coarse check of capped hex27 full integration: refine 1 estimated from refine 2 against
+    Richardson of refine 2, 3 (the full set, behind the slow marker, uses refine 3, 4, 5)."""
+    _check_factor_3(CAPPED27_FULL, "hex27", "full", {}, (2, 3), m_run=1)
+
+
 #: the full validation set (README table): other D/d, l/d, L/l, prestrain, Nv/Vm, alpha0, hex8
 #: and hex27
 FULL = SMALL + [
@@ -116,6 +127,9 @@ FULL = SMALL + [
     ({"d": 10, "l_over_d": 5, "L_over_l": 1.2, "D_over_d": 3, "n_arc": 1}, "hex8", "mixed", {}, (2, 3, 4)),
     ({"d": 10, "l_over_d": 2, "L_over_l": 2, "D_over_d": 2, "n_arc": 1}, "hex27", "mixed",
      {"nv_vm": 1e-3}, (2, 3, 4)),
+    (CAPPED27_FULL, "hex27", "full", {}, (3, 4, 5)),
+    ({"d": 10, "l_over_d": 2, "L_over_l": 1.5, "D_over_d": 2.5, "n_arc": 1}, "hex27", "full",
+     {"eps_par": 0.1, "nv_vm": 1e-3}, (2, 3, 4)),
 ]
 
 

@@ -275,8 +275,9 @@ class Newton:
             step_krylov += info.get("iterations", 0)
             if fail_fast and it == 0 and info.get("status") == "indefinite":
                 raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
-            if opt.line_search == "energy":
-                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist)
+            if opt.line_search in ("energy", "filter"):
+                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist,
+                                                               filter=opt.line_search == "filter")
             else:
                 qt, rt, alpha, cuts = self._residual_line_search(q, r, dq, s, hist)
             step_cuts += cuts
@@ -327,9 +328,11 @@ class Newton:
             shift = 1e-3 if shift == 0.0 else 10 * shift
         return dq, info
 
-    def _energy_line_search(self, q, u, R, r, dq, s, hist):
+    def _energy_line_search(self, q, u, R, r, dq, s, hist, filter: bool = False):
         """Armijo backtracking on the energy from the fraction-to-boundary step (module
-        docstring). Returns (q_trial, residual or None, alpha, cuts); q_trial None on failure."""
+        docstring). ``filter``: a trial that fails Armijo is still accepted when it lowers the
+        residual norm (either merit improves). Returns (q_trial, residual or None, alpha, cuts);
+        q_trial None on failure."""
         opt, asm = self.opt, self.asm
         du = self.cons.T @ dq
         alpha = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
@@ -346,6 +349,11 @@ class Newton:
                     Et = asm.energy(ut, s)
                     if Et <= E0 + opt.armijo * alpha * slope:
                         return qt, None, alpha, cuts
+                    if filter:
+                        _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
+                        rt = np.linalg.norm(Rt) / self.scale
+                        if rt < (1 - 1e-4 * alpha) * r:
+                            return qt, rt, alpha, cuts
                     # minimiser of the quadratic through E0, slope and Et, kept in [0.1, 0.5] alpha
                     a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
                     a_new = float(np.clip(a_new, 0.1 * alpha, 0.5 * alpha))
@@ -421,7 +429,7 @@ class Newton:
             q_start = q
             if opt.predictor and q_prev is not None:
                 dq = (q - q_prev) * ((t_new - t) / dt_prev)
-                if opt.line_search == "energy":  # shortened to the fraction-to-boundary length
+                if opt.line_search != "residual":  # shortened to the fraction-to-boundary length
                     a = self.asm.max_step(self.cons.expand(q), self.cons.T @ dq, opt.boundary_fraction,
                                           opt.admissible_margin, cap=1.0)
                     dq = a * dq
