@@ -76,6 +76,7 @@ def test_fail_fast_cuts_a_grown_step_whose_line_search_stalls(model):
     from gelkit_builtins.fe.newton import StepFailure
 
     cons, lin, newton = _direct_newton(model)
+    newton.opt.max_residual_growth = np.inf  # this test is about the fail-fast rule alone
     q0 = np.zeros(cons.n_q)
     with pytest.raises(StepFailure, match="line search cut"):
         newton.solve_at(q0, CHI_F, grown=True)  # chi_i -> chi_f at once: damped Newton needed
@@ -160,7 +161,9 @@ def test_fraction_to_boundary_step_keeps_every_point_admissible(model, rng, elem
 def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monkeypatch):
     """The whole path as one first step between nearly touching fibers (alpha0 = 0.6, D/d = 1.05):
     no residual, tangent or energy is ever evaluated at J <= phi0 (theta <= phi0), and the Newton
-    count stays bounded (measured: 139 with the energy line search, 103 with the residual rule)."""
+    count stays bounded (measured: 115 with the energy line search, 147 without its cut-back
+    rules on the residual's growth over its smallest and on stalled damped steps; 103 with the
+    residual rule)."""
     bad, seen = [], [0]
     for name in ("residual", "energy"):
         orig = getattr(Assembler, name)
@@ -180,7 +183,7 @@ def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monk
                          solver=HexFESolver(HexFESolver.Params(initial_substeps=1, check_stability=False)))
     sc.run(None)
     assert bad == [] and seen[0] > 10
-    assert sc.result.stats["iterations"]["newton"] <= 160
+    assert sc.result.stats["iterations"]["newton"] <= 130
 
 
 def _iterations(geometry, solver):

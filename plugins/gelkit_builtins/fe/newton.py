@@ -17,7 +17,11 @@ descent direction (indefinite tangent) or the energy change is below round-off (
 convergence), a trial is accepted when the residual norm falls instead. ``"residual"`` keeps the
 older rule: halve from a = 1, rejecting inadmissible trials, until the residual norm falls.
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
-``max_step_line_search_cuts`` is cut back.
+``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
+smallest it had (``max_residual_growth``) or whose last ``stall_window`` line-search steps were
+all damped (< 0.5) without halving the residual: far outside Newton's basin the energy line
+search makes slow progress, and a shorter step is cheaper (one-step path between nearly
+touching fibers, hex27 level 0, alpha0 = 0.6: 115 Newton iterations, 147 without the two rules).
 
 No state with J <= phi0 (a collapsed or inverted element) is ever passed to the material.
 A non-finite residual or tangent at an admissible state is a fault of the material or mixing
@@ -88,9 +92,15 @@ class NewtonOptions:
     #: cut a load step back once its Krylov iterations / line-search cuts exceed these
     max_step_krylov: int = 2000
     max_step_line_search_cuts: int = 40
-    #: ... or once the residual norm exceeds this multiple of its value at the step's start (the
-    #: energy line search may accept a rising residual: far outside Newton's basin it wanders)
+    #: ... or once the residual norm exceeds this multiple of the smallest it had in the step (the
+    #: energy line search may accept a rising residual: far outside Newton's basin it wanders;
+    #: measured from the smallest, not the first, a wandering attempt is given up 6-17 iterations
+    #: sooner on the one-step path between nearly touching fibers)
     max_residual_growth: float = 10.0
+    #: cut a load step back once this many consecutive line-search steps were all below 0.5 and
+    #: together reduced the residual less than 2-fold (a damped phase that does not reach
+    #: Newton's basin); 0 switches the rule off
+    stall_window: int = 4
     #: largest relative tolerance of an iterative linear solve (inexact Newton's forcing term
     #: min(forcing_max, max(|R|, 0.1 tol / |R|)), quadratic); a direct solve is exact anyway
     forcing_max: float = 1e-4
@@ -267,17 +277,22 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            if r > opt.max_residual_growth * r0:
-                raise StepFailure(f"the residual grew {r / r0:.3g}-fold in the step (cap "
-                                  f"max_residual_growth = {opt.max_residual_growth:g})", hist)
+            r_best = min(hist["residual"])
+            if r > opt.max_residual_growth * r_best:
+                raise StepFailure(f"the residual grew {r / r_best:.3g}-fold over the step's smallest "
+                                  f"(cap max_residual_growth = {opt.max_residual_growth:g})", hist)
+            w, alphas = opt.stall_window, hist["line_search"]
+            if (w and not descent and len(alphas) >= w and max(alphas[-w:]) < 0.5
+                    and r > 0.5 * hist["residual"][-w - 1]):
+                raise StepFailure(f"stalled: {w} damped Newton steps (line search < 0.5) took the residual "
+                                  f"from {hist['residual'][-w - 1]:.3g} to {r:.3g} (stall_window = {w})", hist)
             rtol = float(np.clip(max(r, 0.1 * opt.tol / r), 1e-12, opt.forcing_max))  # eta ~ r: quadratic
             dq, info = self._direction(K, R, rtol, not (fail_fast and it == 0), descent, hist)
             step_krylov += info.get("iterations", 0)
             if fail_fast and it == 0 and info.get("status") == "indefinite":
                 raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
-            if opt.line_search in ("energy", "filter"):
-                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist,
-                                                               filter=opt.line_search == "filter")
+            if opt.line_search == "energy":
+                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist)
             else:
                 qt, rt, alpha, cuts = self._residual_line_search(q, r, dq, s, hist)
             step_cuts += cuts
@@ -328,11 +343,9 @@ class Newton:
             shift = 1e-3 if shift == 0.0 else 10 * shift
         return dq, info
 
-    def _energy_line_search(self, q, u, R, r, dq, s, hist, filter: bool = False):
+    def _energy_line_search(self, q, u, R, r, dq, s, hist):
         """Armijo backtracking on the energy from the fraction-to-boundary step (module
-        docstring). ``filter``: a trial that fails Armijo is still accepted when it lowers the
-        residual norm (either merit improves). Returns (q_trial, residual or None, alpha, cuts);
-        q_trial None on failure."""
+        docstring). Returns (q_trial, residual or None, alpha, cuts); q_trial None on failure."""
         opt, asm = self.opt, self.asm
         du = self.cons.T @ dq
         alpha = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
@@ -349,11 +362,6 @@ class Newton:
                     Et = asm.energy(ut, s)
                     if Et <= E0 + opt.armijo * alpha * slope:
                         return qt, None, alpha, cuts
-                    if filter:
-                        _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
-                        rt = np.linalg.norm(Rt) / self.scale
-                        if rt < (1 - 1e-4 * alpha) * r:
-                            return qt, rt, alpha, cuts
                     # minimiser of the quadratic through E0, slope and Et, kept in [0.1, 0.5] alpha
                     a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
                     a_new = float(np.clip(a_new, 0.1 * alpha, 0.5 * alpha))
@@ -429,7 +437,7 @@ class Newton:
             q_start = q
             if opt.predictor and q_prev is not None:
                 dq = (q - q_prev) * ((t_new - t) / dt_prev)
-                if opt.line_search != "residual":  # shortened to the fraction-to-boundary length
+                if opt.line_search == "energy":  # shortened to the fraction-to-boundary length
                     a = self.asm.max_step(self.cons.expand(q), self.cons.T @ dq, opt.boundary_fraction,
                                           opt.admissible_margin, cap=1.0)
                     dq = a * dq

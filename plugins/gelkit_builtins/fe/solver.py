@@ -179,7 +179,7 @@ class HexFESolver:
         """what an unstable step does: warn (continue along the unstable branch, mark the steps and
         warn naming the stimulus where stability was lost), stop (fail there, keeping the stable
         steps), perturb (push along the unstable mode and follow the lower-energy stable branch)"""
-        line_search: Literal["energy", "filter", "residual"] = "energy"
+        line_search: Literal["energy", "residual"] = "energy"
         """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
         the older residual-norm backtracking"""
         max_step_krylov: int = Field(2000, ge=1, le=10_000_000)
