@@ -177,3 +177,30 @@ def test_perturb_reports_both_energies_at_the_onset(onset):
     for b in rep["branches"]:
         if b["converged"] and b["stability"] == "stable":
             assert b["energy"] < rep["energy_unstable"]  # a stable branch lies below the saddle
+
+
+def test_the_check_reuses_newtons_tangent_and_agrees_with_a_fresh_one():
+    """Along a stable path the check assembles no tangent of its own (the run assembles as many
+    as with the check off) and reuses Newton's factorisation where the direct solver made one;
+    each verdict and smallest eigenvalue equal those of a tangent freshly assembled and
+    factorised at the converged state (the reused one may be the last iterate's)."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH)).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+    off = HexFESolver(HexFESolver.Params(linear="direct", check_stability=False)).solve(problem)
+    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params(linear="direct")).build(problem)
+    checks = []
+
+    def record(t, s, q, u, hist, dt):
+        checks.append((s, q.copy(), hist["stability"]))
+        return {"t": t}
+
+    newton.run(lambda t: CHI_I + t * (CHI_F - CHI_I), record=record)
+    assert newton.stability_cost["tangents_assembled"] == 0
+    assert newton.stability_cost["tangents_reused"] == len(checks) == len(off.steps)
+    assert newton.stability_cost["factorisations_reused"] >= 1
+    for s, q, v in checks:
+        _, _, K = newton.residual_q(q, s)
+        fresh = st.inertia_check(K, cons)
+        assert v.status == fresh.status == "stable" and v.negative == fresh.negative == 0
+        assert v.min_eigenvalue == pytest.approx(fresh.min_eigenvalue, rel=1e-4)
+    assert sum(c[2].tangent.startswith("last Newton iterate") for c in checks) >= 1
