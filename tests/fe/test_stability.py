@@ -204,3 +204,19 @@ def test_the_check_reuses_newtons_tangent_and_agrees_with_a_fresh_one():
         assert v.status == fresh.status == "stable" and v.negative == fresh.negative == 0
         assert v.min_eigenvalue == pytest.approx(fresh.min_eigenvalue, rel=1e-4)
     assert sum(c[2].tangent.startswith("last Newton iterate") for c in checks) >= 1
+
+
+def test_the_known_unstable_path_is_stable_with_the_mixed_element():
+    """Evidence that the Nv/Vm = 1e-6 instability of the fully integrated hex27 through-fiber
+    cell is an element artefact, not physics: the same cell and path on the locking-free
+    Q2/P1 element (same mesh) is stable at every step, including those past the onset that
+    full integration flags, and ends at the same alpha_perp as the full element's unstable
+    branch to 1e-4 (README, "What the known unstable states are")."""
+    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"formulation": "mixed"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StabilityWarning)
+        out = sc.run(None)
+    assert all(r["stability"] == "stable" and r["min_eigenvalue"] > 0 for r in sc.result.steps)
+    assert sc.result.steps[-1]["stimulus"] > 0.5605  # past the full element's onset (chi ~ 0.5599)
+    full = cell_scene(scene={"nv_vm": 1e-6}, solver={"check_stability": False}).run(None)
+    assert out["alpha_perp"] == pytest.approx(full["alpha_perp"], abs=1e-4)
