@@ -125,8 +125,9 @@ def main():
         base = next(iter(rows.values()))["time"]
         print(f"{name} ({next(iter(rows.values()))['n_unknowns']} unknowns; time: CPU over the first variant's)")
         for v, r in rows.items():
-            print(f"  {v:17s} steps {r['steps']:3d}  newton {r['newton'] or -1:4d}  cuts {r['line_search_cuts'] or -1:4d}  "
-                  f"krylov {r['krylov'] or -1:6d}  cutbacks {r['cutbacks'] or -1:2d}  time x{r['time'] / base:5.2f}  "
+            n = {k: -1 if r[k] is None else r[k] for k in ("newton", "line_search_cuts", "krylov", "cutbacks")}
+            print(f"  {v:17s} steps {r['steps']:3d}  newton {n['newton']:4d}  cuts {n['line_search_cuts']:4d}  "
+                  f"krylov {n['krylov']:6d}  cutbacks {n['cutbacks']:2d}  time x{r['time'] / base:5.2f}  "
                   f"A {r['A']}" + (f"  FAILED {r['error']}" if r["error"] else ""))
         out[name] = rows
     if args.json:
