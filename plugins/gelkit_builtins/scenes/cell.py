@@ -164,6 +164,10 @@ class CellContraction:
         if "refine" not in type(gp).model_fields:
             problems.append(f"scene.target_error: needs a geometry with a 'refine' parameter (e.g. "
                             f"fiber-cell; got {type(gp).__name__})")
+        elif p.target_candidates is not None and "element" not in type(gp).model_fields:
+            problems.append(f"scene.target_candidates: needs a geometry with an 'element' parameter (e.g. "
+                            f"fiber-cell; got {type(gp).__name__}); remove target_candidates to search "
+                            "the case's own element and formulation")
         _n, _c, sp = sections["solver"]
         tol = getattr(sp, "tol", None)
         if tol is not None:
@@ -351,7 +355,7 @@ class CellContraction:
                 "unknown): " + "; ".join(f"{k}: {v}" for k, v in skipped.items())
                 + ". Raise target_error or run on a machine with more memory")
         if met:
-            t_run, fam, m, est = min(met, key=lambda x: x[0])
+            _t, fam, m, est = min(met, key=lambda x: x[0])
             reason = (f"the cheap runs already meet the target: {fam[0]}/{fam[1]} refine {m} "
                       f"({est.errors[q]:.2e} <= {target:g}) is the fastest of "
                       + ", ".join(f"{f[0]}/{f[1]} refine {k} ({t:.2f} s)" for t, f, k, _e in sorted(met, key=lambda x: x[0])))
@@ -374,7 +378,7 @@ class CellContraction:
                               f"estimate reached is {be:.2e} ({bf[0]}/{bf[1]} refine {bm}); raise "
                               "target_error or max_refine" + (", or run on a machine with more memory"
                                                                if exc is MemoryError else ""))
-                cost, f, pred = min(preds, key=lambda x: x[0])
+                _cost, f, pred = min(preds, key=lambda x: x[0])
                 k = pred["refine"]
                 for c in (k - 2, k - 1):
                     if c >= 1 and (f, c) not in solved:
