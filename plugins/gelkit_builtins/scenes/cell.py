@@ -129,7 +129,7 @@ class CellContraction:
         target_error: float | None = Field(None, gt=0, lt=1)
         """choose the cheapest discretisation (element, formulation, refine) whose own estimated
         error of target_quantity is at most this, predicted from cheap runs and verified by its
-        estimate; the result is that mesh's (README, "target_error")"""
+        estimate; the result is that mesh's (README, "Error estimate of a cell run")"""
         target_candidates: list[Literal["hex8/mixed", "hex8/full", "hex27/mixed", "hex27/full"]] | None = None
         """the element/formulation families target_error chooses from; None: the case's own,
         hex8/mixed and hex27/mixed"""
