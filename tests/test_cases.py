@@ -37,3 +37,39 @@ def test_fig3_case_peo_peak_moves_against_constant_chi(tmp_path):
     # paper section 3.3: the prestretch mechanism still works, but the maximum shifts
     assert peo["A_max_peak"] > peo["bound"] and peo["max_A_max_eps_le_0"] < peo["bound"]
     assert peo["phi_i_at_peak"] != ref["phi_i_at_peak"]
+
+
+def _cell_points(case):
+    """(point, built scene) of every sweep point of a shipped ``cell`` case (the case itself if
+    it has no sweep)."""
+    import tomllib
+
+    from gelkit.case import validate_case
+    from gelkit.sweep.spec import apply, expand, parse_spec
+
+    data = tomllib.loads(case.read_text())
+    points = expand(parse_spec(data, str(case))) if "sweep" in data else [{}]
+    for point in points:
+        yield point, validate_case(apply(data, point), str(case)).build()
+
+
+FE_CELL_CASES = [c for c in ALL if 'kind = "cell"' in c.read_text() and "fiber-cell" in c.read_text()]
+
+
+@pytest.mark.parametrize("case", FE_CELL_CASES, ids=[c.stem for c in FE_CELL_CASES])
+def test_shipped_cell_cases_estimate_every_point_by_default(case):
+    """Every point of a shipped FE cell case carries an error estimate with its default settings:
+    its mesh has a coarser companion (refine >= 2), or its finer companion is small enough for
+    error_estimate = "auto" (the estimator's own rule, no solve)."""
+    from gelkit_builtins.scenes.estimate import CompanionEstimator
+
+    for point, scene in _cell_points(case):
+        est = scene.estimator()
+        assert est.mode != "none", f"{case.name} {point}: error_estimate = none"
+        m = est.factor(scene.geometry)
+        assert m is not None, f"{case.name} {point}: the geometry has no refine family"
+        ks = est.companion_factors(m)
+        if ks == [m + 1] and est.mode == "auto":
+            n = est.unknowns(CompanionEstimator.on_factor(scene.geometry, m + 1))
+            assert n <= est.max_unknowns, (f"{case.name} {point}: refine {m} would be 'not estimated' "
+                                           f"(its finer companion has {n} unknowns > {est.max_unknowns})")

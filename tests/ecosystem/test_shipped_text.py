@@ -67,3 +67,71 @@ def test_the_checks_find_what_they_look_for(tmp_path):
     mod = tmp_path / "m.py"
     mod.write_text('"""Docstring citing fe-notes."""\nx = 1  # a comment is not shipped text\n')
     assert [t for _, t in _python_strings(mod)] == ["Docstring citing fe-notes."]
+
+
+#: a run time quoted as a measurement: "Run time: 48 s", "takes 5.2 min", "1.7 min with 1 worker"
+RUN_TIME = re.compile(r"(?i)\brun ?times?\s*(?::|(?:of|was|is)\s+(?:about\s+|~)?\d)|\b(?:takes?|took)\s+(?:about\s+|~)?\d"
+                      r"|(?<![\w.])~?\d+(?:\.\d+)?\s?(?:min|minutes|s|ms|seconds|hours?)\b(?![-/\w])")
+#: case files that another change owns (their headers are cleaned there)
+RUN_TIME_ELSEWHERE = {"packing_through_fibers.toml"}
+
+
+def _case_headers():
+    for path in sorted((REPO / "cases").glob("*.toml")):
+        for line, text in enumerate(path.read_text().splitlines(), 1):
+            if text.lstrip().startswith("#"):
+                yield path, line, text
+
+
+def test_no_case_header_or_docstring_quotes_a_run_time():
+    """Measured numbers live in the README's generated section (bench/measured.py), not in case
+    headers and docstrings, where they go stale."""
+    texts = [(p, line, t) for p, line, t in shipped_text() if p.suffix == ".py"]
+    texts += [(p, line, t) for p, line, t in _case_headers() if p.name not in RUN_TIME_ELSEWHERE]
+    bad = [f"{p.relative_to(REPO)}:{line}: {m.group(0)!r} in {t.strip()[:80]!r}"
+           for p, line, t in texts for m in RUN_TIME.finditer(t)]
+    assert not bad, "quoted run times (put them in bench/measured.py's README section):\n" + "\n".join(bad)
+
+
+def test_the_run_time_pattern_finds_run_times():
+    quoted = ["# Run time: 48 s with 2 workers", "run time of 5 min", "takes 5.2 min", "(L/l = 1.1 alone takes 8.5 min)",
+              "1.7 min with 1 worker", "setup 0.28 s -> 0.05 s", "~20 min on the 2-core machine"]
+    assert all(RUN_TIME.search(s) for s in quoted)
+    fine = ["error against run time per run", "Error against run time of the Fig. 7 cell",
+            "wall seconds of the companion solves",
+            "Newton tol 1e-8", "D/d = 1.5 .. 10", "l/d = 5 .. 50", "(d = 10 nm, l = 200 nm)",
+            "run_s (the run) beside estimate_s", "hex27 Q2/P1-disc mixed, level 0"]
+    assert not [s for s in fine if RUN_TIME.search(s)]
+
+
+def _measured():
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("measured", REPO / "bench" / "measured.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_the_measured_section_is_the_generators_output():
+    """The README's measured numbers are exactly what bench/measured.py renders from its records
+    (bench/measured.json): nobody typed them, and regenerating changes nothing."""
+    m = _measured()
+    readme = (REPO / "README.md").read_text()
+    records = m.load_records()
+    assert records, "bench/measured.json has no records"
+    assert m.section_of(readme) == m.render(records).strip()
+    assert m.replace_section(readme, m.render(records)) == readme
+
+
+def test_the_measured_section_rewrites_in_place_idempotently():
+    m = _measured()
+    text = f"# title\n\nbefore\n\n{m.BEGIN}\nold numbers\n{m.END}\n\nafter\n"
+    once = m.replace_section(text, "new numbers\n")
+    assert once == f"# title\n\nbefore\n\n{m.BEGIN}\nnew numbers\n{m.END}\n\nafter\n"
+    assert m.replace_section(once, "new numbers") == once and m.section_of(once) == "new numbers"
+    import pytest
+
+    for broken in ("no markers", f"{m.END} {m.BEGIN}", f"{m.BEGIN} {m.BEGIN} {m.END}"):
+        with pytest.raises(ValueError):
+            m.replace_section(broken, "x")

@@ -17,10 +17,12 @@ def shipped(name: str) -> dict:
 
 def coarse(name: str, parameters: dict, level: int = 0, refine: bool = False,
            error_estimate: str = "none", **sections) -> dict:
-    """The shipped case ``name`` with ``parameters`` as its sweep, ``level``, serial executor;
-    ``error_estimate`` "none" by default (the snapshots; tests/fe/test_error_estimate.py and
-    test_fig5_coarse check the estimates)."""
+    """The shipped case ``name`` with ``parameters`` as its sweep, ``level`` (instead of the
+    shipped ``refine``: level 0 of a refine-2 case is the companion mesh of its estimate), serial
+    executor; ``error_estimate`` "none" by default (the snapshots; tests/fe/test_error_estimate.py,
+    test_fig5_coarse and test_capped_cases_carry_their_estimate check the estimates)."""
     data = copy.deepcopy(shipped(name))
+    data["geometry"].pop("refine", None)
     data["geometry"]["level"] = level
     data["scene"]["error_estimate"] = error_estimate
     for sec, upd in sections.items():

@@ -14,7 +14,7 @@ from gelkit.errors import CaseError
 from gelkit.output import RunContext
 from gelkit_builtins.theory.flory_rehner import chi_free, phi_constrained_roots
 
-from .conftest import CASES, by, coarse, run_coarse
+from .conftest import CASES, by, coarse, run_coarse, shipped
 
 NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
 CHI_F = float(chi_free(PHI_I / ALPHA0**3, NV_VM))
@@ -97,6 +97,33 @@ def test_fig6_coarse(tmp_path, ndarrays_regression):
     fig = plot_sweep(rows, ["geometry.D_over_d", "geometry.L_over_l"], out["refined"])
     assert len(fig.axes) == 3
     assert [len(ax.get_legend().get_texts()) > 0 for ax in (fig.axes[0], fig.axes[2])] == [True, True]
+
+
+def test_capped_cases_carry_their_estimate(tmp_path):
+    """A shipped capped case on its own mesh (refine 2, one small point: L/l = 1.1, D/d = 1.5)
+    with its default error_estimate: the point is estimated against its refine-1 companion, the
+    sweep CSV's error columns are filled and run.json records the estimate with its cost."""
+    import csv
+    import json
+
+    name = "fig6_capped_fibers.toml"
+    data = copy.deepcopy(shipped(name))
+    assert data["geometry"]["refine"] == 2 and "error_estimate" not in data["scene"]
+    data["sweep"].update(parameters={"geometry.D_over_d": [1.5], "geometry.L_over_l": [1.1]},
+                         executor="serial")
+    data["sweep"].pop("workers", None)
+    data["sweep"].pop("refine", None)
+    out = run_coarse(data, name, tmp_path)
+    (row,) = out["rows"]
+    assert row["status"] == "ok" and row["error_method"] == "refine 2 against refine 1"
+    (table,) = list(csv.DictReader(open(tmp_path / "sweep.csv")))
+    for q in ("alpha_perp", "alpha_par", "A"):
+        assert 0 < float(table[f"err_{q}"]) < 1e-3, (q, table[f"err_{q}"])
+    assert 0 < float(table["estimate_s"]) < float(table["run_s"])
+    (point,) = [p for p in (tmp_path / "points").iterdir() if (p / "run.json").is_file()]
+    rec = json.loads((point / "run.json").read_text())["records"]["error_estimate"]
+    assert rec["method"] == "refine 2 against refine 1" and rec["companions"][0]["refine"] == 1
+    assert all(math.isfinite(rec["errors"][q]) for q in ("alpha_perp", "alpha_par", "A"))
 
 
 def test_fig6_near_through_coarse(tmp_path, ndarrays_regression):

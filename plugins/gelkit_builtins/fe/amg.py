@@ -77,8 +77,8 @@ class AMGSolver(LinearSolver):
     ``amg`` : pyamg ``smoothed_aggregation_solver`` keyword options ((name, {opts}) shape), plus
     ``aggregate = ("geometric", {"beta": b})`` (:mod:`gelkit_builtins.fe.geometric_aggregation`);
     ``reuse`` : ``True`` or ``"step"``: keep the coarse levels of a load step's first tangent
-    and swap in each new tangent on the finest level (same iterations, setup 0.28 s -> 0.05 s
-    on the capped hex27 cell); ``"run"``: keep them across load steps too, and rebuild only when
+    and swap in each new tangent on the finest level (same iterations, a fraction of the setup;
+    bench/bench_amg.py); ``"run"``: keep them across load steps too, and rebuild only when
     CG needs ``rebuild_growth`` times the iterations per decade of residual that it needed right
     after the last build (or fails); ``False``: a new hierarchy for every solve;
     ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);

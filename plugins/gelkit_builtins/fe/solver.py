@@ -152,8 +152,7 @@ class HexFESolver:
         reuse_hierarchy: bool | Literal["step", "run"] = "run"
         """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
         residual grow 1.5x ("run"), or for a load step's later Newton iterations (true or "step"); false:
-        a new hierarchy every solve. bench/bench_fe.py, capped Fig. 7 cell: "run" takes 0.82x the CPU
-        time of "step" at 6.6k and 18k unknowns"""
+        a new hierarchy every solve (bench/bench_fe.py compares them)"""
         formulation: Literal["auto", "mixed", "full"] = "auto"
         """mixed (locking-free: Q1/P0 on hex8, Q2/P1-disc on hex27), full integration, or auto:
         mixed on hex8, full on hex27 (Q2/P1 lets single Gauss points collapse, J -> 0, in the

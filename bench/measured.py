@@ -1,0 +1,334 @@
+"""Measured numbers of the shipped cases, in one place: run the studies (or read their run
+folders) and rewrite the README section between ``<!-- measured:begin -->`` and
+``<!-- measured:end -->`` from what was measured, with the machine and the date.
+
+    python bench/measured.py run CASE [CASE ...] [--runs DIR]   # run cases/CASE.toml, record, render
+    python bench/measured.py read CASE [CASE ...] [--runs DIR]  # record existing run folders, render
+    python bench/measured.py render                             # rewrite the section from the records
+    python bench/measured.py check                              # exit 1 if the section is not the render
+
+CASE is a case file's stem (``fig6_capped_fibers``). ``run`` starts ``gelkit run`` in a child
+process into DIR/CASE (default ``runs/measured``) and measures its wall time and the CPU time of
+it and its workers (``resource.getrusage(RUSAGE_CHILDREN)``); ``read`` takes an existing run
+folder (its run.json, without a CPU time). Either writes the case's record into
+``bench/measured.json`` (one record per case: the date, the machine, the load average, the gelkit
+commit, the times and the key numbers read from run.json) and renders the README section from
+all records, so a case not rerun keeps its own older date. Nothing in the section is typed by
+hand: ``check`` (and the test suite) compares it with the render of the records."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+RECORDS = REPO / "bench" / "measured.json"
+README = REPO / "README.md"
+BEGIN, END = "<!-- measured:begin -->", "<!-- measured:end -->"
+#: quantities whose per-point error estimates the section summarises
+QUANTITIES = ("alpha_perp", "alpha_par", "A")
+
+
+# ----------------------------------------------------------------------------- the section
+
+
+def replace_section(text: str, section: str) -> str:
+    """``text`` with everything between the markers replaced by ``section`` (markers kept);
+    applying it twice gives the same text. Refuses a text without exactly one marker pair."""
+    if text.count(BEGIN) != 1 or text.count(END) != 1 or text.index(BEGIN) > text.index(END):
+        raise ValueError(f"the text needs exactly one {BEGIN} ... {END} pair")
+    head, rest = text.split(BEGIN)
+    _old, tail = rest.split(END)
+    return f"{head}{BEGIN}\n{section.strip()}\n{END}{tail}"
+
+
+def section_of(text: str) -> str:
+    """The section between the markers (without them)."""
+    return text.split(BEGIN)[1].split(END)[0].strip()
+
+
+def _f(x, digits: int = 5) -> str:
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "–"
+    return f"{x:.{digits}g}" if isinstance(x, float) else str(x)
+
+
+def _e(x) -> str:
+    return "–" if x is None or not math.isfinite(x) else f"{x:.1e}"
+
+
+def _time(s) -> str:
+    if s is None:
+        return "not measured"
+    return f"{s:.0f} s" if s < 120 else f"{s / 60:.1f} min"
+
+
+def render(records: dict) -> str:
+    """The README section from the records (deterministic: sorted by case)."""
+    out = ["*Written by `python bench/measured.py`; do not edit by hand. Each case says when and "
+           "where it was measured; times depend on the machine and its load.*", ""]
+    for name in sorted(records):
+        out += render_case(records[name]) + [""]
+    return "\n".join(out).strip()
+
+
+def render_case(rec: dict) -> list[str]:
+    m = rec["machine"]
+    lines = [f"**`{rec['case']}.toml`** ({rec['title']}), {rec['measured']}, gelkit {rec['commit']}, "
+             f"{m['cpu']} × {m['cores']}, load average {m['load'][0]:.1f} → {m['load'][1]:.1f}"
+             f"{' (loaded by other jobs)' if max(m['load']) > m['cores'] else ''}: "
+             f"wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}"
+             + (f", {rec['workers']} workers" if rec.get("workers") else "")
+             + f"; status {rec['status']}."]
+    n = rec["numbers"]
+    if "points" in n:
+        est = n["estimated"]
+        lines.append(f"- {n['points']} points, {n['failed']} failed; error estimate on "
+                     f"{est} of {n['points'] - n['failed']} converged points"
+                     + (f" ({', '.join(sorted(n['methods']))})" if n["methods"] else "")
+                     + "; largest estimated error per point: "
+                     + ", ".join(f"{q} {_e(n['max_err'].get(q))}" for q in QUANTITIES if q in n["max_err"])
+                     + (f"; estimate cost {n['estimate_share']:.0%} of the runs" if n.get("estimate_share") is not None else "")
+                     + ".")
+    if n.get("rows"):
+        keys = n["row_keys"]
+        lines += ["", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+        lines += ["| " + " | ".join(_cell(r, k) for k in keys) + " |" for r in n["rows"]]
+    if n.get("refined"):
+        lines += ["", "| extremum | of | at | ± | value | ± | evaluations | converged |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for f in n["refined"]:
+            lines.append(f"| {f['extremum']} | {f['group'] or '–'} | {_f(f['x'], 4)} | {_e(f['err_x'])} | "
+                         f"{_f(f['value'], 6)} | {_e(f['err_value'])} | {f['evaluations']} | "
+                         f"{'on the boundary' if f['on_boundary'] else f['converged']} |")
+    for note in n.get("notes", []):
+        lines += ["", note]
+    if n.get("table"):
+        keys = list(n["table"][0])
+        lines += ["", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
+        lines += ["| " + " | ".join(_cell(r, k) for k in keys) + " |" for r in n["table"]]
+    return lines
+
+
+def _cell(row: dict, key: str) -> str:
+    v = row.get(key)
+    if key.startswith("err_"):
+        return _e(v) if isinstance(v, (int, float)) else "–"
+    return _f(v, 6) if isinstance(v, float) else ("–" if v is None else str(v))
+
+
+# ----------------------------------------------------------------------------- key numbers
+
+
+def _num(v):
+    return float(v) if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) else None
+
+
+def numbers(info: dict, folder: Path) -> dict:
+    """The key numbers of a run from its run.json (``info``) and folder."""
+    s = info.get("summary") or {}
+    case = info.get("case") or {}
+    out: dict = {}
+    if "rows" in s:
+        out.update(sweep_numbers(s, case))
+    thresholds = folder / "thresholds.csv"
+    if thresholds.is_file():
+        import csv
+
+        out["table"] = [dict(r) for r in csv.DictReader(open(thresholds))]
+    if "richardson" in s:
+        out["table"] = [{k: r.get(k) for k in ("variant", "quantity", "extrapolated", "uncertainty",
+                                               "order", "order_observed")}
+                        for r in s["richardson"] if r.get("quantity") == "A"]
+    out["notes"] = paper_notes(info.get("case_name", ""), out)
+    return out
+
+
+def sweep_numbers(s: dict, case: dict) -> dict:
+    swept = list((case.get("sweep") or {}).get("parameters", {}))
+    refine = (case.get("sweep") or {}).get("refine") or []
+    refine = [refine] if isinstance(refine, dict) else refine
+    ok = [r for r in s["rows"] if r.get("status") == "ok"]
+    max_err = {}
+    for q in QUANTITIES:
+        errs = [_num(r.get(f"err_{q}")) for r in ok]
+        errs = [e for e in errs if e is not None]
+        if errs:
+            max_err[q] = max(errs)
+    run = sum(_num(r.get("run_s")) or 0.0 for r in ok)
+    est_s = sum(_num(r.get("estimate_s")) or 0.0 for r in ok)
+    out = {"points": len(s["rows"]), "failed": len(s["rows"]) - len(ok),
+           "estimated": sum(_num(r.get("err_A")) is not None for r in ok),
+           "methods": sorted({str(r.get("error_method")) for r in ok if r.get("error_method")}),
+           "max_err": max_err, "estimate_share": est_s / run if run > 0 else None,
+           "refined": [refined_row(f, swept, refine) for f in s.get("refined", [])]}
+    if len(swept) == 1 and len(ok) <= 16:   # a one-parameter sweep: its curve in full
+        x = swept[0]
+        keys = [x] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
+        out["row_keys"] = keys
+        out["rows"] = [{k: r.get(k) for k in keys} for r in sorted(ok, key=lambda r: r[x])]
+    return out
+
+
+def refined_row(f: dict, swept: list[str], refine: list[dict]) -> dict:
+    """One extremum of refined.csv: the searched field from the case's [[sweep.refine]]."""
+    kind, target = f["extremum"].split(" ", 1)
+    spec = next((r for r in refine if r.get("maximize" if kind == "max" else "minimize") == target), {})
+    x_key = spec.get("over") or next(k for k in swept if f"err_{k}" in f)
+    group = {k: f[k] for k in swept if k in f and k != x_key}
+    return {"extremum": f["extremum"], "group": ", ".join(f"{k.split('.')[-1]} = {_f(v)}" for k, v in group.items()),
+            "over": x_key, "x": _num(f.get(x_key)), "err_x": _num(f.get(f"err_{x_key}")),
+            "value": _num(f.get(target)), "err_value": _num(f.get(f"err_{target}")),
+            "evaluations": f.get("evaluations"), "on_boundary": bool(f.get("on_boundary")),
+            "converged": f.get("converged")}
+
+
+def paper_notes(name: str, n: dict) -> list[str]:
+    """Sentences computed from the numbers, beside what the paper says (the README's comparison
+    with the paper cites them)."""
+    notes = []
+    ext = [f for f in n.get("refined", []) if not f["on_boundary"]]
+    amax = [f for f in ext if f["extremum"] == "max A"]
+    if len(amax) >= 2:
+        xs = [f["x"] for f in amax]
+        errs = [f["err_x"] or 0.0 for f in amax]
+        lo, hi = xs.index(min(xs)), xs.index(max(xs))
+        spread = xs[hi] - xs[lo]
+        notes.append(f"Maximum of A over D/d at D/d = {min(xs):.3f} – {max(xs):.3f} "
+                     f"({', '.join(f['group'] for f in amax)}): spread {spread:.3f} against the "
+                     f"location errors {errs[lo]:.2g} and {errs[hi]:.2g} of its ends, "
+                     f"{'within' if spread <= errs[lo] + errs[hi] else 'beyond'} them.")
+    if name == "fig6_capped_fibers" and len(amax) >= 2:
+        by_l = sorted(amax, key=lambda f: -float(f["group"].split("=")[1]))   # L/l falling
+        steps = [(b["x"] - a["x"], (a["err_x"] or 0.0) + (b["err_x"] or 0.0)) for a, b in zip(by_l, by_l[1:])]
+        out = sum(d > e for d, e in steps)
+        notes.append(f"As L/l falls ({' → '.join(f['group'].split('= ')[1] for f in by_l)}) the maximum "
+                     f"of A moves by {', '.join(f'{d:+.3f} ± {e:.2g}' for d, e in steps)} in D/d: "
+                     f"{out} of {len(steps)} steps move out beyond their errors (paper Fig. 6d: it moves out).")
+        apmin = sorted((f for f in ext if f["extremum"] == "min alpha_perp"),
+                       key=lambda f: -float(f["group"].split("=")[1]))
+        if len(apmin) >= 2:
+            notes.append(f"Minimum of alpha_perp as L/l falls: D/d = "
+                         f"{' → '.join(f'{f[chr(120)]:.3f}' for f in apmin)} (paper Fig. 6b: it moves out).")
+        vals = [f["value"] for f in by_l]
+        notes.append(f"Largest A as L/l falls: {' → '.join(f'{v:.4f}' for v in vals)} "
+                     f"({'rises at every step' if all(b > a for a, b in zip(vals, vals[1:])) else 'not monotone'}).")
+    rows = n.get("rows") or []
+    if name == "fig7_aspect_ratio" and rows:
+        A = [r["A"] for r in rows]
+        notes.append(f"alpha_par = {rows[0]['alpha_par']:.4f} at l/d = {rows[0]['geometry.l_over_d']:g} "
+                     f"(paper: slightly above alpha0 = 0.8) and {rows[-1]['alpha_par']:.4f} at l/d = "
+                     f"{rows[-1]['geometry.l_over_d']:g} (paper: ~0.96); A from {A[0]:.4f} to {A[-1]:.4f}, "
+                     f"{'rising at every step' if all(b > a for a, b in zip(A, A[1:])) else 'not monotone'} in l/d.")
+    if name == "fig5_through_fiber" and rows:
+        notes.append(f"alpha_perp falls from {rows[0]['alpha_perp']:.5f} (D/d = {rows[0]['geometry.D_over_d']:g}) "
+                     f"to {rows[-1]['alpha_perp']:.5f} (D/d = {rows[-1]['geometry.D_over_d']:g}), towards the "
+                     f"constrained limit 0.71614; alpha_par = 1 to {max(abs(r['alpha_par'] - 1) for r in rows):.0e}.")
+    return notes
+
+
+# ----------------------------------------------------------------------------- records
+
+
+def machine(load: tuple[float, float]) -> dict:
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": " ".join(cpu.split()), "cores": os.cpu_count(), "load": [round(x, 1) for x in load],
+            "python": platform.python_version()}
+
+
+def commit() -> str:
+    try:
+        head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "--short", "HEAD"], capture_output=True,
+                              text=True, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True).stdout.strip()
+        return head + ("+changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def record(name: str, folder: Path, wall_s=None, cpu_s=None, load=(math.nan, math.nan)) -> dict:
+    """The record of the run in ``folder``; times measured by ``run`` (kept beside the folder)
+    are used when not given."""
+    info = json.loads((folder / "run.json").read_text())
+    times = folder.with_name(f"{name}.times.json")
+    if wall_s is None and times.is_file():
+        t = json.loads(times.read_text())
+        wall_s, cpu_s, load = t["wall_s"], t["cpu_s"], tuple(t["load"])
+    info["case_name"] = name
+    case = info.get("case") or {}
+    if not math.isfinite(load[0]):
+        load = (os.getloadavg()[0],) * 2
+    return {"case": name, "title": case.get("title", name), "measured": (info.get("finished") or info.get("started") or "")[:10],
+            "machine": machine(load), "commit": commit(), "status": info.get("status"),
+            "wall_s": wall_s if wall_s is not None else _num(info.get("wall_time_s")), "cpu_s": cpu_s,
+            "workers": (case.get("sweep") or {}).get("workers"), "numbers": numbers(info, folder)}
+
+
+def run(name: str, runs: Path) -> dict:
+    case = REPO / "cases" / f"{name}.toml"
+    if not case.is_file():
+        sys.exit(f"measured.py: no case file {case}")
+    folder = runs / name
+    gelkit = Path(sys.executable).with_name("gelkit")
+    load0 = os.getloadavg()[0]
+    r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    proc = subprocess.run([str(gelkit), "run", str(case), "--out", str(folder), "--quiet"])
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+    if not (folder / "run.json").is_file():
+        sys.exit(f"measured.py: {name}: gelkit exited {proc.returncode} without a run.json")
+    times = {"wall_s": wall, "cpu_s": cpu, "load": [load0, os.getloadavg()[0]]}
+    (runs / f"{name}.times.json").write_text(json.dumps(times))   # for a later `read`
+    return record(name, folder, wall, cpu, tuple(times["load"]))
+
+
+def load_records() -> dict:
+    return json.loads(RECORDS.read_text()) if RECORDS.is_file() else {}
+
+
+def write(records: dict) -> None:
+    RECORDS.write_text(json.dumps(records, indent=1, sort_keys=True) + "\n")
+    README.write_text(replace_section(README.read_text(), render(records)))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("action", choices=["run", "read", "render", "check"])
+    ap.add_argument("cases", nargs="*")
+    ap.add_argument("--runs", type=Path, default=REPO / "runs" / "measured")
+    a = ap.parse_args(argv)
+    records = load_records()
+    if a.action == "check":
+        same = section_of(README.read_text()) == render(records).strip()
+        print("README section matches bench/measured.json" if same else
+              "README section differs from the render of bench/measured.json: run "
+              "`python bench/measured.py render`")
+        return 0 if same else 1
+    for name in a.cases:
+        rec = run(name, a.runs) if a.action == "run" else record(name, a.runs / name)
+        print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
+        records = load_records() | {name: rec}   # another measured.py may have written meanwhile
+        write(records)
+    write(records)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
