@@ -3,6 +3,7 @@ folders) and rewrite the README section between ``<!-- measured:begin -->`` and
 ``<!-- measured:end -->`` from what was measured, with the machine and the date.
 
     python bench/measured.py run CASE [CASE ...] [--runs DIR]   # run cases/CASE.toml, record, render
+        [--grid KEY=V1,V2,...] [--only-refine TARGET]           # ... a restricted study (recorded)
     python bench/measured.py read CASE [CASE ...] [--runs DIR]  # record existing run folders, render
     python bench/measured.py render                             # rewrite the section from the records
     python bench/measured.py check                              # exit 1 if the section is not the render
@@ -23,6 +24,7 @@ import json
 import math
 import os
 import platform
+import re
 import resource
 import subprocess
 import sys
@@ -82,9 +84,14 @@ def render(records: dict) -> str:
 
 def render_case(rec: dict) -> list[str]:
     m = rec["machine"]
-    lines = [f"**`{rec['case']}.toml`** ({rec['title']}), {rec['measured']}, gelkit {rec['commit']}, "
-             f"{m['cpu']} × {m['cores']}, load average {m['load'][0]:.1f} → {m['load'][1]:.1f}"
-             f"{' (loaded by other jobs)' if max(m['load']) > m['cores'] else ''}: "
+    lines = [f"**`{rec['case']}.toml`** ({rec['title']})"
+             + (f", restricted to {rec['restricted']}" if rec.get("restricted") else "")
+             + f", {rec['measured']}, gelkit {rec['commit']}, "
+             f"{m['cpu']} × {m['cores']}, "
+             + ("load average not recorded" if m["load"] is None else
+                f"load average {m['load'][0]:.1f} → {m['load'][1]:.1f}"
+                f"{' (loaded by other jobs)' if max(m['load']) > m['cores'] else ''}")
+             + ": "
              f"wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}"
              + (f", {rec['workers']} workers" if rec.get("workers") else "")
              + f"; status {rec['status']}."]
@@ -96,6 +103,7 @@ def render_case(rec: dict) -> list[str]:
                      + (f" ({', '.join(sorted(n['methods']))})" if n["methods"] else "")
                      + "; largest estimated error per point: "
                      + ", ".join(f"{q} {_e(n['max_err'].get(q))}" for q in QUANTITIES if q in n["max_err"])
+                     + (f" (A: at {n['max_err_A_at']})" if n.get("max_err_A_at") else "")
                      + (f"; estimate cost {n['estimate_share']:.0%} of the runs" if n.get("estimate_share") is not None else "")
                      + ".")
     if n.get("rows"):
@@ -163,12 +171,15 @@ def sweep_numbers(s: dict, case: dict) -> dict:
         errs = [e for e in errs if e is not None]
         if errs:
             max_err[q] = max(errs)
+    worst = max((r for r in ok if _num(r.get("err_A")) is not None), key=lambda r: r["err_A"], default=None)
     run = sum(_num(r.get("run_s")) or 0.0 for r in ok)
     est_s = sum(_num(r.get("estimate_s")) or 0.0 for r in ok)
     out = {"points": len(s["rows"]), "failed": len(s["rows"]) - len(ok),
            "estimated": sum(_num(r.get("err_A")) is not None for r in ok),
            "methods": sorted({str(r.get("error_method")) for r in ok if r.get("error_method")}),
-           "max_err": max_err, "estimate_share": est_s / run if run > 0 else None,
+           "max_err": max_err,
+           "max_err_A_at": None if worst is None else ", ".join(f"{k.split('.')[-1]} = {_f(worst[k])}" for k in swept),
+           "estimate_share": est_s / run if run > 0 else None,
            "refined": [refined_row(f, swept, refine) for f in s.get("refined", [])]}
     if len(swept) == 1 and len(ok) <= 16:   # a one-parameter sweep: its curve in full
         x = swept[0]
@@ -238,7 +249,7 @@ def paper_notes(name: str, n: dict) -> list[str]:
 # ----------------------------------------------------------------------------- records
 
 
-def machine(load: tuple[float, float]) -> dict:
+def machine(load: tuple[float, float] | None) -> dict:
     cpu = platform.processor() or platform.machine()
     try:
         for line in open("/proc/cpuinfo"):
@@ -247,7 +258,8 @@ def machine(load: tuple[float, float]) -> dict:
                 break
     except OSError:
         pass
-    return {"cpu": " ".join(cpu.split()), "cores": os.cpu_count(), "load": [round(x, 1) for x in load],
+    return {"cpu": " ".join(cpu.split()), "cores": os.cpu_count(),
+            "load": None if load is None else [round(x, 1) for x in load],
             "python": platform.python_version()}
 
 
@@ -262,31 +274,56 @@ def commit() -> str:
         return "unknown"
 
 
-def record(name: str, folder: Path, wall_s=None, cpu_s=None, load=(math.nan, math.nan)) -> dict:
+def record(name: str, folder: Path, wall_s=None, cpu_s=None, load=None) -> dict:
     """The record of the run in ``folder``; times measured by ``run`` (kept beside the folder)
     are used when not given."""
     info = json.loads((folder / "run.json").read_text())
+    at, note = None, ""
     times = folder.with_name(f"{name}.times.json")
     if wall_s is None and times.is_file():
         t = json.loads(times.read_text())
-        wall_s, cpu_s, load = t["wall_s"], t["cpu_s"], tuple(t["load"])
+        wall_s, cpu_s, load, at = t["wall_s"], t["cpu_s"], tuple(t["load"]), t.get("commit")
+        note = t.get("restricted", "")
     info["case_name"] = name
     case = info.get("case") or {}
-    if not math.isfinite(load[0]):
-        load = (os.getloadavg()[0],) * 2
     return {"case": name, "title": case.get("title", name), "measured": (info.get("finished") or info.get("started") or "")[:10],
-            "machine": machine(load), "commit": commit(), "status": info.get("status"),
+            "machine": machine(load), "commit": at or commit(), "status": info.get("status"),
             "wall_s": wall_s if wall_s is not None else _num(info.get("wall_time_s")), "cpu_s": cpu_s,
-            "workers": (case.get("sweep") or {}).get("workers"), "numbers": numbers(info, folder)}
+            "workers": (case.get("sweep") or {}).get("workers"), "restricted": note,
+            "numbers": numbers(info, folder)}
 
 
-def run(name: str, runs: Path) -> dict:
+def restricted(text: str, grid: list[str], only_refine: list[str]) -> tuple[str, str]:
+    """The case text with other sweep grids (``KEY=V1,V2,...``) and only the refine searches of
+    the targets ``only_refine``, and a note saying what was changed ("" for none)."""
+    notes = []
+    for g in grid:
+        key, values = g.split("=", 1)
+        pat = re.compile(rf'^"{re.escape(key)}"\s*=\s*\[[^\]]*\]', re.M)
+        if not pat.search(text):
+            sys.exit(f"measured.py: --grid {key}: the case has no sweep parameter {key}")
+        text = pat.sub(f'"{key}" = [{values}]', text)
+        notes.append(f"{key.split('.')[-1]} = {values.replace(',', ', ')}")
+    if only_refine:
+        head, *blocks = re.split(r"(?m)^(?=\[\[?sweep\.refine\]\]?)", text)
+        keep = [b for b in blocks if re.search(r'(?m)^(?:maximize|minimize)\s*=\s*"([^"]+)"', b).group(1) in only_refine]
+        text = head + "".join(keep)
+        notes.append("refine searches of " + ", ".join(only_refine) + " only")
+    return text, "; ".join(notes)
+
+
+def run(name: str, runs: Path, grid=(), only_refine=()) -> dict:
     case = REPO / "cases" / f"{name}.toml"
     if not case.is_file():
         sys.exit(f"measured.py: no case file {case}")
+    runs.mkdir(parents=True, exist_ok=True)
+    text, note = restricted(case.read_text(), list(grid), list(only_refine))
+    if note:   # a restricted study: its own case file beside the run folder
+        case = runs / f"{name}.toml"
+        case.write_text(text)
     folder = runs / name
     gelkit = Path(sys.executable).with_name("gelkit")
-    load0 = os.getloadavg()[0]
+    load0, at = os.getloadavg()[0], commit()   # the code that runs
     r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
     proc = subprocess.run([str(gelkit), "run", str(case), "--out", str(folder), "--quiet"])
     wall = time.perf_counter() - t0
@@ -294,9 +331,10 @@ def run(name: str, runs: Path) -> dict:
     cpu = (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
     if not (folder / "run.json").is_file():
         sys.exit(f"measured.py: {name}: gelkit exited {proc.returncode} without a run.json")
-    times = {"wall_s": wall, "cpu_s": cpu, "load": [load0, os.getloadavg()[0]]}
+    times = {"wall_s": wall, "cpu_s": cpu, "load": [load0, os.getloadavg()[0]], "commit": at,
+             "restricted": note}
     (runs / f"{name}.times.json").write_text(json.dumps(times))   # for a later `read`
-    return record(name, folder, wall, cpu, tuple(times["load"]))
+    return record(name, folder)
 
 
 def load_records() -> dict:
@@ -313,6 +351,10 @@ def main(argv=None) -> int:
     ap.add_argument("action", choices=["run", "read", "render", "check"])
     ap.add_argument("cases", nargs="*")
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "measured")
+    ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+                    help="run with this sweep grid instead of the case's (the record says so)")
+    ap.add_argument("--only-refine", action="append", default=[], metavar="TARGET",
+                    help="keep only the case's refine searches of TARGET (e.g. A)")
     a = ap.parse_args(argv)
     records = load_records()
     if a.action == "check":
@@ -322,7 +364,7 @@ def main(argv=None) -> int:
               "`python bench/measured.py render`")
         return 0 if same else 1
     for name in a.cases:
-        rec = run(name, a.runs) if a.action == "run" else record(name, a.runs / name)
+        rec = run(name, a.runs, a.grid, a.only_refine) if a.action == "run" else record(name, a.runs / name)
         print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
         records = load_records() | {name: rec}   # another measured.py may have written meanwhile
         write(records)

@@ -135,3 +135,20 @@ def test_the_measured_section_rewrites_in_place_idempotently():
     for broken in ("no markers", f"{m.END} {m.BEGIN}", f"{m.BEGIN} {m.BEGIN} {m.END}"):
         with pytest.raises(ValueError):
             m.replace_section(broken, "x")
+
+
+def test_a_restricted_study_changes_only_its_grid_and_searches():
+    """bench/measured.py --grid/--only-refine: the case with another grid and fewer searches, and
+    a note that the record (and so the README) carries."""
+    import tomllib
+
+    m = _measured()
+    text = (REPO / "cases" / "fig6_capped_fibers.toml").read_text()
+    new, note = m.restricted(text, ["geometry.D_over_d=3.0,3.5"], ["A"])
+    old, case = tomllib.loads(text), tomllib.loads(new)
+    assert case["sweep"]["parameters"]["geometry.D_over_d"] == [3.0, 3.5]
+    assert case["sweep"]["parameters"]["geometry.L_over_l"] == old["sweep"]["parameters"]["geometry.L_over_l"]
+    assert [r.get("maximize") for r in case["sweep"]["refine"]] == ["A"]
+    assert {k: v for k, v in case.items() if k != "sweep"} == {k: v for k, v in old.items() if k != "sweep"}
+    assert note == "D_over_d = 3.0, 3.5; refine searches of A only"
+    assert m.restricted(text, [], []) == (text, "")
