@@ -3,7 +3,7 @@ folders) and rewrite the README section between ``<!-- measured:begin -->`` and
 ``<!-- measured:end -->`` from what was measured, with the machine and the date.
 
     python bench/measured.py run CASE [CASE ...] [--runs DIR]   # run cases/CASE.toml, record, render
-        [--grid KEY=V1,V2,...] [--only-refine TARGET]           # ... a restricted study (recorded)
+        [--grid KEY=V1,V2,...] [--set SECTION.KEY=VALUE] [--only-refine TARGET]   # restricted (recorded)
     python bench/measured.py read CASE [CASE ...] [--runs DIR]  # record existing run folders, render
     python bench/measured.py render                             # rewrite the section from the records
     python bench/measured.py check                              # exit 1 if the section is not the render
@@ -94,6 +94,8 @@ def render_case(rec: dict) -> list[str]:
              + ": "
              f"wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}"
              + (f", {rec['workers']} workers" if rec.get("workers") else "")
+             + (f" (resumed: {rec['reused_points']} points were run by an earlier, interrupted run and "
+                "are not in these times)" if rec.get("reused_points") else "")
              + f"; status {rec['status']}."]
     n = rec["numbers"]
     if "points" in n:
@@ -105,6 +107,7 @@ def render_case(rec: dict) -> list[str]:
                      + ", ".join(f"{q} {_e(n['max_err'].get(q))}" for q in QUANTITIES if q in n["max_err"])
                      + (f" (A: at {n['max_err_A_at']})" if n.get("max_err_A_at") else "")
                      + (f"; estimate cost {n['estimate_share']:.0%} of the runs" if n.get("estimate_share") is not None else "")
+                     + (f"; the grid points' own wall times add up to {_time(n['points_wall_s'])}" if n.get("points_wall_s") else "")
                      + ".")
     if n.get("rows"):
         keys = n["row_keys"]
@@ -174,7 +177,7 @@ def sweep_numbers(s: dict, case: dict) -> dict:
     worst = max((r for r in ok if _num(r.get("err_A")) is not None), key=lambda r: r["err_A"], default=None)
     run = sum(_num(r.get("run_s")) or 0.0 for r in ok)
     est_s = sum(_num(r.get("estimate_s")) or 0.0 for r in ok)
-    out = {"points": len(s["rows"]), "failed": len(s["rows"]) - len(ok),
+    out = {"points": len(s["rows"]), "failed": len(s["rows"]) - len(ok), "points_wall_s": run + est_s,
            "estimated": sum(_num(r.get("err_A")) is not None for r in ok),
            "methods": sorted({str(r.get("error_method")) for r in ok if r.get("error_method")}),
            "max_err": max_err,
@@ -235,10 +238,14 @@ def paper_notes(name: str, n: dict) -> list[str]:
     rows = n.get("rows") or []
     if name == "fig7_aspect_ratio" and rows:
         A = [r["A"] for r in rows]
-        notes.append(f"alpha_par = {rows[0]['alpha_par']:.4f} at l/d = {rows[0]['geometry.l_over_d']:g} "
-                     f"(paper: slightly above alpha0 = 0.8) and {rows[-1]['alpha_par']:.4f} at l/d = "
-                     f"{rows[-1]['geometry.l_over_d']:g} (paper: ~0.96); A from {A[0]:.4f} to {A[-1]:.4f}, "
-                     f"{'rising at every step' if all(b > a for a, b in zip(A, A[1:])) else 'not monotone'} in l/d.")
+        first, last = rows[0], rows[-1]
+        paper50 = "paper: ~0.96" if last["geometry.l_over_d"] == 50 else "the paper's ~0.96 is at l/d = 50"
+        notes.append(f"alpha_par = {first['alpha_par']:.4f} at l/d = {first['geometry.l_over_d']:g}"
+                     + (" (paper: slightly above alpha0 = 0.8)" if first["geometry.l_over_d"] == 5 else "")
+                     + f" and {last['alpha_par']:.4f} at l/d = {last['geometry.l_over_d']:g} ({paper50}); "
+                     f"A from {A[0]:.4f} to {A[-1]:.4f}, "
+                     f"{'rising at every step' if all(b > a for a, b in zip(A, A[1:])) else 'not monotone'} in l/d "
+                     "(the paper's text says A decreases with l/d; its Fig. 7 shows it rising).")
     if name == "fig5_through_fiber" and rows:
         notes.append(f"alpha_perp falls from {rows[0]['alpha_perp']:.5f} (D/d = {rows[0]['geometry.D_over_d']:g}) "
                      f"to {rows[-1]['alpha_perp']:.5f} (D/d = {rows[-1]['geometry.D_over_d']:g}), towards the "
@@ -278,24 +285,26 @@ def record(name: str, folder: Path, wall_s=None, cpu_s=None, load=None) -> dict:
     """The record of the run in ``folder``; times measured by ``run`` (kept beside the folder)
     are used when not given."""
     info = json.loads((folder / "run.json").read_text())
-    at, note = None, ""
+    at, note, reused = None, "", 0
     times = folder.with_name(f"{name}.times.json")
     if wall_s is None and times.is_file():
         t = json.loads(times.read_text())
         wall_s, cpu_s, load, at = t["wall_s"], t["cpu_s"], tuple(t["load"]), t.get("commit")
         note = t.get("restricted", "")
+        reused = t.get("reused_points", 0)
     info["case_name"] = name
     case = info.get("case") or {}
     return {"case": name, "title": case.get("title", name), "measured": (info.get("finished") or info.get("started") or "")[:10],
             "machine": machine(load), "commit": at or commit(), "status": info.get("status"),
             "wall_s": wall_s if wall_s is not None else _num(info.get("wall_time_s")), "cpu_s": cpu_s,
-            "workers": (case.get("sweep") or {}).get("workers"), "restricted": note,
+            "workers": (case.get("sweep") or {}).get("workers"), "restricted": note, "reused_points": reused,
             "numbers": numbers(info, folder)}
 
 
-def restricted(text: str, grid: list[str], only_refine: list[str]) -> tuple[str, str]:
-    """The case text with other sweep grids (``KEY=V1,V2,...``) and only the refine searches of
-    the targets ``only_refine``, and a note saying what was changed ("" for none)."""
+def restricted(text: str, grid: list[str], only_refine: list[str], settings: list[str] = ()) -> tuple[str, str]:
+    """The case text with other sweep grids (``KEY=V1,V2,...``), other settings
+    (``SECTION.KEY=VALUE``, TOML values) and only the refine searches of the targets
+    ``only_refine``, and a note saying what was changed ("" for none)."""
     notes = []
     for g in grid:
         key, values = g.split("=", 1)
@@ -304,6 +313,19 @@ def restricted(text: str, grid: list[str], only_refine: list[str]) -> tuple[str,
             sys.exit(f"measured.py: --grid {key}: the case has no sweep parameter {key}")
         text = pat.sub(f'"{key}" = [{values}]', text)
         notes.append(f"{key.split('.')[-1]} = {values.replace(',', ', ')}")
+    for kv in settings:
+        key, value = kv.split("=", 1)
+        section, name = key.rsplit(".", 1)
+        head = re.search(rf"(?m)^\[{re.escape(section)}\]\n", text)
+        if head is None:
+            sys.exit(f"measured.py: --set {key}: the case has no [{section}] section")
+        body = re.compile(rf"(?m)^{re.escape(name)}\s*=.*\n")
+        end = re.compile(r"(?m)^\[").search(text, head.end())
+        stop = end.start() if end else len(text)
+        seg = text[head.end():stop]
+        seg = body.sub(f"{name} = {value}\n", seg) if body.search(seg) else seg.rstrip("\n") + f"\n{name} = {value}\n\n"
+        text = text[:head.end()] + seg + text[stop:]
+        notes.append(f"{key} = {value}")
     if only_refine:
         head, *blocks = re.split(r"(?m)^(?=\[\[?sweep\.refine\]\]?)", text)
         keep = [b for b in blocks if re.search(r'(?m)^(?:maximize|minimize)\s*=\s*"([^"]+)"', b).group(1) in only_refine]
@@ -312,16 +334,22 @@ def restricted(text: str, grid: list[str], only_refine: list[str]) -> tuple[str,
     return text, "; ".join(notes)
 
 
-def run(name: str, runs: Path, grid=(), only_refine=()) -> dict:
+def run(name: str, runs: Path, grid=(), only_refine=(), settings=()) -> dict:
     case = REPO / "cases" / f"{name}.toml"
     if not case.is_file():
         sys.exit(f"measured.py: no case file {case}")
     runs.mkdir(parents=True, exist_ok=True)
-    text, note = restricted(case.read_text(), list(grid), list(only_refine))
+    text, note = restricted(case.read_text(), list(grid), list(only_refine), list(settings))
     if note:   # a restricted study: its own case file beside the run folder
         case = runs / f"{name}.toml"
         case.write_text(text)
     folder = runs / name
+    reused = 0   # points an earlier, interrupted run finished: this run's times leave them out
+    for rj in (folder / "points").glob("*/run.json"):
+        try:
+            reused += json.loads(rj.read_text()).get("status") == "ok"
+        except (OSError, ValueError):
+            pass
     gelkit = Path(sys.executable).with_name("gelkit")
     load0, at = os.getloadavg()[0], commit()   # the code that runs
     r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
@@ -332,7 +360,7 @@ def run(name: str, runs: Path, grid=(), only_refine=()) -> dict:
     if not (folder / "run.json").is_file():
         sys.exit(f"measured.py: {name}: gelkit exited {proc.returncode} without a run.json")
     times = {"wall_s": wall, "cpu_s": cpu, "load": [load0, os.getloadavg()[0]], "commit": at,
-             "restricted": note}
+             "restricted": note, "reused_points": reused}
     (runs / f"{name}.times.json").write_text(json.dumps(times))   # for a later `read`
     return record(name, folder)
 
@@ -353,6 +381,8 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "measured")
     ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                     help="run with this sweep grid instead of the case's (the record says so)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE", dest="settings",
+                    help="run with this setting (a TOML value) instead of the case's (recorded)")
     ap.add_argument("--only-refine", action="append", default=[], metavar="TARGET",
                     help="keep only the case's refine searches of TARGET (e.g. A)")
     a = ap.parse_args(argv)
@@ -364,7 +394,7 @@ def main(argv=None) -> int:
               "`python bench/measured.py render`")
         return 0 if same else 1
     for name in a.cases:
-        rec = run(name, a.runs, a.grid, a.only_refine) if a.action == "run" else record(name, a.runs / name)
+        rec = run(name, a.runs, a.grid, a.only_refine, a.settings) if a.action == "run" else record(name, a.runs / name)
         print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
         records = load_records() | {name: rec}   # another measured.py may have written meanwhile
         write(records)
