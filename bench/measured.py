@@ -249,7 +249,9 @@ def paper_notes(name: str, n: dict) -> list[str]:
     if name == "fig5_through_fiber" and rows:
         notes.append(f"alpha_perp falls from {rows[0]['alpha_perp']:.5f} (D/d = {rows[0]['geometry.D_over_d']:g}) "
                      f"to {rows[-1]['alpha_perp']:.5f} (D/d = {rows[-1]['geometry.D_over_d']:g}), towards the "
-                     f"constrained limit 0.71614; alpha_par = 1 to {max(abs(r['alpha_par'] - 1) for r in rows):.0e}.")
+                     f"constrained limit 0.71614; " + (lambda d: "alpha_par = 1 exactly at every point." if d == 0
+                                                              else f"|alpha_par - 1| <= {d:.0e}.")(
+                         max(abs(r["alpha_par"] - 1) for r in rows)))
     return notes
 
 
