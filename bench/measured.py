@@ -2,7 +2,7 @@
 folders) and rewrite the README section between ``<!-- measured:begin -->`` and
 ``<!-- measured:end -->`` from what was measured, with the machine and the date.
 
-    python bench/measured.py run CASE [CASE ...] [--runs DIR]   # run cases/CASE.toml, record, render
+    python bench/measured.py run CASE [CASE ...] [--runs DIR]   # run the shipped case CASE, record, render
         [--grid KEY=V1,V2,...] [--set SECTION.KEY=VALUE] [--only-refine TARGET]   # restricted (recorded)
     python bench/measured.py read CASE [CASE ...] [--runs DIR]  # record existing run folders, render
     python bench/measured.py render                             # rewrite the section from the records

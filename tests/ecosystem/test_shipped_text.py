@@ -1,6 +1,7 @@
-"""User-visible text (docstrings and messages of gelkit and its built-in plugins, case files,
-the README) cites only what ships: no notes or issue numbers, no solver options that do not
-exist, no case-file advice the validator refuses, and every cited file is in the repository."""
+"""User-visible text (docstrings and messages of gelkit, its built-in plugins and the bench
+scripts, case files, the README) cites only what ships: no notes or issue numbers, no solver
+options that do not exist, no case-file advice the validator refuses; every cited file and
+README section is in the repository, and --help prints the case sections it names."""
 
 import ast
 import re
@@ -24,7 +25,8 @@ def _python_strings(path: Path):
 
 
 def shipped_text():
-    for path in sorted((REPO / "gelkit").rglob("*.py")) + sorted((REPO / "plugins").rglob("*.py")):
+    for path in (sorted((REPO / "gelkit").rglob("*.py")) + sorted((REPO / "plugins").rglob("*.py"))
+                 + sorted((REPO / "bench").glob("*.py"))):  # bench: their docstrings are their --help
         for line, text in _python_strings(path):
             yield path, line, text
     for path in sorted((REPO / "cases").glob("*.toml")) + [REPO / "README.md"]:
@@ -69,9 +71,49 @@ def test_the_checks_find_what_they_look_for(tmp_path):
     assert [t for _, t in _python_strings(mod)] == ["Docstring citing fe-notes."]
 
 
+README_CITATION = re.compile(r"""README(?::\s*|,\s*")([^"()\n;]+?)["),.;]""")
+
+
+def cited_readme_sections(text: str) -> list[str]:
+    """The README sections ``text`` cites ("README: Case files", '(README, "Error estimate")')."""
+    return [m.strip() for m in README_CITATION.findall(text)]
+
+
+def test_every_cited_readme_section_exists():
+    headings = [h.lstrip("#").strip().lower() for h in (REPO / "README.md").read_text().splitlines()
+                if h.startswith("##")]
+    bad = [f"{p.relative_to(REPO)}:{line}: README section {s!r}"
+           for p, line, text in shipped_text() if p.name != "README.md"
+           for s in cited_readme_sections(text) if not any(s.lower() in h for h in headings)]
+    assert not bad, "cited README sections that do not exist:\n" + "\n".join(bad)
+    assert cited_readme_sections('see README: case-file reference).') == ["case-file reference"]
+    assert cited_readme_sections('(README, "Error estimate")') == ["Error estimate"]
+
+
+def test_help_texts_print_every_bracketed_name():
+    """Help texts name case sections as ``[geometry]``; the rendered --help of every command
+    must print them (rich markup would eat a bare ``[word]``)."""
+    import typer
+    from typer.testing import CliRunner
+
+    from gelkit.cli import app
+
+    group = typer.main.get_command(app)
+    runner = CliRunner()
+    lost = []
+    for name, cmd in [("", group), *group.commands.items()]:
+        texts = [cmd.help or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
+        wanted = {b for t in texts for b in re.findall(r"\[[\w.]+\]", t)}
+        res = runner.invoke(app, [name, "--help"] if name else ["--help"], env={"COLUMNS": "200"},
+                            terminal_width=200)
+        shown = " ".join(res.output.split())
+        lost += [f"gelkit {name} --help: {b}" for b in sorted(wanted) if b not in shown]
+    assert not lost, "\n".join(lost)
+
+
 #: a run time quoted as a measurement: "Run time: 48 s", "takes 5.2 min", "1.7 min with 1 worker"
 RUN_TIME = re.compile(r"(?i)\brun ?times?\s*(?::|(?:of|was|is)\s+(?:about\s+|~)?\d)|\b(?:takes?|took)\s+(?:about\s+|~)?\d"
-                      r"|(?<![\w.])~?\d+(?:\.\d+)?\s?(?:min|minutes|s|ms|seconds|hours?)\b(?![-/\w])")
+                      r"|(?<![\w.])~?\d+(?:\.\d+)?(?:\s(?:s|seconds)|\s?(?:min|minutes|ms|hours?))\b(?![-/\w])")
 #: case files that another change owns (their headers are cleaned there)
 RUN_TIME_ELSEWHERE = {"packing_through_fibers.toml"}
 
@@ -100,7 +142,7 @@ def test_the_run_time_pattern_finds_run_times():
     fine = ["error against run time per run", "Error against run time of the Fig. 7 cell",
             "wall seconds of the companion solves",
             "Newton tol 1e-8", "D/d = 1.5 .. 10", "l/d = 5 .. 50", "(d = 10 nm, l = 200 nm)",
-            "run_s (the run) beside estimate_s", "hex27 Q2/P1-disc mixed, level 0"]
+            "run_s (the run) beside estimate_s", "hex27 Q2/P1-disc mixed, level 0", "17s"]
     assert not [s for s in fine if RUN_TIME.search(s)]
 
 
