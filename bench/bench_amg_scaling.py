@@ -9,9 +9,13 @@ the coarsest level's (aim: within 1.5x), the hierarchy's memory (matrices, prolo
 restrictions: bytes of their index and value arrays) per unknown, and the process's peak
 resident memory per unknown. CPU times (single thread) are reported because wall time on a
 shared machine is not the solver's. hex8 Q1/P0 levels 1, 2, 3 are 6.6k, 52k and 420k unknowns;
-level 4 (3.4M) is the first beyond a million, hex27 level 2 about 400k. Run:
+level 4 (3.4M) is the first beyond a million, hex27 level 2 about 400k; ``--refine m`` gives the
+sizes between (hex8 refine 11: 1.07M unknowns, about 9 GB peak, most of it assembly). Also per
+size: nonzeros per row of the finest operator, the finest Gauss-Seidel smoother's CPU time per
+nonzero (one pre-smoothing call: two symmetric sweeps) and the share of the V-cycle spent in the
+finest level's pre- and post-smoothing; the set-up column is wall time. Run:
 
-    PYTHONPATH=.:plugins python bench/bench_amg_scaling.py [--element hex8] [--levels 1 2 3]
+    PYTHONPATH=.:plugins python bench/bench_amg_scaling.py [--element hex8] [--levels 1 2 3] [--refine 4 8]
 """
 
 from __future__ import annotations
@@ -49,12 +53,14 @@ def hierarchy_bytes(ml) -> int:
     return total
 
 
-def one_level(element, formulation, level, pmg):
-    mesh = FiberCell(FiberCell.Params(element=element, level=level, d=10.0, l_over_d=20.0, L_over_l=2.0,
-                                      D=40.0)).build()
+def one_level(element, formulation, level, pmg, refine=None):
+    mesh_kw = {"level": level} if refine is None else {"refine": refine}
+    mesh = FiberCell(FiberCell.Params(element=element, d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0,
+                                      **mesh_kw)).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
     asm, cons, *_ = HexFESolver(HexFESolver.Params(linear="amg", formulation=formulation)).build(problem)
     _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI[0] + 0.004)
+    del _
     b = np.random.default_rng(0).standard_normal(cons.n_q)
     amg = AMGSolver({"p_multigrid": pmg}, points=mesh.points, cells=mesh.cells)
     c0 = time.process_time()
@@ -66,7 +72,15 @@ def one_level(element, formulation, level, pmg):
         amg.vcycle(r)
     c2 = time.process_time()
     s = amg.summary()
-    return {"unknowns": cons.n_q, "iterations": info["iterations"], "status": info["status"],
+    fine = amg.ml.levels[0]
+    x, f = np.zeros(fine.A.shape[0]), np.random.default_rng(2).standard_normal(fine.A.shape[0])
+    c3 = time.process_time()
+    for _ in range(n_cycles):
+        fine.presmoother(fine.A, x, f)
+    c4 = c3 + (time.process_time() - c3) / n_cycles
+    return {"smoother_share": 2 * (c4 - c3) / ((c2 - c1) / n_cycles),
+            "fine_smoother_ns_per_nnz": 1e9 * (c4 - c3) / fine.A.nnz, "fine_nnz_per_row": fine.A.nnz / fine.A.shape[0],
+            "unknowns": cons.n_q, "iterations": info["iterations"], "status": info["status"],
             "solve_cpu": c1 - c0, "setup": info["setup_time"], "vcycle_cpu": (c2 - c1) / n_cycles,
             "levels": s["levels"], "complexity": s["operator_complexity"],
             "hierarchy_B_per_unknown": hierarchy_bytes(amg.ml) / cons.n_q,
@@ -77,20 +91,27 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--element", default="hex8", choices=("hex8", "hex27"))
     ap.add_argument("--levels", type=int, nargs="*", default=[0, 1, 2])
+    ap.add_argument("--refine", type=int, nargs="*", default=None,
+                    help="subdivision factors instead of levels (refine 4, 8 = levels 2, 3; hex8 refine 11: 1.07M unknowns)")
     ap.add_argument("--p-multigrid", action="store_true", help="hex27 only")
     args = ap.parse_args(argv)
     formulation = "mixed"
     print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8 (one thread; CPU times)")
-    print(f"{'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
-          f"{'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8}", flush=True)
+    print(f"{'refine' if args.refine else 'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
+          f"{'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8} {'nnz/row':>7} {'GS ns/nnz':>9} "
+          f"{'GS share':>8} {'setup wall':>10} {'solve cpu':>9}", flush=True)
     base = None
-    for level in args.levels:
-        r = one_level(args.element, formulation, level, args.p_multigrid)
+    sizes = [("level", lv) for lv in args.levels] if args.refine is None else [("refine", m) for m in args.refine]
+    for kind, level in sizes:
+        r = one_level(args.element, formulation, level if kind == "level" else 0, args.p_multigrid,
+                      level if kind == "refine" else None)
         per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
         base = base or (r["iterations"], per)
         print(f"{level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / base[0]:6.2f} {r['levels']:>6} "
               f"{r['complexity']:5.2f} {r['vcycle_cpu']:9.4f} {per:10.1f} {per / base[1]:6.2f} "
-              f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f}", flush=True)
+              f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f} {r['fine_nnz_per_row']:7.1f} "
+              f"{r['fine_smoother_ns_per_nnz']:9.2f} {r['smoother_share']:8.2f} {r['setup']:10.1f} {r['solve_cpu']:9.1f}",
+              flush=True)
 
 
 if __name__ == "__main__":

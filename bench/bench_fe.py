@@ -59,6 +59,12 @@ PLAN = {
         ("n_arc3 amg run-reuse (auto)", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
         ("n_arc3 amg p-mg", {"level": 0, "n_arc": 3}, {"linear": "amg", **PMG}),
         ("lv1 amg run-reuse (auto)", {"level": 1}, {"linear": "amg", **RUN}),
+        # radial grading: more O-grid layers between the fiber and the inner box (the error sits at
+        # the fiber surface); n_fiber = 4 drops two layers along the cylinder
+        ("n_gap3 amg run-reuse (auto)", {"level": 0, "n_gap": 3}, {"linear": "amg", **RUN}),
+        ("n_gap4 amg run-reuse (auto)", {"level": 0, "n_gap": 4}, {"linear": "amg", **RUN}),
+        ("n_gap4 amg p-mg", {"level": 0, "n_gap": 4}, {"linear": "amg", **PMG}),
+        ("n_gap4 n_fiber4 amg run-reuse (auto)", {"level": 0, "n_gap": 4, "n_fiber": 4}, {"linear": "amg", **RUN}),
     ],
     "through_Dd3": [
         ("lv0 direct (auto)", {"level": 0}, {"linear": "direct"}),
@@ -73,7 +79,9 @@ QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg step-reuse", "lv0 amg run-reuse 
 #: meshes where the baseline's direct solver is not tried (SuperLU's fill: minutes and gigabytes)
 NO_DIRECT = ({"level": 1}, {"level": 0, "n_arc": 3})
 MESH_LABEL = {json.dumps(m, sort_keys=True): lab for lab, m in
-              (("lv0", {"level": 0}), ("lv1", {"level": 1}), ("lv2", {"level": 2}), ("n_arc3", {"level": 0, "n_arc": 3}))}
+              (("lv0", {"level": 0}), ("lv1", {"level": 1}), ("lv2", {"level": 2}), ("n_arc3", {"level": 0, "n_arc": 3}),
+               ("n_gap3", {"level": 0, "n_gap": 3}), ("n_gap4", {"level": 0, "n_gap": 4}),
+               ("n_gap4 n_fiber4", {"level": 0, "n_gap": 4, "n_fiber": 4}))}
 
 
 def child(spec: dict) -> dict:
@@ -196,6 +204,10 @@ def main(argv=None):
             print(f"{r['label']:44} {r['unknowns']:>8} {r['dA']:8.1e} {r['process']:8.2f} {r['solve']:7.2f} "
                   f"{r['cpu']:7.2f} {r['MB']:6.0f} {r['newton']:>6} {r['krylov']:>5} {ratio:6.2f} "
                   f"{r['cpu'] / best_today:7.2f}" + (" *" if r["front"] else ""), flush=True)
+        print(f"\n{case}: the front, error against cpu (wall on this machine in brackets)")
+        for r in sorted((r for r in rows if r.get("front")), key=lambda r: r["cpu"]):
+            print(f"  |dA| {r['dA']:7.1e}  cpu {r['cpu']:7.2f} s  ({r['process']:7.2f} s)  {r['MB']:5.0f} MB  "
+                  f"{r['unknowns']:>6} unknowns  {r['label']}", flush=True)
         all_rows.extend(rows)
     if args.json:
         with open(args.json, "w") as fh:
