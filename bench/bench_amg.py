@@ -65,6 +65,10 @@ CONFIGS = {
     "gs1": ({"presmoother": GS(1), "postsmoother": GS(1)}, "translations"),
     "cheb2": ({"presmoother": CHEB(2), "postsmoother": CHEB(2)}, "translations"),
     "cheb3": ({"presmoother": CHEB(3), "postsmoother": CHEB(3)}, "translations"),
+    # the tentative (unsmoothed) prolongation on the finest level only: hex27 Q2/P1 capped cell,
+    # level 0: 23 iterations against 21, a kept hierarchy's solve 0.77x (complexity 1.06 against
+    # 1.26); level 1: 32 against 24 and 1.08x; whole level-0 run 0.95x: not the default
+    "fine_unsmoothed": ({"smooth": [None, ("jacobi", {"omega": 4.0 / 3.0})]}, "translations"),
     # p-multigrid (hex27 only): hex27 -> hex8 on the same vertices -> smoothed aggregation
     "pmg": ({"p_multigrid": True}, "translations"),
     "pmg_fine_gs1": ({"p_multigrid": True, "presmoother": [GS(1), GS(2)], "postsmoother": [GS(1), GS(2)]},
