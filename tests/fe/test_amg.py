@@ -180,6 +180,26 @@ def test_p_multigrid_cg_converges_on_the_capped_hex27_cell_and_agrees_with_direc
     assert np.abs(x - xd).max() < 1e-6 * np.abs(xd).max()
 
 
+@pytest.mark.parametrize("contrast", [1.0, 1e6])
+def test_p_multigrid_cg_converges_on_an_elastic_hex27_fiber_and_agrees_with_direct(model, contrast):
+    """A meshed neo-Hookean fiber bonded to the gel (capped Fig. 7 cell, hex27 level 0, gel and
+    fiber cells in one hex27 -> hex8 prolongation, six rigid-body modes): CG to 1e-8 in a bounded
+    number of iterations at fiber/gel stiffness contrasts 1 and 1e6, the same solution as SuperLU."""
+    fiber = {"kind": "neo-hookean", "contrast": contrast}
+    mesh = FiberCell(FiberCell.Params(element="hex27", level=0, d=10.0, l_over_d=20.0, L_over_l=2.0,
+                                      D=40.0, fiber=fiber)).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_I + 0.006))
+    asm, cons, lin, *_ = HexFESolver(HexFESolver.Params(linear="amg")).build(problem)
+    assert lin.p_multigrid and lin.nullspace == "rigid"  # the default for an elastic hex27 fiber
+    _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI_I + 0.004)
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    x, info = lin.solve(K, cons, b, rtol=1e-8)
+    assert info["method"] == "amg-cg" and info["status"] == "ok" and info["iterations"] <= 45
+    assert lin.summary()["unknowns"][1] < lin.summary()["unknowns"][0] / 5
+    xd, _ = DirectSolver().solve(K, cons, b)
+    assert np.abs(x - xd).max() < 1e-6 * np.abs(xd).max()
+
+
 def test_a_hierarchy_kept_across_load_steps_is_rebuilt_when_cg_slows_down(model):
     K, cons, X = _tangent(model, 8)
     b = np.random.default_rng(1).standard_normal(cons.n_q)

@@ -38,6 +38,12 @@ AUTO_DIRECT_MAX_DOFS = 2_000
 #: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
 #: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
+#: p_multigrid = "auto": hex27 -> hex8 first coarsening for elastic (meshed) fibers only. Measured on
+#: whole runs of the capped l/d = 20 cell, hex27 level 0 (8.6k unknowns), neo-Hookean fiber at
+#: contrast 1e3, AMG-CG with the hierarchy kept for the run: 0.46x the CPU time (415 CG iterations
+#: against 728, same A to 1e-12); on rigid fibers it needs more CG iterations for no net gain
+#: (bench/bench_elastic_fiber.py --element hex27, bench/bench_fe.py)
+PMG_ELASTIC = True
 #: check_stability counts the negative eigenvalues of an exact factorisation of the reduced tangent
 #: on cells up to this many unknowns (3-D, through-fiber), and estimates the smallest eigenvalue with
 #: AMG-preconditioned LOBPCG above (the direct-solver sizes before the "auto" break-even was
@@ -80,9 +86,10 @@ class AMGParams(StrictModel):
     max_coarse: int = Field(DEFAULT_AMG["max_coarse"], ge=1, le=100_000)
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
     max_levels: int = Field(DEFAULT_AMG["max_levels"], ge=1, le=50)
-    p_multigrid: bool = False
+    p_multigrid: bool | Literal["auto"] = "auto"
     """hex27 only: coarsen first to the hex8 operator on the same vertices, then smoothed
-    aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it)"""
+    aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it); auto: on for an elastic
+    (meshed) fiber, off for a rigid one (measured: fe/solver.py, PMG_ELASTIC)"""
 
     @field_validator(*AMG_STAGE_NAMES)
     @classmethod
@@ -282,6 +289,8 @@ class HexFESolver:
                 f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
                 f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
+        if amg["p_multigrid"] == "auto":
+            amg["p_multigrid"] = PMG_ELASTIC and cons_mesh is not mesh
         # an elastic fiber: AMG gets the rotations too (bench/bench_elastic_fiber.py, capped l/d = 20
         # cell, hex8 level 1: 28-35 CG iterations per Newton iteration from c = 1 to 1e6, against
         # 34-40 with the translations alone)
