@@ -180,6 +180,25 @@ def test_p_multigrid_cg_converges_on_the_capped_hex27_cell_and_agrees_with_direc
     assert np.abs(x - xd).max() < 1e-6 * np.abs(xd).max()
 
 
+def test_a_hierarchy_built_outside_solve_is_rated_by_its_first_solve(model):
+    """The stability check builds the hierarchy through ``setup`` (LOBPCG's preconditioner); the
+    first CG solve on it is the reference rate, so a later slower solve still drops it (it
+    was kept for the whole run before: CG iterations per solve grew 10 -> 98 on one hierarchy)."""
+    from gelkit_builtins.fe.linsolve import Bordered, reduce_blocks
+
+    K, cons, X = _tangent(model, 8)
+    b = np.random.default_rng(1).standard_normal(cons.n_q)
+    amg = AMGSolver(points=X, reuse="run", rebuild_growth=1e-9)  # every kept solve is "slower"
+    amg.new_step()
+    amg.setup(Bordered(*reduce_blocks(K, cons)).K_uu, cons)
+    amg.solve(K, cons, b, rtol=1e-8)
+    assert amg.ml is not None and amg.builds == 1  # the reference solve keeps it
+    amg.solve(K, cons, b, rtol=1e-8)
+    assert amg.ml is None  # slower than 1e-9 x the reference: rebuilt at the next solve
+    _, info = amg.solve(K, cons, b, rtol=1e-8)
+    assert info["status"] == "ok" and amg.builds == 2
+
+
 @pytest.mark.parametrize("contrast", [1.0, 1e6])
 def test_p_multigrid_cg_converges_on_an_elastic_hex27_fiber_and_agrees_with_direct(model, contrast):
     """A meshed neo-Hookean fiber bonded to the gel (capped Fig. 7 cell, hex27 level 0, gel and

@@ -101,6 +101,8 @@ class AMGSolver(LinearSolver):
         self.builds = 0  # hierarchies built so far
         self._rate0 = None  # CG iterations per decade of residual right after the last build
         self._fresh = False  # the hierarchy was built for the current solve
+        self._step = [0, 0.0, False]  # this load step: CG iterations, decades of residual, built in it
+        self._step_rate0 = None  # iterations per decade over the load step of the last build
         self.opts = dict(DEFAULT_AMG)
         self.opts.update(amg or {})
         self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
@@ -140,7 +142,20 @@ class AMGSolver(LinearSolver):
     # ------------------------------------------------------------------ set-up
     def new_step(self):
         """A new load step: forget the hierarchy (the next solve builds a fresh one), unless it
-        is kept across steps (``reuse = "run"``)."""
+        is kept across steps (``reuse = "run"``). A kept one is dropped too when the step just
+        done needed ``rebuild_growth`` times the CG iterations per decade of residual of the step
+        it was built in: every step runs Newton's whole forcing sequence (loose solves first,
+        tight ones last), so whole steps compare where single solves of different tolerances do
+        not (capped hex27 cell with n_gap = 4: one hierarchy for the run, CG iterations per solve
+        growing from 10 to 98 while each solve's rate stayed within 1.5x of the first, loose one)."""
+        its, decades, built = self._step
+        if its and decades > 0:
+            rate = its / decades
+            if built:
+                self._step_rate0 = rate
+            elif self._step_rate0 is not None and rate > self.rebuild_growth * self._step_rate0:
+                self.ml = None
+        self._step = [0, 0.0, False]
         if self.reuse != "run":
             self.ml = None
 
@@ -211,6 +226,8 @@ class AMGSolver(LinearSolver):
         else:
             self.builds += 1
             self._fresh = True
+            self._rate0 = None  # the next solve's rate is the reference (a build outside solve(),
+            # e.g. the stability check's preconditioner, is rated by the first solve on it)
             X = None if self.points is None else np.asarray(self.points, dtype=float)
             opts = {k: _stage(v) for k, v in self.opts.items() if k not in ("aggregate", "p_multigrid", "p_refresh")}
             if self.p_multigrid:
@@ -290,8 +307,13 @@ class AMGSolver(LinearSolver):
         grew past ``rebuild_growth`` times that after its build is dropped (rebuilt next solve)."""
         if status != "ok" or it == 0:
             return
-        rate = it / max(-np.log10(max(hist[-1], 1e-300)), 1.0)
-        if self._fresh:
+        decades = -np.log10(max(hist[-1], 1e-300))
+        fresh = self._fresh or self._rate0 is None
+        self._step[0] += it
+        self._step[1] += decades
+        self._step[2] = self._step[2] or fresh
+        rate = it / max(decades, 1.0)
+        if fresh:
             self._rate0 = rate
         elif self._rate0 is not None and rate > self.rebuild_growth * self._rate0:
             self.ml = None
