@@ -40,8 +40,9 @@ AUTO_DIRECT_MAX_DOFS = 2_000
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
 #: p_multigrid = "auto": hex27 -> hex8 first coarsening for elastic (meshed) fibers only. Measured on
 #: whole runs of the capped l/d = 20 cell, hex27 level 0 (8.6k unknowns), neo-Hookean fiber at
-#: contrast 1e3, AMG-CG with the hierarchy kept for the run: 0.46x the CPU time (415 CG iterations
-#: against 728, same A to 1e-12); on rigid fibers it needs more CG iterations for no net gain
+#: contrast 1e3, AMG-CG with the hierarchy kept for the run: 0.66x the CPU time (398 CG iterations
+#: against 369, cheaper set-ups of the hierarchies; same A to 1e-12); on rigid fibers it needs more
+#: CG iterations for no net gain
 #: (bench/bench_elastic_fiber.py --element hex27, bench/bench_fe.py)
 PMG_ELASTIC = True
 #: check_stability counts the negative eigenvalues of an exact factorisation of the reduced tangent
