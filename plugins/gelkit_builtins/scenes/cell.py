@@ -183,11 +183,8 @@ class CellContraction:
 
             s = chi_free(phi, p.nv_vm)
         else:
-            try:
-                from gelkit_builtins.theory.generic import free_stimulus
-            except ImportError as e:  # pragma: no cover
-                raise NotImplementedError("a model with phi-dependent chi needs "
-                                          "gelkit_builtins.theory.generic.free_stimulus") from e
+            from gelkit_builtins.theory.generic import free_stimulus
+
             out = free_stimulus(self.model, p.nv_vm, phi)
             s = np.asarray(out["s"], dtype=float)
             if not np.all(np.isfinite(s)):
@@ -286,7 +283,9 @@ class CellContraction:
         mesh = result.stats.get("mesh", {})
         out = {"alpha_perp": last["alpha_perp"], "alpha_par": last["alpha_par"], "A": last["A"],
                "mean_phi": last["mean_phi"], "stimulus_i": problem.stimulus_path[0],
-               "stimulus_f": problem.stimulus_path[1], "n_steps": len(result.steps) - 1,
+               "stimulus_f": problem.stimulus_path[1],
+               "chi_bar_is_stimulus": bool(mixing_trait(self.model, "chi_bar_is_stimulus")),
+               "n_steps": len(result.steps) - 1,
                "n_unknowns": mesh.get("n_unknowns"), "refine": CompanionEstimator.factor(self.geometry),
                **{f"err_{q}": est.errors[q] for q in QUANTITIES},
                "error_method": est.method, "error_order": est.order,
@@ -295,6 +294,9 @@ class CellContraction:
                # in-plane contraction per direction (alpha_perp is alpha_x) and the fiber content
                "alpha_x": last["alpha_perp"], "alpha_y": last.get("alpha_perp_y", last["alpha_perp"]),
                "fiber_fraction": fiber_fraction_of(problem.mesh),
+               # the cell a packed geometry solved and the symmetries it used (packed-cell)
+               **({"cell_symmetry": problem.mesh.info["symmetry_text"]}
+                  if "symmetry_text" in getattr(problem.mesh, "info", {}) else {}),
                "headline": {"alpha_perp": f"{last['alpha_perp']:.8f}", "alpha_par": f"{last['alpha_par']:.8f}",
                             "A": f"{last['A']:.8f}"}}
         stab = result.stats.get("stability")
