@@ -1,8 +1,10 @@
 """VTK XML output for ParaView: meshes and per-step results as VTU, time series as PVD.
 
-``vtk`` is imported inside the functions only, so importing gelkit never loads it.
+Written with numpy alone; ``vtk`` is needed (and imported, inside the functions) only to read
+a file back with vtk's own reader.
 
-* :func:`write_vtu` writes one unstructured grid (binary, zlib-compressed, appended XML),
+* :func:`write_vtu` writes one unstructured grid in the form of vtk's
+  vtkXMLUnstructuredGridWriter (appended XML, base64, zlib-compressed blocks, UInt64 headers),
   atomically (temporary name in the same folder, then ``os.replace``). Point and cell data:
   ``(n,)`` scalars, ``(n, 3)`` vectors, ``(n, 3, 3)`` or ``(n, 9)`` tensors (9 components,
   row-major, as ParaView expects, components named XX, XY, XZ, YX, ..., ZZ), other ``(n, k)``
@@ -21,7 +23,7 @@
   viewable; :meth:`PVDWriter.write_step` writes ``name/name_0000.vtu`` and adds it. The PVD's
   time values are what the writer is given (the FE output gives the stimulus, chi or T in K);
   the PVD says which in a comment and each step file repeats it as field data ``TimeValue``.
-* :func:`read_vtu` reads a file back (used by the tests).
+* :func:`read_vtu` and :func:`read_vtu_field_data` read a file back with vtk (the tests).
 """
 
 from __future__ import annotations
@@ -52,24 +54,27 @@ INFO_CODES = {"part": {"eighth": 0, "whole": 1}, "fiber": {"through": 0, "capped
 METADATA = "gelkit_metadata"
 
 
-def _vtk_array(name: str, values, n: int):
-    from vtk.util.numpy_support import numpy_to_vtk
+#: VTK XML type name of each numpy dtype gelkit writes (little-endian on disk)
+VTK_TYPES = {"f8": "Float64", "f4": "Float32", "i8": "Int64", "i4": "Int32", "i2": "Int16",
+             "i1": "Int8", "u8": "UInt64", "u4": "UInt32", "u2": "UInt16", "u1": "UInt8"}
+#: uncompressed bytes per zlib block (vtkXMLWriter's default) and the zlib level
+BLOCK_SIZE = 32768
+ZLIB_LEVEL = 5
 
+
+def _as_array(name: str, values, n: int) -> np.ndarray:
+    """``values`` as a contiguous little-endian (n,) or (n, k) array, bool as uint8."""
     a = np.asarray(values)
     if a.shape[:1] != (n,):
         raise ValueError(f"data {name!r} has shape {a.shape}, expected ({n}, ...)")
     if a.dtype == bool:
         a = a.astype(np.uint8)
-    a = np.ascontiguousarray(a.reshape(n, -1) if a.ndim > 1 else a)
-    arr = numpy_to_vtk(a, deep=True)
-    arr.SetName(name)
-    if a.ndim == 2 and a.shape[1] == 9:
-        for i, c in enumerate(TENSOR_COMPONENTS):
-            arr.SetComponentName(i, c)
-    elif a.ndim == 2 and a.shape[1] == 3:
-        for i, c in enumerate("XYZ"):
-            arr.SetComponentName(i, c)
-    return arr
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"data {name!r} has dtype {a.dtype}; VTU arrays are numbers")
+    a = a.reshape(n, -1) if a.ndim > 1 else a
+    if a.ndim == 2 and a.shape[1] == 1:
+        a = a[:, 0]
+    return np.ascontiguousarray(a, dtype=a.dtype.newbyteorder("<"))
 
 
 def _mask(n: int, index) -> np.ndarray:
@@ -79,21 +84,55 @@ def _mask(n: int, index) -> np.ndarray:
     return m
 
 
-def _grid(mesh: Mesh):
-    import vtk
-    from vtk.util.numpy_support import numpy_to_vtk, numpy_to_vtkIdTypeArray
+def _encode(a: np.ndarray) -> str:
+    """One array's appended data as vtkXMLWriter writes it (zlib, UInt64 header, base64): the
+    header [blocks, block size, last block size, compressed sizes...] and the blocks are
+    encoded separately, header first."""
+    import base64
+    import zlib
 
-    grid = vtk.vtkUnstructuredGrid()
-    pts = vtk.vtkPoints()
-    pts.SetData(numpy_to_vtk(np.ascontiguousarray(mesh.points, dtype=float), deep=True))
-    grid.SetPoints(pts)
-    npc = mesh.nodes_per_cell
-    offsets = np.arange(mesh.n_cells + 1, dtype=np.int64) * npc
-    cells = vtk.vtkCellArray()
-    cells.SetData(numpy_to_vtkIdTypeArray(offsets, deep=True),
-                  numpy_to_vtkIdTypeArray(mesh.cells.ravel().astype(np.int64), deep=True))
-    grid.SetCells(mesh.vtk_cell_type, cells)
-    return grid
+    raw = a.tobytes()
+    blocks = [zlib.compress(raw[i:i + BLOCK_SIZE], ZLIB_LEVEL) for i in range(0, len(raw), BLOCK_SIZE)]
+    last = len(raw) - (len(blocks) - 1) * BLOCK_SIZE if blocks else 0
+    header = np.array([len(blocks), BLOCK_SIZE, last, *map(len, blocks)], dtype="<u8")
+    return base64.b64encode(header.tobytes()).decode() + base64.b64encode(b"".join(blocks)).decode()
+
+
+def _range(a: np.ndarray) -> tuple[float, float] | None:
+    """vtk's RangeMin/RangeMax: the values' range, the Euclidean norm's for several components."""
+    if not a.size:
+        return None
+    v = a.astype(float) if a.ndim == 1 else np.sqrt((a.astype(float) ** 2).sum(axis=1))
+    finite = v[np.isfinite(v)]
+    return (float(finite.min()), float(finite.max())) if finite.size else None
+
+
+class _Appended:
+    """XML DataArray elements and the appended data block they point into."""
+
+    def __init__(self):
+        self.chunks: list[str] = []
+        self.offset = 0
+
+    def element(self, name: str, a: np.ndarray, indent: str, tuples: bool = False,
+                extra: str = "", ranged: bool = True) -> str:
+        attrs = [f'type="{VTK_TYPES[a.dtype.str[1:]]}"', extra, f"Name={quoteattr(name)}"]
+        if tuples:
+            attrs.append(f'NumberOfTuples="{a.shape[0]}"')
+        if a.ndim == 2:
+            k = a.shape[1]
+            attrs.append(f'NumberOfComponents="{k}"')
+            names = TENSOR_COMPONENTS if k == 9 else "XYZ" if k == 3 else ()
+            attrs += [f'ComponentName{i}="{c}"' for i, c in enumerate(names)]
+        attrs.append('format="appended"')
+        r = _range(a) if ranged else None
+        if r is not None:
+            attrs.append(f'RangeMin="{r[0]:.11g}" RangeMax="{r[1]:.11g}"')
+        attrs.append(f'offset="{self.offset}"')
+        data = _encode(a)
+        self.chunks.append(data)
+        self.offset += len(data)
+        return f"{indent}<DataArray {' '.join(x for x in attrs if x)}/>\n"
 
 
 def _is_number(v) -> bool:
@@ -138,40 +177,51 @@ def write_vtu(path, mesh: Mesh, point_data=None, cell_data=None, field_data=None
 
     ``field_data`` and ``mesh.info`` become field data (:func:`field_arrays`); ``metadata``
     (units, names) goes into the JSON of ``gelkit_metadata``; ``active`` maps ``"vectors"``
-    (a point array) and ``"tensors"`` (a cell array) to the names ParaView treats as active.
+    (a point array of 3 components) and ``"tensors"`` (a cell array of 9) to the names ParaView
+    treats as active. Written with numpy alone, in the form of vtkXMLUnstructuredGridWriter
+    (appended, base64, zlib blocks, UInt64 headers): vtk is not needed to write.
     """
-    import vtk
-
     path = Path(path)
-    grid = _grid(mesh)
-    pd, cd, fd = grid.GetPointData(), grid.GetCellData(), grid.GetFieldData()
-    for name, idx in mesh.point_sets.items():
-        pd.AddArray(_vtk_array(f"set_{name}", _mask(mesh.n_points, idx), mesh.n_points))
-    for name, idx in mesh.cell_sets.items():
-        cd.AddArray(_vtk_array(f"set_{name}", _mask(mesh.n_cells, idx), mesh.n_cells))
-    for name, values in (point_data or {}).items():
-        pd.AddArray(_vtk_array(name, values, mesh.n_points))
-    for name, values in (cell_data or {}).items():
-        cd.AddArray(_vtk_array(name, values, mesh.n_cells))
+    n, m = mesh.n_points, mesh.n_cells
+    pd = {f"set_{k}": _mask(n, v) for k, v in mesh.point_sets.items()}
+    pd.update((k, _as_array(k, v, n)) for k, v in (point_data or {}).items())
+    cd = {f"set_{k}": _mask(m, v) for k, v in mesh.cell_sets.items()}
+    cd.update((k, _as_array(k, v, m)) for k, v in (cell_data or {}).items())
+    fd = {k: _as_array(k, a, len(a)) for k, a in field_arrays({**mesh.info, **(field_data or {})},
+                                                               metadata).items()}
     active = active or {}
-    if "vectors" in active:
-        pd.SetActiveVectors(active["vectors"])
-    if "tensors" in active:
-        cd.SetActiveTensors(active["tensors"])
-    for name, a in field_arrays({**mesh.info, **(field_data or {})}, metadata).items():
-        fd.AddArray(_vtk_array(name, a, len(a)))
-    writer = vtk.vtkXMLUnstructuredGridWriter()
-    writer.SetInputData(grid)
-    writer.SetDataModeToAppended()
-    # base64: meshio (5.3) strips the raw appended block's text, so raw binary data that happens
-    # to end in a whitespace byte loses it and the last array fails to read
-    writer.EncodeAppendedDataOn()
-    writer.SetCompressorTypeToZLib()
-    writer.SetHeaderTypeToUInt64()
-    with atomic_path(path) as tmp:
-        writer.SetFileName(str(tmp))
-        if writer.Write() != 1:
-            raise OSError(f"vtk could not write {path}")
+    vec, ten = active.get("vectors"), active.get("tensors")
+    vec = vec if vec in pd and pd[vec].ndim == 2 and pd[vec].shape[1] == 3 else None
+    ten = ten if ten in cd and cd[ten].ndim == 2 and cd[ten].shape[1] == 9 else None
+
+    out = _Appended()
+    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+             'byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
+             "  <UnstructuredGrid>\n"]
+    if fd:
+        parts.append("    <FieldData>\n")
+        parts += [out.element(k, a, "      ", tuples=True) for k, a in fd.items()]
+        parts.append("    </FieldData>\n")
+    parts.append(f'    <Piece NumberOfPoints="{n}" NumberOfCells="{m}">\n')
+    for tag, data, attr in (("PointData", pd, f' Vectors={quoteattr(vec)}' if vec else ""),
+                            ("CellData", cd, f' Tensors={quoteattr(ten)}' if ten else "")):
+        parts.append(f"      <{tag}{attr}>\n")
+        parts += [out.element(k, a, "        ") for k, a in data.items()]
+        parts.append(f"      </{tag}>\n")
+    parts.append("      <Points>\n")
+    parts.append(out.element("Points", np.ascontiguousarray(mesh.points, dtype="<f8"), "        "))
+    parts.append("      </Points>\n      <Cells>\n")
+    npc = mesh.nodes_per_cell
+    parts.append(out.element("connectivity", np.ascontiguousarray(mesh.cells.ravel(), dtype="<i8"),
+                             "        ", extra='IdType="1"', ranged=False))
+    parts.append(out.element("offsets", np.arange(1, m + 1, dtype="<i8") * npc, "        ", ranged=False))
+    parts.append(out.element("types", np.full(m, mesh.vtk_cell_type, dtype=np.uint8), "        ",
+                             ranged=False))
+    parts.append("      </Cells>\n    </Piece>\n  </UnstructuredGrid>\n"
+                 '  <AppendedData encoding="base64">\n   _')
+    parts += out.chunks
+    parts.append("\n  </AppendedData>\n</VTKFile>\n")
+    atomic_write(path, "".join(parts).encode("ascii", "xmlcharrefreplace"))
     return path
 
 
@@ -180,17 +230,24 @@ def write_mesh_vtu(mesh: Mesh, path) -> Path:
     return write_vtu(path, mesh)
 
 
-def read_vtu(path) -> VTUContents:
-    """Read a VTU file: points, cells (n, nodes per cell), point data and cell data by name."""
-    import vtk
-    from vtk.util.numpy_support import vtk_to_numpy
+def _vtk_read(path):
+    """The vtkUnstructuredGrid of a VTU file, by vtk's own reader (only the vtk modules it needs
+    are loaded, not the whole ``vtk`` package)."""
+    from vtkmodules.vtkIOXML import vtkXMLUnstructuredGridReader
 
     if not Path(path).is_file():
         raise FileNotFoundError(path)
-    reader = vtk.vtkXMLUnstructuredGridReader()
+    reader = vtkXMLUnstructuredGridReader()
     reader.SetFileName(str(path))
     reader.Update()
-    grid = reader.GetOutput()
+    return reader.GetOutput()
+
+
+def read_vtu(path) -> VTUContents:
+    """Read a VTU file with vtk: points, cells (n, nodes per cell), point and cell data by name."""
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+
+    grid = _vtk_read(path)
     points = vtk_to_numpy(grid.GetPoints().GetData()).copy()
     conn = vtk_to_numpy(grid.GetCells().GetConnectivityArray())
     offsets = vtk_to_numpy(grid.GetCells().GetOffsetsArray())
@@ -207,17 +264,14 @@ def read_vtu(path) -> VTUContents:
 def read_vtu_field_data(path) -> dict:
     """Field data of a VTU file: numbers as arrays, the ``gelkit_metadata`` JSON decoded into
     its keys (texts as str, parameters as dicts)."""
-    import vtk
-    from vtk.util.numpy_support import vtk_to_numpy
+    from vtkmodules.util.numpy_support import vtk_to_numpy
+    from vtkmodules.vtkCommonCore import vtkStringArray
 
-    reader = vtk.vtkXMLUnstructuredGridReader()
-    reader.SetFileName(str(path))
-    reader.Update()
-    fd = reader.GetOutput().GetFieldData()
+    fd = _vtk_read(path).GetFieldData()
     out = {}
     for i in range(fd.GetNumberOfArrays()):
         arr = fd.GetAbstractArray(i)
-        if isinstance(arr, vtk.vtkStringArray):
+        if isinstance(arr, vtkStringArray):
             out[arr.GetName()] = arr.GetValue(0)
         else:
             out[arr.GetName()] = vtk_to_numpy(arr).copy()
