@@ -10,10 +10,8 @@ Everything here is numpy index arithmetic; there is no Python loop over elements
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import brentq
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
 # the local lattice of each node (VTK order) is the core's, shared with the FE elements
 from gelkit.mesh import HEX8_ABC, HEX27_ABC  # noqa: F401  (also used by tests)
@@ -69,6 +67,8 @@ def fit_grading(length: float, first: float, max_ratio: float = 1.5, n: int | No
     hi = 2.0
     while total(hi) < 0:
         hi *= 2.0
+    from scipy.optimize import brentq  # here: scipy.optimize costs a mesh build ~0.2 s to import
+
     return n, brentq(total, 1.0 + 1e-12, hi, xtol=1e-14)
 
 
@@ -157,7 +157,7 @@ def merge_map(points: np.ndarray, candidates: np.ndarray, tol: float) -> np.ndar
     rep = np.arange(len(points))
     if len(candidates) < 2:
         return rep
-    pairs = cKDTree(points[candidates]).query_pairs(tol, output_type="ndarray")
+    pairs = pairs_within(points[candidates], tol)
     if len(pairs) == 0:
         return rep
     m = len(candidates)
@@ -167,6 +167,52 @@ def merge_map(points: np.ndarray, candidates: np.ndarray, tol: float) -> np.ndar
     np.minimum.at(smallest, label, np.arange(m))
     rep[candidates] = candidates[smallest[label]]
     return rep
+
+
+def pairs_within(x: np.ndarray, tol: float) -> np.ndarray:
+    """Every pair (i, j), i < j, of rows of ``x`` (n, 3) at most ``tol`` apart (Euclidean), as
+    an (m, 2) array: what scipy's ``cKDTree(x).query_pairs(tol)`` finds, in numpy (scipy.spatial
+    costs a mesh build ~0.1 s to import). Points are hashed to a grid of spacing ``tol``; two
+    points within ``tol`` lie in the same or a neighbouring grid cell, so the pairs are found
+    among the points of each cell and of its 26 neighbours."""
+    n = len(x)
+    if n < 2:
+        return np.empty((0, 2), dtype=np.int64)
+    g = np.floor((x - x.min(axis=0)) / tol).astype(np.int64)
+    levels = [np.unique(g[:, a]) for a in range(3)]      # occupied grid lines per axis
+    size = [len(v) for v in levels]
+    if size[0] * size[1] * size[2] >= 2**62:           # pragma: no cover - beyond any mesh's size
+        from scipy.spatial import cKDTree
+
+        return np.unique(np.sort(cKDTree(x).query_pairs(tol, output_type="ndarray"), axis=1), axis=0)
+
+    def rank(a, d):
+        """Rank of grid line g + d along axis a among the occupied ones (-1: none there)."""
+        r = np.searchsorted(levels[a], g[:, a] + d)
+        hit = levels[a][np.minimum(r, size[a] - 1)] == g[:, a] + d
+        return np.where(hit, r, -1)
+
+    ranks = {(a, d): rank(a, d) for a in range(3) for d in (-1, 0, 1)}
+    key = (ranks[0, 0] * size[1] + ranks[1, 0]) * size[2] + ranks[2, 0]
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    found = []
+    for dx in (-1, 0, 1):
+        for dy in (-1, 0, 1):
+            for dz in (-1, 0, 1):
+                rx, ry, rz = ranks[0, dx], ranks[1, dy], ranks[2, dz]
+                target = np.where((rx >= 0) & (ry >= 0) & (rz >= 0), (rx * size[1] + ry) * size[2] + rz, -1)
+                lo = np.searchsorted(sorted_key, target, "left")
+                count = np.searchsorted(sorted_key, target, "right") - lo
+                if not count.any():
+                    continue
+                i = np.repeat(np.arange(n), count)
+                j = order[np.repeat(lo - np.cumsum(count) + count, count) + np.arange(count.sum())]
+                keep = i < j
+                found.append(np.stack([i[keep], j[keep]], axis=1))
+    pairs = np.concatenate(found)
+    close = ((x[pairs[:, 0]] - x[pairs[:, 1]]) ** 2).sum(axis=1) <= tol * tol
+    return np.unique(pairs[close], axis=0)
 
 
 def merge_exact(points: np.ndarray, cells: np.ndarray, candidates: np.ndarray):

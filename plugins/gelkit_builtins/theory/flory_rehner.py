@@ -21,7 +21,6 @@ h(phi*) < 0, a condition on (nv_vm, lam_par) alone, independent of chi.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import expit
 
 from gelkit.thermo import minus_log1m_minus_x
 from gelkit_builtins.theory.roots import newton_bracketed
@@ -103,6 +102,8 @@ X_MIN, X_MAX = -740.0, 740.0
 
 def phi_of(x):
     """phi = 1/(1 + e^-x) from the logit x (to full relative precision at both ends)."""
+    from scipy.special import expit  # here: an FE run needs no scipy.special
+
     return expit(np.asarray(x, dtype=float))
 
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize.elementwise import find_root
 
 #: tolerances: phi is resolved to a few ulps, far below the 1e-9 the A_max bound needs
 TOL = {"xatol": 1e-300, "xrtol": 4 * np.finfo(float).eps, "fatol": 0.0, "frtol": 0.0}
@@ -18,6 +17,8 @@ def bracketed_root(f, lo, hi, args=()):
                                         *[np.asarray(a, float) for a in args])
     if lo.size == 0:
         return lo.copy()
+    from scipy.optimize.elementwise import find_root  # here: scipy.optimize is slow to import
+
     res = find_root(f, (lo, hi), args=tuple(args), tolerances=TOL)
     return np.where(res.success, res.x, np.nan)
 
