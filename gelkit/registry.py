@@ -44,6 +44,10 @@ EXTRAS = {"fe": ("pyamg", "vtk", "meshio")}
 
 _local: dict[str, dict[str, object]] = {section: {} for section in GROUPS}
 _loaded: dict[tuple[str, str], object] = {}
+#: entry points per (lookup function, section): the installed plugins are read once per process
+#: (each ``entry_points()`` call scans every installed distribution's metadata)
+_found: dict[tuple[object, str], tuple[dict[str, EntryPoint], list[str]]] = {}
+_origins: dict[EntryPoint, str] = {}
 
 
 def register(section: str, name: str, cls: object) -> None:
@@ -63,16 +67,36 @@ def _check_section(section: str) -> None:
 
 
 def entry_points_of(section: str) -> dict[str, EntryPoint]:
-    """Installed entry points of a section by name; duplicates warn, the first one wins."""
+    """Installed entry points of a section by name; duplicates warn, the first one wins.
+    Read once per process (and per ``entry_points`` function, which the tests replace)."""
     _check_section(section)
+    key = (entry_points, section)
+    if key not in _found:
+        _found[key] = _scan(section)
+    found, duplicates = _found[key]
+    for text in duplicates:
+        warnings.warn(text, stacklevel=2)
+    return dict(found)
+
+
+def _scan(section: str) -> tuple[dict[str, EntryPoint], list[str]]:
     found: dict[str, EntryPoint] = {}
+    duplicates = []
     for ep in entry_points(group=GROUPS[section]):
         if ep.name in found and found[ep.name].value != ep.value:
-            warnings.warn(f"gelkit: two {section} plugins named {ep.name!r} "
-                          f"({found[ep.name].value} and {ep.value}); using the first", stacklevel=2)
+            duplicates.append(f"gelkit: two {section} plugins named {ep.name!r} "
+                              f"({found[ep.name].value} and {ep.value}); using the first")
             continue
         found.setdefault(ep.name, ep)
-    return found
+    return found, duplicates
+
+
+def origin(ep: EntryPoint) -> str | None:
+    """"name version" of the distribution that installs ``ep`` (None if unknown); its metadata is
+    read once per process."""
+    if ep not in _origins:
+        _origins[ep] = f"{ep.dist.name} {ep.dist.version}" if ep.dist else None
+    return _origins[ep]
 
 
 def names(section: str) -> list[str]:
@@ -122,7 +146,7 @@ def load(section: str, name: str):
     if name not in eps:
         raise PluginError(unknown_name_message(section, name))
     ep = eps[name]
-    dist = f" from {ep.dist.name} {ep.dist.version}" if ep.dist else ""
+    dist = f" from {origin(ep)}" if ep.dist else ""
     try:
         obj = ep.load()
     except KeyboardInterrupt:
@@ -217,8 +241,8 @@ def describe() -> list[PluginRecord]:
             except PluginError as exc:
                 status, summary = "error", str(exc)
             target = ep.value if ep else _target(_local[section].get(name))
-            origin = f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist else "registered in-process"
-            rows.append(PluginRecord(section, name, target, origin, status, summary))
+            where = origin(ep) if ep and ep.dist else "registered in-process"
+            rows.append(PluginRecord(section, name, target, where, status, summary))
     return rows
 
 

@@ -210,5 +210,5 @@ def _plugins_used(case) -> list[dict]:
     for sec, (name, cls, _p) in case.sections.items():
         ep = registry.entry_points_of(sec).get(name)
         rows.append({"section": sec, "name": name, "class": f"{cls.__module__}.{cls.__qualname__}",
-                     "origin": f"{ep.dist.name} {ep.dist.version}" if ep and ep.dist else "in-process"})
+                     "origin": registry.origin(ep) if ep and ep.dist else "in-process"})
     return rows
