@@ -1,0 +1,99 @@
+"""A run imports only what it uses: an FE run never loads vtk (VTU files are written with numpy)
+nor meshio, matplotlib, scipy.optimize or scipy.spatial; a theory case never loads the FE stack;
+a scene with ``plot = false`` never loads matplotlib. Functional checks of the module set left in
+``sys.modules`` when ``gelkit run`` ends, not timings."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+#: run the CLI, then print the top-level packages and scipy subpackages that were imported
+PROBE = """
+import atexit, json, sys
+atexit.register(lambda: print("MODULES", json.dumps(sorted(sys.modules))))
+from gelkit.cli import main
+main()
+"""
+
+TINY_FE = """title = "import set"
+[scene]
+kind = "cell"
+output_steps = "{steps}"
+error_estimate = "none"
+[model]
+kind = "constant-chi"
+[geometry]
+kind = "fiber-cell"
+d = 10.0
+l = 30.0
+L = 30.0
+D_over_d = 3.0
+element = "hex8"
+level = 0
+[solver]
+kind = "hex-fe"
+"""
+
+THEORY = """title = "import set"
+[scene]
+kind = "chi-phi"
+nv_vm = 1e-3
+phi_c = [0.125]
+phi = {{ start = 0.02, stop = 0.6, num = 20 }}
+plot = {plot}
+[model]
+kind = "constant-chi"
+"""
+
+
+def _imported(tmp_path, text):
+    case = tmp_path / "case.toml"
+    case.write_text(text)
+    res = subprocess.run([sys.executable, "-c", PROBE, "run", str(case), "--out", str(tmp_path / "out"),
+                          "--quiet"], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stdout + res.stderr
+    line = next(s for s in res.stdout.splitlines() if s.startswith("MODULES "))
+    modules = json.loads(line[len("MODULES "):])
+    return {m.split(".")[0] for m in modules}, set(modules)
+
+
+def _loaded(tops, mods, names):
+    return sorted(n for n in names if (n in mods if "." in n else n in tops))
+
+
+#: never needed by an FE run of the cell scene (drawing, other formats, root finding, k-d trees)
+NOT_FOR_FE = ("vtk", "vtkmodules", "meshio", "h5py", "matplotlib", "scipy.optimize", "scipy.spatial",
+              "scipy.special")
+
+
+@pytest.mark.parametrize("steps", ["none", "all"])
+def test_an_fe_run_imports_neither_vtk_nor_meshio_nor_matplotlib(tmp_path, steps):
+    tops, mods = _imported(tmp_path, TINY_FE.format(steps=steps))
+    assert _loaded(tops, mods, NOT_FOR_FE) == []
+    assert "gelkit_builtins" in tops and "scipy.sparse.linalg" in mods      # it did solve
+    wrote = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert ("cell.pvd" in wrote) == (steps == "all")
+    if steps == "all":                                     # and the VTUs are there, written without vtk
+        assert len(list((tmp_path / "out" / "cell").glob("cell_*.vtu"))) >= 2
+
+
+def test_a_direct_solve_does_not_import_pyamg(tmp_path):
+    """The cell above has a few hundred unknowns: linear = "auto" picks the direct solver."""
+    tops, mods = _imported(tmp_path, TINY_FE.format(steps="none"))
+    run = json.loads((tmp_path / "out" / "run.json").read_text())
+    assert run["records"]["fe"]["linear"]["chosen"] == "direct"
+    assert "pyamg" not in tops
+
+
+def test_a_theory_case_imports_no_fe_stack(tmp_path):
+    tops, mods = _imported(tmp_path, THEORY.format(plot="true"))
+    assert _loaded(tops, mods, ("pyamg", "vtk", "vtkmodules", "meshio", "h5py")) == []
+    assert "matplotlib" in tops and (tmp_path / "out" / "chi_phi.png").is_file()
+
+
+def test_plot_off_never_imports_matplotlib(tmp_path):
+    tops, mods = _imported(tmp_path, THEORY.format(plot="false"))
+    assert _loaded(tops, mods, ("matplotlib", "pyamg", "vtk", "vtkmodules", "meshio")) == []
+    assert not list((tmp_path / "out").glob("*.png"))
