@@ -104,8 +104,8 @@ def mesh(case: CaseArg,
          out: Annotated[Optional[Path], typer.Option(
              "--out", "-o", help="Mesh file to write, format by suffix: .vtu (default "
                                  "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk (legacy VTK).")] = None):
-    """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU) or,
-    through meshio, as XDMF or Gmsh."""
+    """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU, no extra
+    needed) or, through meshio, as XDMF or Gmsh."""
     from gelkit.runner import load_case
     from gelkit.registry import missing_extra
 
@@ -114,7 +114,7 @@ def mesh(case: CaseArg,
         if "geometry" not in c.sections:
             raise CaseError("geometry: this case has no [geometry] section to mesh", file=str(case))
         target = out or Path(f"{case.stem}_mesh.vtu")
-        missing = missing_extra(["vtk"] if target.suffix == ".vtu" else ["meshio"])
+        missing = None if target.suffix == ".vtu" else missing_extra(["meshio"])  # VTU: numpy alone
         if missing:
             raise CaseError(f"--out: writing {target.suffix} {missing}", file=str(case))
         from gelkit.meshio_io import FORMATS

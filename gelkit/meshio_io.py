@@ -95,21 +95,31 @@ def convert_series(pvd, formats) -> list[Path]:
     return written
 
 
-def write_xdmf_series(path, points, cells, steps) -> list[Path]:
-    """An XDMF time series (one mesh, data per time); heavy data in ``NAME.h5`` when h5py is
-    installed, else inline in the XML (meshio's XDMF writer needs h5py for its HDF5 form only).
-    Returns the files written."""
+def xdmf_data_format() -> str:
+    """"HDF" (heavy data in NAME.h5) when h5py is installed, else "XML" (inline)."""
+    from importlib.util import find_spec
+
+    return "HDF" if find_spec("h5py") is not None else "XML"
+
+
+def write_xdmf_series(path, points, cells, steps, data_format: str | None = None) -> list[Path]:
+    """An XDMF time series (one mesh, data per time, meshio's TimeSeriesWriter); heavy data in
+    ``NAME.h5`` when h5py is installed (``data_format`` "HDF", the ``gelkit[xdmf]`` extra), else
+    inline in the XML ("XML"). Each file takes its name atomically, the .h5 before the .xdmf
+    that names it (inside a run folder, both are the run's own files). Returns the files
+    written, the .xdmf first."""
     import meshio
 
-    try:
+    data_format = data_format or xdmf_data_format()
+    if data_format not in ("HDF", "XML"):
+        raise ValueError(f"XDMF data format {data_format!r}: choose 'HDF' or 'XML'")
+    if data_format == "HDF":
         import h5py
-
-        data_format = "HDF"
-    except ImportError:
-        h5py, data_format = None, "XML"
     import os
     import shutil
     import tempfile
+
+    from gelkit.output import atomic_path
 
     path = Path(path)
     as_float = lambda d: {k: np.asarray(v, dtype=float) for k, v in d.items()}  # noqa: E731
@@ -128,7 +138,8 @@ def write_xdmf_series(path, points, cells, steps) -> list[Path]:
             w.__exit__(None, None, None)                 # writes the .xdmf, closes the .h5
         files = ([path.with_suffix(".h5")] if data_format == "HDF" else []) + [path]
         for f in files:                              # the heavy data first, the index last
-            os.replace(tmp / f.name, f)
+            with atomic_path(f) as part:
+                os.replace(tmp / f.name, part)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return files[::-1]

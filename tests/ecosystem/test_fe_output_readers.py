@@ -161,3 +161,64 @@ def test_eighth_of_a_whole_cell_solve_matches_the_eighth_cell_solve(solved):
         assert a.point_data[f"set_{name}"].sum() == b.point_data[f"set_{name}"].sum()
     fd = read_vtu_field_data(_steps(solved["whole_as_eighth"])[-1][1])
     assert fd["part"] == "eighth" and fd["part_code"][0] == 0
+
+
+def _xdmf_steps(path):
+    with meshio.xdmf.TimeSeriesReader(path) as r:
+        points, cells = r.read_points_cells()
+        return points, cells, [r.read_data(k) for k in range(r.num_steps)]
+
+
+def _assert_series_equals_the_vtus(points, cells, series, steps):
+    """Every time value, every point and cell field of every step equal the step's VTU."""
+    assert [t for t, _pd, _cd in series] == [t for t, _f in steps]       # the PVD times, exactly
+    first = read_vtu(steps[0][1])
+    np.testing.assert_array_equal(points, first.points)
+    np.testing.assert_array_equal(cells[0].data, first.cells)
+    for (t, pd, cd), (_t, vtu) in zip(series, steps):
+        back = read_vtu(vtu)
+        assert set(pd) == set(back.point_data) and set(cd) == set(back.cell_data)
+        for k, v in back.point_data.items():
+            np.testing.assert_array_equal(pd[k], v.astype(float), err_msg=k)
+        for k, v in back.cell_data.items():
+            np.testing.assert_array_equal(cd[k][0], v.astype(float), err_msg=k)
+
+
+def test_xdmf_series_keeps_every_step_and_field_in_hdf5(solved):
+    """With h5py installed (the xdmf extra, in the test extra) the heavy data are in NAME.h5
+    beside NAME.xdmf, and meshio reads back every time value and field of every VTU."""
+    pytest.importorskip("h5py")
+    run = solved["eighth_as_whole"]
+    text = (run / "c.xdmf").read_text()
+    assert 'Format="HDF"' in text and "c.h5:/" in text and 'Format="XML"' not in text
+    assert (run / "c.h5").is_file()
+    listed = json.loads((run / "run.json").read_text())["files"]
+    assert "c.h5" in listed and "c.xdmf" in listed
+    _assert_series_equals_the_vtus(*_xdmf_steps(run / "c.xdmf"), _steps(run))
+
+
+@pytest.mark.parametrize("data_format", ["XML", "HDF"])
+def test_xdmf_series_round_trip_in_either_form(solved, tmp_path, data_format):
+    """The same series written inline (XML) or with HDF5, then read from another folder."""
+    if data_format == "HDF":
+        pytest.importorskip("h5py")
+    from gelkit.meshio_io import write_xdmf_series
+
+    steps = _steps(solved["eighth"])
+    meshes = [(t, meshio.read(f)) for t, f in steps]
+    files = write_xdmf_series(tmp_path / "s.xdmf", meshes[0][1].points, meshes[0][1].cells,
+                              [(t, m.point_data, m.cell_data) for t, m in meshes], data_format=data_format)
+    assert [f.name for f in files] == ["s.xdmf"] + (["s.h5"] if data_format == "HDF" else [])
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f.name for f in files)   # no temporary
+    _assert_series_equals_the_vtus(*_xdmf_steps(tmp_path / "s.xdmf"), steps)
+
+
+def test_a_run_with_xdmf_output_can_run_again_into_its_folder(tmp_path):
+    """The .xdmf (and .h5) are the run's own files: the next run into the folder replaces them."""
+    from .conftest import cell_case, run_cli
+
+    case = cell_case(tmp_path, solver='formats = ["xdmf"]')
+    for _ in range(2):
+        res = run_cli("run", case, "--out", tmp_path / "run", "--quiet")
+        assert res.exit_code == 0, res.output
+    assert (tmp_path / "run" / "c.xdmf").is_file()

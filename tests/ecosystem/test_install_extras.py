@@ -9,12 +9,13 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parents[2]
 FE_STACK = ("pyamg", "vtk", "vtkmodules", "meshio")
 
-#: run the gelkit CLI with the FE stack's imports refused, then list what got imported
-BLOCKED_CLI = f"""
+#: run the gelkit CLI with the imports of BLOCKED (the FE stack) refused, then list what got imported
+BLOCKED_CLI = """
 import importlib.abc, sys
+BLOCKED = {blocked!r}
 class Block(importlib.abc.MetaPathFinder):
     def find_spec(self, name, path=None, target=None):
-        if name.split(".")[0] in {FE_STACK!r}:
+        if name.split(".")[0] in BLOCKED:
             raise ModuleNotFoundError(f"No module named {{name!r}} (blocked)", name=name)
 sys.meta_path.insert(0, Block())
 from gelkit.cli import app
@@ -24,14 +25,33 @@ except SystemExit as e:
     code = e.code
 except BaseException as e:
     code = getattr(e, "exit_code", 1)
-loaded = sorted(m for m in sys.modules if m.split(".")[0] in {FE_STACK!r})
+loaded = sorted(m for m in sys.modules if m.split(".")[0] in BLOCKED)
 print("LOADED", loaded)
 sys.exit(code)
 """
 
 
-def _blocked(*args, cwd):
-    return subprocess.run([sys.executable, "-c", BLOCKED_CLI, *map(str, args)], cwd=cwd,
+#: a small FE case (hex8, level 0, no error estimate) writing a VTU per step
+TINY_FE = """[scene]
+kind = "cell"
+error_estimate = "none"
+[model]
+kind = "constant-chi"
+[geometry]
+kind = "fiber-cell"
+d = 10.0
+l = 30.0
+L = 30.0
+D_over_d = 3.0
+element = "hex8"
+level = 0
+[solver]
+kind = "hex-fe"
+"""
+
+
+def _blocked(*args, cwd, blocked=FE_STACK):
+    return subprocess.run([sys.executable, "-c", BLOCKED_CLI.format(blocked=blocked), *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=300)
 
 
@@ -59,10 +79,25 @@ def test_gelkit_plugins_without_the_fe_stack_marks_what_needs_it(tmp_path):
     assert rows["mesh-file"].startswith("ERR") and rows["peo"].startswith("ok ")
 
 
-def test_gelkit_mesh_without_vtk_exits_2(tmp_path):
+def test_gelkit_mesh_and_an_fe_run_write_vtus_without_vtk(tmp_path):
+    """VTU files are written with numpy alone: neither needs vtk (nor tries to import it)."""
+    vtk = ("vtk", "vtkmodules")
     res = _blocked("mesh", REPO / "cases" / "fig5_through_fiber.toml", "--out", tmp_path / "m.vtu",
+                   cwd=tmp_path, blocked=vtk)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "LOADED []" in res.stdout and (tmp_path / "m.vtu").is_file()
+    case = tmp_path / "tiny.toml"
+    case.write_text(TINY_FE)
+    res = _blocked("run", case, "--out", tmp_path / "out", "--quiet", cwd=tmp_path, blocked=vtk)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "LOADED []" in res.stdout and len(list((tmp_path / "out" / "cell").glob("*.vtu"))) >= 2
+
+
+def test_gelkit_mesh_to_xdmf_without_meshio_exits_2(tmp_path):
+    res = _blocked("mesh", REPO / "cases" / "fig5_through_fiber.toml", "--out", tmp_path / "m.xdmf",
                    cwd=tmp_path)
-    assert res.returncode == 2 and "gelkit[fe]" in res.stderr, res.stdout + res.stderr
+    assert res.returncode == 2 and "meshio" in res.stderr and "gelkit[fe]" in res.stderr, res.stdout + res.stderr
+    assert not (tmp_path / "m.xdmf").exists()
 
 
 def test_pyproject_puts_the_fe_stack_in_an_extra_that_test_includes():
@@ -72,3 +107,5 @@ def test_pyproject_puts_the_fe_stack_in_an_extra_that_test_includes():
     extras = project["optional-dependencies"]
     assert names(extras["fe"]) == {"pyamg", "vtk", "meshio"}
     assert "gelkit[fe]" in extras["test"]                    # pip install -e ".[test]" brings the FE stack
+    assert names(extras["xdmf"]) == {"gelkit", "h5py"} and "gelkit[fe]" in extras["xdmf"]
+    assert "gelkit[xdmf]" in extras["test"]                  # so the suite tests XDMF with HDF5

@@ -129,7 +129,7 @@ class HexFESolver:
     """Hexahedral FE solver of the fiber-cell contraction (hex8 Q1/P0 or full, hex27 full)."""
 
     #: the ``gelkit[fe]`` extra: AMG, VTU/PVD output, other formats (checked when a case loads)
-    requires_modules: ClassVar[tuple[str, ...]] = ("pyamg", "vtk", "meshio")
+    requires_modules: ClassVar[tuple[str, ...]] = ("pyamg", "meshio")   # VTU output needs no vtk
 
     class Params(StrictModel):
         """Solver section of a case file."""
