@@ -37,7 +37,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from gelkit.mesh import Mesh
-from gelkit.output import atomic_path, atomic_write
+from gelkit.output import atomic_write
 
 
 class VTUContents(NamedTuple):
@@ -71,6 +71,8 @@ def _as_array(name: str, values, n: int) -> np.ndarray:
         a = a.astype(np.uint8)
     if a.dtype.kind not in "fiu":
         raise ValueError(f"data {name!r} has dtype {a.dtype}; VTU arrays are numbers")
+    if a.dtype.str[1:] not in VTK_TYPES:          # float16 (VTK has no half precision)
+        a = a.astype(np.float32)
     a = a.reshape(n, -1) if a.ndim > 1 else a
     if a.ndim == 2 and a.shape[1] == 1:
         a = a[:, 0]
@@ -195,9 +197,9 @@ def write_vtu(path, mesh: Mesh, point_data=None, cell_data=None, field_data=None
     ten = ten if ten in cd and cd[ten].ndim == 2 and cd[ten].shape[1] == 9 else None
 
     out = _Appended()
-    parts = ['<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
-             'byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
-             "  <UnstructuredGrid>\n"]
+    parts = [('<?xml version="1.0"?>\n<VTKFile type="UnstructuredGrid" version="1.0" '
+              'byte_order="LittleEndian" header_type="UInt64" compressor="vtkZLibDataCompressor">\n'
+              "  <UnstructuredGrid>\n")]
     if fd:
         parts.append("    <FieldData>\n")
         parts += [out.element(k, a, "      ", tuples=True) for k, a in fd.items()]

@@ -63,12 +63,12 @@ def fit_grading(length: float, first: float, max_ratio: float = 1.5, n: int | No
     n = max(int(n), 1)
     if n * first >= length or n == 1:
         return n, 1.0
+    from scipy.optimize import brentq  # here: scipy.optimize costs a mesh build ~0.2 s to import
+
     total = lambda q: first * (q ** n - 1.0) / (q - 1.0) - length  # noqa: E731
     hi = 2.0
     while total(hi) < 0:
         hi *= 2.0
-    from scipy.optimize import brentq  # here: scipy.optimize costs a mesh build ~0.2 s to import
-
     return n, brentq(total, 1.0 + 1e-12, hi, xtol=1e-14)
 
 
