@@ -46,11 +46,13 @@ def one_point(text: str, scene_extra: str = "") -> str:
     return text.replace("[scene]\n", "[scene]\n" + scene_extra, 1)
 
 
-def run_once(argv: list[str], tree: Path) -> tuple[float, float]:
-    """(wall, user + sys CPU) of one child process with ``tree`` (and its plugins) first on the path."""
+def run_once(argv: list[str], tree: Path, cwd: Path) -> tuple[float, float]:
+    """(wall, user + sys CPU) of one child process with ``tree`` (and its plugins) first on the
+    path; ``cwd`` outside any source tree (``python -c`` puts the working folder first)."""
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), str(tree / "plugins")]))
     t0 = time.perf_counter()
-    proc = subprocess.Popen(argv, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(argv, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            text=True)
     _pid, status, usage = os.wait4(proc.pid, 0)
     wall = time.perf_counter() - t0
     err = proc.stderr.read()
@@ -84,7 +86,7 @@ def main():
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
     for _ in range(args.repeat):
         for name, (argv, tree) in variants.items():
-            times[name].append(run_once(argv, tree))
+            times[name].append(run_once(argv, tree, tmp))
     load = os.getloadavg()[0]
     print(f"one point of {CASE.name} (D/d = 3), {args.repeat} runs per variant, round-robin; "
           f"load average {load:.1f} on {os.cpu_count()} CPUs")

@@ -79,6 +79,13 @@ def entry_points_of(section: str) -> dict[str, EntryPoint]:
     return dict(found)
 
 
+def rescan() -> None:
+    """Forget the installed plugins read so far (after installing one into a running process)."""
+    _found.clear()
+    _origins.clear()
+    _loaded.clear()
+
+
 def _scan(section: str) -> tuple[dict[str, EntryPoint], list[str]]:
     found: dict[str, EntryPoint] = {}
     duplicates = []

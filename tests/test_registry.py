@@ -135,3 +135,24 @@ def test_a_case_naming_a_broken_plugin_is_refused_with_exit_2(broken_eps, tmp_pa
     assert res.exit_code == 2 and "model.kind: model plugin 'no_params'" in res.output, res.output
     assert "Params" in res.output and "Traceback" not in res.output
     assert not (tmp_path / "out").exists()
+
+
+def test_entry_points_are_read_once_until_rescan(monkeypatch):
+    """The installed plugins are scanned once per process; rescan() reads them again."""
+    calls = []
+    eps = {"gelkit.models": [EntryPoint("good", "gelkit_builtins.models.constant_chi:ConstantChi",
+                                        "gelkit.models")]}
+
+    def fake(group):
+        calls.append(group)
+        return eps.get(group, [])
+
+    monkeypatch.setattr(registry, "entry_points", fake)
+    assert registry.names("model") == ["good"] and registry.names("model") == ["good"]
+    assert calls == ["gelkit.models"]
+    eps["gelkit.models"].append(EntryPoint("new", "gelkit_builtins.models.peo:PEODormidontova", "gelkit.models"))
+    assert registry.names("model") == ["good"]             # installed later: not seen ...
+    registry.rescan()
+    assert registry.names("model") == ["good", "new"]      # ... until rescan()
+    assert calls == ["gelkit.models", "gelkit.models"]
+    registry.rescan()
