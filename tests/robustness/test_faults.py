@@ -208,7 +208,7 @@ def test_a_read_only_folder_is_refused_and_left_as_it_was(cli, kit, tmp_path, tm
 
 
 def test_a_full_disk_fails_the_run_and_leaves_no_running_record(cli, kit, tmpfs):
-    out = tmpfs("36k") / "o"  # room for the first load step's files, not for the second's
+    out = tmpfs("32k") / "o"  # room for the first load step's files, not for the second's
     for attempt in range(2):  # the rerun replaces the failed run (its record is gelkit's)
         proc = cli.run("run", cli.case(kit.FE_CASE), "--out", out, "--quiet")
         assert proc.returncode == 1, proc.stderr
