@@ -47,9 +47,10 @@ AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
 PMG_ELASTIC = True
 #: check_stability counts the negative eigenvalues of an exact factorisation of the reduced tangent
 #: on cells up to this many unknowns (3-D, through-fiber), and estimates the smallest eigenvalue with
-#: AMG-preconditioned LOBPCG above (the direct-solver sizes before the "auto" break-even was
-#: measured on whole runs)
-STABILITY_MAX_DOFS = (8_000, 50_000)
+#: AMG-preconditioned LOBPCG above. The 3-D limit is set from whole runs of the capped l/d = 20
+#: cell (hex27 Q2/P1, refine 2 and 3 of the n_arc = 1 layout, AMG-CG for Newton): the exact check
+#: took 0.50x the CPU time of LOBPCG at 8.2k unknowns and 0.60x at 22k, with the same verdicts
+STABILITY_MAX_DOFS = (25_000, 50_000)
 
 #: a pyamg stage: a name, [name, {options}], or a list of those (one per level)
 Option = str | int | float | bool
