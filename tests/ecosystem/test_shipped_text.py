@@ -114,8 +114,6 @@ def test_help_texts_print_every_bracketed_name():
 #: a run time quoted as a measurement: "Run time: 48 s", "takes 5.2 min", "1.7 min with 1 worker"
 RUN_TIME = re.compile(r"(?i)\brun ?times?\s*(?::|(?:of|was|is)\s+(?:about\s+|~)?\d)|\b(?:takes?|took)\s+(?:about\s+|~)?\d"
                       r"|(?<![\w.])~?\d+(?:\.\d+)?(?:\s(?:s|seconds)|\s?(?:min|minutes|ms|hours?))\b(?![-/\w])")
-#: case files that another change owns (their headers are cleaned there)
-RUN_TIME_ELSEWHERE = {"packing_through_fibers.toml"}
 
 
 def _case_headers():
@@ -129,7 +127,7 @@ def test_no_case_header_or_docstring_quotes_a_run_time():
     """Measured numbers live in the README's generated section (bench/measured.py), not in case
     headers and docstrings, where they go stale."""
     texts = [(p, line, t) for p, line, t in shipped_text() if p.suffix == ".py"]
-    texts += [(p, line, t) for p, line, t in _case_headers() if p.name not in RUN_TIME_ELSEWHERE]
+    texts += [(p, line, t) for p, line, t in _case_headers()]
     bad = [f"{p.relative_to(REPO)}:{line}: {m.group(0)!r} in {t.strip()[:80]!r}"
            for p, line, t in texts for m in RUN_TIME.finditer(t)]
     assert not bad, "quoted run times (put them in bench/measured.py's README section):\n" + "\n".join(bad)

@@ -171,8 +171,8 @@ def merge_map(points: np.ndarray, candidates: np.ndarray, tol: float) -> np.ndar
 
 def pairs_within(x: np.ndarray, tol: float) -> np.ndarray:
     """Every pair (i, j), i < j, of rows of ``x`` (n, 3) at most ``tol`` apart (Euclidean), as
-    an (m, 2) array: what scipy's ``cKDTree(x).query_pairs(tol)`` finds, in numpy (scipy.spatial
-    costs a mesh build ~0.1 s to import). Points are hashed to a grid of spacing ``tol``; two
+    an (m, 2) array: what scipy's ``cKDTree(x).query_pairs(tol)`` finds, in numpy (so that a mesh build
+    does not import scipy.spatial). Points are hashed to a grid of spacing ``tol``; two
     points within ``tol`` lie in the same or a neighbouring grid cell, so the pairs are found
     among the points of each cell and of its 26 neighbours."""
     n = len(x)
