@@ -537,7 +537,7 @@ def build_zperiodic(p: Params) -> Mesh:
     v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
     names = ["D" if not hexagonal else "D/2", "sqrt(3) D/2" if hexagonal else "D/2"]
     sym = {"cell": f"[0, {names[0]}] x [0, {names[1]}] x [0, L]",
-           "mirror_planes": [f"x = 0", f"x = {names[0]}", "y = 0", f"y = {names[1]}"],
+           "mirror_planes": ["x = 0", f"x = {names[0]}", "y = 0", f"y = {names[1]}"],
            "periodic": ["z"]}
     mesh.info.update(
         D=D, L=L, d=p.d, l=l, part="z-periodic", cell="z-periodic", fiber="capped",
