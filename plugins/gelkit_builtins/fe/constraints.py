@@ -113,15 +113,16 @@ def eighth_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
                        {"macro": ["face_" + "xyz"[d] for d in macro_ids], "fixed_faces": macro_fixed.tolist()})
 
 
-def _ride_faces(ps, status, macro_fixed):
+def _ride_faces(ps, status, macro_fixed, axes: str = "xyz", cell: str = "eighth-cell"):
     """A rigid ``fiber_free`` (the hexagonal quarter's fiber at the corner x = a, y = b) translates
-    with the plane faces it touches: u_d = g_d + q_d on all its nodes if it touches face_d; held
-    (u_d = g_d) if it touches sym_d, which also fixes face_d when it touches both (a fiber through
-    the cell). A direction it touches neither is an unknown rigid translation (not supported)."""
+    with the plane faces it touches, along each of ``axes``: u_d = g_d + q_d on all its nodes if it
+    touches face_d; held (u_d = g_d) if it touches sym_d, which also fixes face_d when it touches
+    both (a fiber through the cell). A direction it touches neither is an unknown rigid translation
+    (not supported by the ``cell`` constraints)."""
     body = np.asarray(ps.get("fiber_free", []), dtype=np.int64)
     if len(body) == 0:
         return
-    for d, name in enumerate("xyz"):
+    for d, name in enumerate(axes):
         on_face = np.isin(body, ps[f"face_{name}"]).any()
         on_sym = np.isin(body, ps[f"sym_{name}"]).any()
         if on_sym:
@@ -131,7 +132,7 @@ def _ride_faces(ps, status, macro_fixed):
             status[body, d] = 1 + d
         else:
             raise ValueError(f"fiber_free touches neither sym_{name} nor face_{name}: its rigid "
-                             f"translation along {name} is not supported by the eighth-cell constraints")
+                             f"translation along {name} is not supported by the {cell} constraints")
 
 
 def _periodic_masters(mesh):
@@ -331,17 +332,7 @@ def zperiodic_constraints(mesh, Hg=None, fix_z: bool = False) -> Constraints:
             macro_fixed[d] = True
         status[np.asarray(ps[f"sym_{name}"], dtype=np.int64), d] = -1
     status[fiber, :] = -1
-    for d, name in enumerate("xy"):
-        on_face = np.isin(body, ps[f"face_{name}"]).any()
-        on_sym = np.isin(body, ps[f"sym_{name}"]).any()
-        if on_sym:
-            status[body, d] = -1
-            macro_fixed[d] |= bool(on_face)
-        elif on_face:
-            status[body, d] = 1 + d
-        elif len(body):
-            raise ValueError(f"fiber_free touches neither sym_{name} nor face_{name}: its rigid "
-                             f"translation along {name} is not supported by the z-periodic constraints")
+    _ride_faces(ps, status, macro_fixed, axes="xy", cell="z-periodic")
     status[body, 2] = 3
     for d in range(2):
         if macro_fixed[d]:

@@ -274,7 +274,6 @@ class PackedCell:
                 mesh.point_sets["fiber_free"] = np.flatnonzero(on)
                 mesh.cell_sets.update(face_sets(mesh.cells, {"fiber_free": np.flatnonzero(on)},
                                                 mesh.n_points))
-        q = quality(mesh.points, mesh.cells)
         area = 4 * a * b
         n_fibers = 2 if p.packing == "hexagonal" else 1
         L = p.lengths()[0]
@@ -284,14 +283,22 @@ class PackedCell:
             cell="quarter" if p.part != "whole" else "whole", fiber="through",
             packing=p.packing, fiber_fraction=fiber_fraction(p.packing, D, p.d), cell_area=area,
             element=p.element, level=p.level, refine=p.factor(),
-            min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
-            max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
-            gel_volume_exact=gel_exact, params=p.model_dump())
-        if q["min_jacobian"] <= 0:
-            raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
-                               f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
-        return mesh
+            gel_volume_exact=gel_exact)
+        return _checked(mesh, p)
 
+
+
+def _checked(mesh: Mesh, p: Params) -> Mesh:
+    """Record ``mesh``'s element quality and gel volume in ``mesh.info`` (beside what the builder
+    put there: ``gel_volume_exact``) and refuse an inverted element."""
+    q = quality(mesh.points, mesh.cells)
+    mesh.info.update(min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
+                     max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
+                     params=p.model_dump())
+    if q["min_jacobian"] <= 0:
+        raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
+                           f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
+    return mesh
 
 def ray_blocks(a: float, c: float, r: float, n_arc: int, n_gap: int, q_gap: float,
                z: np.ndarray, order: int) -> list[np.ndarray]:
@@ -426,7 +433,6 @@ def build_capped(p: Params) -> Mesh:
         mesh = _mirror_two_fibers(mesh, p.d / 2, D)
         sym = {"cell": " x ".join(f"[-{hi}, {hi}]" for hi in _box_names(p, len(images))),
                "mirror_planes": [], "periodic": ["x", "y", "z"]}
-    q = quality(mesh.points, mesh.cells)
     parts = 1 if p.part == "whole" else 8
     v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
     gel_exact = 8 * (box[0] * box[1] * box[2] - n_octants * v_fiber / 8) / parts
@@ -441,13 +447,8 @@ def build_capped(p: Params) -> Mesh:
         counts={"w": col.w, "h": col.h, "n_gap": col.n_gap,
                 **{f"n_{k}": len(v) - 1 for k, v in col.lines.items()},
                 "min_break_gap": col.min_break_gap},
-        min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
-        max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
-        gel_volume_exact=gel_exact, params=p.model_dump())
-    if q["min_jacobian"] <= 0:
-        raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
-                           f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
-    return mesh
+        gel_volume_exact=gel_exact)
+    return _checked(mesh, p)
 
 
 def _box_names(p: Params, n_images: int) -> list[str]:
@@ -533,7 +534,6 @@ def build_zperiodic(p: Params) -> Mesh:
     cells = bk.orient_positive(points, cells)
     pairs = {"z": periodic_pairs(points, point_sets["face_z-"], point_sets["face_z+"], 2)}
     mesh = Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)), pairs)
-    q = quality(points, cells)
     v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
     names = ["D" if not hexagonal else "D/2", "sqrt(3) D/2" if hexagonal else "D/2"]
     sym = {"cell": f"[0, {names[0]}] x [0, {names[1]}] x [0, L]",
@@ -547,10 +547,5 @@ def build_zperiodic(p: Params) -> Mesh:
         element=p.element, level=p.level, refine=m,
         counts={"w": w, "h": h, "n_gap": col.n_gap, "n_x": len(col.lines["x"]) - 1,
                 "n_y": len(col.lines["y"]) - 1, "n_z": len(G) - 1},
-        min_scaled_jacobian=q["min_scaled_jacobian"], min_jacobian=q["min_jacobian"],
-        max_aspect_ratio=q["max_aspect_ratio"], gel_volume=q["volume"],
-        gel_volume_exact=box[0] * box[1] * L - v_fiber / 2, params=p.model_dump())
-    if q["min_jacobian"] <= 0:
-        raise RuntimeError(f"packed-cell mesh has an inverted element (min det J = "
-                           f"{q['min_jacobian']:.3g}); parameters {p.model_dump()}")
-    return mesh
+        gel_volume_exact=box[0] * box[1] * L - v_fiber / 2)
+    return _checked(mesh, p)
