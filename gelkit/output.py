@@ -142,11 +142,14 @@ class Manifest:
 
     def add_dir(self, rel: str) -> None:
         with self._lock:
-            parts = Path(rel).parts
-            new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
-            if new:
-                self.dirs |= new
-                self._append({"dirs": sorted(new)})
+            self._add_dirs(Path(rel).parts)
+
+    def _add_dirs(self, parts: tuple) -> None:
+        """Record the folder ``parts`` and its ancestors not yet listed (the lock is held)."""
+        new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
+        if new:
+            self.dirs |= new
+            self._append({"dirs": sorted(new)})
 
     def register(self, path: Path, content: Path) -> None:
         """Record that ``content`` (a complete temporary file) becomes ``path``; called before the
@@ -159,11 +162,7 @@ class Manifest:
             if isinstance(old, dict) and (old.get("size"), old.get("hash")) != (entry["size"], entry["hash"]):
                 entry["prev"] = {"size": old.get("size"), "hash": old.get("hash")}
             self.files[rel] = entry
-            parts = Path(rel).parts[:-1]
-            new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
-            self.dirs |= new
-            if new:
-                self._append({"dirs": sorted(new)})
+            self._add_dirs(Path(rel).parts[:-1])
             self._append({"file": rel} | entry)
 
     def owns(self, rel: str, path: Path) -> str | None:
