@@ -346,7 +346,7 @@ class CellContraction:
                 log[key]["solves"][m]["error"] = est.errors[q]
                 if est.errors[q] <= target:
                     met.append((solved[fam, m]["cpu"], fam, m, est))
-            latest[fam] = (2, estimate(fam, 2).errors[q], CompanionEstimator.nominal(
+            latest[fam] = (2, est.errors[q], CompanionEstimator.nominal(  # est: refine 2's
                 solved[fam, 2]["scene"].geometry, solved[fam, 2]["scene"].solver))
         if not latest:
             raise MemoryError(
