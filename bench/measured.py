@@ -6,7 +6,8 @@ folders) and rewrite the README section between ``<!-- measured:begin -->`` and
         [--grid KEY=V1,V2,...] [--set SECTION.KEY=VALUE] [--only-refine TARGET]   # restricted (recorded)
     python bench/measured.py read CASE [CASE ...] [--runs DIR]  # record existing run folders, render
     python bench/measured.py render                             # rewrite the section from the records
-    python bench/measured.py check                              # exit 1 if the section is not the render
+    python bench/measured.py check                              # exit 1 if a section is not the render
+    python bench/measured.py run STUDY [--note TEXT] [-- ARGS]  # run a bench study (ARGS restrict it)
 
 CASE is a case file's stem (``fig6_capped_fibers``). ``run`` starts ``gelkit run`` in a child
 process into DIR/CASE (default ``runs/measured``) and measures its wall time and the CPU time of
@@ -15,7 +16,15 @@ folder (its run.json, without a CPU time). Either writes the case's record into
 ``bench/measured.json`` (one record per case: the date, the machine, the load average, the gelkit
 commit, the times and the key numbers read from run.json) and renders the README section from
 all records, so a case not rerun keeps its own older date. Nothing in the section is typed by
-hand: ``check`` (and the test suite) compares it with the render of the records."""
+hand: ``check`` (and the test suite) compares it with the render of the records.
+
+A STUDY is a bench script's study (``STUDIES``: the error estimate's honesty, its cost, the
+linear solvers' speed, ...): ``run STUDY [-- ARGS]`` starts the script with ``--json`` (and the
+arguments ARGS, which restrict it: the record says so, ``--note`` in words), measures it the same
+way and records its rows; ``read STUDY`` records an existing ``DIR/STUDY.json``. Studies and the
+packing cases are rendered into blocks of their own README sections, between
+``<!-- measured:BLOCK:begin -->`` and ``<!-- measured:BLOCK:end -->`` (``BLOCKS``); ``check``
+compares every block with its render too."""
 
 from __future__ import annotations
 
@@ -74,12 +83,25 @@ def _time(s) -> str:
 
 
 def render(records: dict) -> str:
-    """The README section from the records (deterministic: sorted by case)."""
+    """The README section from the records (deterministic: sorted by case): the case records
+    that no block of their own renders."""
     out = ["*Written by `python bench/measured.py`; do not edit by hand. Each case says when and "
            "where it was measured; times depend on the machine and its load.*", ""]
+    elsewhere = {n for names in BLOCKS.values() for n in names}
     for name in sorted(records):
+        if name in elsewhere or "case" not in records[name]:
+            continue
         out += render_case(records[name]) + [""]
     return "\n".join(out).strip()
+
+
+def _when(rec: dict) -> str:
+    """Date, commit, machine and load of a record."""
+    m = rec["machine"]
+    return (f"{rec['measured']}, gelkit {rec['commit']}, {m['cpu']} × {m['cores']}, "
+            + ("load average not recorded" if m["load"] is None else
+               f"load average {m['load'][0]:.1f} → {m['load'][1]:.1f}"
+               f"{' (loaded by other jobs)' if max(m['load']) > m['cores'] else ''}"))
 
 
 def render_case(rec: dict) -> list[str]:
@@ -159,6 +181,8 @@ def numbers(info: dict, folder: Path) -> dict:
         out["table"] = [{k: r.get(k) for k in ("variant", "quantity", "extrapolated", "uncertainty",
                                                "order", "order_observed")}
                         for r in s["richardson"] if r.get("quantity") == "A"]
+    if info.get("case_name") == "packing_through_fibers" and "rows" in s:
+        out["packing_rows"] = packing_rows(s)
     out["notes"] = paper_notes(info.get("case_name", ""), out)
     return out
 
@@ -253,6 +277,246 @@ def paper_notes(name: str, n: dict) -> list[str]:
                                                               else f"|alpha_par - 1| <= {d:.0e}.")(
                          max(abs(r["alpha_par"] - 1) for r in rows)))
     return notes
+
+
+# ----------------------------------------------------------------------------- bench studies
+
+
+#: bench studies: name -> (what it measures, script, its arguments); ``run STUDY`` adds --json
+STUDIES = {
+    "error_honesty": ("estimate / true error of the per-run error estimate on the validation cells",
+                      "bench/bench_error_estimate.py", ("honesty",)),
+    "error_tol": ("how far the quantities move between Newton tolerance tol and 1e-13",
+                  "bench/bench_error_estimate.py", ("tol",)),
+    "error_cost": ("cost of the per-run error estimate on the shipped cases' discretisations",
+                   "bench/bench_error_estimate.py", ("cost",)),
+    "linear_speed": ("error against CPU time per mesh and linear solver, Fig. 7 and Fig. 5 cells",
+                     "bench/bench_fe.py", ()),
+    "linear_auto": ("direct against AMG-CG on whole runs (where linear = \"auto\" switches)",
+                    "bench/bench_auto.py", ()),
+}
+#: README blocks besides the main section: block -> the records it renders (studies or cases)
+BLOCKS = {
+    "error-estimate": ["error_honesty", "error_cost", "error_tol"],
+    "linear-solvers": ["linear_speed", "linear_auto"],
+    "packing": ["packing_through_fibers", "packing_stagger", "packing_capped_fraction"],
+}
+
+
+def markers(block: str) -> tuple[str, str]:
+    return f"<!-- measured:{block}:begin -->", f"<!-- measured:{block}:end -->"
+
+
+def replace_block(text: str, block: str, body: str) -> str:
+    """``text`` with block ``block`` replaced by ``body`` (exactly one marker pair needed)."""
+    b, e = markers(block)
+    if text.count(b) != 1 or text.count(e) != 1 or text.index(b) > text.index(e):
+        raise ValueError(f"the text needs exactly one {b} ... {e} pair")
+    head, rest = text.split(b)
+    _old, tail = rest.split(e)
+    return f"{head}{b}\n{body.strip()}\n{e}{tail}"
+
+
+def block_of(text: str, block: str) -> str:
+    b, e = markers(block)
+    return text.split(b)[1].split(e)[0].strip()
+
+
+def render_block(block: str, records: dict) -> str:
+    """Block ``block`` from the records; a record not measured says how to produce it."""
+    out = ["*Written by `python bench/measured.py`; do not edit by hand.*"]
+    for name in BLOCKS[block]:
+        rec = records.get(name)
+        out.append("")
+        if rec is None:
+            what = STUDIES[name][0] if name in STUDIES else f"`cases/{name}.toml`"
+            out.append(f"**{what}**: not measured by this version; `python bench/measured.py run {name}` "
+                       "measures it and writes it here.")
+            continue
+        out += (render_study(rec) if "study" in rec else RENDER_CASE_BLOCK.get(name, render_case)(rec))
+    return "\n".join(out).strip()
+
+
+def render_study(rec: dict) -> list[str]:
+    head = (f"**{rec['title']}** (`python bench/measured.py run {rec['study']}`: `{rec['script']}"
+            f"{' ' + ' '.join(rec['args']) if rec['args'] else ''}`)"
+            + (f", restricted: {rec['restricted']}" if rec.get("restricted") else "")
+            + f", {_when(rec)}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}, one process at a time"
+            + (f"; the script exited {rec['returncode']}" if rec.get("returncode") else "") + ".")
+    return [head, ""] + STUDY_RENDER[rec["study"]](rec["rows"])
+
+
+def _range(xs) -> str:
+    xs = [x for x in xs if x is not None and math.isfinite(x)]
+    return "–" if not xs else f"{min(xs):.2f}–{max(xs):.2f}"
+
+
+_FORM = {("hex8", "mixed"): "hex8 Q1/P0", ("hex27", "mixed"): "hex27 Q2/P1", ("hex27", "full"): "hex27 full",
+         ("hex8", "full"): "hex8 full"}
+
+
+def render_honesty(rows: list[dict]) -> list[str]:
+    out = ["| cell (d = 10 nm) | discretisation | run refine | companions | estimate / true error "
+           "(α⊥, α∥, A) | at order p − 1 / p + 1 (A) | companion CPU / run CPU | true error from |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        rat = ", ".join(f"{q} {v:.2f}" for q, v in r["ratio"].items())
+        alt = f"{r['ratio_lower'].get('A', math.nan):.2f} / {r['ratio_higher'].get('A', math.nan):.2f}"
+        ref = (f"{_FORM[r['element'], r['formulation']]} refine {' '.join(map(str, r['reference']))}"
+               + ("" if all(r["reference_ok"].values()) else " (not much finer than the error: "
+                  + ", ".join(q for q, ok in r["reference_ok"].items() if not ok) + ")"))
+        out.append(f"| {r['cell']} | {_FORM[r['element'], r['formulation']]} (p = {r['nominal']:g}) | {r['refine']} | "
+                   f"{' '.join(map(str, r['companions']))} | {rat} | {alt} | {r['companion_cpu_over_run']:.2f} | {ref} |")
+    capped = lambda r: "l/d=" in r["cell"]  # noqa: E731
+    main = [r for r in rows if (r["element"], r["formulation"]) != ("hex27", "full")]
+    full = [r for r in rows if (r["element"], r["formulation"]) == ("hex27", "full") and capped(r)]
+    vals = lambda rs, key="ratio": [v for r in rs for v in r[key].values()]  # noqa: E731
+    allv = vals(rows)
+    out += ["", f"{len(allv)} ratios, {sum(1 / 3 <= v <= 3 for v in allv)} of them within a factor of 3. "
+            f"hex8 and hex27 Q2/P1: {len(vals(main))} ratios in {_range(vals(main))} (through fibers "
+            f"{_range(vals([r for r in main if not capped(r)]))}, capped cells {_range(vals([r for r in main if capped(r)]))}). "
+            f"Capped hex27 full integration: {len(vals(full))} ratios in {_range(vals(full))}; with its nominal "
+            f"order one lower they would be {_range(vals(full, 'ratio_lower'))}, one higher "
+            f"{_range(vals(full, 'ratio_higher'))}. Observed orders of the references (A, every consecutive "
+            "triple): " + "; ".join(f"{r['cell']} {_FORM[r['element'], r['formulation']]} "
+                                    + ", ".join(f"{o:.2f}" for o in r["observed_orders"])
+                                    for r in rows if r["refine"] == 1 and r["observed_orders"]) + "."]
+    return out
+
+
+def render_tol(rows: list[dict]) -> list[str]:
+    cells = sorted({r["cell"] for r in rows})
+    tols = sorted({r["tol"] for r in rows}, reverse=True)
+    by = {(r["cell"], r["tol"]): r["max_dQ_over_tol"] for r in rows}
+    out = ["| hex8 Q1/P0 refine 2, largest abs(dQ) / tol against tol = 1e-13 | "
+           + " | ".join(f"tol {t:g}" for t in tols) + " |", "| --- |" + " ---: |" * len(tols)]
+    out += [f"| {c} | " + " | ".join(f"{by.get((c, t), math.nan):.1e}" for t in tols) + " |" for c in cells]
+    return out + ["", f"Largest: {max(by.values()):.2g} × tol."]
+
+
+def render_cost(rows: list[dict]) -> list[str]:
+    out = ["| cell and mesh | unknowns | estimate / run (wall, same process) | estimated abs(dA) | companions |",
+           "| --- | ---: | ---: | ---: | --- |"]
+    out += [f"| {r['cell']} | {r['unknowns']} | {r['estimate_over_run']:.2f} | {_e(r['err_A'])} | {r['method']} |"
+            for r in rows]
+    return out
+
+
+def render_linear_speed(rows: list[dict]) -> list[str]:
+    import collections
+
+    out = []
+    by_case = collections.defaultdict(list)
+    for r in rows:
+        by_case[r["case"]].append(r)
+    names = {"capped_ld20": "Fig. 7 cell (l/d = 20, L/l = 2, D = 40 nm), hex27 Q2/P1",
+             "through_Dd3": "Fig. 5 cell (D/d = 3), hex27 full"}
+    for case, rs in by_case.items():
+        today = {r["today_of"]: r for r in rs if "today" in r["label"]}
+        out += [f"| {names.get(case, case)} | unknowns | abs(dA) | CPU s | peak MB | Newton / CG | "
+                "CPU / default on the same mesh |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        for r in sorted(rs, key=lambda r: (r.get("unknowns", 0), r.get("cpu", 0.0))):
+            if "failed" in r:
+                out.append(f"| {r['label']} | failed: {r['failed']} | | | | | |")
+                continue
+            t = today.get(r["today_of"])
+            ratio = r["cpu"] / t["cpu"] if t and "failed" not in t else math.nan
+            label = r["label"].replace("today (auto, VTU every step)", "default (linear = \"auto\", a VTU file per step)")
+            out.append(f"| {label}{' (front)' if r.get('front') else ''} | {r['unknowns']} | {r['dA']:.1e} | "
+                       f"{r['cpu']:.1f} | {r['MB']:.0f} | {r['newton']} / {r['krylov']} | {ratio:.2f} |")
+        out.append("")
+    out.append("abs(dA) is against the Richardson value of A of each cell (`bench/bench_fe.py`); "
+               "\"front\": no other row has both a smaller error and less CPU time; every row is its own process "
+               "(imports and mesh included), single-threaded.")
+    return out
+
+
+def render_auto(rows: list[dict]) -> list[str]:
+    out = ["| cell | element | mesh | unknowns | direct CPU s | AMG CPU s | direct / AMG | abs(A_direct − A_AMG) |",
+           "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: |"]
+    out += [f"| {r['case']} | {r['element']} | {json.dumps(r['mesh'])} | {r['unknowns']} | {r['direct_cpu']:.1f} | "
+            f"{r['amg_cpu']:.1f} | {r['direct_over_amg']:.2f} | {r['dA']:.1e} |" for r in rows]
+    return out
+
+
+STUDY_RENDER = {"error_honesty": render_honesty, "error_tol": render_tol, "error_cost": render_cost,
+                "linear_speed": render_linear_speed, "linear_auto": render_auto}
+
+
+def render_packing_through(rec: dict) -> list[str]:
+    """Square against hexagonal through-fiber packing: alpha_perp of each (fraction, packing)
+    extrapolated over its refines (Richardson, observed order), and hexagonal minus square with
+    the sum of both uncertainties."""
+    lines = render_case(rec)[:1]
+    rows = rec["numbers"].get("packing_rows") or []
+    if not rows:
+        return lines + ["", "(the record has no per-point rows)"]
+    lines += ["", "| fiber fraction | α⊥ square | α⊥ hexagonal | hexagonal − square | ± (sum of both) | "
+              "observed order (square, hexagonal) |", "| ---: | ---: | ---: | ---: | ---: | --- |"]
+    for r in rows:
+        lines.append(f"| {r['fraction']:g} | {r['square']:.6f} | {r['hexagonal']:.6f} | {r['diff']:.1e} | "
+                     f"{r['err']:.1e} | {_f(r['order_square'], 3)}, {_f(r['order_hexagonal'], 3)} |")
+    return lines
+
+
+RENDER_CASE_BLOCK = {"packing_through_fibers": render_packing_through}
+
+
+def packing_rows(s: dict) -> list[dict]:
+    """Per fiber fraction: each packing's alpha_perp extrapolated over its refines."""
+    from gelkit_builtins.richardson import richardson
+
+    ok = [r for r in s["rows"] if r.get("status") == "ok"]
+    out = []
+    for frac in sorted({r["geometry.fiber_fraction"] for r in ok}):
+        ext = {}
+        for pk in ("square", "hexagonal"):
+            rs = sorted((r for r in ok if r["geometry.fiber_fraction"] == frac and r["geometry.packing"] == pk),
+                        key=lambda r: r["geometry.refine"])
+            if len(rs) < 2:
+                break
+            ext[pk] = richardson([r["alpha_perp"] for r in rs], [1 / r["geometry.refine"] for r in rs], nominal=2.0)
+        if len(ext) == 2:
+            out.append({"fraction": frac, "square": ext["square"]["value"], "hexagonal": ext["hexagonal"]["value"],
+                        "diff": ext["hexagonal"]["value"] - ext["square"]["value"],
+                        "err": ext["square"]["uncertainty"] + ext["hexagonal"]["uncertainty"],
+                        "order_square": ext["square"]["order"], "order_hexagonal": ext["hexagonal"]["order"]})
+    return out
+
+
+def run_study(name: str, runs: Path, extra: list[str], note: str = "") -> dict:
+    """Run bench study ``name`` (``STUDIES``) with ``--json`` into DIR/name.json and record it."""
+    if name not in STUDIES:
+        sys.exit(f"measured.py: no study {name!r}; the studies are {', '.join(sorted(STUDIES))}")
+    _title, script, args = STUDIES[name]
+    runs.mkdir(parents=True, exist_ok=True)
+    out = runs / f"{name}.json"
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
+           "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "plugins")])}
+    load0, at = os.getloadavg()[0], commit()
+    r0, t0 = resource.getrusage(resource.RUSAGE_CHILDREN), time.perf_counter()
+    proc = subprocess.run([sys.executable, str(REPO / script), *args, *extra, "--json", str(out)], cwd=REPO, env=env)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    times = {"wall_s": wall, "cpu_s": (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime),
+             "load": [load0, os.getloadavg()[0]], "commit": at, "restricted": note or " ".join(extra),
+             "returncode": proc.returncode, "argv": [*args, *extra]}
+    (runs / f"{name}.times.json").write_text(json.dumps(times))
+    return study_record(name, runs)
+
+
+def study_record(name: str, runs: Path) -> dict:
+    """The record of study ``name`` from DIR/name.json and the times ``run`` kept beside it."""
+    title, script, args = STUDIES[name]
+    data, times = runs / f"{name}.json", runs / f"{name}.times.json"
+    if not data.is_file():
+        sys.exit(f"measured.py: {name}: no {data} (the study wrote no rows)")
+    t = json.loads(times.read_text()) if times.is_file() else {}
+    return {"study": name, "title": title, "script": script, "args": t.get("argv", list(args)),
+            "measured": time.strftime("%Y-%m-%d", time.gmtime(data.stat().st_mtime)),
+            "machine": machine(tuple(t["load"]) if t.get("load") else None), "commit": t.get("commit") or commit(),
+            "wall_s": t.get("wall_s"), "cpu_s": t.get("cpu_s"), "restricted": t.get("restricted", ""),
+            "returncode": t.get("returncode", 0), "rows": json.loads(data.read_text())}
 
 
 # ----------------------------------------------------------------------------- records
@@ -373,13 +637,34 @@ def load_records() -> dict:
 
 def write(records: dict) -> None:
     RECORDS.write_text(json.dumps(records, indent=1, sort_keys=True) + "\n")
-    README.write_text(replace_section(README.read_text(), render(records)))
+    README.write_text(rendered(README.read_text(), records))
+
+
+def rendered(text: str, records: dict) -> str:
+    """``text`` (the README) with the main section and every block rewritten from the records."""
+    text = replace_section(text, render(records))
+    for block in BLOCKS:
+        text = replace_block(text, block, render_block(block, records))
+    return text
+
+
+def differences(text: str, records: dict) -> list[str]:
+    """The sections of ``text`` that are not the render of the records (markers missing count)."""
+    bad = [] if section_of(text) == render(records).strip() else ["measured"]
+    for block in BLOCKS:
+        b, e = markers(block)
+        if text.count(b) != 1 or text.count(e) != 1 or block_of(text, block) != render_block(block, records):
+            bad.append(f"measured:{block}")
+    return bad
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    extra = argv[argv.index("--") + 1:] if "--" in argv else []
+    argv = argv[:argv.index("--")] if "--" in argv else argv
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("action", choices=["run", "read", "render", "check"])
-    ap.add_argument("cases", nargs="*")
+    ap.add_argument("cases", nargs="*", help="case stems or bench studies (" + ", ".join(STUDIES) + ")")
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "measured")
     ap.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2,...",
                     help="run with this sweep grid instead of the case's (the record says so)")
@@ -387,16 +672,20 @@ def main(argv=None) -> int:
                     help="run with this setting (a TOML value) instead of the case's (recorded)")
     ap.add_argument("--only-refine", action="append", default=[], metavar="TARGET",
                     help="keep only the case's refine searches of TARGET (e.g. A)")
+    ap.add_argument("--note", default="", help="a study run with arguments: what they restrict, in words")
     a = ap.parse_args(argv)
     records = load_records()
     if a.action == "check":
-        same = section_of(README.read_text()) == render(records).strip()
-        print("README section matches bench/measured.json" if same else
-              "README section differs from the render of bench/measured.json: run "
+        bad = differences(README.read_text(), records)
+        print("README sections match bench/measured.json" if not bad else
+              f"README {', '.join(bad)} differ from the render of bench/measured.json: run "
               "`python bench/measured.py render`")
-        return 0 if same else 1
+        return 0 if not bad else 1
     for name in a.cases:
-        rec = run(name, a.runs, a.grid, a.only_refine, a.settings) if a.action == "run" else record(name, a.runs / name)
+        if name in STUDIES:
+            rec = run_study(name, a.runs, extra, a.note) if a.action == "run" else study_record(name, a.runs)
+        else:
+            rec = run(name, a.runs, a.grid, a.only_refine, a.settings) if a.action == "run" else record(name, a.runs / name)
         print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
         records = load_records() | {name: rec}   # another measured.py may have written meanwhile
         write(records)
