@@ -94,7 +94,9 @@ def main(argv=None):
     ap.add_argument("--refine", type=int, nargs="*", default=None,
                     help="subdivision factors instead of levels (refine 4, 8 = levels 2, 3; hex8 refine 11: 1.07M unknowns)")
     ap.add_argument("--p-multigrid", action="store_true", help="hex27 only")
+    ap.add_argument("--json", default=None, help="write the rows (bench/measured.py run amg_scaling)")
     args = ap.parse_args(argv)
+    rows = []
     formulation = "mixed"
     print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8 (one thread; CPU times)")
     print(f"{'refine' if args.refine else 'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
@@ -107,6 +109,13 @@ def main(argv=None):
                       level if kind == "refine" else None)
         per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
         base = base or (r["iterations"], per)
+        rows.append({kind: level, **{k: v for k, v in r.items() if k != "levels"}, "n_levels": r["levels"],
+                     "ns_per_unknown_vcycle": per, "element": args.element})
+        if args.json:   # after every size: an interrupted study keeps what it finished
+            import json
+
+            with open(args.json, "w") as fh:
+                json.dump(rows, fh, indent=1)
         print(f"{level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / base[0]:6.2f} {r['levels']:>6} "
               f"{r['complexity']:5.2f} {r['vcycle_cpu']:9.4f} {per:10.1f} {per / base[1]:6.2f} "
               f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f} {r['fine_nnz_per_row']:7.1f} "

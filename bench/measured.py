@@ -294,11 +294,13 @@ STUDIES = {
                      "bench/bench_fe.py", ()),
     "linear_auto": ("direct against AMG-CG on whole runs (where linear = \"auto\" switches)",
                     "bench/bench_auto.py", ()),
+    "amg_scaling": ("AMG-CG against problem size, one tangent of the Fig. 7 cell, hex8 Q1/P0",
+                    "bench/bench_amg_scaling.py", ("--refine", "1", "2", "4", "8")),
 }
 #: README blocks besides the main section: block -> the records it renders (studies or cases)
 BLOCKS = {
     "error-estimate": ["error_honesty", "error_cost", "error_tol"],
-    "linear-solvers": ["linear_speed", "linear_auto"],
+    "linear-solvers": ["linear_speed", "linear_auto", "amg_scaling"],
     "packing": ["packing_through_fibers", "packing_stagger", "packing_capped_fraction"],
 }
 
@@ -439,7 +441,24 @@ def render_auto(rows: list[dict]) -> list[str]:
     return out
 
 
-STUDY_RENDER = {"error_honesty": render_honesty, "error_tol": render_tol, "error_cost": render_cost,
+def render_scaling(rows: list[dict]) -> list[str]:
+    out = ["| refine | unknowns | CG iterations (to 1e-8) | levels | operator complexity | V-cycle CPU ns per unknown | "
+           "hierarchy kB per unknown | peak kB per unknown | finest nonzeros per row | Gauss–Seidel ns per nonzero |",
+           "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    out += [f"| {r.get('refine', r.get('level'))} | {r['unknowns']} | {r['iterations']} | {r['n_levels']} | "
+            f"{r['complexity']:.2f} | {r['ns_per_unknown_vcycle']:.0f} | {r['hierarchy_B_per_unknown'] / 1e3:.1f} | "
+            f"{r['peak_B_per_unknown'] / 1e3:.1f} | {r['fine_nnz_per_row']:.0f} | {r['fine_smoother_ns_per_nnz']:.1f} |"
+            for r in rows]
+    if len(rows) >= 2:
+        a, b = rows[0], rows[-1]
+        out += ["", f"From {a['unknowns']} to {b['unknowns']} unknowns: CG iterations × "
+                f"{b['iterations'] / a['iterations']:.2f}, V-cycle CPU per unknown × "
+                f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} (one process, so the larger sizes "
+                "also pay for the cache; peak memory per unknown is the process's peak so far)."]
+    return out
+
+
+STUDY_RENDER = {"amg_scaling": render_scaling, "error_honesty": render_honesty, "error_tol": render_tol, "error_cost": render_cost,
                 "linear_speed": render_linear_speed, "linear_auto": render_auto}
 
 
