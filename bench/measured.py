@@ -183,6 +183,11 @@ def numbers(info: dict, folder: Path) -> dict:
                         for r in s["richardson"] if r.get("quantity") == "A"]
     if info.get("case_name") == "packing_through_fibers" and "rows" in s:
         out["packing_rows"] = packing_rows(s)
+    elif info.get("case_name", "").startswith("packing_") and "rows" in s:   # capped packings: every point
+        swept = list((case.get("sweep") or {}).get("parameters", {}))
+        keys = swept + [k for q in ("A", "alpha_par", "alpha_x", "alpha_y", "A_y")
+                        for k in (q, "err_" + ("alpha_perp" if q == "alpha_x" else q))]
+        out["points_table"] = [{k: r.get(k) for k in keys} for r in s["rows"] if r.get("status") == "ok"]
     out["notes"] = paper_notes(info.get("case_name", ""), out)
     return out
 
@@ -478,7 +483,41 @@ def render_packing_through(rec: dict) -> list[str]:
     return lines
 
 
-RENDER_CASE_BLOCK = {"packing_through_fibers": render_packing_through}
+def render_packing_capped(rec: dict) -> list[str]:
+    """Capped fibers in packings: every point, then the stagger's and the packing's effect on A
+    (differences of points of one run) against the sum of both points' error estimates."""
+    lines = render_case(rec)
+    pts = rec["numbers"].get("points_table") or []
+    if not pts or "geometry.stagger" not in pts[0] or "geometry.fiber_fraction" in pts[0] and len(
+            {p["geometry.fiber_fraction"] for p in pts}) > 1:
+        return lines
+    keys = list(pts[0])
+    lines += ["", "| " + " | ".join(k.split(".")[-1] for k in keys) + " |", "|" + " --- |" * len(keys)]
+    lines += ["| " + " | ".join(_cell(r, k) for k in keys) + " |" for r in pts]
+    at = {(p["geometry.stagger"], p.get("geometry.L_over_l"), p["geometry.packing"]): p for p in pts}
+
+    def diff(a, b):
+        if a is None or b is None or a.get("err_A") is None or b.get("err_A") is None:
+            return None
+        d, e = b["A"] - a["A"], a["err_A"] + b["err_A"]
+        return f"{d:+.4f} ± {e:.4f} ({'resolved' if abs(d) > e else 'not resolved'})"
+
+    ss = sorted({k[0] for k in at})
+    out = []
+    for L in sorted({k[1] for k in at if k[1] is not None}):
+        for pk in ("square", "hexagonal"):
+            d = diff(at.get((ss[0], L, pk)), at.get((ss[-1], L, pk)))
+            if d and len(ss) > 1:
+                out.append(f"L/l = {L:g}, {pk}: stagger {ss[0]:g} → {ss[-1]:g} changes A by {d}")
+        for st in ss:
+            d = diff(at.get((st, L, "square")), at.get((st, L, "hexagonal")))
+            if d:
+                out.append(f"L/l = {L:g}, stagger {st:g}: hexagonal − square A = {d}")
+    return lines + ([""] + ["; ".join(out) + "."] if out else [])
+
+
+RENDER_CASE_BLOCK = {"packing_through_fibers": render_packing_through, "packing_stagger": render_packing_capped,
+                     "packing_capped_fraction": render_packing_capped}
 
 
 def packing_rows(s: dict) -> list[dict]:

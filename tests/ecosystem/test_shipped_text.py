@@ -162,6 +162,47 @@ def test_the_measured_section_is_the_generators_output():
     assert records, "bench/measured.json has no records"
     assert m.section_of(readme) == m.render(records).strip()
     assert m.replace_section(readme, m.render(records)) == readme
+    assert m.differences(readme, records) == [], "a generated block is not its render"
+    assert m.rendered(readme, records) == readme
+
+
+def test_every_generated_block_renders_and_rewrites_in_place():
+    """Each study's block renders from a record (and says how to measure a missing one); replacing
+    a block leaves the text around it and is idempotent."""
+    m = _measured()
+    for block, names in m.BLOCKS.items():
+        empty = m.render_block(block, {})
+        assert all(f"python bench/measured.py run {n}" in empty for n in names)
+        b, e = m.markers(block)
+        text = f"before\n{b}\nold\n{e}\nafter\n"
+        once = m.replace_block(text, block, empty)
+        assert once.startswith("before\n") and once.endswith("after\n") and m.block_of(once, block) == empty
+        assert m.replace_block(once, block, empty) == once
+    import pytest
+
+    with pytest.raises(ValueError):
+        m.replace_block("no markers", "packing", "x")
+
+
+def _section(readme: str, title: str) -> str:
+    start = readme.index(title)
+    nxt = re.search(r"(?m)^#{1,3} ", readme[start + len(title):])
+    return readme[start:start + len(title) + (nxt.start() if nxt else len(readme))]
+
+
+def test_sections_with_generated_numbers_quote_no_run_time_by_hand():
+    """The error-estimate, linear-solver and packing prose around the generated blocks quotes no
+    measured time: those live in the blocks."""
+    m = _measured()
+    readme = (REPO / "README.md").read_text()
+    for block in m.BLOCKS:
+        b, e = m.markers(block)
+        readme = readme.split(b)[0] + readme.split(e)[1]
+    texts = [_section(readme, "### Error estimate of a cell run"), _section(readme, "## Linear solvers and speed"),
+             readme[readme.index("Fiber packing (`packing_through_fibers.toml`"):readme.index("Scenes and their parameters")]]
+    bad = [mt.group(0) for t in texts for mt in RUN_TIME.finditer(t)]
+    bad += [mt.group(0) for t in texts for mt in re.finditer(r"\d(?:\.\d+)?x\b|\d(?:\.\d+)?×|\d+(?:\.\d+)? ?%", t)]
+    assert not bad, f"hand-typed measurements outside the generated blocks: {bad}"
 
 
 def test_the_measured_section_rewrites_in_place_idempotently():
