@@ -35,6 +35,7 @@ import os
 import platform
 import re
 import resource
+import shlex
 import subprocess
 import sys
 import time
@@ -346,7 +347,7 @@ def render_block(block: str, records: dict) -> str:
 
 def render_study(rec: dict) -> list[str]:
     head = (f"**{rec['title']}** (`python bench/measured.py run {rec['study']}`: `{rec['script']}"
-            f"{' ' + ' '.join(rec['args']) if rec['args'] else ''}`)"
+            f"{' ' + shlex.join(rec['args']) if rec['args'] else ''}`)"
             + (f", restricted: {rec['restricted']}" if rec.get("restricted") else "")
             + f", {_when(rec)}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}, one process at a time"
             + (f"; the script exited {rec['returncode']}" if rec.get("returncode") else "") + ".")
@@ -375,19 +376,23 @@ def render_honesty(rows: list[dict]) -> list[str]:
         out.append(f"| {r['cell']} | {_FORM[r['element'], r['formulation']]} (p = {r['nominal']:g}) | {r['refine']} | "
                    f"{' '.join(map(str, r['companions']))} | {rat} | {alt} | {r['companion_cpu_over_run']:.2f} | {ref} |")
     capped = lambda r: "l/d=" in r["cell"]  # noqa: E731
-    main = [r for r in rows if (r["element"], r["formulation"]) != ("hex27", "full")]
-    full = [r for r in rows if (r["element"], r["formulation"]) == ("hex27", "full") and capped(r)]
+    is_full = lambda r: (r["element"], r["formulation"]) == ("hex27", "full")  # noqa: E731
+    main = [r for r in rows if not is_full(r)]
+    full = [r for r in rows if is_full(r) and capped(r)]
     vals = lambda rs, key="ratio": [v for r in rs for v in r[key].values()]  # noqa: E731
     allv = vals(rows)
-    out += ["", f"{len(allv)} ratios, {sum(1 / 3 <= v <= 3 for v in allv)} of them within a factor of 3. "
-            f"hex8 and hex27 Q2/P1: {len(vals(main))} ratios in {_range(vals(main))} (through fibers "
+    out += ["", "With two companions the order observed on the three meshes is used when it lies within a "
+            "factor 2 of the nominal one, so the other orders change nothing there.", "",
+            f"{len(allv)} ratios, {sum(1 / 3 <= v <= 3 for v in allv)} of them within a factor of 3. "
+            f"hex8 Q1/P0 and hex27 Q2/P1: {len(vals(main))} ratios in {_range(vals(main))} (through fibers "
             f"{_range(vals([r for r in main if not capped(r)]))}, capped cells {_range(vals([r for r in main if capped(r)]))}). "
-            f"Capped hex27 full integration: {len(vals(full))} ratios in {_range(vals(full))}; with its nominal "
-            f"order one lower they would be {_range(vals(full, 'ratio_lower'))}, one higher "
-            f"{_range(vals(full, 'ratio_higher'))}. Observed orders of the references (A, every consecutive "
-            "triple): " + "; ".join(f"{r['cell']} {_FORM[r['element'], r['formulation']]} "
-                                    + ", ".join(f"{o:.2f}" for o in r["observed_orders"])
-                                    for r in rows if r["refine"] == 1 and r["observed_orders"]) + "."]
+            f"hex27 full integration: through fibers {_range(vals([r for r in rows if is_full(r) and not capped(r)]))}; "
+            f"capped cells {len(vals(full))} ratios in {_range(vals(full))}, which the nominal order one lower "
+            f"would make {_range(vals(full, 'ratio_lower'))} and one higher {_range(vals(full, 'ratio_higher'))}.",
+            "", "Observed orders of the references (A, every consecutive triple): "
+            + "; ".join(f"{r['cell']} {_FORM[r['element'], r['formulation']]} "
+                        + ", ".join(f"{o:.2f}" for o in r["observed_orders"])
+                        for r in rows if r["refine"] == 1 and r["observed_orders"]) + "."]
     return out
 
 
@@ -570,7 +575,13 @@ def study_record(name: str, runs: Path) -> dict:
     if not data.is_file():
         sys.exit(f"measured.py: {name}: no {data} (the study wrote no rows)")
     t = json.loads(times.read_text()) if times.is_file() else {}
-    return {"study": name, "title": title, "script": script, "args": t.get("argv", list(args)),
+    argv = list(t.get("argv", args))
+    if argv and argv[0].endswith(".py"):   # started by hand: the script's own path
+        argv = argv[1:]
+    if "--json" in argv:
+        i = argv.index("--json")
+        argv = argv[:i] + argv[i + 2:]
+    return {"study": name, "title": title, "script": script, "args": argv,
             "measured": time.strftime("%Y-%m-%d", time.gmtime(data.stat().st_mtime)),
             "machine": machine(tuple(t["load"]) if t.get("load") else None), "commit": t.get("commit") or commit(),
             "wall_s": t.get("wall_s"), "cpu_s": t.get("cpu_s"), "restricted": t.get("restricted", ""),
