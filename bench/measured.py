@@ -107,8 +107,10 @@ def _when(rec: dict) -> str:
 
 def render_case(rec: dict) -> list[str]:
     m = rec["machine"]
+    # sweep.workers only changes how the points share the machine (the workers are given below)
+    note = "; ".join(p for p in (rec.get("restricted") or "").split("; ") if p and not p.startswith("sweep.workers ="))
     lines = [f"**`{rec['case']}.toml`** ({rec['title']})"
-             + (f", restricted to {rec['restricted']}" if rec.get("restricted") else "")
+             + (f", restricted to {note}" if note else "")
              + f", {rec['measured']}, gelkit {rec['commit']}, "
              f"{m['cpu']} × {m['cores']}, "
              + ("load average not recorded" if m["load"] is None else
@@ -116,7 +118,7 @@ def render_case(rec: dict) -> list[str]:
                 f"{' (loaded by other jobs)' if max(m['load']) > m['cores'] else ''}")
              + ": "
              f"wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}"
-             + (f", {rec['workers']} workers" if rec.get("workers") else "")
+             + (f", {rec['workers']} worker{'s' if rec['workers'] != 1 else ''}" if rec.get("workers") else "")
              + (f" (resumed: {rec['reused_points']} points were run by an earlier, interrupted run and "
                 "are not in these times)" if rec.get("reused_points") else "")
              + f"; status {rec['status']}."]
@@ -214,11 +216,11 @@ def sweep_numbers(s: dict, case: dict) -> dict:
            "max_err_A_at": None if worst is None else ", ".join(f"{k.split('.')[-1]} = {_f(worst[k])}" for k in swept),
            "estimate_share": est_s / run if run > 0 else None,
            "refined": [refined_row(f, swept, refine) for f in s.get("refined", [])]}
-    if len(swept) == 1 and len(ok) <= 16:   # a one-parameter sweep: its curve in full
-        x = swept[0]
-        keys = [x] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
+    if ok and (len(swept) == 1 and len(ok) <= 16 or len(swept) == 2 and len(ok) <= 24):   # its curves in full
+        keys = swept[::-1] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
         out["row_keys"] = keys
-        out["rows"] = [{k: r.get(k) for k in keys} for r in sorted(ok, key=lambda r: r[x])]
+        out["rows"] = [{k: r.get(k) for k in keys} for r in sorted(ok, key=lambda r: [str(r[x]) if isinstance(
+            r[x], str) else r[x] for x in swept[::-1]])]
     return out
 
 
