@@ -210,6 +210,18 @@ def test_figS5_writes_vtu_and_slice(tmp_path):
     assert out["sigma_zz_max_over_nv_vm"] > 0
     assert (tmp_path / "cell_sigma_zz.png").stat().st_size > 10_000
     assert (tmp_path / "cell.pvd").exists() and list((tmp_path / "cell").glob("cell_*.vtu"))
+    # every step file the PVD lists reads back in meshio with its time and the stress field
+    import xml.etree.ElementTree as ET
+
+    import meshio
+
+    steps = [(float(d.get("timestep")), tmp_path / d.get("file"))
+             for d in ET.parse(tmp_path / "cell.pvd").getroot().iter("DataSet")]
+    assert len(steps) >= 2
+    for t, vtu in steps:
+        m = meshio.read(vtu)
+        assert m.cells[0].type == "hexahedron" and m.field_data["TimeValue"][0] == t
+        assert np.isfinite(m.cell_data["sigma_zz_over_nv_vm"][0]).all()
 
 
 def test_slice_y0_tiles_the_gel_on_the_plane():
