@@ -156,6 +156,11 @@ def render_case(rec: dict) -> list[str]:
 
 def _cell(row: dict, key: str) -> str:
     v = row.get(key)
+    if isinstance(v, str):   # a CSV value: a number prints like one
+        try:
+            v = int(v) if v.strip().lstrip("-").isdigit() else float(v)
+        except ValueError:
+            pass
     if key.startswith("err_"):
         return _e(v) if isinstance(v, (int, float)) else "–"
     return _f(v, 6) if isinstance(v, float) else ("–" if v is None else str(v))
