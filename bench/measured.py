@@ -148,7 +148,7 @@ def render_case(rec: dict) -> list[str]:
     for note in n.get("notes", []):
         lines += ["", note]
     if n.get("table"):
-        keys = list(n["table"][0])
+        keys = n.get("table_keys") or list(n["table"][0])
         lines += ["", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
         lines += ["| " + " | ".join(_cell(r, k) for k in keys) + " |" for r in n["table"]]
     return lines
@@ -184,11 +184,12 @@ def numbers(info: dict, folder: Path) -> dict:
     if thresholds.is_file():
         import csv
 
-        out["table"] = [dict(r) for r in csv.DictReader(open(thresholds))]
+        reader = csv.DictReader(open(thresholds))
+        out["table"] = [dict(r) for r in reader]
+        out["table_keys"] = list(reader.fieldnames or [])
     if "richardson" in s:
-        out["table"] = [{k: r.get(k) for k in ("variant", "quantity", "extrapolated", "uncertainty",
-                                               "order", "order_observed")}
-                        for r in s["richardson"] if r.get("quantity") == "A"]
+        out["table_keys"] = ["variant", "quantity", "extrapolated", "uncertainty", "order", "order_observed"]
+        out["table"] = [{k: r.get(k) for k in out["table_keys"]} for r in s["richardson"] if r.get("quantity") == "A"]
     if info.get("case_name") == "packing_through_fibers" and "rows" in s:
         out["packing_rows"] = packing_rows(s)
     elif info.get("case_name", "").startswith("packing_") and "rows" in s:   # capped packings: every point
