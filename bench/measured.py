@@ -93,7 +93,27 @@ def render(records: dict) -> str:
         if name in elsewhere or "case" not in records[name]:
             continue
         out += render_case(records[name]) + [""]
+    missing = [n for n in fe_cases() if n not in records and n not in elsewhere]
+    if missing:
+        out.append("Not measured by this version (the numbers earlier versions quoted are not carried over): "
+                   + ", ".join(f"`{n}.toml`" for n in missing)
+                   + "; `python bench/measured.py run CASE` measures one and writes it here.")
     return "\n".join(out).strip()
+
+
+#: scenes whose cases solve the FE problem (their numbers are measurements, not closed forms)
+FE_SCENES = ("cell", "cell-field", "convergence", "fiber-contrast")
+
+
+def fe_cases() -> list[str]:
+    """Stems of the shipped FE cases, sorted."""
+    import tomllib
+
+    out = []
+    for path in sorted((REPO / "cases").glob("*.toml")):
+        if tomllib.loads(path.read_text()).get("scene", {}).get("kind") in FE_SCENES:
+            out.append(path.stem)
+    return out
 
 
 def _when(rec: dict) -> str:
