@@ -216,6 +216,7 @@ def numbers(info: dict, folder: Path) -> dict:
         swept = list((case.get("sweep") or {}).get("parameters", {}))
         keys = swept + [k for q in ("A", "alpha_par", "alpha_x", "alpha_y", "A_y")
                         for k in (q, "err_" + ("alpha_perp" if q == "alpha_x" else q))]
+        out["points_keys"] = keys
         out["points_table"] = [{k: r.get(k) for k in keys} for r in s["rows"] if r.get("status") == "ok"]
     out["notes"] = paper_notes(info.get("case_name", ""), out)
     return out
@@ -508,11 +509,12 @@ def render_packing_through(rec: dict) -> list[str]:
     rows = rec["numbers"].get("packing_rows") or []
     if not rows:
         return lines + ["", "(the record has no per-point rows)"]
-    lines += ["", "| fiber fraction | α⊥ square | α⊥ hexagonal | hexagonal − square | ± (sum of both) | "
-              "observed order (square, hexagonal) |", "| ---: | ---: | ---: | ---: | ---: | --- |"]
+    lines += ["", "| fiber fraction | α⊥ square | α⊥ hexagonal | hexagonal − square | ± (sum of both) | resolved | "
+              "observed order (square, hexagonal) |", "| ---: | ---: | ---: | ---: | ---: | --- | --- |"]
     for r in rows:
         lines.append(f"| {r['fraction']:g} | {r['square']:.6f} | {r['hexagonal']:.6f} | {r['diff']:.1e} | "
-                     f"{r['err']:.1e} | {_f(r['order_square'], 3)}, {_f(r['order_hexagonal'], 3)} |")
+                     f"{r['err']:.1e} | {'yes' if abs(r['diff']) > r['err'] else 'no'} | "
+                     f"{_f(r['order_square'], 3)}, {_f(r['order_hexagonal'], 3)} |")
     return lines
 
 
@@ -524,8 +526,9 @@ def render_packing_capped(rec: dict) -> list[str]:
     if not pts or "geometry.stagger" not in pts[0] or "geometry.fiber_fraction" in pts[0] and len(
             {p["geometry.fiber_fraction"] for p in pts}) > 1:
         return lines
-    keys = list(pts[0])
-    lines += ["", "| " + " | ".join(k.split(".")[-1] for k in keys) + " |", "|" + " --- |" * len(keys)]
+    keys = rec["numbers"].get("points_keys") or list(pts[0])
+    head = {"err_alpha_perp": "err_alpha_x"}   # alpha_perp is alpha_x (README: packing)
+    lines += ["", "| " + " | ".join(head.get(k, k.split(".")[-1]) for k in keys) + " |", "|" + " --- |" * len(keys)]
     lines += ["| " + " | ".join(_cell(r, k) for k in keys) + " |" for r in pts]
     at = {(p["geometry.stagger"], p.get("geometry.L_over_l"), p["geometry.packing"]): p for p in pts}
 
