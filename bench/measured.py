@@ -378,7 +378,7 @@ def render_study(rec: dict) -> list[str]:
     head = (f"**{rec['title']}** (`python bench/measured.py run {rec['study']}`: `{rec['script']}"
             f"{' ' + shlex.join(rec['args']) if rec['args'] else ''}`)"
             + (f", restricted: {rec['restricted']}" if rec.get("restricted") else "")
-            + f", {_when(rec)}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}, one process at a time"
+            + f", {_when(rec)}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}, one process, one thread"
             + (f"; the script exited {rec['returncode']}" if rec.get("returncode") else "") + ".")
     return [head, ""] + STUDY_RENDER[rec["study"]](rec["rows"])
 
