@@ -219,6 +219,12 @@ def numbers(info: dict, folder: Path) -> dict:
         out["points_keys"] = keys
         out["points_table"] = [{k: r.get(k) for k in keys} for r in s["rows"] if r.get("status") == "ok"]
     out["notes"] = paper_notes(info.get("case_name", ""), out)
+    if _num(s.get("A_rigid")) is not None:   # fiber-contrast: how A(c) approaches the rigid fiber's A
+        cs = sorted((float(k[3:]), v) for k, v in s.items() if k.startswith("A_c") and _num(v) is not None)
+        tail = cs[-3:]
+        out["notes"].append(f"A_rigid = {s['A_rigid']:.6f}; c (A_rigid − A(c)) at c = "
+                            + ", ".join(f"{c:g}: {c * (s['A_rigid'] - a):.3g}" for c, a in tail)
+                            + " (constant where A approaches A_rigid like 1/c).")
     return out
 
 
