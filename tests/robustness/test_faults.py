@@ -207,10 +207,20 @@ def test_a_read_only_folder_is_refused_and_left_as_it_was(cli, kit, tmp_path, tm
     assert kit.snapshot(out) == before
 
 
-def test_a_full_disk_fails_the_run_and_leaves_no_running_record(cli, kit, tmpfs):
-    out = tmpfs("32k") / "o"  # room for the first load step's files, not for the second's
+def _pages_on_disk(folder) -> int:
+    """The 4 KiB pages a tmpfs holding ``folder``'s files would use."""
+    return sum(-(-p.stat().st_size // 4096) for p in folder.rglob("*") if p.is_file())
+
+
+def test_a_full_disk_fails_the_run_and_leaves_no_running_record(cli, kit, tmpfs, tmp_path):
+    # The disk is sized from a run of the same case on a free disk: a quarter of its files' pages
+    # hold the first load steps, not the rest (the run's file sizes change with the code).
+    case = cli.case(kit.FE_CASE)
+    assert cli.run("run", case, "--out", tmp_path / "free", "--quiet").returncode == 0
+    pages = _pages_on_disk(tmp_path / "free")
+    out = tmpfs(f"{max(8, pages // 4) * 4}k") / "o"
     for attempt in range(2):  # the rerun replaces the failed run (its record is gelkit's)
-        proc = cli.run("run", cli.case(kit.FE_CASE), "--out", out, "--quiet")
+        proc = cli.run("run", case, "--out", out, "--quiet")
         assert proc.returncode == 1, proc.stderr
         err = proc.stderr
         assert "cannot write" in err and "Traceback" not in err, err
