@@ -41,7 +41,7 @@ def test_no_references_to_notes_issues_or_missing_options():
     assert not bad, "\n".join(bad)
 
 
-CASE_NAME = re.compile(r"(?<![\w/])((?:fig|convergence|peo|chin)[\w.-]*\.toml)")
+CASE_NAME = re.compile(r"(?<![\w/])((?:fig|convergence|peo|chin|elastic|packing)[\w.-]*\.toml)")
 REPO_PATH = re.compile(r"(?<![\w/.])((?:bench|tests|cases|docs|gelkit|gelkit_builtins|plugins)/[\w./-]+"
                        r"\.(?:py|toml|md))")
 
