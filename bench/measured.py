@@ -181,8 +181,12 @@ def _cell(row: dict, key: str) -> str:
             v = int(v) if v.strip().lstrip("-").isdigit() else float(v)
         except ValueError:
             pass
-    if key.startswith("err_"):
+    if key.startswith("err_") or key == "uncertainty":
         return _e(v) if isinstance(v, (int, float)) else "–"
+    if key == "extrapolated" and isinstance(v, float):   # a Richardson value: its digits matter
+        return f"{v:.9g}"
+    if key == "order" and isinstance(v, float):
+        return f"{v:.3g}"
     return _f(v, 6) if isinstance(v, float) else ("–" if v is None else str(v))
 
 
@@ -198,7 +202,7 @@ def numbers(info: dict, folder: Path) -> dict:
     s = info.get("summary") or {}
     case = info.get("case") or {}
     out: dict = {}
-    if "rows" in s:
+    if "rows" in s and case.get("sweep"):
         out.update(sweep_numbers(s, case))
     thresholds = folder / "thresholds.csv"
     if thresholds.is_file():
