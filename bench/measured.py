@@ -154,6 +154,13 @@ def render_case(rec: dict) -> list[str]:
                      + (f"; estimate cost {n['estimate_share']:.0%} of the runs" if n.get("estimate_share") is not None else "")
                      + (f"; the grid points' own wall times add up to {_time(n['points_wall_s'])}" if n.get("points_wall_s") else "")
                      + ".")
+    if n.get("single"):
+        one = n["single"]
+        lines.append(f"- {one.get('n_unknowns')} unknowns; "
+                     + ", ".join(f"{q} = {_f(one[q], 6)} ± {_e(one.get('err_' + q))}" for q in QUANTITIES if q in one)
+                     + f" ({one.get('error_method', 'not estimated')}); stability {one.get('stability_verdict', '–')}"
+                     + (f"; sigma_zz/(Nv/Vm) from {one['sigma_zz_min_over_nv_vm']:.4g} to {one['sigma_zz_max_over_nv_vm']:.4g}"
+                        if _num(one.get("sigma_zz_max_over_nv_vm")) is not None else "") + ".")
     if n.get("rows"):
         keys = n["row_keys"]
         lines += ["", "| " + " | ".join(keys) + " |", "|" + " --- |" * len(keys)]
@@ -204,6 +211,10 @@ def numbers(info: dict, folder: Path) -> dict:
     out: dict = {}
     if "rows" in s and case.get("sweep"):
         out.update(sweep_numbers(s, case))
+    elif _num(s.get("A")) is not None and "A_rigid" not in s:   # one cell run (cell, cell-field)
+        out["single"] = {k: s.get(k) for k in ("alpha_perp", "err_alpha_perp", "alpha_par", "err_alpha_par", "A",
+                                               "err_A", "error_method", "n_unknowns", "stability_verdict",
+                                               "sigma_zz_min_over_nv_vm", "sigma_zz_max_over_nv_vm") if k in s}
     thresholds = folder / "thresholds.csv"
     if thresholds.is_file():
         import csv
