@@ -513,8 +513,8 @@ def render_scaling(rows: list[dict]) -> list[str]:
         a, b = rows[0], rows[-1]
         out += ["", f"From {a['unknowns']} to {b['unknowns']} unknowns: CG iterations × "
                 f"{b['iterations'] / a['iterations']:.2f}, V-cycle CPU per unknown × "
-                f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} (one process, so the larger sizes "
-                "also pay for the cache; peak memory per unknown is the process's peak so far)."]
+                f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} (all sizes run in one process: the peak "
+                "memory per unknown is the process's peak so far over that size's unknowns)."]
     return out
 
 
