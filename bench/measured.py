@@ -172,6 +172,8 @@ def render_case(rec: dict) -> list[str]:
             lines.append(f"| {f['extremum']} | {f['group'] or '–'} | {_f(f['x'], 4)} | {_e(f['err_x'])} | "
                          f"{_f(f['value'], 6)} | {_e(f['err_value'])} | {f['evaluations']} | "
                          f"{'on the boundary' if f['on_boundary'] else f['converged']} |")
+    if n.get("failed_points"):
+        lines += ["", "Failed points: " + "; ".join(n["failed_points"]) + "."]
     for note in n.get("notes", []):
         lines += ["", note]
     if n.get("table"):
@@ -263,7 +265,10 @@ def sweep_numbers(s: dict, case: dict) -> dict:
            "max_err": max_err,
            "max_err_A_at": None if worst is None else ", ".join(f"{k.split('.')[-1]} = {_f(worst[k])}" for k in swept),
            "estimate_share": est_s / run if run > 0 else None,
-           "refined": [refined_row(f, swept, refine) for f in s.get("refined", [])]}
+           "refined": [refined_row(f, swept, refine) for f in s.get("refined", [])],
+           "failed_points": [", ".join(f"{k.split('.')[-1]} = {_f(r.get(k))}" for k in swept)
+                             + f": {str(r.get('error', '?')).split(';')[0][:160]}"
+                             for r in s["rows"] if r.get("status") != "ok"][:5]}
     if ok and (len(swept) == 1 and len(ok) <= 16 or len(swept) == 2 and len(ok) <= 24):   # its curves in full
         keys = swept[::-1] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
         out["row_keys"] = keys
