@@ -51,3 +51,85 @@ def test_failed_evaluations_count_as_the_worst_value_and_the_best_seen_is_kept()
 def test_fewer_than_three_known_grid_values_give_no_search():
     assert find_extremum([0.0, 1.0, 2.0], [1.0, None, 0.5], lambda x: 0.0, maximize=True,
                          xtol=1e-3, max_evals=5) is None
+
+
+# ---------------------------------------------------------------- errors of a refined extremum
+def _errors_case(c=0.005, x0=3.47, E=2e-5, noise=1e-3):
+    """A flat maximum y = 1 - c (x - x0)^2 (like A against D/d) evaluated with a smooth
+    systematic error of size E (one mesh layout: it varies slowly with x) plus independent noise
+    of relative size ``noise``; each value's error estimate is the bound E (1 + noise)."""
+    import numpy as np
+
+    rng = np.random.default_rng(7)
+    seen: dict[float, float] = {}
+
+    def f(x):
+        if x not in seen:
+            seen[x] = noise * E * rng.uniform(-1, 1)
+        return 1 - c * (x - x0) ** 2 + E * math.sin((x - 2) / 2) + seen[x]
+
+    shift = E * 0.5 * math.cos((x0 - 2) / 2) / (2 * c)  # of the maximum, to first order (f' = 0)
+    return f, shift, E * (1 + noise)
+
+
+@pytest.mark.parametrize("xtol", [1e-3, 0.05])
+def test_location_error_bounds_the_true_one_and_is_not_blown_up_by_close_points(xtol):
+    """The search's points crowd the maximum (Brent's steps), so two of them lie closer than xtol.
+    The reported location error bounds the distance of the found x to the true maximum x0 of the
+    error-free function, and stays within a few times the larger of that distance and xtol."""
+    from gelkit.sweep.search import extremum_errors
+
+    f, shift, e = _errors_case()
+    assert shift > 5e-4  # the systematic error moves the maximum by about xtol or more
+    xs = [2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0]
+    found = find_extremum(xs, [f(x) for x in xs], f, maximize=True, xtol=xtol, max_evals=20)
+    assert not found.on_boundary and found.bracket == (3.0, 4.0)
+    gaps = [b - a for (a, _), (b, _) in zip(sorted(found.points), sorted(found.points)[1:])]
+    verr, xerr = extremum_errors(found, dict.fromkeys([x for x, _ in found.points], e), xtol)
+    true = abs(found.x - 3.47)
+    assert xerr >= true
+    assert xerr <= 5 * max(true, xtol), (xerr, true, min(gaps))
+    assert verr >= abs(found.value - 1.0)  # the top of the error-free parabola is 1
+
+
+def test_location_error_of_two_nearly_coinciding_evaluations():
+    """3.5 and 3.5025 around a maximum near 3.5 on a grid of spacing 0.5: their errors come from
+    one mesh layout and are nearly equal, so the parabola through them may not turn their
+    independent worst case into a slope (which would put the location error at ~0.5, the whole
+    bracket); the bracket's ends give the stencil, and the bound still covers the true shift of
+    a smooth systematic error."""
+    from gelkit.sweep.search import Extremum, extremum_errors
+
+    f, _shifted, e = _errors_case(x0=3.501)
+    xs = (3.0, 3.5, 3.5025, 4.0)
+    pts = tuple((x, f(x)) for x in xs)
+    best = max(pts, key=lambda p: p[1])
+    found = Extremum(best[0], best[1], False, 2, True, pts, (3.0, 4.0))
+    _v, xerr = extremum_errors(found, dict.fromkeys(xs, e), xtol=0.05)
+    narrow = extremum_errors(Extremum(best[0], best[1], False, 2, True, pts),
+                             dict.fromkeys(xs, e), xtol=0.05)[1]
+    assert xerr >= abs(best[0] - 3.501) and xerr <= 0.06
+    assert narrow > 5 * xerr  # the nearest-neighbour stencil of a bare grid blows up here
+
+
+def test_an_extremum_on_the_boundary_has_no_location_error():
+    from gelkit.sweep.search import extremum_errors
+
+    found = find_extremum([1.0, 2.0, 3.0], [3.0, 2.0, 1.0], lambda x: None, maximize=True, xtol=0.1, max_evals=5)
+    verr, xerr = extremum_errors(found, {1.0: 1e-3}, 0.1)
+    assert verr == 1e-3 and math.isnan(xerr)
+
+
+def test_the_headline_of_an_extremum_on_the_boundary_says_so():
+    """An extremum at the end of the swept range has no location error: the sweep's headline says
+    it lies on the boundary of the range instead of "not computed"."""
+    from gelkit.output import checked_summary
+    from gelkit.sweep.run import extremum_text
+
+    row = {"extremum": "max A", "on_boundary": True, "geometry.D_over_d": 10.0, "A": 1.2,
+           "err_A": 1e-4, "err_geometry.D_over_d": math.nan}
+    text = checked_summary({"headline": {"extremum 0": extremum_text(row)}}, "cell")["headline"]["extremum 0"]
+    assert "err_geometry.D_over_d=none (on the boundary of the range" in text and "A=1.2" in text
+    assert "not computed" not in text
+    inside = extremum_text(row | {"on_boundary": False, "err_A": math.nan, "err_geometry.D_over_d": 0.05})
+    assert "err_A=not estimated" in inside and "err_geometry.D_over_d=0.05" in inside

@@ -6,6 +6,7 @@ sweep loses nothing and a rerun skips finished points whose inputs are unchanged
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import threading
@@ -234,5 +235,18 @@ def write_sweep_outputs(run, spec, rows, refined) -> dict:
                    "again to retry them")
     return {"points": len(rows), "failed": failed, "failure": failure, "refined": refined, "rows": rows,
             "headline": {"points": f"{len(rows)} ({len(failed)} failed)"}
-            | {f"extremum {i}": ", ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
-                                          for k, v in f.items()) for i, f in enumerate(refined)}}
+            | {f"extremum {i}": extremum_text(f) for i, f in enumerate(refined)}}
+
+
+def extremum_text(found: dict) -> str:
+    """One headline line of a refined extremum (a row of refined.csv). A value that is not a
+    finite number says why: an extremum on the boundary of the swept range has no bracket, so no
+    location error ("on the boundary of the range"); other missing errors were not estimated."""
+    def text(k, v):
+        if isinstance(v, float) and not math.isfinite(v):
+            if k.startswith("err_") and found.get("on_boundary"):
+                return f"{k}=none (on the boundary of the range: no bracket, not refined)"
+            return f"{k}=not estimated"
+        return f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}"
+
+    return ", ".join(text(k, v) for k, v in found.items())

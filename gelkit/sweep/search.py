@@ -26,6 +26,9 @@ class Extremum:
     converged: bool | None
     points: tuple[tuple[float, float], ...] = ()
     """every (x, value) the search knew: the grid's and its own evaluations"""
+    bracket: tuple[float, float] | None = None
+    """the grid neighbours (x_left, x_right) of the grid's best point, which the search stayed
+    inside; None on the boundary"""
 
 
 def find_extremum(xs: Sequence[float], values: Sequence[float | None],
@@ -56,7 +59,8 @@ def find_extremum(xs: Sequence[float], values: Sequence[float | None],
                               options={"xatol": xtol, "maxiter": max_evals})
     best, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
     known = tuple(sorted({(x, v) for x, v in good} | {(x, sign * v) for v, x in seen[1:] if math.isfinite(v)}))
-    return Extremum(best_x, sign * best, False, int(res.nfev), bool(res.success), known)
+    return Extremum(best_x, sign * best, False, int(res.nfev), bool(res.success), known,
+                    (good[k - 1][0], good[k + 1][0]))
 
 
 def vertex(xs: Sequence[float], ys: Sequence[float]) -> float:
@@ -67,25 +71,48 @@ def vertex(xs: Sequence[float], ys: Sequence[float]) -> float:
     return x1 - 0.5 * num / den if den != 0 else math.nan
 
 
+def stencil(found: Extremum) -> tuple[tuple[float, float], ...] | None:
+    """The three points (x, value) the extremum's errors are propagated through: the best point
+    and the *farthest* known point on either side inside the search's bracket (the grid
+    neighbours of the grid's best point), so the widest stencil the search's points give. None
+    where no point lies on one side."""
+    pts = sorted(found.points)
+    xs = [x for x, _v in pts]
+    if found.on_boundary or found.x not in xs:
+        return None
+    k = xs.index(found.x)
+    lo, hi = found.bracket if found.bracket is not None else (-math.inf, math.inf)
+    left = [p for p in pts[:k] if p[0] >= lo]
+    right = [p for p in pts[k + 1:] if p[0] <= hi]
+    if not left or not right:
+        return None
+    if found.bracket is None:  # no bracket known: the nearest neighbours (a grid's own points)
+        return left[-1], pts[k], right[0]
+    return left[0], pts[k], right[-1]
+
+
 def extremum_errors(found: Extremum, errors: dict[float, float], xtol: float) -> tuple[float, float]:
     """(error of the value, error of the location) of a refined extremum, from the errors of the
     values (``errors``: x -> error estimate of the output there).
 
-    Location: the parabola through the best point and its nearest known neighbours on either side
-    has its vertex at x* = vertex(x, y); errors e_i of the three values move it by at most
-    sum_i |dx*/dy_i| e_i (linear propagation, signs unknown; dx*/dy_i by central differences).
-    The search itself only resolves x to ``xtol``, so the location error is the larger of the two
-    (near a flat maximum, where the curvature is small, the value errors dominate). Value: the
-    error of the best value plus the parabola's drop over xtol, |y''| xtol^2 / 2 (the extremum may
-    lie up to xtol from the best point). nan where no bracket holds the extremum."""
-    pts = sorted(found.points)
-    xs = [x for x, _v in pts]
-    if found.on_boundary or found.x not in xs:
+    Location: the parabola through the best point and the farthest known points on either side
+    inside the search's bracket (:func:`stencil`) has its vertex at x* = vertex(x, y); errors
+    e_i of the three values move it by at most sum_i |dx*/dy_i| e_i (linear propagation, signs
+    unknown; dx*/dy_i by central differences). The stencil is the widest one because the
+    errors of nearby points on one mesh layout are correlated: the discretisation error varies
+    smoothly with the swept parameter, so two evaluations close together carry nearly the same
+    error and their difference, which is what a narrow stencil turns into a slope, is far
+    smaller than either error. Treating them as independent would bound a slope of the error
+    of 2 e / (their spacing), whereas over the bracket a smooth error of size e has a slope
+    of order e / (the bracket's half width), which the wide stencil bounds. The search itself
+    only resolves x to ``xtol``, so the location error is the larger of the two (near a flat
+    maximum, where the curvature is small, the value errors dominate). Value: the error of the
+    best value plus the parabola's drop over xtol, |y''| xtol^2 / 2 (the extremum may lie up
+    to xtol from the best point). nan where no bracket holds the extremum."""
+    pts = stencil(found)
+    if pts is None:
         return errors.get(found.x, math.nan), math.nan
-    k = xs.index(found.x)
-    if k in (0, len(xs) - 1):
-        return errors.get(found.x, math.nan), math.nan
-    (x0, y0), (x1, y1), (x2, y2) = pts[k - 1:k + 2]
+    (x0, y0), (x1, y1), (x2, y2) = pts
     e = [errors.get(x, math.nan) for x in (x0, x1, x2)]
     ys = [y0, y1, y2]
     dx = 0.0
