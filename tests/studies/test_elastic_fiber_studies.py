@@ -41,9 +41,37 @@ def _check_thresholds(out, run, c_large):
     return grid
 
 
+def _threshold_on(sc, m, f, c0, slope):
+    """The contrast where A = f A_rigid on refine m of the scene's cell (no estimate): secant
+    iterations in ln c from c0, the first step with ``slope`` (dA/d ln c of a coarser mesh),
+    to 1e-3 in ln c."""
+    import math
+
+    from gelkit_builtins.scenes.fiber_contrast import FiberContrast
+
+    p = sc.params.model_copy(update={"error_estimate": "none"})
+    geo = type(sc.geometry)(sc.geometry.params.model_copy(update={"level": 0, "refine": m}))
+    fine = FiberContrast(p, sc.model, geo, sc.solver)
+    target = f * fine.solve(None, "rigid")["A"]
+    g = lambda x: fine.solve(math.exp(x), "t")["A"] - target  # noqa: E731
+    x0, g0 = math.log(c0), g(math.log(c0))
+    x1 = x0 - g0 / slope
+    g1 = g(x1)
+    while abs(x1 - x0) > 1e-3:
+        x0, x1, g0 = x1, x1 - g1 * (x1 - x0) / (g1 - g0), g1
+        g1 = g(x1)
+    return math.exp(x1)
+
+
 def test_elastic_through_fiber_contrast_coarse(tmp_path):
     """Fig. 5 cell (D/d = 3) at hex8 level 0: A rises with c towards the rigid value; A reaches
-    99 % of it where the 1/c asymptote says; the figure is written."""
+    99 % of it where the 1/c asymptote says; the figure is written.
+
+    Every quantity carries its estimate (refine 1 against its companion refine 2): the CSV rows,
+    the thresholds and the summary; run.json records the method and its cost. The 95 %
+    threshold's estimate (signed estimates of A(c*) and A_rigid, plus the search tolerance) lies
+    within a factor of 3 of its true error, the distance to the threshold of refine 3 (whose own
+    error is about 1/9 of refine 1's at order 2)."""
     out, run = run_scene("elastic_fiber_fig5_Dd3.toml", tmp_path,
                          scene={"contrasts": [1.0, 100.0, 1e4], "search_rtol": RTOL},
                          geometry={"element": "hex8", "n_arc": 1})
@@ -53,6 +81,22 @@ def test_elastic_through_fiber_contrast_coarse(tmp_path):
     assert grid[0]["A"] == pytest.approx(1.0, abs=0.01)
     assert (tmp_path / "contrast.png").stat().st_size > 10_000
     assert (tmp_path / "thresholds.csv").read_text().count("\n") == 3
+    # the error estimates
+    rows = run.records["fiber_contrast"]["rows"]
+    assert all(r["err_A"] > 0 and r["error_method"] == "refine 1 against refine 2" for r in rows)
+    header = (tmp_path / "contrast.csv").read_text().splitlines()[0].split(",")
+    assert {"err_alpha_perp", "err_alpha_par", "err_A", "error_method", "estimate_s"} <= set(header)
+    assert {"err_contrast", "err_A"} <= set((tmp_path / "thresholds.csv").read_text().splitlines()[0].split(","))
+    cost = run.records["fiber_contrast"]["error_estimate"]
+    assert cost["estimate_seconds"] > 0 and cost["solves"] == len(rows)
+    assert out["err_A_rigid"] > 0 and out["err_A_c100"] > 0
+    c1, err = out["contrast_95pct"], out["err_contrast_95pct"]
+    near = sorted((r for r in rows if r["kind"] == "search 0.95"), key=lambda r: abs(np.log(r["contrast"] / c1)))[:2]
+    slope = (near[1]["A"] - near[0]["A"]) / np.log(near[1]["contrast"] / near[0]["contrast"])
+    data = copy.deepcopy(shipped("elastic_fiber_fig5_Dd3.toml"))
+    data["geometry"].update(element="hex8", n_arc=1)
+    c3 = _threshold_on(validate_case(data, "x").build(), 3, 0.95, c1, slope)
+    assert 1 / 3 <= err / abs(c1 - c3) <= 3, (err, c1, c3)
 
 
 def test_elastic_capped_fiber_contrast_coarse(tmp_path):

@@ -221,7 +221,11 @@ class CellContraction:
 
     def _solve_values(self, geometry) -> dict[str, float]:
         scene = self.on_geometry(geometry)
-        return scene.values(scene.solver.solve(scene.problem(), None))
+        result = scene.solver.solve(scene.problem(), None)
+        if not hasattr(self, "companion_stability"):
+            self.companion_stability = {}
+        self.companion_stability[CompanionEstimator.factor(geometry)] = result.stats.get("stability")
+        return scene.values(result)
 
     def estimator(self) -> CompanionEstimator:
         return CompanionEstimator(self.params.error_estimate, self.params.error_max_unknowns)
@@ -233,8 +237,16 @@ class CellContraction:
         problem = self.problem()
         result = self.solver.solve(problem, run)
         run_s = time.perf_counter() - t0
-        est = self.estimator().estimate(self, self.values(result), self._solve_values)
+        self.run_values = self.values(result)
+        est = self.estimator().estimate(self, self.run_values, self._solve_values,
+                                        QUANTITIES + tuple(self.extra_orders()), self.extra_orders())
         return self._summary(problem, result, run_s, est, run)
+
+    def extra_orders(self) -> dict[str, float]:
+        """Quantities beyond :data:`QUANTITIES` that :meth:`values` reports and the estimate
+        covers, with their nominal orders (none for ``cell``; scene ``cell-field`` adds its
+        stress extremes)."""
+        return {}
 
     def families(self) -> list[tuple[str, str]]:
         """The (element, formulation) families target_error chooses from (``target_candidates``;
@@ -480,14 +492,14 @@ class CellContraction:
             out["headline"]["stability"] = stability_headline(stab)
         out["headline"]["error estimate"] = error_headline(est, run_s)
         if run is not None and hasattr(run, "write_csv"):
-            run.write_csv(f"{self.params.name}_error.csv", error_table(out, est))
+            run.write_csv(f"{self.params.name}_error.csv", error_table({**getattr(self, "run_values", {}), **out}, est))
         if run is not None and hasattr(run, "record"):
             run.record("cell", {k: v for k, v in out.items() if k != "headline"})
             run.record("error_estimate", {"method": est.method, "errors": est.errors, "order": est.order,
                                           "observed_order": est.observed_order, "note": est.note,
                                           "companions": [{"refine": k, "seconds": t} for k, t in est.companions],
                                           "run_seconds": run_s, "estimate_seconds": est.seconds})
-        self.result = result
+        self.result, self.estimate = result, est
         return out
 
 
@@ -506,13 +518,14 @@ def stability_headline(stab: dict) -> str:
 def error_table(out: dict, est: ErrorEstimate) -> dict[str, list]:
     """NAME_error.csv: one row per solve (the run, then its companions) with its mesh, wall time
     and quantities, the run's row with the estimated errors: error against run time per run."""
+    qs = list(dict.fromkeys([*QUANTITIES, *est.errors]))
     rows = [{"solve": "run", "refine": out["refine"], "seconds": out["run_s"],
-             **{q: out[q] for q in QUANTITIES}, **{f"err_{q}": est.errors[q] for q in QUANTITIES},
+             **{q: out.get(q, math.nan) for q in qs}, **{f"err_{q}": est.errors.get(q, math.nan) for q in qs},
              "method": est.method, "order": est.order, "note": est.note}]
     for k, t in est.companions:
         vals = est.values.get(k, {})
         rows.append({"solve": "companion", "refine": k, "seconds": t,
-                     **{q: vals.get(q, math.nan) for q in QUANTITIES}})
+                     **{q: vals.get(q, math.nan) for q in qs}})
     keys = list(dict.fromkeys(k for r in rows for k in r))
     return {k: [r.get(k, "") for r in rows] for k in keys}
 

@@ -6,10 +6,19 @@ so ParaView shows the whole field) and draws the cell-averaged ``cauchy_stress``
 deformed configuration, zoomed on the fiber end: x from 0 to D'/2, z within ``window`` fiber
 diameters of the tip. The fiber outline (cylinder and hemispherical cap) is drawn in white.
 Stresses are shown in units of Nv/V_m kT/v (the network modulus scale).
+
+The range of the component over the cells (``sigma_<c>_max_over_nv_vm``, ``..._min_...``)
+carries the same per-run estimate as the cell's alpha_perp, alpha_par and A (companion solves on
+other members of the mesh family, Richardson extrapolation: :mod:`gelkit_builtins.scenes.estimate`),
+with the order of a stress rather than of a cell average: a cell's stress is a displacement
+gradient, one order below the interpolation's, so :data:`STRESS_ORDER` is 1 for hex8 (observed
+1.0 on a through-fiber cell, refine 2 to 6) and 2 for hex27. The errors are in
+``NAME_error.csv`` and run.json's ``error_estimate`` beside the others.
 """
 
 from __future__ import annotations
 
+import math
 from typing import ClassVar, Literal
 
 import numpy as np
@@ -18,6 +27,38 @@ from pydantic import Field
 from gelkit_builtins.scenes.cell import CellContraction, cell_params, path_problems
 
 COMPONENTS = {"xx": (0, 0), "yy": (1, 1), "zz": (2, 2), "xz": (0, 2)}
+#: nominal order of the error of a cell-averaged stress extremum, per element (module docstring)
+STRESS_ORDER = {"hex8": 1.0, "hex27": 2.0}
+
+
+def stress_keys(component: str) -> tuple[str, str]:
+    """Summary keys of the component's largest and smallest cell value over Nv/V_m."""
+    return f"sigma_{component}_max_over_nv_vm", f"sigma_{component}_min_over_nv_vm"
+
+
+class FieldCell(CellContraction):
+    """Scene ``cell``'s solve whose reported quantities include the stress range of one Cauchy
+    component over the cells (in Nv/V_m), so that its companion solves estimate that too."""
+
+    def __init__(self, params, model, geometry, solver, component: str = "zz"):
+        super().__init__(params, model, geometry, solver)
+        self.component = component
+
+    def __repr__(self) -> str:
+        return f"FieldCell(component={self.component!r}, geometry={self.geometry!r})"
+
+    def values(self, result) -> dict[str, float]:
+        i, j = COMPONENTS[self.component]
+        sig = result.fields["cauchy_stress"][:, i, j] / self.params.nv_vm
+        hi, lo = stress_keys(self.component)
+        return {**super().values(result), hi: float(sig.max()), lo: float(sig.min())}
+
+    def on_geometry(self, geometry) -> "FieldCell":
+        return FieldCell(self.params, self.model, geometry, type(self.solver)(self.solver.params), self.component)
+
+    def extra_orders(self) -> dict[str, float]:
+        element = getattr(getattr(self.geometry, "params", None), "element", "hex8")
+        return dict.fromkeys(stress_keys(self.component), STRESS_ORDER.get(element, 1.0))
 
 
 class CellField:
@@ -25,7 +66,7 @@ class CellField:
 
     requires: ClassVar[tuple[str, ...]] = ("model", "geometry", "solver")
     outputs: ClassVar[tuple[str, ...]] = CellContraction.outputs + tuple(
-        f"sigma_{c}_{m}_over_nv_vm" for c in COMPONENTS for m in ("max", "min"))
+        f"{e}sigma_{c}_{m}_over_nv_vm" for c in COMPONENTS for m in ("max", "min") for e in ("", "err_"))
 
     class Params(CellContraction.Params):
         """The parameters of scene ``cell``, plus the slice."""
@@ -44,9 +85,9 @@ class CellField:
 
     def run(self, run=None) -> dict:
         p = self.params
-        cell = CellContraction(cell_params(p),
-                               model=self.model, geometry=self.geometry, solver=self.solver)
+        cell = FieldCell(cell_params(p), self.model, self.geometry, self.solver, p.component)
         out = cell.run(run)
+        est = cell.estimate
         mesh = self.geometry.build()
         res = cell.result
         i, j = COMPONENTS[p.component]
@@ -60,10 +101,16 @@ class CellField:
         if run is not None and len(polys):
             run.save_figure(self.figure(polys, vals, info, out), f"{p.name}_sigma_{p.component}.png")
         out = dict(out)
-        out.update({f"sigma_{p.component}_max_over_nv_vm": stats["max"],
-                    f"sigma_{p.component}_min_over_nv_vm": stats["min"]})
+        hi, lo = stress_keys(p.component)
+        out.update({hi: stats["max"], lo: stats["min"],
+                    "err_" + hi: est.errors.get(hi, math.nan), "err_" + lo: est.errors.get(lo, math.nan)})
+
+        def pm(key):
+            e = out["err_" + key]
+            return f"{out[key]:.4g}" + (f" +- {e:.1e}" if math.isfinite(e) else " (error not estimated)")
+
         out["headline"] = dict(out.get("headline", {}),
-                               **{f"sigma_{p.component}/(Nv/Vm) range": f"{stats['min']:.4g} .. {stats['max']:.4g}"})
+                               **{f"sigma_{p.component}/(Nv/Vm) range": f"{pm(lo)} .. {pm(hi)}"})
         return out
 
     def figure(self, polys, vals, info, out):

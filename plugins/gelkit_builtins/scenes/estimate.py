@@ -55,6 +55,10 @@ class ErrorEstimate:
     note: str = ""
     values: dict[int, dict[str, float]] = field(default_factory=dict)
     """the quantities of each companion solve, by subdivision factor"""
+    signed: dict[str, float] = field(default_factory=dict)
+    """the signed error Q_run - Q_exact of each quantity (the Richardson limit's side of the run's
+    value): what a derived quantity (a threshold, a difference) propagates, since errors on one
+    mesh family are correlated"""
 
     @property
     def seconds(self) -> float:
@@ -70,8 +74,20 @@ class ErrorEstimate:
         return f"ErrorEstimate({self.method}: {errs}; +{self.seconds:.2f} s{'; ' + self.note if self.note else ''})"
 
     @classmethod
-    def none(cls, why: str) -> "ErrorEstimate":
-        return cls({q: math.nan for q in QUANTITIES}, "not estimated", note=why)
+    def none(cls, why: str, quantities=QUANTITIES) -> "ErrorEstimate":
+        return cls({q: math.nan for q in quantities}, "not estimated", note=why,
+                   signed={q: math.nan for q in quantities})
+
+
+def signed_error(m: int, q_m: float, others: dict[int, float], error: float) -> float:
+    """The sign of the error Q_m - Q_exact given its size ``error`` (from
+    :func:`extrapolated_error`): Richardson puts the limit beyond the run's value away from a
+    coarser companion, and beyond the finer companion away from the run's value."""
+    if not others or not math.isfinite(error):
+        return math.nan
+    k = max(others)
+    side = q_m - others[k] if k > m else others[k] - q_m
+    return math.copysign(error, side) if side != 0 else 0.0
 
 
 def extrapolated_error(m: int, q_m: float, others: dict[int, float], nominal: float) -> tuple[float, float, float, str]:
@@ -148,14 +164,18 @@ class CompanionEstimator:
         fiber = len(mesh.point_sets.get("fiber", ())) if hasattr(mesh, "point_sets") else 0
         return 3 * (mesh.n_points - fiber)
 
-    def estimate(self, scene, values: dict[str, float], solve) -> ErrorEstimate:
+    def estimate(self, scene, values: dict[str, float], solve, quantities=QUANTITIES,
+                 orders: dict[str, float] | None = None) -> ErrorEstimate:
         """Estimate the errors of ``values`` (the run's quantities) of ``scene``; ``solve(geometry)``
-        returns the quantities of the same cell on another geometry."""
+        returns the quantities of the same cell on another geometry. ``quantities`` are the keys
+        estimated (a scene that reports more than ``cell`` passes its own); ``orders`` gives the
+        nominal order of a quantity whose rate is not the formulation's (:data:`NOMINAL_ORDER`,
+        that of the cell's averages), e.g. a stress extremum. The reported order is A's."""
         if self.mode == "none":
-            return ErrorEstimate.none("error_estimate = \"none\"")
+            return ErrorEstimate.none("error_estimate = \"none\"", quantities)
         m = self.factor(scene.geometry)
         if m is None:
-            return ErrorEstimate.none(f"the geometry {type(scene.geometry).__name__} has no refine family")
+            return ErrorEstimate.none(f"the geometry {type(scene.geometry).__name__} has no refine family", quantities)
         ks = self.companion_factors(m)
         if self.mode == "auto" and ks == [m + 1]:
             n = self.unknowns(self.on_factor(scene.geometry, m + 1))
@@ -163,7 +183,7 @@ class CompanionEstimator:
                 return ErrorEstimate.none(
                     f"refine {m} has no coarser mesh and refine {m + 1} has {n} unknowns > "
                     f"error_max_unknowns = {self.max_unknowns}; run refine >= 2 (the coarser mesh is "
-                    f"then the companion) or set error_estimate = \"finer\"")
+                    f"then the companion) or set error_estimate = \"finer\"", quantities)
         nominal = self.nominal(scene.geometry, scene.solver)
         found, companions = {}, []
         from gelkit.errors import ConvergenceError
@@ -174,17 +194,18 @@ class CompanionEstimator:
                 found[k] = solve(self.on_factor(scene.geometry, k))
             except ConvergenceError as e:  # the run stands; only its estimate is lost
                 companions.append((k, time.perf_counter() - t0))
-                est = ErrorEstimate.none(f"the companion solve on refine {k} failed: {e}")
+                est = ErrorEstimate.none(f"the companion solve on refine {k} failed: {e}", quantities)
                 est.companions = companions
                 return est
             companions.append((k, time.perf_counter() - t0))
-        errors, orders, notes = {}, [], []
-        for q in QUANTITIES:
-            err, p, p_obs, note = extrapolated_error(m, values[q], {k: v[q] for k, v in found.items()}, nominal)
-            errors[q] = err
+        errors, signed, used, notes = {}, {}, [math.nan, math.nan], []
+        for q in quantities:
+            others = {k: v[q] for k, v in found.items()}
+            err, p, p_obs, note = extrapolated_error(m, values[q], others, (orders or {}).get(q, nominal))
+            errors[q], signed[q] = err, signed_error(m, values[q], others, err)
             if q == "A":
-                orders = [p, p_obs]
-                if note:
-                    notes.append(note)
+                used = [p, p_obs]
+            if note and (q == "A" or q in (orders or {})):
+                notes.append(note if q == "A" else f"{q}: {note}")
         method = f"refine {m} against " + ", ".join(f"refine {k}" for k in ks)
-        return ErrorEstimate(errors, method, orders[0], orders[1], companions, "; ".join(notes), found)
+        return ErrorEstimate(errors, method, used[0], used[1], companions, "; ".join(notes), found, signed)

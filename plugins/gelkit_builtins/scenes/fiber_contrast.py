@@ -8,10 +8,21 @@ and the geometry's other parameters are kept. For each of ``fractions`` a bounde
 log c then finds the contrast at which A reaches that fraction of its rigid value (A rises
 monotonically with c; the search starts from the grid contrasts that bracket the crossing).
 
-Writes ``contrast.csv`` (one row per solve: rigid, grid and search points), ``thresholds.csv``
-(fraction, contrast, A) and ``contrast.png`` (alpha_perp, alpha_par and A against c on a log
-axis, the rigid values as lines, the thresholds marked). In a sweep over ``geometry.l_over_d``
-the figure is the Fig. 7 study at each contrast beside the rigid curve (:func:`plot_sweep`).
+Every solve carries the per-run error estimate of scene ``cell`` (companion solves on other
+members of the mesh family, Richardson with the formulation's order:
+:mod:`gelkit_builtins.scenes.estimate`), and every threshold contrast the error that follows
+from it. The errors of one mesh family are correlated, so the threshold's error propagates the
+*signed* estimates: c* solves A(c) = f A_rigid; moving A(c*) and A_rigid to their Richardson
+limits moves ln c* by (dA(c*) - f dA_rigid) / (dA/d ln c) to first order (dQ = Q_run - Q_exact,
+dA/d ln c the secant of the nearest solves on either side of c*), and the search resolves c only
+to ``search_rtol`` (relative), which is added.
+
+Writes ``contrast.csv`` (one row per solve: rigid, grid and search points, with ``err_*``, the
+estimate's method and its seconds beside the run's), ``thresholds.csv`` (fraction, contrast, A
+and their errors) and ``contrast.png`` (alpha_perp, alpha_par and A against c on a log axis
+with error bars, the rigid values as lines with their error band, the thresholds marked). In a
+sweep over ``geometry.l_over_d`` the figure is the Fig. 7 study at each contrast beside the rigid
+curve (:func:`plot_sweep`).
 """
 
 from __future__ import annotations
@@ -26,6 +37,11 @@ from gelkit.schema import Range
 from gelkit_builtins.scenes.cell import CellContraction, cell_params
 
 QUANTITIES = ("alpha_perp", "alpha_par", "A")
+
+
+def plus_minus(err: float, fmt: str) -> str:
+    """" +- err" for the headline, or why there is none."""
+    return f" +- {err:{fmt}}" if math.isfinite(err) else " (error not estimated)"
 
 
 def contrast_key(c: float) -> str:
@@ -90,6 +106,7 @@ class FiberContrast:
         self.params, self.model, self.geometry, self.solver = params, model, geometry, solver
         self.rows: list[dict] = []
         self._cache: dict = {}
+        self._signed: dict = {}  # contrast -> signed error estimates (Q_run - Q_exact) of that solve
 
     def grid(self) -> np.ndarray:
         c = self.params.contrasts
@@ -109,8 +126,12 @@ class FiberContrast:
         out = cell.run(None)
         stats = cell.result.stats["iterations"]
         row = {"kind": kind, "contrast": math.inf if c is None else float(c),
-               **{q: out[q] for q in QUANTITIES}, "newton_iterations": stats["newton"],
+               **{q: out[q] for q in QUANTITIES}, **{f"err_{q}": out[f"err_{q}"] for q in QUANTITIES},
+               "error_method": out["error_method"], "error_order": out["error_order"],
+               "error_note": out["error_note"], "run_s": out["run_s"], "estimate_s": out["estimate_s"],
+               "newton_iterations": stats["newton"],
                "krylov_iterations": stats["krylov"], "n_unknowns": out["n_unknowns"]}
+        self._signed[c] = dict(cell.estimate.signed)
         self._cache[c] = row
         self.rows.append(row)
         if run is not None:
@@ -130,15 +151,33 @@ class FiberContrast:
         above = np.flatnonzero(A >= target)
         if len(above) == 0 or above[0] == 0:
             where = "above the largest" if len(above) == 0 else "at or below the smallest"
-            return {"fraction": f, "contrast": math.nan, "A": math.nan, "evaluations": 0,
+            return {"fraction": f, "contrast": math.nan, "A": math.nan, "err_contrast": math.nan,
+                    "err_contrast_mesh": math.nan, "err_A": math.nan, "evaluations": 0,
                     "note": f"A = {f:g} A_rigid lies {where} grid contrast; widen contrasts"}
         lo, hi = math.log(grid[above[0] - 1]), math.log(grid[above[0]])
         n0 = len(self.rows)
         g = lambda x: self.solve(float(math.exp(x)), f"search {f:g}", run)["A"] - target  # noqa: E731
         x = brentq(g, lo, hi, xtol=math.log1p(self.params.search_rtol), rtol=1e-12)
         c = float(math.exp(x))
-        return {"fraction": f, "contrast": c, "A": self.solve(c, f"search {f:g}", run)["A"],
-                "evaluations": len(self.rows) - n0, "note": ""}
+        row = self.solve(c, f"search {f:g}", run)
+        mesh = self.threshold_error(c, f)
+        return {"fraction": f, "contrast": c, "A": row["A"],
+                "err_contrast": mesh + c * self.params.search_rtol, "err_contrast_mesh": mesh,
+                "err_A": row["err_A"], "evaluations": len(self.rows) - n0, "note": ""}
+
+    def threshold_error(self, c: float, f: float) -> float:
+        """Discretisation error of the threshold contrast c (where A = f A_rigid) from the signed
+        error estimates of A(c) and A_rigid: |dA(c) - f dA_rigid| / |dA/d ln c| times c, with
+        dA/d ln c the secant of the nearest solved contrasts below and above c (nan when either
+        estimate is missing)."""
+        dA, dA_rig = self._signed[c].get("A", math.nan), self._signed[None].get("A", math.nan)
+        solved = sorted(k for k in self._cache if k is not None and k != c)
+        below, above = [k for k in solved if k < c], [k for k in solved if k > c]
+        if not below or not above:
+            return math.nan
+        a, b = below[-1], above[0]
+        slope = (self._cache[b]["A"] - self._cache[a]["A"]) / math.log(b / a)
+        return c * abs(dA - f * dA_rig) / abs(slope) if slope != 0 else math.nan
 
     def run(self, run=None) -> dict:
         p = self.params
@@ -151,14 +190,37 @@ class FiberContrast:
         if run is not None and p.plot:
             run.save_figure(plot_contrast(self.rows, found), "contrast.png")
         out = {f"{q}_rigid": rigid[q] for q in QUANTITIES}
+        out.update({f"err_{q}_rigid": rigid[f"err_{q}"] for q in QUANTITIES})
         out.update({contrast_key(c): self._cache[float(c)]["A"] for c in self.grid()})
-        out.update({f"contrast_{round(100 * t['fraction'], 6):g}pct": t["contrast"] for t in found})
-        out["headline"] = {"A rigid": f"{rigid['A']:.8f}",
-                           **{f"A = {t['fraction']:g} A_rigid at c": f"{t['contrast']:.4g}" for t in found}}
+        out.update({"err_" + contrast_key(c): self._cache[float(c)]["err_A"] for c in self.grid()})
+        for t in found:
+            key = f"contrast_{round(100 * t['fraction'], 6):g}pct"
+            out[key], out["err_" + key] = t["contrast"], t["err_contrast"]
+        cost = self.estimate_cost()
+        out.update(error_method=cost["method"], run_s=cost["run_seconds"], estimate_s=cost["estimate_seconds"])
+        out["headline"] = {"A rigid": f"{rigid['A']:.8f}" + plus_minus(rigid["err_A"], ".1e"),
+                           **{f"A = {t['fraction']:g} A_rigid at c": f"{t['contrast']:.4g}" + plus_minus(t["err_contrast"], ".2g")
+                              for t in found},
+                           "error estimate": cost["text"]}
         if run is not None and hasattr(run, "record"):
-            run.record("fiber_contrast", {"rows": self.rows, "thresholds": found})
+            run.record("fiber_contrast", {"rows": self.rows, "thresholds": found, "error_estimate": {
+                k: v for k, v in cost.items() if k != "text"}})
         self.thresholds = found
         return out
+
+    def estimate_cost(self) -> dict:
+        """How the errors were estimated and what that cost beside the runs (wall seconds)."""
+        methods = list(dict.fromkeys(r["error_method"] for r in self.rows))
+        notes = list(dict.fromkeys(r["error_note"] for r in self.rows if r["error_note"]))
+        run_s = float(sum(r["run_s"] for r in self.rows))
+        est_s = float(sum(r["estimate_s"] for r in self.rows))
+        method = "; ".join(methods) + " (every solve)"
+        share = f" = {est_s / run_s:.0%} of the runs" if run_s > 0 else ""
+        text = (f"{method}; thresholds from the signed estimates of A(c) and A_rigid; +{est_s:.2f} s"
+                f"{share} over {len(self.rows)} solves" + (f"; {'; '.join(notes)}" if notes else ""))
+        return {"method": method, "threshold_method": "signed estimates of A(c*) and A_rigid over the "
+                "secant dA/d ln c, plus search_rtol", "run_seconds": run_s, "estimate_seconds": est_s,
+                "solves": len(self.rows), "notes": notes, "text": text}
 
 
 def plot_contrast(rows: list[dict], thresholds: list[dict]):
@@ -175,8 +237,14 @@ def plot_contrast(rows: list[dict], thresholds: list[dict]):
     fig.subplots_adjust(wspace=0.3)
     labels = {"alpha_perp": "alpha_perp", "alpha_par": "alpha_par", "A": "A"}
     for ax, q in zip(axes, QUANTITIES):
-        ax.semilogx(c, [r[q] for r in pts], "o-", ms=3, label="elastic fiber")
+        err = np.array([r.get(f"err_{q}", np.nan) for r in pts], dtype=float)
+        ax.errorbar(c, [r[q] for r in pts], yerr=np.where(np.isfinite(err), err, 0.0), fmt="o-", ms=3,
+                    capsize=2, label="elastic fiber (error bars: estimate)")
+        ax.set_xscale("log")
         ax.axhline(rigid[q], color="k", ls="--", lw=1, label="rigid fiber")
+        e_rig = rigid.get(f"err_{q}", np.nan)
+        if np.isfinite(e_rig) and e_rig > 0:
+            ax.axhspan(rigid[q] - e_rig, rigid[q] + e_rig, color="k", alpha=0.12, lw=0)
         ax.set_xlabel("stiffness contrast c = mu_f / mu_gel")
         ax.set_ylabel(labels[q])
     for t in thresholds:
@@ -203,10 +271,16 @@ def plot_sweep(rows: list[dict], keys: list[str], refined: list[dict]):
         return sweep_plot(rows, keys, refined)
     x = [r["geometry.l_over_d"] for r in good]
     fig, ax = plt.subplots(figsize=(5.5, 4), constrained_layout=True)
-    ax.plot(x, [r["A_rigid"] for r in good], "k-o", ms=3, label="rigid fiber")
+
+    def err(key):
+        e = np.array([r.get("err_" + key, np.nan) for r in good], dtype=float)
+        return np.where(np.isfinite(e), e, 0.0)
+
+    ax.errorbar(x, [r["A_rigid"] for r in good], yerr=err("A_rigid"), fmt="k-o", ms=3, capsize=2,
+                label="rigid fiber")
     cols = sorted((k for k in good[0] if k.startswith("A_c")), key=lambda k: float(k[3:]))
     for k in cols:
-        ax.plot(x, [r[k] for r in good], "o--", ms=3, label=f"c = {float(k[3:]):g}")
+        ax.errorbar(x, [r[k] for r in good], yerr=err(k), fmt="o--", ms=3, capsize=2, label=f"c = {float(k[3:]):g}")
     ax.set_xlabel("l/d")
     ax.set_ylabel("A")
     ax.legend(fontsize=8)
