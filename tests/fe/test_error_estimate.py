@@ -349,3 +349,37 @@ def test_a_run_writes_its_error_against_run_time(tmp_path):
     assert out["err_A"] == pytest.approx(abs(a[3] - a[2]) / (1.5 ** out["error_order"] - 1), rel=1e-9)
     rec = json.loads((tmp_path / "run.json").read_text())["records"]["error_estimate"]
     assert [c["refine"] for c in rec["companions"]] == [2, 1] and rec["errors"]["A"] == pytest.approx(out["err_A"])
+
+
+# ---------------------------------------------------------------- cell-field's stress range
+def test_cell_field_stress_range_carries_its_estimate(tmp_path):
+    """Scene cell-field on a through fiber (hex8 Q1/P0 refine 2, companion refine 1): the
+    smallest sigma_zz over the cells carries an estimate at the stress order 1 that lies within a
+    factor of 3 of its true error (Richardson limit, observed order, of refine 3, 4, 5); the range's
+    errors reach NAME_error.csv, run.json and the headline."""
+    from gelkit.output import RunContext
+    from gelkit_builtins.scenes.cell_field import CellField, FieldCell
+
+    cell = {"d": 10, "l": 30, "L": 30, "D_over_d": 3}
+    run = RunContext(tmp_path, case={}, quiet=True)
+    solver = HexFESolver(HexFESolver.Params(formulation="mixed", tol=1e-10))
+    sc = CellField(CellField.Params(output_steps="none"), ConstantChi(),
+                   FiberCell(FiberCell.Params(**cell, element="hex8", refine=2)), solver)
+    out = sc.run(run)
+    key = "sigma_zz_min_over_nv_vm"
+    est = out["err_" + key]
+    fine = []
+    for m in (3, 4, 5):
+        f = FieldCell(CellContraction.Params(error_estimate="none", output_steps="none"), ConstantChi(),
+                      FiberCell(FiberCell.Params(**cell, element="hex8", refine=m)), solver, "zz")
+        f.run(None)
+        fine.append(f.run_values[key])
+    r = richardson(fine, [1 / 3, 1 / 4, 1 / 5])
+    assert r["observed"] and 0.5 < r["order"] < 2, r
+    true = abs(out[key] - r["value"])
+    assert 1 / 3 <= est / true <= 3, (est, true, r)
+    assert out["err_sigma_zz_max_over_nv_vm"] > 0
+    assert "+- " in out["headline"]["sigma_zz/(Nv/Vm) range"]
+    text = (tmp_path / "cell_error.csv").read_text().splitlines()
+    assert "err_" + key in text[0].split(",") and len(text) == 3
+    assert run.records["error_estimate"]["errors"][key] == est
