@@ -167,8 +167,9 @@ def test_stop_fails_at_the_onset_keeping_the_stable_steps(onset):
 
 def test_perturb_reports_both_energies_at_the_onset(onset):
     sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"on_unstable": "perturb"})
-    with pytest.warns(StabilityWarning, match="lower-energy branch"):
-        sc.run(None)
+    with pytest.warns(StabilityWarning, match="lower-energy branch") as caught:
+        out = sc.run(None)
+    assert any("perturb\" follows is mesh-dependent: the onset moves" in str(w.message) for w in caught)
     stab = sc.result.stats["stability"]
     assert stab["lost"]["stimulus_unstable"] == pytest.approx(onset.result.stats["stability"]["lost"]["stimulus_unstable"], abs=1e-9)
     rep = stab["perturbed"][0]
@@ -177,6 +178,54 @@ def test_perturb_reports_both_energies_at_the_onset(onset):
     for b in rep["branches"]:
         if b["converged"] and b["stability"] == "stable":
             assert b["energy"] < rep["energy_unstable"]  # a stable branch lies below the saddle
+    # mesh dependence, decided by computation: the gel is convex and elliptic at every Gauss point
+    # of the perturbed states (no material instability), but the onset moves with the companion
+    # mesh of the error estimate (refine 2) by far more than the run's estimated errors
+    for r in stab["perturbed"]:
+        assert r["material"]["nonconvex_points"] == 0 and r["material"]["min_d2W_dJ2"] > 0
+        assert r["material"]["nonelliptic_points"] == 0
+    md = stab["mesh_dependence"]
+    assert md["verdict"] == "mesh-dependent", md
+    onset_text = f"the onset moves from {stab['lost']['stimulus_unstable']:.6g} (refine 1)"
+    assert any(onset_text in t and "companion refine 2" in t for t in md["reasons"]), md
+    assert any("convex in J" in t for t in md["evidence"])
+    assert sc.estimate.companions and out["headline"]["lower-energy branch"] == md["message"]
+
+
+def test_material_convexity_is_the_homogeneous_d2W_dJ2():
+    """At a uniform isotropic state J = lam^3 the Gauss-point check equals the closed form of the
+    homogeneous theory for constant chi, d2W/dJ2 = phi^2/J (1/(1 - phi) - 2 chi) + Nv/Vm phi0/(2 J^2)
+    (phi = phi0/J); past the spinodal every point is non-convex, and the acoustic tensor's
+    smallest eigenvalue, 2 c1 + J^2 d2W/dJ2 |F^-1|^2 = 2 c1 + J^(4/3) d2W/dJ2, is negative exactly
+    where that closed form is."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8"})).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+    asm, cons, _, _, _ = HexFESolver(HexFESolver.Params()).build(problem)
+    phi0, c1 = PHI_I, NV_VM * PHI_I ** (1 / 3) / 2   # 2 c1 = the gel's shear modulus (Eq. 2)
+    for lam, chi in [(0.9, CHI_F), (0.8, 0.45), (0.95, 0.7), (0.8, 0.9)]:
+        J = lam**3
+        u = ((lam - 1.0) * mesh.points).ravel()
+        phi = phi0 / J
+        d2 = phi**2 / J * (1 / (1 - phi) - 2 * chi) + NV_VM * phi0 / (2 * J**2)
+        got = st.material_convexity(asm, u, chi)
+        assert got["min_d2W_dJ2"] == pytest.approx(d2, rel=1e-9) and got["max_d2W_dJ2"] == pytest.approx(d2, rel=1e-9)
+        assert got["nonconvex_points"] == (got["gauss_points"] if d2 < 0 else 0)
+        q = 1 + J ** (4 / 3) * min(d2, 0.0) / (2 * c1)
+        assert got["min_acoustic_ratio"] == pytest.approx(q, rel=1e-9, abs=1e-12)
+        assert got["nonelliptic_points"] == (got["gauss_points"] if q <= 0 else 0)
+
+
+def test_a_stable_path_followed_with_perturb_reports_no_branch():
+    """On a stable path (the Fig. 5 cell at Nv/Vm = 1e-4, hex8) "perturb" has nothing to
+    follow: no perturbation, no branch verdict, no warning."""
+    sc = cell_scene({**THROUGH, "element": "hex8"}, solver={"on_unstable": "perturb"})
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", StabilityWarning)
+        out = sc.run(None)
+    stab = sc.result.stats["stability"]
+    assert stab["steps"]["unstable"] == 0 and stab["steps"]["stable"] == len(sc.result.steps)
+    assert "perturbed" not in stab and "mesh_dependence" not in stab
+    assert "lower-energy branch" not in out["headline"]
 
 
 def test_the_check_reuses_newtons_tangent_and_agrees_with_a_fresh_one():

@@ -269,5 +269,41 @@ def mode_localisation(asm, cons, u, mode) -> dict:
     return {"cells_half": n_half, "n_cells": int(asm.mesh.n_cells), "cells": order[:n_half].tolist()}
 
 
+def material_convexity(asm, u, s) -> dict:
+    """The homogeneous theory's verdict at every Gauss point of the gel in the state u at
+    stimulus s: is the free energy convex in J there, and is the material strongly elliptic?
+
+    With the split of :mod:`gelkit_builtins.fe.material`, W = c1 I1 + U(J, s), and
+    d2W/dJ2 = p'(J) (network and mixing parts, at fixed I1; for constant chi
+    phi^2/J (1/(1 - phi) - 2 chi) + Nv/V_m phi0/(2 J^2) with phi = phi0/J): p' < 0 is the
+    spinodal of the free energy (loss of convexity), where a local model without a gradient term
+    has no length scale to set the size of the phases it separates into. The acoustic tensor
+    Q = 2 c1 I + J^2 p' m m^T (m = F^-T n) has the smallest eigenvalue
+    2 c1 + J^2 min(p', 0) |F^-1|_2^2 over the directions n: below 0 the material loses strong
+    ellipticity (localisation). Returns counts and extremes (plain numbers, for run.json)."""
+    from gelkit_builtins.fe.material import inv3
+
+    asm = getattr(asm, "gel", asm)  # a bonded elastic fiber: the gel's cells
+    mat = asm.material
+    n = nonconvex = nonelliptic = 0
+    d2_min, d2_max, q_min = np.inf, -np.inf, np.inf
+    for sl in asm._slices:
+        _, F_iJqc = asm._kinematics(u, sl)
+        Fi_JiQc, J_qc = inv3(F_iJqc)
+        I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
+        _p, dp = mat.pressure_terms(I1_qc, J_qc, s)
+        dp = np.broadcast_to(dp, J_qc.shape)
+        c1 = np.broadcast_to(mat.c1(I1_qc, J_qc), J_qc.shape)
+        smax2 = np.linalg.norm(np.moveaxis(Fi_JiQc, (0, 1), (-2, -1)), ord=2, axis=(-2, -1)) ** 2
+        q = (2 * c1 + J_qc**2 * np.minimum(dp, 0.0) * smax2) / (2 * c1)  # relative to the shear part
+        n += J_qc.size
+        nonconvex += int(np.count_nonzero(dp < 0))
+        nonelliptic += int(np.count_nonzero(q <= 0))
+        d2_min, d2_max = min(d2_min, float(dp.min())), max(d2_max, float(dp.max()))
+        q_min = min(q_min, float(q.min()))
+    return {"gauss_points": n, "nonconvex_points": nonconvex, "min_d2W_dJ2": d2_min,
+            "max_d2W_dJ2": d2_max, "nonelliptic_points": nonelliptic, "min_acoustic_ratio": q_min}
+
+
 __all__ = ["StabilityVerdict", "inertia_check", "lobpcg_check", "check", "mode_localisation",
-           "STABLE", "UNSTABLE", "NOT_CHECKED"]
+           "material_convexity", "STABLE", "UNSTABLE", "NOT_CHECKED"]

@@ -490,6 +490,18 @@ class CellContraction:
                                         "not checked" if not n["stable"] else "partly checked")
             out["unstable_steps"] = int(n["unstable"])
             out["headline"]["stability"] = stability_headline(stab)
+            if stab.get("perturbed"):
+                rel = [est.errors[q] / abs(out[q]) for q in ("alpha_perp", "alpha_par", "A")
+                       if math.isfinite(est.errors[q]) and out[q]]
+                verdict = branch_mesh_dependence(stab, getattr(self, "companion_stability", {}),
+                                                 CompanionEstimator.factor(self.geometry), max(rel, default=math.nan))
+                stab["mesh_dependence"] = verdict
+                out["headline"]["lower-energy branch"] = verdict["message"]
+                import warnings
+
+                from gelkit_builtins.fe.newton import StabilityWarning
+
+                warnings.warn(f"gelkit: {verdict['message']}", StabilityWarning, stacklevel=2)
         out["headline"]["error estimate"] = error_headline(est, run_s)
         if run is not None and hasattr(run, "write_csv"):
             run.write_csv(f"{self.params.name}_error.csv", error_table({**getattr(self, "run_values", {}), **out}, est))
@@ -501,6 +513,95 @@ class CellContraction:
                                           "run_seconds": run_s, "estimate_seconds": est.seconds})
         self.result, self.estimate = result, est
         return out
+
+
+#: an onset of instability that moves between the run's and a companion mesh by more than this
+#: many times the run's largest relative discretisation error (of alpha_perp, alpha_par, A) moves
+#: with the mesh: a bifurcation of the continuum converges at least as fast as those quantities
+#: (eigenvalues converge at twice the rate of the solution's error), an element artefact does not
+ONSET_SHIFT_FACTOR = 10.0
+
+
+def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_error: float = math.nan) -> dict:
+    """Is the lower-energy branch that ``on_unstable = "perturb"`` followed a property of the
+    mesh? Decided from two computations, never from a list of known cases:
+
+    * the homogeneous theory at the Gauss points of the perturbed state (solver report
+      ``material``, :func:`gelkit_builtins.fe.stability.material_convexity`): where the gel's
+      free energy is not convex in J (d2W/dJ2 < 0, its spinodal) or not strongly elliptic, the
+      model has no gradient term, so nothing but the mesh sets the size of the pattern the
+      state separates into;
+    * the companion solves of the error estimate (other members of the mesh family, same path
+      and settings): a companion that stays stable along the whole path shows that the
+      instability belongs to the run's mesh, and so does an onset that moves between the meshes
+      by more than :data:`ONSET_SHIFT_FACTOR` times ``rel_error`` (relative), the run's largest
+      relative error estimate. The branches followed on both meshes (energy below the unstable
+      state, largest displacement change) are reported beside.
+
+    Returns ``verdict`` ("mesh-dependent", "no sign of mesh dependence" or "undecided"), the
+    ``reasons`` and other ``evidence``, and a one-line ``message``."""
+    reasons, evidence = [], []
+    mats = [r["material"] for r in stab.get("perturbed", []) if r.get("material")]
+    if mats:
+        n_pts = sum(x["gauss_points"] for x in mats)
+        bad = sum(x["nonconvex_points"] for x in mats)
+        loc = sum(x["nonelliptic_points"] for x in mats)
+        lo, hi = min(x["min_d2W_dJ2"] for x in mats), max(x["max_d2W_dJ2"] for x in mats)
+        if bad:
+            reasons.append(f"the gel's free energy is not convex in J (d2W/dJ2 < 0, down to {lo:.3g}: "
+                           f"the spinodal) at {bad} of {n_pts} Gauss points of the perturbed state, and "
+                           "the model has no gradient term to set a length scale")
+        if loc:
+            reasons.append(f"the material loses strong ellipticity at {loc} of {n_pts} Gauss points")
+        if not bad and not loc:
+            evidence.append(f"the gel is convex in J (d2W/dJ2 from {lo:.3g} to {hi:.3g}) and strongly "
+                            f"elliptic at all {n_pts} Gauss points of the perturbed state, so the "
+                            "homogeneous theory has no instability there")
+    lost = stab.get("lost") or {}
+    s_on = lost.get("stimulus_unstable")
+    compared = 0
+    for k, cs in sorted((companions or {}).items(), key=lambda kv: kv[0] or 0):
+        if not cs:
+            continue
+        n = cs["steps"]
+        if not n["stable"]:
+            continue
+        compared += 1
+        if cs.get("lost") is None and not n["unstable"]:
+            reasons.append(f"the companion mesh refine {k} stays stable along the whole path ({n['stable']} "
+                           f"checked steps), while refine {m} loses stability at {s_on:.6g}")
+        elif cs.get("lost"):
+            s_k = cs["lost"]["stimulus_unstable"]
+            shift = abs(s_k - s_on) / max(abs(s_on), 1e-300)
+            text = (f"the onset moves from {s_on:.6g} (refine {m}) to {s_k:.6g} (companion refine {k}), "
+                    f"a relative shift of {shift:.2g}")
+            if math.isfinite(rel_error) and shift > ONSET_SHIFT_FACTOR * rel_error:
+                reasons.append(text + f", {shift / rel_error:.3g} times the run's largest relative error "
+                               f"estimate {rel_error:.2g}")
+            else:
+                evidence.append(text + (f" (within {ONSET_SHIFT_FACTOR:g} times the run's relative error "
+                                        f"estimate {rel_error:.2g})" if math.isfinite(rel_error) else
+                                        " (no error estimate to compare with)"))
+            for name, st_ in ((f"refine {m}", stab), (f"refine {k}", cs)):
+                rep = next((r for r in st_.get("perturbed", []) if r.get("followed") is not None), None)
+                if rep is not None:
+                    b = next(b for b in rep["branches"] if b["sign"] == rep["followed"])
+                    evidence.append(f"{name} follows a branch at {rep['stimulus']:.6g} "
+                                    f"whose energy lies {rep['energy_unstable'] - b['energy']:.3g} below the unstable state's, "
+                                    f"displacements changed by up to {b['max_displacement_change']:.3g}")
+    if not compared:
+        evidence.append("no companion solve with stability checks to compare with (the error estimate "
+                        "made none)")
+    verdict = ("mesh-dependent" if reasons else "no sign of mesh dependence" if compared and mats
+               else "undecided")
+    head = 'the lower-energy branch that on_unstable = "perturb" follows '
+    if verdict == "mesh-dependent":
+        msg = head + "is mesh-dependent: " + "; ".join(reasons) + ". Refine the mesh or use formulation = \"mixed\""
+    elif verdict == "undecided":
+        msg = head + "may be mesh-dependent (not decided): " + "; ".join(evidence)
+    else:
+        msg = head + "shows no sign of mesh dependence: " + "; ".join(evidence)
+    return {"verdict": verdict, "reasons": reasons, "evidence": evidence, "message": msg}
 
 
 def stability_headline(stab: dict) -> str:
