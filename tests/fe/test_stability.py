@@ -215,19 +215,6 @@ def test_material_convexity_is_the_homogeneous_d2W_dJ2():
         assert got["nonelliptic_points"] == (got["gauss_points"] if q <= 0 else 0)
 
 
-def test_a_stable_path_followed_with_perturb_reports_no_branch():
-    """On a stable path (the Fig. 5 cell at Nv/Vm = 1e-4, hex8) "perturb" has nothing to
-    follow: no perturbation, no branch verdict, no warning."""
-    sc = cell_scene({**THROUGH, "element": "hex8"}, solver={"on_unstable": "perturb"})
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", StabilityWarning)
-        out = sc.run(None)
-    stab = sc.result.stats["stability"]
-    assert stab["steps"]["unstable"] == 0 and stab["steps"]["stable"] == len(sc.result.steps)
-    assert "perturbed" not in stab and "mesh_dependence" not in stab
-    assert "lower-energy branch" not in out["headline"]
-
-
 def test_the_check_reuses_newtons_tangent_and_agrees_with_a_fresh_one():
     """Along a stable path the check assembles no tangent of its own (the run assembles as many
     as with the check off) and reuses Newton's factorisation where the direct solver made one;
@@ -260,12 +247,17 @@ def test_the_known_unstable_path_is_stable_with_the_mixed_element():
     cell is an element artefact, not physics: the same cell and path on the locking-free
     Q2/P1 element (same mesh) is stable at every step, including those past the onset that
     full integration flags, and ends at the same alpha_perp as the full element's unstable
-    branch to 1e-4 (README, "What the known unstable states are")."""
-    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"formulation": "mixed"})
+    branch to 1e-4 (README, "What the known unstable states are"). With on_unstable = "perturb"
+    the stable path reports no branch."""
+    sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"formulation": "mixed", "on_unstable": "perturb"})
     with warnings.catch_warnings():
         warnings.simplefilter("error", StabilityWarning)
         out = sc.run(None)
     assert all(r["stability"] == "stable" and r["min_eigenvalue"] > 0 for r in sc.result.steps)
+    # "perturb" on this stable path: nothing to follow, no branch verdict (and no warning)
+    stab = sc.result.stats["stability"]
+    assert "perturbed" not in stab and "mesh_dependence" not in stab
+    assert "lower-energy branch" not in out["headline"]
     assert sc.result.steps[-1]["stimulus"] > 0.5605  # past the full element's onset (chi ~ 0.5599)
     full = cell_scene(scene={"nv_vm": 1e-6}, solver={"check_stability": False}).run(None)
     assert out["alpha_perp"] == pytest.approx(full["alpha_perp"], abs=1e-4)
