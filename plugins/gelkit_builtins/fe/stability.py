@@ -279,7 +279,8 @@ def material_convexity(asm, u, s) -> dict:
     spinodal of the free energy (loss of convexity), where a local model without a gradient term
     has no length scale to set the size of the phases it separates into. The acoustic tensor
     Q = 2 c1 I + J^2 p' m m^T (m = F^-T n) has the smallest eigenvalue
-    2 c1 + J^2 min(p', 0) |F^-1|_2^2 over the directions n: below 0 the material loses strong
+    2 c1 + J^2 p'_neg |F^-1|_2^2 over the directions n (p'_neg: p' where negative, else 0):
+    below 0 the material loses strong
     ellipticity (localisation). Returns counts and extremes (plain numbers, for run.json)."""
     from gelkit_builtins.fe.material import inv3
 
