@@ -85,7 +85,7 @@ def test_elastic_through_fiber_contrast_coarse(tmp_path):
     rows = run.records["fiber_contrast"]["rows"]
     assert all(r["err_A"] > 0 and r["error_method"] == "refine 1 against refine 2" for r in rows)
     header = (tmp_path / "contrast.csv").read_text().splitlines()[0].split(",")
-    assert {"err_alpha_perp", "err_alpha_par", "err_A", "error_method", "estimate_s"} <= set(header)
+    assert {"err_alpha_perp", "err_alpha_par", "err_A", "error_method", "estimate_s", "err_A_over_rigid"} <= set(header)
     assert {"err_contrast", "err_A"} <= set((tmp_path / "thresholds.csv").read_text().splitlines()[0].split(","))
     cost = run.records["fiber_contrast"]["error_estimate"]
     assert cost["estimate_seconds"] > 0 and cost["solves"] == len(rows)

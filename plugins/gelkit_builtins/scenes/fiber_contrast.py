@@ -137,9 +137,18 @@ class FiberContrast:
         if run is not None:
             rigid = self._cache.get(None)
             run.write_csv("contrast.csv", {k: [r.get(k, "") for r in self.rows] for k in row} |
-                          {"A_over_rigid": [r["A"] / rigid["A"] if rigid else "" for r in self.rows]})
+                          {"A_over_rigid": [r["A"] / rigid["A"] if rigid else "" for r in self.rows],
+                           "err_A_over_rigid": [self.ratio_error(r) if rigid else "" for r in self.rows]})
             run.status(contrast=row["contrast"], A=row["A"])
         return row
+
+    def ratio_error(self, row: dict) -> float:
+        """Error of A / A_rigid of a row from the signed estimates (correlated on one mesh family):
+        |dA - (A / A_rigid) dA_rigid| / A_rigid."""
+        c = None if row["kind"] == "rigid" else row["contrast"]
+        rigid = self._cache[None]
+        dA, dA_rig = self._signed[c].get("A", math.nan), self._signed[None].get("A", math.nan)
+        return abs(dA - row["A"] / rigid["A"] * dA_rig) / rigid["A"]
 
     def search(self, f: float, run=None) -> dict:
         """The contrast where A = f A_rigid: bisection in log c inside the bracketing grid cell."""
