@@ -357,8 +357,9 @@ def test_cell_field_stress_range_carries_its_estimate(tmp_path):
     smallest sigma_zz over the cells carries an estimate at the stress order 1 that lies within a
     factor of 3 of its true error (Richardson limit, observed order, of refine 3, 4, 5); the range's
     errors reach NAME_error.csv, run.json and the headline."""
-    from gelkit.output import RunContext
     from gelkit_builtins.scenes.cell_field import CellField, FieldCell
+
+    from gelkit.output import RunContext
 
     cell = {"d": 10, "l": 30, "L": 30, "D_over_d": 3}
     run = RunContext(tmp_path, case={}, quiet=True)

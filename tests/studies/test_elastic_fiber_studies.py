@@ -53,7 +53,7 @@ def _threshold_on(sc, m, f, c0, slope):
     geo = type(sc.geometry)(sc.geometry.params.model_copy(update={"level": 0, "refine": m}))
     fine = FiberContrast(p, sc.model, geo, sc.solver)
     target = f * fine.solve(None, "rigid")["A"]
-    g = lambda x: fine.solve(math.exp(x), "t")["A"] - target  # noqa: E731
+    g = lambda x: fine.solve(math.exp(x), "t")["A"] - target
     x0, g0 = math.log(c0), g(math.log(c0))
     x1 = x0 - g0 / slope
     g1 = g(x1)

@@ -53,7 +53,7 @@ class FieldCell(CellContraction):
         hi, lo = stress_keys(self.component)
         return {**super().values(result), hi: float(sig.max()), lo: float(sig.min())}
 
-    def on_geometry(self, geometry) -> "FieldCell":
+    def on_geometry(self, geometry) -> FieldCell:
         return FieldCell(self.params, self.model, geometry, type(self.solver)(self.solver.params), self.component)
 
     def extra_orders(self) -> dict[str, float]:
