@@ -222,9 +222,9 @@ class CellContraction:
     def _solve_values(self, geometry) -> dict[str, float]:
         scene = self.on_geometry(geometry)
         result = scene.solver.solve(scene.problem(), None)
-        if not hasattr(self, "companion_stability"):
-            self.companion_stability = {}
-        self.companion_stability[CompanionEstimator.factor(geometry)] = result.stats.get("stability")
+        # the companion's stability checks, for the mesh dependence of a perturbed branch
+        self.__dict__.setdefault("companion_stability", {})[CompanionEstimator.factor(geometry)] = \
+            result.stats.get("stability")
         return scene.values(result)
 
     def estimator(self) -> CompanionEstimator:
@@ -237,7 +237,7 @@ class CellContraction:
         problem = self.problem()
         result = self.solver.solve(problem, run)
         run_s = time.perf_counter() - t0
-        self.run_values = self.values(result)
+        self.run_values, self.companion_stability = self.values(result), {}
         est = self.estimator().estimate(self, self.run_values, self._solve_values,
                                         QUANTITIES + tuple(self.extra_orders()), self.extra_orders())
         return self._summary(problem, result, run_s, est, run)
