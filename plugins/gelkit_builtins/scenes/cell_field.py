@@ -12,8 +12,10 @@ carries the same per-run estimate as the cell's alpha_perp, alpha_par and A (com
 other members of the mesh family, Richardson extrapolation: :mod:`gelkit_builtins.scenes.estimate`),
 with the order of a stress rather than of a cell average: a cell's stress is a displacement
 gradient, one order below the interpolation's, so :data:`STRESS_ORDER` is 1 for hex8 (observed
-1.0 on a through-fiber cell, refine 2 to 6) and 2 for hex27. The errors are in
-``NAME_error.csv`` and run.json's ``error_estimate`` beside the others.
+0.9-1.0 for the smallest sigma_zz of a through-fiber cell, refine 2 to 6) and 2 for hex27 (not
+measured here). The largest value of a capped cell need not converge (its cell values jump
+between refinements), which two meshes cannot detect. The errors are in ``NAME_error.csv`` and
+run.json's ``error_estimate`` beside the others.
 """
 
 from __future__ import annotations
