@@ -60,35 +60,37 @@ class Assembler:
             raise ValueError(f"formulation must be one of {FORMULATIONS}, got {formulation!r}")
         self.mesh, self.material, self.formulation = mesh, material, formulation
         self.element = element_for(mesh.nodes_per_cell)
-        xi_Jq, w_q = self.element.default_quadrature()
-        self.N_aq, dNdxi_aJq = self.element.shape(xi_Jq)
-        cells = mesh.cells
-        n_a = cells.shape[1]
         self.n_dof = 3 * mesh.n_points
-        X_aIc = np.transpose(mesh.points[cells], (1, 2, 0))
-        dXdxi_IJqc = np.einsum("aIc,aJq->IJqc", X_aIc, dNdxi_aJq)
-        dxidX_JIqc, detJ_qc = inv3(dXdxi_IJqc)
-        if np.any(detJ_qc <= 0):
-            bad = np.unique(np.nonzero(detJ_qc <= 0)[1])
-            raise ValueError(f"{len(bad)} cells have non-positive Jacobians (first: {bad[:10].tolist()}); "
-                             "the mesh is inverted or not in VTK node order")
-        self.dNdX_aJqc = np.einsum("aKq,KJqc->aJqc", dNdxi_aJq, dxidX_JIqc)
-        self.dV_qc = detJ_qc * w_q[:, None]
+        #: the nodes whose displacements enter each cell's kinematics (n_c, n_a), the offset of
+        #: F's diagonal not carried by them (zero here; a prescribed stretch in subclasses)
+        self.cell_nodes, self.F_offset = mesh.cells, np.zeros(3)
+        X_Iqc = self._geometry(mesh)
+        n_a = self.cell_nodes.shape[1]
         self.V_c = self.dV_qc.sum(axis=0)
         self.volume = float(self.V_c.sum())
         if formulation == "mixed":
-            X_Iqc = np.einsum("aIc,aq->Iqc", X_aIc, self.N_aq)
             self.Q_qkc = pressure_basis(X_Iqc, self.dV_qc, self.element.order - 1)
         # chunks of cells: keep one K_aibkc block below ~40 MB
         nk = (3 * n_a) ** 2
         self.chunk = int(chunk or max(64, 150_000 // nk))
-        self._slices = [slice(i, min(i + self.chunk, len(cells))) for i in range(0, len(cells), self.chunk)]
+        n_c = len(self.cell_nodes)
+        self._slices = [slice(i, min(i + self.chunk, n_c)) for i in range(0, n_c, self.chunk)]
         # element dofs (a, i, c) and the CSR pattern with the map of each (a,i,b,k,c) entry
-        self.dof_aic = (3 * cells.T[:, None, :] + np.arange(3)[None, :, None])
+        self.dof_aic = (3 * self.cell_nodes.T[:, None, :] + np.arange(3)[None, :, None])
         t0 = time.perf_counter()
         self._build_pattern()
         self.setup_time = time.perf_counter() - t0
         self.timings = {"residual": 0.0, "tangent": 0.0, "n_residual": 0, "n_tangent": 0}
+
+    def _geometry(self, mesh):
+        """Shape functions, their physical gradients ``dNdX_aJqc`` and the weights ``dV_qc`` at
+        the element's full Gauss rule (hex8 2^3, hex27 3^3); returns the Gauss points X_Iqc the
+        pressure basis of the mixed formulation is built on."""
+        xi_Jq, w_q = self.element.default_quadrature()
+        self.N_aq, dNdxi_aJq = self.element.shape(xi_Jq)
+        X_aIc = np.transpose(mesh.points[mesh.cells], (1, 2, 0))
+        self.dNdX_aJqc, self.dV_qc = physical_gradients(X_aIc, dNdxi_aJq, w_q)
+        return np.einsum("aIc,aq->Iqc", X_aIc, self.N_aq)
 
     # ------------------------------------------------------------------ sparsity
     def _build_pattern(self):
@@ -117,12 +119,11 @@ class Assembler:
 
     # ------------------------------------------------------------------ kinematics
     def _kinematics(self, u, sl):
-        u_aic = u.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+        u_aic = u.reshape(-1, 3)[self.cell_nodes[sl]].transpose(1, 2, 0)
         dNdX_aJqc = self.dNdX_aJqc[..., sl]
         F_iJqc = np.einsum("aic,aJqc->iJqc", u_aic, dNdX_aJqc)
-        F_iJqc[0, 0] += 1.0
-        F_iJqc[1, 1] += 1.0
-        F_iJqc[2, 2] += 1.0
+        for i in range(3):
+            F_iJqc[i, i] += 1.0 + self.F_offset[i]
         return dNdX_aJqc, F_iJqc
 
     def _project(self, f_qc, sl):
@@ -205,7 +206,7 @@ class Assembler:
         alpha = float(cap)
         for sl in self._slices:
             dNdX_aJqc, F_iJqc = self._kinematics(u, sl)
-            du_aic = du.reshape(-1, 3)[self.mesh.cells[sl]].transpose(1, 2, 0)
+            du_aic = du.reshape(-1, 3)[self.cell_nodes[sl]].transpose(1, 2, 0)
             G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdX_aJqc)
             Fi_JiQc, J_qc = inv3(F_iJqc)
             M_ijqc = np.einsum("iKqc,Kjqc->ijqc", Fi_JiQc, G_iJqc)
@@ -304,8 +305,20 @@ class Assembler:
         modulus mu. Residual norms are divided by it (relative tolerance)."""
         w_aqc = np.sqrt(np.einsum("aJqc,aJqc->aqc", self.dNdX_aJqc, self.dNdX_aJqc))
         w_ac = np.einsum("aqc,qc->ac", w_aqc, self.dV_qc)
-        nodal = np.bincount(self.mesh.cells.T.ravel(), weights=w_ac.ravel(), minlength=self.mesh.n_points)
+        nodal = np.bincount(self.cell_nodes.T.ravel(), weights=w_ac.ravel(), minlength=self.mesh.n_points)
         return self.material.shear_modulus * float(np.linalg.norm(np.repeat(nodal, 3)))
+
+
+def physical_gradients(X_aIc, dNdxi_aJq, w_q):
+    """(dNdX_aJqc, dV_qc): shape-function gradients in physical coordinates and quadrature
+    weights times det(dX/dxi) of cells with nodes X_aIc; raises on an inverted cell."""
+    dXdxi_IJqc = np.einsum("aIc,aJq->IJqc", X_aIc, dNdxi_aJq)
+    dxidX_JIqc, detJ_qc = inv3(dXdxi_IJqc)
+    if np.any(detJ_qc <= 0):
+        bad = np.unique(np.nonzero(detJ_qc <= 0)[1])
+        raise ValueError(f"{len(bad)} cells have non-positive Jacobians (first: {bad[:10].tolist()}); "
+                         "the mesh is inverted or not in VTK node order")
+    return np.einsum("aKq,KJqc->aJqc", dNdxi_aJq, dxidX_JIqc), detJ_qc * w_q[:, None]
 
 
 def first_root(coef_kn, cap: float, iterations: int = 60) -> float:

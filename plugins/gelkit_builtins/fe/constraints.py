@@ -42,6 +42,8 @@ class Constraints:
     kind: str
     stretch_of: object  # callable u -> (3,) macroscopic stretches (from the reference)
     info: dict = field(default_factory=dict)
+    #: the only DOFs the assembler's residual and tangent touch (a reduced assembler), or None
+    rows: np.ndarray | None = None
 
     @property
     def n_q(self) -> int:

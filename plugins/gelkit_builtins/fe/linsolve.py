@@ -63,9 +63,11 @@ class LinearSolver(ABC):
 def reduce_blocks(K, cons):
     """(K_uu csr, K_um csr, K_mm dense) of T^T K T."""
     T = cons.T
+    if cons.rows is not None:  # K lives on these DOFs only (a reduced assembler)
+        T, K = T[cons.rows], K[cons.rows][:, cons.rows]
     Tu = T[:, : cons.n_u]
     Tm = T[:, cons.n_u:]
-    if cons.kind == "eighth":
+    if cons.kind.startswith("eighth"):
         sel = Tu.tocsc().indices  # pure selection: row of each local column
         Kc = K[sel]
         K_uu = Kc[:, sel].tocsr()

@@ -216,6 +216,12 @@ class HexFESolver:
         """cell written to the VTU/PVD files: None the solved mesh; "whole" an eighth-cell solution
         mirrored onto the whole cell (vectors and tensors reflected); "eighth" the eighth
         x, y, z >= 0 of a whole-cell solution"""
+        reduction: Literal["auto", "none"] = "auto"
+        """auto: a cell whose rigid fiber runs through it (every cell a vertical prism) is solved
+        as its z-invariant problem (fe/zinvariant.py: u_x, u_y independent of z, u_z given by the
+        stretch the fiber holds; one node layer of unknowns, one Gauss point along z), exact on
+        such a cell; its stability check covers the z-invariant perturbations only. none: the
+        full 3-D problem (run.json ``mesh.reduction`` says which ran and why)"""
         formats: list[Literal["xdmf", "msh"]] = []
         """the field series again through meshio when the run ends: "xdmf" (NAME.xdmf + NAME.h5,
         every step), "msh" (Gmsh 4.1, the final step)"""
@@ -254,13 +260,19 @@ class HexFESolver:
         mat.check_split()
         return mat
 
-    def assembler(self, mesh, mat):
+    def assembler(self, mesh, mat, columns=None, stretch_z: float = 0.0):
         """(assembler, mesh for the constraints). A rigid fiber (``mesh.info['fiber_material']``
         "rigid" or absent) is the gel's boundary: its nodes are held. An elastic fiber is meshed
-        (cell set ``fiber_body``) and bonded: :class:`BondedAssembler`, fiber nodes free."""
+        (cell set ``fiber_body``) and bonded: :class:`BondedAssembler`, fiber nodes free.
+        ``columns`` (:func:`gelkit_builtins.fe.zinvariant.prism_columns`): the z-invariant
+        assembler of a through cell, with F_zz = 1 + ``stretch_z``."""
         p = self.params
         formulation = resolve_formulation(p.formulation, mesh.nodes_per_cell)
         fiber = mesh.info.get("fiber_material", "rigid")
+        if columns is not None:
+            from gelkit_builtins.fe.zinvariant import ZInvariantAssembler
+
+            return ZInvariantAssembler(mesh, mat, columns, stretch_z, formulation, chunk=p.chunk), mesh
         if fiber == "rigid":
             return Assembler(mesh, mat, formulation, chunk=p.chunk), mesh
         from gelkit_builtins.fe.bonded import BondedAssembler
@@ -291,12 +303,17 @@ class HexFESolver:
         p = self.params
         mesh = problem.mesh
         mat = self.material(problem)
-        asm, cons_mesh = self.assembler(mesh, mat)
         s0 = problem.stimulus_path[0]
         lam_g = np.ones(3)
         if problem.lam_par is not None and problem.lam_par != 1.0:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
+        columns = self._reduction(mesh)
+        asm, cons_mesh = self.assembler(mesh, mat, columns, lam_g[2] - 1.0)
         cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
+        if columns is not None:
+            from gelkit_builtins.fe.zinvariant import tie_constraints
+
+            cons = tie_constraints(cons, columns)
         if cons_mesh is not mesh:   # an elastic fiber is bonded to the prestretched gel, stress-free there
             asm.fiber.prestretch(lam_g)
         kind = p.linear
@@ -325,6 +342,18 @@ class HexFESolver:
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
+
+    def _reduction(self, mesh):
+        """The node columns of a through cell solved as its z-invariant problem (None: the full
+        3-D problem); ``self.reduction`` records which and why (run.json ``mesh.reduction``)."""
+        from gelkit_builtins.fe.zinvariant import STABILITY_COVERS, reduction_for
+
+        columns, why = reduction_for(mesh, self.params.reduction, mesh.info.get("fiber_material", "rigid"),
+                                     self.params.amg.p_multigrid)
+        self.reduction = {"kind": "z-invariant" if columns is not None else "none", "reason": why}
+        if columns is not None:
+            self.reduction["stability_covers"] = STABILITY_COVERS
+        return columns
 
     # ------------------------------------------------------------------ solve
     def solve(self, problem: CellProblem, run=None) -> SolveResult:
@@ -399,6 +428,7 @@ class HexFESolver:
             "mesh": {"n_points": mesh.n_points, "n_cells": mesh.n_cells, "element": asm.element.name,
                      "formulation": asm.formulation, "n_dof": asm.n_dof, "n_unknowns": cons.n_q,
                      "n_macro": cons.n_m, "constraints": cons.kind, "nnz": int(asm.nnz),
+                     "reduction": dict(getattr(self, "reduction", {"kind": "none", "reason": ""})),
                      "part": mesh.info.get("part"), "fiber": mesh.info.get("fiber"),
                      "fiber_material": mesh.info.get("fiber_material", "rigid")},
             "linear_solver": lin.name,
