@@ -35,9 +35,11 @@ def jacobi_eigenvalues(A):
 
 
 def cell_scene(geometry=THROUGH, scene=None, solver=None):
+    """The cell as a full 3-D problem (``reduction = "none"``): the checks below are of the 3-D
+    tangent; the z-invariant reduction's are in test_zinvariant.py."""
     geo = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**geometry))
     return CellContraction(CellContraction.Params(**(scene or {})), model=ConstantChi(), geometry=geo,
-                           solver=HexFESolver(HexFESolver.Params(**(solver or {}))))
+                           solver=HexFESolver(HexFESolver.Params(**{"reduction": "none", **(solver or {})})))
 
 
 def tangent_at(problem, s, solver=None):
@@ -120,7 +122,7 @@ def _dense_min_eigenvalues(*stimuli):
     """Smallest Jacobi-scaled eigenvalue of the Nv/Vm = 1e-6 through-fiber tangent at each
     stimulus (ascending), from a dense eigensolver (independent of the stability module)."""
     problem = cell_scene(scene={"nv_vm": 1e-6}).problem()
-    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params()).build(problem)
+    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params(reduction="none")).build(problem)
     newton.opt.stability = "off"
     s0 = problem.stimulus_path[0]
     q, _ = newton.solve_at(np.zeros(cons.n_q), s0)

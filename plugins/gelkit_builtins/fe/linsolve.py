@@ -63,11 +63,13 @@ class LinearSolver(ABC):
 def reduce_blocks(K, cons):
     """(K_uu csr, K_um csr, K_mm dense) of T^T K T."""
     T = cons.T
-    if cons.rows is not None:  # K lives on these DOFs only (a reduced assembler)
-        T, K = T[cons.rows], K[cons.rows][:, cons.rows]
+    if cons.rows is not None:  # a reduced assembler's K lives on these DOFs only: T^T K T from them
+        K_r = K[cons.rows][:, cons.rows]
+        if K_r.nnz == K.nnz:
+            T, K = T[cons.rows], K_r
     Tu = T[:, : cons.n_u]
     Tm = T[:, cons.n_u:]
-    if cons.kind.startswith("eighth"):
+    if cons.kind.startswith("eighth") and Tu.nnz == cons.n_u:
         sel = Tu.tocsc().indices  # pure selection: row of each local column
         Kc = K[sel]
         K_uu = Kc[:, sel].tocsr()
