@@ -44,6 +44,9 @@ class Constraints:
     info: dict = field(default_factory=dict)
     #: the only DOFs the assembler's residual and tangent touch (a reduced assembler), or None
     rows: np.ndarray | None = None
+    #: with ``rows``: the one row of ``rows`` in each local column of T when T restricted to
+    #: ``rows`` selects (K_uu = K[select][:, select]), else None
+    select: np.ndarray | None = None
 
     @property
     def n_q(self) -> int:

@@ -63,14 +63,17 @@ class LinearSolver(ABC):
 def reduce_blocks(K, cons):
     """(K_uu csr, K_um csr, K_mm dense) of T^T K T."""
     T = cons.T
-    if cons.rows is not None:  # a reduced assembler's K lives on these DOFs only: T^T K T from them
-        K_r = K[cons.rows][:, cons.rows]
-        if K_r.nnz == K.nnz:
-            T, K = T[cons.rows], K_r
     Tu = T[:, : cons.n_u]
     Tm = T[:, cons.n_u:]
-    if cons.kind.startswith("eighth") and Tu.nnz == cons.n_u:
+    sel = None
+    if cons.kind == "eighth":
         sel = Tu.tocsc().indices  # pure selection: row of each local column
+    elif cons.select is not None:  # a reduced assembler's K lives on cons.rows (symmetric K)
+        off = np.ones(K.shape[0], dtype=bool)
+        off[cons.rows] = False
+        if not np.diff(K.indptr)[off].any():
+            sel = cons.select
+    if sel is not None:
         Kc = K[sel]
         K_uu = Kc[:, sel].tocsr()
     else:

@@ -134,8 +134,11 @@ def tie_constraints(cons: Constraints, columns: Columns) -> Constraints:
     if "macro" in info:   # names of the macroscopic columns that remain
         info["macro"] = [name for name, k in zip(info["macro"], used[cons.n_u:]) if k]
     info["reduction"] = "z-invariant"
+    rows = np.unique(rows)
+    Tu_r = T[rows][:, :n_u].tocsc()
+    select = rows[Tu_r.indices] if Tu_r.nnz == n_u and np.all(Tu_r.data == 1) else None
     return Constraints(T, cons.g, n_u, n_m, f"{cons.kind} z-invariant", cons.stretch_of, info,
-                       rows=np.unique(rows))
+                       rows=rows, select=select)
 
 
 class ZInvariantAssembler(Assembler):
