@@ -727,16 +727,23 @@ def checked_summary(summary, scene: str) -> dict:
 
 
 def versions() -> dict[str, str]:
-    """Versions of gelkit, Python and the numerical stack that is already imported."""
-    from importlib.metadata import PackageNotFoundError, version
+    """Versions of gelkit, Python and the numerical stack (installed distributions), read from
+    their metadata once per process (run.json is written twice a run)."""
+    global _VERSIONS
+    if _VERSIONS is None:
+        from importlib.metadata import PackageNotFoundError, version
 
-    out = {"python": platform.python_version(), "platform": platform.platform()}
-    for dist in ("gelkit", "numpy", "scipy", "pyamg", "vtk", "matplotlib", "pydantic"):
-        try:
-            out[dist] = version(dist)
-        except PackageNotFoundError:
-            pass
-    return out
+        out = {"python": platform.python_version(), "platform": platform.platform()}
+        for dist in ("gelkit", "numpy", "scipy", "pyamg", "vtk", "matplotlib", "pydantic"):
+            try:
+                out[dist] = version(dist)
+            except PackageNotFoundError:
+                pass
+        _VERSIONS = out
+    return dict(_VERSIONS)
+
+
+_VERSIONS: dict[str, str] | None = None
 
 
 def json_default(obj):

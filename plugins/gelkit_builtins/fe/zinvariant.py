@@ -56,52 +56,54 @@ class Columns:
 
 
 def prism_columns(mesh, element) -> tuple[Columns | None, str]:
-    """(Columns, "") if every cell of ``mesh`` is a vertical prism (its nodes in columns of
-    equal x, y, z affine along one lattice axis, flat bottom and top), else (None, why)."""
+    """(Columns, "") if every cell of ``mesh`` is a vertical prism (along one lattice axis its
+    nodes keep x and y and z is affine, bottom and top flat), else (None, why). Columns are the
+    nodes joined by the cells' vertical lattice lines; each starts on the bottom plane."""
     from scipy.sparse.csgraph import connected_components
-    from scipy.spatial import cKDTree
 
-    P = mesh.points
-    scale = float(np.ptp(P, axis=0).max())
-    tol = 1e-9 * scale
-    pairs = cKDTree(P[:, :2]).query_pairs(tol, output_type="ndarray")
+    P, cells = mesh.points, mesh.cells
+    tol = 1e-9 * float(np.ptp(P, axis=0).max())
+    abc, o = element.abc, element.order
+    axis = -np.ones(len(cells), dtype=np.int64)
+    height = np.zeros(len(cells))
+    lines = {}
+    for d in range(3):
+        e = [k for k in range(3) if k != d]
+        key = abc[abc[:, d] == 0][:, e]
+        rows = []
+        for c in range(o + 1):   # the node c steps along axis d above each node of the face
+            layer = np.flatnonzero(abc[:, d] == c)
+            at = {tuple(k): i for k, i in zip(abc[layer][:, e], layer)}
+            rows.append([at[tuple(k)] for k in key])
+        rows = lines[d] = np.array(rows)                     # (o+1, n_face) lattice indices
+        X = P[cells[:, rows]]                                # (n_c, o+1, n_face, 3)
+        vertical = np.all(np.abs(X[..., :2] - X[:, :1, :, :2]) <= tol, axis=(1, 2, 3))
+        z = X[..., 2]
+        flat = np.all(np.abs(z - z[:, :, :1]) <= tol, axis=(1, 2))
+        h = z[:, -1, 0] - z[:, 0, 0]
+        affine = np.all(np.abs(z[:, :, 0] - z[:, :1, 0] - h[:, None] * np.arange(o + 1) / o) <= tol, axis=1)
+        ok = vertical & flat & affine & (np.abs(h) > tol) & (axis < 0)
+        axis[ok], height[ok] = d, h[ok]
+    if np.any(axis < 0):
+        return None, f"{int((axis < 0).sum())} of {len(cells)} cells are not vertical prisms"
+    edges = [np.zeros((0, 2), dtype=np.int64)]
+    for d, rows in lines.items():
+        cc = cells[axis == d]
+        edges += [np.column_stack([cc[:, rows[0]].ravel(), cc[:, rows[c]].ravel()]) for c in range(1, o + 1)]
+    edges = np.concatenate(edges)
     n = len(P)
-    graph = sp.coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])), shape=(n, n))
+    graph = sp.coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n, n))
     _, col = connected_components(graph, directed=False)
     order = np.lexsort((P[:, 2], col))            # by column, then by height
     first = np.ones(n, dtype=bool)
     first[1:] = col[order[1:]] != col[order[:-1]]
-    lowest = order[first]                          # one per column, in column order
     rep_of_col = np.empty(col.max() + 1, dtype=np.int64)
-    rep_of_col[col[lowest]] = lowest
+    rep_of_col[col[order[first]]] = order[first]
     rep = rep_of_col[col]
-    z0 = P[:, 2].min()
-    if np.abs(P[rep, 2] - z0).max() > tol:
+    if np.abs(P[rep, 2] - P[:, 2].min()).max() > tol:
         return None, "not every node column starts on the bottom plane (a fiber end inside the cell)"
-    abc, o = element.abc, element.order
-    cells = mesh.cells
-    axis = -np.ones(len(cells), dtype=np.int64)
-    height = np.zeros(len(cells))
-    for d in range(3):
-        e = [k for k in range(3) if k != d]
-        lo = np.flatnonzero(abc[:, d] == 0)
-        key = abc[lo][:, e]
-        rows = []
-        for c in range(o + 1):   # node c along axis d above each face node
-            layer = np.flatnonzero(abc[:, d] == c)
-            m = {tuple(k): i for k, i in zip(abc[layer][:, e], layer)}
-            rows.append([m[tuple(k)] for k in key])
-        rows = np.array(rows)                      # (o+1, n_face): lattice index per layer
-        same = np.all(rep[cells[:, rows]] == rep[cells[:, rows[:1]]], axis=(1, 2))
-        z = P[cells[:, rows], 2]                   # (n_c, o+1, n_face)
-        flat = np.all(np.abs(z - z[:, :, :1]) <= tol, axis=(1, 2))
-        h = z[:, -1, 0] - z[:, 0, 0]
-        steps = z[:, :, 0] - z[:, :1, 0]
-        affine = np.all(np.abs(steps - h[:, None] * np.arange(o + 1) / o) <= tol, axis=1)
-        ok = same & flat & affine & (np.abs(h) > tol) & (axis < 0)
-        axis[ok], height[ok] = d, h[ok]
-    if np.any(axis < 0):
-        return None, f"{int((axis < 0).sum())} of {len(cells)} cells are not vertical prisms"
+    if np.abs(P[:, :2] - P[rep, :2]).max() > tol:
+        return None, "a node column is not vertical"
     return Columns(rep, axis, height), ""
 
 
