@@ -46,9 +46,8 @@ def test_whole_periodic_cell_equals_symmetric_eighth(model, geometry):
     """4. Periodic whole cell (free macroscopic gradient, Eq. 15-16) = eighth with plane faces."""
     eighth = _solve(model, part="eighth", **geometry)
     whole = _solve(model, part="whole", **geometry)
-    through = "l_over_d" not in geometry   # solved as the z-invariant problem (test_zinvariant.py)
-    assert whole.stats["mesh"]["constraints"] == "periodic" + " z-invariant" * through
-    assert eighth.stats["mesh"]["constraints"] == "eighth" + " z-invariant" * through
+    assert whole.stats["mesh"]["constraints"] == "periodic"
+    assert eighth.stats["mesh"]["constraints"] == "eighth"
     for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
         assert whole.steps[-1][key] == pytest.approx(eighth.steps[-1][key], abs=1e-6)
     last = eighth.steps[-1]

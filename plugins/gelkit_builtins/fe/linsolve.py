@@ -66,13 +66,13 @@ def reduce_blocks(K, cons):
     Tu = T[:, : cons.n_u]
     Tm = T[:, cons.n_u:]
     sel = None
-    if cons.kind == "eighth":
-        sel = Tu.tocsc().indices  # pure selection: row of each local column
-    elif cons.select is not None:  # a reduced assembler's K lives on cons.rows (symmetric K)
+    if cons.rows is not None:  # a reduced assembler's K lives on cons.rows (K symmetric)
         off = np.ones(K.shape[0], dtype=bool)
         off[cons.rows] = False
-        if not np.diff(K.indptr)[off].any():
+        if cons.select is not None and not np.diff(K.indptr)[off].any():
             sel = cons.select
+    elif cons.kind == "eighth":
+        sel = Tu.tocsc().indices  # pure selection: row of each local column
     if sel is not None:
         Kc = K[sel]
         K_uu = Kc[:, sel].tocsr()

@@ -139,7 +139,7 @@ def tie_constraints(cons: Constraints, columns: Columns) -> Constraints:
     rows = np.unique(rows)
     Tu_r = T[rows][:, :n_u].tocsc()
     select = rows[Tu_r.indices] if Tu_r.nnz == n_u and np.all(Tu_r.data == 1) else None
-    return Constraints(T, cons.g, n_u, n_m, f"{cons.kind} z-invariant", cons.stretch_of, info,
+    return Constraints(T, cons.g, n_u, n_m, cons.kind, cons.stretch_of, info,
                        rows=rows, select=select)
 
 
