@@ -66,6 +66,21 @@ def test_the_reduced_run_is_the_3d_run(element, formulation, lam_par, part):
     assert np.linalg.norm(r3) / asm3.force_scale() < 1e-9
 
 
+def test_a_packed_hexagonal_cell_reduces_exactly():
+    """The hexagonal packing's quarter (a second rigid fiber riding the faces, translating with
+    them): the reduced run has the 3-D run's alpha_perp, alpha_perp_y, A to 1e-10."""
+    from gelkit_builtins.geometry.packing import PackedCell, Params
+
+    mesh = PackedCell(Params(D_over_d=2.5, element="hex8")).build()
+    out = {}
+    for reduction in ("auto", "none"):
+        problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+        out[reduction] = HexFESolver(HexFESolver.Params(reduction=reduction)).solve(problem)
+    assert out["auto"].stats["mesh"]["reduction"]["kind"] == "z-invariant"
+    for key in ("alpha_perp", "alpha_perp_y", "A"):
+        assert out["auto"].steps[-1][key] == pytest.approx(out["none"].steps[-1][key], abs=1e-10)
+
+
 def test_the_tied_fields_are_z_invariant_and_admissible():
     """Any q of the tied constraints gives u_x, u_y equal along every node column and u_z - g_z
     equal along it; the columns cover the mesh and a capped cell has none."""
