@@ -81,6 +81,19 @@ def test_a_packed_hexagonal_cell_reduces_exactly():
         assert out["auto"].steps[-1][key] == pytest.approx(out["none"].steps[-1][key], abs=1e-10)
 
 
+def test_amg_cg_solves_the_reduced_problem():
+    """AMG-CG (geometric aggregation on the tied columns) reaches the direct solver's state."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH, element="hex8")).build()
+    steps = {}
+    for linear in ("amg", "direct"):
+        problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+        res = HexFESolver(HexFESolver.Params(linear=linear)).solve(problem)
+        assert res.stats["mesh"]["reduction"]["kind"] == "z-invariant"
+        steps[linear] = res.steps[-1]
+    assert steps["amg"]["krylov_iterations"] > 0
+    assert steps["amg"]["alpha_perp"] == pytest.approx(steps["direct"]["alpha_perp"], abs=1e-10)
+
+
 def test_the_tied_fields_are_z_invariant_and_admissible():
     """Any q of the tied constraints gives u_x, u_y equal along every node column and u_z - g_z
     equal along it; the columns cover the mesh and a capped cell has none."""
