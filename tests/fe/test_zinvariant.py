@@ -123,6 +123,18 @@ def test_a_capped_or_elastic_cell_runs_in_3d():
     assert solver.reduction["kind"] == "none" and "elastic" in solver.reduction["reason"]
 
 
+def test_a_column_held_at_one_node_only_runs_in_3d():
+    """A node held (added to the fiber set) whose column's lowest node is free: the tied fields
+    would leave the constraints, so the solver runs the 3-D problem and says why."""
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH, element="hex8")).build()
+    top = np.setdiff1d(mesh.point_sets["face_z"], mesh.point_sets["fiber"])[0]
+    mesh.point_sets["fiber"] = np.append(mesh.point_sets["fiber"], top)
+    solver = HexFESolver()
+    _, cons, *_ = solver.build(CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F)))
+    assert solver.reduction["kind"] == "none" and "constrained differently" in solver.reduction["reason"]
+    assert cons.rows is None
+
+
 def test_the_reduced_check_covers_the_z_invariant_modes_only():
     """On the known unstable Nv/Vm = 1e-6 through path (hex27 level 0, README "What the known
     unstable states are") at its final stimulus: the reduced tangent is the 3-D tangent

@@ -308,12 +308,18 @@ class HexFESolver:
         if problem.lam_par is not None and problem.lam_par != 1.0:
             lam_g = self.prestretch_state(mat, s0, problem.lam_par)
         columns = self._reduction(mesh)
-        asm, cons_mesh = self.assembler(mesh, mat, columns, lam_g[2] - 1.0)
-        cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
-        if columns is not None:
+        cons = None
+        if columns is not None:   # rigid fiber: the constraints are the mesh's own
             from gelkit_builtins.fe.zinvariant import tie_constraints
 
-            cons = tie_constraints(cons, columns)
+            try:
+                cons = tie_constraints(constraints_for(mesh, np.diag(lam_g - 1.0),
+                                                       fix_par=problem.lam_par is not None), columns)
+            except ValueError as exc:   # a column constrained unevenly: the 3-D problem
+                columns, self.reduction = None, {"kind": "none", "reason": str(exc)}
+        asm, cons_mesh = self.assembler(mesh, mat, columns, lam_g[2] - 1.0)
+        if cons is None:
+            cons = constraints_for(cons_mesh, np.diag(lam_g - 1.0), fix_par=problem.lam_par is not None)
         if cons_mesh is not mesh:   # an elastic fiber is bonded to the prestretched gel, stress-free there
             asm.fiber.prestretch(lam_g)
         kind = p.linear

@@ -130,11 +130,13 @@ def tie_constraints(cons: Constraints, columns: Columns) -> Constraints:
 
     q = splu(A).solve(cons.T.T @ v)
     if np.linalg.norm(cons.T @ q - v) > 1e-9 * max(np.linalg.norm(v), 1.0):
-        raise ValueError("the z-invariant tying leaves the cell's constraints (a column's nodes are "
-                         "constrained differently); run with solver.reduction = \"none\"")
+        raise ValueError("the z-invariant tying leaves the cell's constraints (the nodes of a "
+                         "column are constrained differently)")
     info = dict(cons.info)
     if "macro" in info:   # names of the macroscopic columns that remain
         info["macro"] = [name for name, k in zip(info["macro"], used[cons.n_u:]) if k]
+    if "H_basis" in info:  # the macroscopic gradients of the columns that remain
+        info["H_basis"] = info["H_basis"][used[cons.n_u:][: len(info["H_basis"])]]
     info["reduction"] = "z-invariant"
     rows = np.unique(rows)
     Tu_r = T[rows][:, :n_u].tocsc()
