@@ -1,6 +1,6 @@
 """Benchmark of what a user waits for on one small FE case: the whole ``gelkit run`` process (not a test).
 
-The case is the D/d = 3 point of ``cases/fig5_through_fiber.toml`` (the through fiber, hex27,
+The case is the D/d = 3 point of ``cases/fig5_through_fiber.toml`` (the through fiber, hex27 Q2/P1,
 level 1) copied without its sweep. Each variant runs in its own process, ``--repeat`` times,
 round-robin (so a change of the machine's load affects every variant alike):
 
