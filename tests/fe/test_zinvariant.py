@@ -1,8 +1,8 @@
 """The z-invariant reduction of a through-fiber cell (fe/zinvariant.py) against the full 3-D
 problem on the same mesh: the same alpha_perp, alpha_par, A and energy at every step, the full
-3-D residual zero at the reduced equilibrium, and the same stability verdicts."""
-
-import warnings
+3-D residual zero at the reduced equilibrium, the same stability verdicts on stable paths, and
+the reduced tangent as the 3-D one restricted to the tied fields (which is why the reduced
+check does not see the z-dependent element artefact of the known unstable path)."""
 
 import numpy as np
 import pytest
@@ -10,7 +10,6 @@ import pytest
 from gelkit.interfaces import CellProblem
 from gelkit_builtins.fe.assembly import Assembler
 from gelkit_builtins.fe.constraints import constraints_for
-from gelkit_builtins.fe.newton import StabilityWarning
 from gelkit_builtins.fe.solver import HexFESolver
 from gelkit_builtins.fe.zinvariant import prism_columns, tie_constraints
 from gelkit_builtins.lagrange import element_for
@@ -24,9 +23,9 @@ fiber_cell = pytest.importorskip("gelkit_builtins.geometry.fiber_cell")
 THROUGH = dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0, level=0)
 
 
-def solve(element, formulation, reduction, lam_par=None, part="auto", nv_vm=NV_VM):
+def solve(element, formulation, reduction, lam_par=None, part="auto"):
     mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH, element=element, part=part)).build()
-    problem = CellProblem(mesh, ConstantChi(), nv_vm, PHI_I, (CHI_I, CHI_F), lam_par=lam_par)
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F), lam_par=lam_par)
     solver = HexFESolver(HexFESolver.Params(formulation=formulation, reduction=reduction))
     return mesh, solver.solve(problem)
 
