@@ -93,6 +93,21 @@ def test_amg_cg_solves_the_reduced_problem():
     assert steps["amg"]["alpha_perp"] == pytest.approx(steps["direct"]["alpha_perp"], abs=1e-10)
 
 
+def test_a_mode_localises_on_the_reduced_cells_as_in_3d():
+    """The "perturb" report's mode localisation (cells carrying half of a mode's volume change)
+    of a tied mode is the same on the reduced assembler as on the 3-D one."""
+    from gelkit_builtins.fe.stability import mode_localisation
+
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH, element="hex27")).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+    asm, cons, *_ = HexFESolver().build(problem)
+    mode = np.random.default_rng(2).standard_normal(cons.n_q)
+    u = cons.expand(np.zeros(cons.n_q))
+    red = mode_localisation(asm, cons, u, mode)
+    full = mode_localisation(Assembler(mesh, asm.material, "full"), cons, u, mode)
+    assert red == full and 0 < red["cells_half"] < red["n_cells"]
+
+
 def test_the_tied_fields_are_z_invariant_and_admissible():
     """Any q of the tied constraints gives u_x, u_y equal along every node column and u_z - g_z
     equal along it; the columns cover the mesh and a capped cell has none."""

@@ -261,7 +261,7 @@ def mode_localisation(asm, cons, u, mode) -> dict:
     dJ_c = np.empty(asm.mesh.n_cells)
     for sl in asm._slices:
         dNdX_aJqc, F_iJqc = asm._kinematics(u, sl)
-        du_aic = du.reshape(-1, 3)[asm.mesh.cells[sl]].transpose(1, 2, 0)
+        du_aic = du.reshape(-1, 3)[asm.cell_nodes[sl]].transpose(1, 2, 0)
         G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdX_aJqc)
         Fi_JiQc, J_qc = inv3(F_iJqc)
         dJ_qc = J_qc * np.einsum("iKqc,Kiqc->qc", Fi_JiQc, G_iJqc)
