@@ -109,10 +109,13 @@ def test_one_initial_step_is_cut_back_without_inadmissible_states(admissibility_
 
 
 def test_stability_check_stops_where_the_path_loses_stability(admissibility_spy):
-    """Nv/Vm = 1e-6 (hex27 level 0): the converged states have negative tangent eigenvalues from
-    chi ~ 0.5599 on (measured by a dense eigensolver along the path). With on_unstable = "stop"
-    the solver bisects the onset and fails cleanly instead of following the unstable branch."""
-    sc, out, err, _ = run_cell(THROUGH, {"nv_vm": 1e-6}, {"on_unstable": "stop"})
+    """Nv/Vm = 1e-6 (hex27 level 0, the full 3-D problem): the converged states have negative
+    tangent eigenvalues from chi ~ 0.5599 on (measured by a dense eigensolver along the path; the
+    mode varies along z, so the z-invariant reduction does not have it: tests/fe/test_zinvariant.py).
+    With on_unstable = "stop" the solver bisects the onset and fails cleanly instead of following
+    the unstable branch."""
+    sc, out, err, _ = run_cell(THROUGH, {"nv_vm": 1e-6},
+                               {"on_unstable": "stop", "reduction": "none"})
     assert err is not None, "the path was expected to lose stability"
     assert "loses stability" in str(err) and "chi =" in str(err)
     chi_i, chi_f = sc.stimulus_path()
