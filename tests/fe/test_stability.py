@@ -202,7 +202,9 @@ def test_material_convexity_is_the_homogeneous_d2W_dJ2():
     where that closed form is."""
     mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8"})).build()
     problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
-    asm = HexFESolver(HexFESolver.Params()).build(problem)[0]
+    # the 3-D assembler: an isotropic stretch of the cell (u_z = (lam - 1) z against a fiber
+    # holding the length) is not a field of the z-invariant reduction
+    asm = HexFESolver(HexFESolver.Params(reduction="none")).build(problem)[0]
     phi0, c1 = PHI_I, NV_VM * PHI_I ** (1 / 3) / 2   # 2 c1 = the gel's shear modulus (Eq. 2)
     for lam, chi in [(0.9, CHI_F), (0.8, 0.45), (0.95, 0.7), (0.8, 0.9)]:
         J = lam**3
