@@ -9,7 +9,9 @@ entry, compacted into the header when the run ends; see :class:`Manifest`) listi
 the run wrote there with its size and hash, recorded before the file takes its final name, and
 the folders that hold them. A rerun into the folder removes exactly the listed files whose content is
 unchanged, that run's own temporary files (``.NAME.gelkit-<run id>.*.part``) and the folders they
-leave empty. Anything else (a ``run.json`` another tool wrote, a file added or edited since)
+leave empty. The manifest is on disk before the run's first temporary file is made, so a run
+killed at any moment leaves none that no manifest names (at most the manifest's own first
+temporary, recognised by its content). Anything else (a ``run.json`` another tool wrote, a file added or edited since)
 makes the run refuse, with a list of what is there; then nothing is deleted. Empty folders
 gelkit did not make are kept as they are. Point folders of a sweep are runs of their own, with
 their own manifests, inside the sweep's ``points/``.
@@ -42,6 +44,7 @@ from gelkit.errors import CaseError, OutputError, PluginError
 
 RUN_FILE = "run.json"
 MANIFEST = ".gelkit-run"
+_MANIFEST_TEMP = re.compile(r"\.\.gelkit-run\.gelkit-([0-9a-f]{12})\.[A-Za-z0-9_]+\.part")
 MARKER = "gelkit-run"
 LOCK_FILE = ".gelkit-lock"  # gelkit.lock's file; never cleared here, never foreign
 
@@ -140,6 +143,22 @@ class Manifest:
     def is_temp(self, name: str) -> bool:
         return name.startswith(".") and name.endswith(".part") and f".gelkit-{self.run_id}." in name
 
+    @staticmethod
+    def is_own_temp(path: Path) -> bool:
+        """A manifest's own temporary file, left by a run killed while writing its first header
+        (before the manifest had its name): empty, or a gelkit header whose run id is the one
+        in its name. Nothing else of that run can be in the folder then (:meth:`open`)."""
+        m = _MANIFEST_TEMP.fullmatch(path.name)
+        if m is None or path.is_symlink() or not path.is_file():
+            return False
+        try:
+            text = path.read_text()
+            head = json.loads(text) if text else None
+        except (OSError, ValueError):
+            return False
+        return head is None or (isinstance(head, dict) and head.get(MARKER) == 1
+                                and head.get("run_id") == m.group(1))
+
     def add_dir(self, rel: str) -> None:
         with self._lock:
             self._add_dirs(Path(rel).parts)
@@ -191,17 +210,30 @@ class Manifest:
             return False
         return isinstance(data, dict) and data.get("run_id") == self.run_id
 
+    def open(self) -> None:
+        """Put the manifest on disk (its header with everything known so far) if it is not yet:
+        called before a temporary file of this run is made in the folder, so that a run killed
+        at any moment leaves no temporary that no manifest names. An earlier run's manifest
+        being amended is compacted then, so a torn line it may end with is gone."""
+        with self._lock:
+            self._open()
+
+    def _open(self) -> bool:
+        """:meth:`open` with the lock held; True if the header was written now."""
+        if self._fd is not None:
+            return False
+        self._write_compacted()
+        try:
+            self._fd = os.open(self.root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
+            self._size = os.fstat(self._fd).st_size
+        except OSError as exc:
+            raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
+        return True
+
     def _append(self, entry: dict) -> None:
-        """Append one line to the journal and flush it to disk (the lock is held). The first
-        entry writes the header with everything known so far (an earlier run's manifest being
-        amended is compacted then, so a torn line it may end with is gone)."""
-        if self._fd is None:
-            self._write_compacted()
-            try:
-                self._fd = os.open(self.root / MANIFEST, os.O_WRONLY | os.O_APPEND | os.O_CLOEXEC)
-                self._size = os.fstat(self._fd).st_size
-            except OSError as exc:
-                raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
+        """Append one line to the journal and flush it to disk (the lock is held); the first
+        entry of a journal not yet on disk goes into its header."""
+        if self._open():
             return  # the header holds this entry already
         data = (json.dumps(entry, sort_keys=True) + "\n").encode()
         try:
@@ -285,6 +317,8 @@ def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
     owner = _owner_of(path)
     prefix = owner.temp_prefix(path.name) if owner is not None else f".{path.name}."
     try:
+        if owner is not None and record:
+            owner.open()  # named on disk before its temporary exists
         fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".part", dir=path.parent)
         os.close(fd)
     except OSError as exc:
@@ -412,6 +446,8 @@ def _plan_into(plan: ClearPlan, root: Path, manifest: Manifest | None, prefix: s
         elif not sub and e.name == MANIFEST and manifest is not None:
             plan.files.append(Path(e.path))
         elif manifest is not None and manifest.is_temp(e.name):
+            plan.files.append(Path(e.path))
+        elif manifest is None and not sub and Manifest.is_own_temp(Path(e.path)):
             plan.files.append(Path(e.path))
         else:
             why = manifest.owns(rel, Path(e.path)) if manifest is not None else (

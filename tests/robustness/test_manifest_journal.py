@@ -140,3 +140,50 @@ def test_a_short_append_on_a_full_disk_is_cut_off_and_its_file_keeps_no_name(tmp
     assert m is not None and {"a.txt", "c.txt"} <= set(m.files)
     assert plan_clear(out).foreign == []
     run.finish({})
+
+
+def test_the_manifest_is_on_disk_before_the_runs_first_temporary_file(tmp_path, monkeypatch):
+    """A run killed between making its first file's temporary and registering it used to leave
+    a temporary that no manifest named (a sweep point killed with its parent), and the rerun
+    refused the folder. Now the manifest lands first."""
+    out = tmp_path / "o"
+    run = RunContext(prepare_out_dir(out, None))
+    seen = []
+    real = output.tempfile.mkstemp
+
+    def mkstemp(*args, **kwargs):
+        seen.append((kwargs["prefix"], (out / MANIFEST).exists()))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(output.tempfile, "mkstemp", mkstemp)
+    run.write_text("a.txt", "a\n")
+    data = [exists for prefix, exists in seen if not prefix.startswith(f".{MANIFEST}.")]
+    assert data == [True], seen
+    assert Manifest.load(out).run_id == run.manifest.run_id
+
+
+@pytest.mark.parametrize("content", ["", "header"])
+def test_a_manifests_own_first_temporary_is_cleared(tmp_path, content):
+    """Killed while writing its first header: the folder holds only that temporary (empty, or
+    a gelkit header with the run id of its name), which the next run clears."""
+    out = tmp_path / "o"
+    out.mkdir()
+    run_id = "0123456789ab"
+    head = {"gelkit-run": 1, "run_id": run_id, "files": {}, "dirs": []}
+    (out / f".{MANIFEST}.gelkit-{run_id}.k3j_x9q2.part").write_text(
+        json.dumps(head) if content else "")
+    assert prepare_out_dir(out, None) == out.resolve() and not any(out.iterdir())
+
+
+@pytest.mark.parametrize("name, text", [
+    (".run.json.gelkit-0123456789ab.k3j_x9q2.part", ""),  # not a manifest's temporary
+    (f".{MANIFEST}.gelkit-0123456789ab.k3j_x9q2.part", '{"gelkit-run": 1, "run_id": "ba9876543210"}'),
+    (f".{MANIFEST}.gelkit-0123456789ab.k3j_x9q2.part", "my notes"),
+])
+def test_a_temporary_name_alone_proves_nothing(tmp_path, name, text):
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / name).write_text(text)
+    with pytest.raises(CaseError):
+        prepare_out_dir(out, None)
+    assert (out / name).read_text() == text
