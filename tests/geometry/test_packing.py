@@ -321,3 +321,19 @@ def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element
     # the inner box is lower than wide (h < w) to keep the fibers apart along z: fiber-cell's bound
     assert info["min_jacobian"] > 0 and info["min_scaled_jacobian"] > 0.2
     assert abs(info["gel_volume"] / info["gel_volume_exact"] - 1) < (2e-3 if element == "hex8" else 1e-5)
+
+
+@pytest.mark.parametrize("element", ["hex8", "hex27"])
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+def test_the_capped_estimate_counts_what_the_mesher_builds(packing, element):
+    """The size check's estimate reads the columns' node lines only: it gives the built mesh's
+    cells exactly and bounds its nodes, on the mirror cells (s = 0, 1/2, and the whole cell) and
+    the z-periodic cell (other s, four half columns)."""
+    for s, part, refine in ((0.0, "auto", 2), (0.5, "auto", 1), (0.5, "whole", 1), (0.1, "auto", 1),
+                            (0.2, "auto", 2), (0.0, "z-periodic", 1)):
+        cell = PackedCell(Params(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element=element, packing=packing,
+                                 stagger=s, part=part, refine=refine))
+        est, mesh = cell.estimate(), cell.build()
+        assert est["cells"] == mesh.n_cells, (s, part)
+        assert mesh.n_points <= est["points"] <= 3 * mesh.n_points, (s, part)
+        assert est["nodes_per_cell"] == mesh.nodes_per_cell

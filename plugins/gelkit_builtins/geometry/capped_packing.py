@@ -239,6 +239,26 @@ class Column:
         cand = ((ni <= o * ix) & (nj <= o * iy) & (nk <= o * iz)) | bk.boundary_mask(xyz.shape[:3])
         return xyz, keep, cand
 
+    def counts(self) -> tuple[int, int]:
+        """(cells, nodes) of :meth:`arrays` from the lines alone, nothing built: the cells
+        exactly, the nodes block by block (the shared faces of blocks counted in each)."""
+        o, tol = self.order, self.tol
+        zl = self.lines["z"]
+        n = {k: len(v) - 1 for k, v in self.lines.items()}
+        inner = {k: int(np.sum(self.lines[k] < lim - tol)) for k, lim in
+                 (("x", self.w), ("y", self.w), ("z", self.z_c + self.h))}
+        n_cap = int(np.sum((zl > self.z_c + tol) & (zl < self.z_c + self.h + tol)))
+        n_cyl = inner["z"] - n_cap if self.z_c > tol else 0
+        blocks = [(inner["y"], n_cyl), (inner["x"], n_cyl)] if n_cyl else []
+        blocks += [(inner["y"], n_cap), (inner["x"], n_cap), (inner["x"], inner["y"])]
+        cells = sum(u * v * self.n_gap for u, v in blocks)
+        points = sum((o * u + 1) * (o * v + 1) * (o * self.n_gap + 1) for u, v in blocks)
+        grid = n["x"] * n["y"] * n["z"] - inner["x"] * inner["y"] * inner["z"]
+        if grid:
+            cells += grid
+            points += (o * n["x"] + 1) * (o * n["y"] + 1) * (o * n["z"] + 1)
+        return cells, points
+
     def arrays(self):
         """Every block of the column: (xyz, mask, candidates, fiber flag) tuples."""
         out = []
@@ -283,20 +303,17 @@ def periodic_z_line(L: float, s: float, z_c: float, h: float, n_arc: int, tol: f
     return line(sorted(breaks), zones, refined, h / n_arc, tol), lo, hi
 
 
-def periodic_column(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,
-                    zline: np.ndarray, centre: float, h: float):
-    """The blocks of a column whose fiber is centred at z = ``centre`` inside the window of the
-    level-0 ``zline``: its upper half (a Column over [centre, top]) and its lower half (a Column
-    over the window's part below the centre, mirrored), as (xyz, mask, candidates, flag)."""
+def periodic_halves(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,
+                    zline: np.ndarray, centre: float, h: float) -> list[tuple[Column, float]]:
+    """The two half columns of a fiber centred at z = ``centre`` inside the window of the level-0
+    ``zline``: (Column over [0, top - centre], +1) for its upper half and (Column over
+    [0, centre - bottom], -1) for its lower half, which is mirrored."""
     out = []
     for sign in (1.0, -1.0):
         part = zline[zline >= centre - 1e-12 * abs(zline).max()] if sign > 0 else \
             zline[zline <= centre + 1e-12 * abs(zline).max()]
         local = np.sort(sign * (part - centre))
         local[0] = 0.0
-        col = Column(a, c, float(local[-1]), d, l, n_arc, m, order, False, zline0=local, h=h)
-        for xyz, mask, cand, flag in col.arrays():
-            pts = xyz.copy()
-            pts[..., 2] = centre + sign * xyz[..., 2]
-            out.append((pts, mask, cand, flag))
-    return col, out
+        out.append((Column(a, c, float(local[-1]), d, l, n_arc, m, order, False, zline0=local, h=h),
+                    sign))
+    return out

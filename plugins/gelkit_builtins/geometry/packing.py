@@ -397,24 +397,19 @@ def symmetry_text(sym: dict) -> str:
 
 
 def capped_estimate(p: Params) -> dict:
-    col, images, _box, _sym = _column(p)
-    o = col.order
-    n = {k: len(v) - 1 for k, v in col.lines.items()}
-    inner = {k: int(np.sum(col.lines[k] < lim - col.tol)) for k, lim in
-             (("x", col.w), ("y", col.w), ("z", col.z_c + col.h))}
-    n_cap = int(np.sum((col.lines["z"] > col.z_c + col.tol) & (col.lines["z"] < col.z_c + col.h + col.tol)))
-    n_cyl = inner["z"] - n_cap
-    blocks = [(inner["y"], n_cyl), (inner["x"], n_cyl), (inner["y"], n_cap), (inner["x"], n_cap),
-              (inner["x"], inner["y"])]
-    cells = sum(u * v * col.n_gap for u, v in blocks) + n["x"] * n["y"] * n["z"] \
-        - inner["x"] * inner["y"] * inner["z"]
-    points = sum((o * u + 1) * (o * v + 1) * (o * col.n_gap + 1) for u, v in blocks) \
-        + (o * n["x"] + 1) * (o * n["y"] + 1) * (o * n["z"] + 1)
-    copies = (1 + len(images)) * (8 if p.cell_kind() == "whole" else 1)
-    if p.cell_kind() == "z-periodic":    # both fibers whole along z: scale by the z lines' lengths
-        _probe, _h, G, _lo, _hi = _zperiodic_layout(p)
-        copies *= 1.5 * (len(G) - 1) * p.factor() / n["z"]
-    return {"cells": int(copies * cells), "points": int(copies * points), "nodes_per_cell": (o + 1) ** 3,
+    """Cells (exactly) and nodes (block by block, an upper bound) of the capped cell from the
+    node lines of its columns, nothing built: the mirror cells' column and its images, the
+    z-periodic cell's four half columns (two fibers, each split at its centre)."""
+    o = bk.ORDER[p.element]
+    if p.cell_kind() == "z-periodic":
+        cols = [col for col, _sign in _zperiodic_halves(p)]
+    else:
+        col, images, _box, _sym = _column(p)
+        cols = [col] * (1 + len(images))
+    counts = [col.counts() for col in cols]
+    copies = 8 if p.cell_kind() == "whole" else 1
+    return {"cells": copies * sum(c for c, _ in counts), "points": copies * sum(n for _, n in counts),
+            "nodes_per_cell": (o + 1) ** 3,
             "hint": "lower geometry.level or geometry.refine (or n_arc)"}
 
 
@@ -497,12 +492,26 @@ def _zperiodic_layout(p: Params):
     return probe, h, G, lo, hi
 
 
+def _zperiodic_halves(p: Params) -> list:
+    """The z-periodic cell's half columns (:func:`capped_packing.periodic_halves`) of both
+    fibers, in their own frames: (Column, sign) for the first fiber's halves, then the second's."""
+    from .capped_packing import periodic_halves
+
+    D = p.spacing()
+    L, l = p.lengths()
+    a = D / 2
+    c = SQRT3 * D / 4 if p.packing == "hexagonal" else a
+    _probe, h, G, _lo, _hi = _zperiodic_layout(p)
+    order, m = bk.ORDER[p.element], p.factor()
+    return [half for centre in (0.0, p.offset() * L)
+            for half in periodic_halves(a, c, p.d, l, p.n_arc, m, order, G, centre, h)]
+
+
 def build_zperiodic(p: Params) -> Mesh:
     """Two capped fibers, the second shifted by s L, in the cell periodic along z with mirror
     planes across: square [0, D] x [0, D/2] x [0, L] (mirror planes x = 0, D and y = 0, D/2),
     hexagonal [0, D/2] x [0, sqrt(3) D/2] x [0, L]. The window along z starts in the middle of the
     gel gap between the second fiber and the first's next image, so no fiber crosses z = 0, L."""
-    from .capped_packing import periodic_column
     from .fiber_cell import periodic_pairs
 
     D = p.spacing()
@@ -512,17 +521,19 @@ def build_zperiodic(p: Params) -> Mesh:
     a = D / 2
     hexagonal = p.packing == "hexagonal"
     b = SQRT3 * D / 2 if hexagonal else a
-    c = b / 2 if hexagonal else a
     probe, h, G, lo, hi = _zperiodic_layout(p)
     w = probe.w
     tol = 1e-9 * max(D, L)
     flip = (lambda q: q * [-1.0, 1.0, 1.0] + [D, 0.0, 0.0]) if not hexagonal else \
         (lambda q: q * [-1.0, -1.0, 1.0] + [a, b, 0.0])
     bs = bk.BlockSet(order)
-    for name, centre, f in (("fiber", 0.0, None), ("fiber_free", s * L, flip)):
-        col, arrays = periodic_column(a, c, p.d, l, p.n_arc, m, order, G, centre, h)
-        for xyz, mask, cand, flag in arrays:
-            pts = xyz if f is None else f(xyz)
+    halves = _zperiodic_halves(p)       # the estimate counts these same half columns
+    for k, (col, sign) in enumerate(halves):
+        name, centre, f = ("fiber", 0.0, None) if k < 2 else ("fiber_free", s * L, flip)
+        for xyz, mask, cand, flag in col.arrays():
+            pts = xyz.copy()
+            pts[..., 2] = centre + sign * xyz[..., 2]
+            pts = pts if f is None else f(pts)
             pts = pts - [0.0, 0.0, lo]
             bs.add(pts, mask=mask, candidates=cand, flags=None if flag is None else {name: flag})
     box = (D if not hexagonal else a, b if hexagonal else a, L)
