@@ -266,8 +266,9 @@ def test_capped_hexagonal_quarter_and_whole_cell_agree(model, capped_hex_family)
 def test_staggered_hexagonal_mirror_cell_equals_the_whole_periodic_cell(model):
     """Stagger 1/2 (alternate rows shifted by L/2): the quarter with six mirror planes and the
     second fiber riding the faces x = D/2, y = sqrt(3) D/2, z = L/2, against the whole periodic
-    cell (free gradient, the second fiber a rigid body in eight corner pieces)."""
-    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", stagger=True)
+    cell (free gradient, the second fiber a rigid body in eight corner pieces). The same mesh
+    mirrored, so equal on any mesh: the coarsest (n_arc = 1)."""
+    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", stagger=True, n_arc=1)
     quarter = _solve(model, PackedCell(Params(**kw)).build()).steps[-1]
     whole = _solve(model, PackedCell(Params(part="whole", **kw)).build()).steps[-1]
     for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
@@ -372,7 +373,7 @@ def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model):
         assert abs(e1 - e2) < err1 + err2, key
 
 
-def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
+def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None, scene=None, solver=None):
     import copy
     import tomllib
     from pathlib import Path
@@ -384,6 +385,8 @@ def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
     data = copy.deepcopy(tomllib.loads(case.read_text()))
     data["sweep"]["parameters"].update(parameters)
     data["geometry"].update(geometry or {})
+    data["scene"].update(scene or {})
+    data["solver"].update(solver or {})
     data["sweep"]["executor"] = "serial"
     data["sweep"].pop("workers", None)
     if drop_refine:
@@ -394,13 +397,18 @@ def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
     return data, res["rows"]
 
 
-def test_stagger_case_coarse(tmp_path):
-    """The shipped stagger case (shorter fibers, l = 40 nm) at one L/l and packing, s = 0 (mirror
-    cell) and 0.2 (z-periodic): the rows record their cell and symmetry, and the figure has its
-    three panels."""
+@pytest.mark.parametrize("geometry, solver", [
+    ({"l": 20.0, "D_over_d": 2.0, "n_arc": 1}, {"linear": "direct"}),
+    pytest.param({"l": 40.0}, {}, marks=pytest.mark.slow)], ids=["coarse", "l40"])
+def test_stagger_case_coarse(tmp_path, geometry, solver):
+    """The shipped stagger case (shorter fibers, l = 20 nm at D/d = 2 on the coarsest column,
+    n_arc = 1, direct solves; the slow one l = 40 nm on the case's mesh and solver) at its
+    refine 2, one L/l and packing, s = 0 (mirror cell) and 0.2 (z-periodic): the rows record
+    their cell and symmetry and their own estimates, and the figure has its three panels with
+    error bars."""
     data, rows = _run_case(tmp_path, "packing_stagger.toml", {
         "geometry.stagger": [0.0, 0.2], "geometry.L_over_l": [2.0], "geometry.packing": ["hexagonal"]},
-        geometry={"l": 40.0})
+        geometry=geometry, solver=solver)
     assert [r["status"] for r in rows] == ["ok", "ok"]
     cells = {r["geometry.stagger"]: r["cell_symmetry"] for r in rows}
     assert cells[0.0].startswith("cell [0, D/2] x [0, sqrt(3) D/2] x [0, L/2]") and "periodic: none" in cells[0.0]
@@ -432,7 +440,7 @@ def test_capped_fraction_case_coarse(tmp_path):
     fraction asked for is the one reported, and the figure is written."""
     data, rows = _run_case(tmp_path, "packing_capped_fraction.toml", {
         "geometry.fiber_fraction": [0.045], "geometry.packing": ["square"]}, drop_refine=True,
-        geometry={"refine": 1})                         # the case's refine 2 is slow here
+        geometry={"refine": 1}, scene={"error_estimate": "none"})   # the case's refine 2 is slow here
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
     for r in rows:
         assert r["fiber_fraction"] == pytest.approx(0.045, rel=1e-12)
