@@ -359,15 +359,20 @@ def test_z_periodic_cell_at_stagger_zero_equals_the_aligned_mirror_cell(model, p
         assert res.steps[-1][key] == pytest.approx(aligned[key], abs=1e-9)
 
 
-@pytest.mark.slow
-def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model):
+@pytest.mark.parametrize("kw, stepped", [
+    pytest.param(dict(ZP), False, marks=pytest.mark.slow, id="box"),
+    pytest.param(dict(ZP, L_over_l=1.5), True, marks=pytest.mark.slow, id="stepped"),
+    pytest.param(dict(ZP, L_over_l=1.5, n_arc=1), True, id="stepped-coarse")])
+def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model, kw, stepped):
     """Stagger 1/2 on two different cells and meshes: the mirror cell (six mirror planes) and the
-    z-periodic cell (its inner boxes lower, to keep the fibers' ends apart): A, alpha_x and
-    alpha_y agree within the sum of their two-mesh error estimates (h, h/2)."""
-    kw = dict(**ZP, packing="hexagonal", stagger=0.5)
+    z-periodic cell (L/l = 2.5: one window, its inner boxes lower to keep the fibers' ends apart;
+    L/l = 1.5: each column's window in its own gel gap, the periodic faces stepped): A, alpha_x,
+    alpha_y and alpha_par agree within the sum of their two-mesh error estimates (h, h/2)."""
+    kw = dict(**kw, packing="hexagonal", stagger=0.5)
     mirror = [_packed(model, refine=m, **kw) for m in (1, 2)]
+    assert PackedCell(Params(**kw, part="z-periodic", element="hex8")).build().info["stepped"] is stepped
     zper = [_packed(model, refine=m, part="z-periodic", **kw) for m in (1, 2)]
-    for key in ("A", "alpha_perp", "alpha_perp_y"):
+    for key in ("A", "alpha_perp", "alpha_perp_y", "alpha_par"):
         e1, err1 = _two_mesh(*(r[key] for r in mirror))
         e2, err2 = _two_mesh(*(r[key] for r in zper))
         assert abs(e1 - e2) < err1 + err2, key

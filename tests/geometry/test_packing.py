@@ -281,27 +281,39 @@ def test_a_stagger_of_one_is_aligned_and_true_is_one_half():
     assert Params(D_over_d=3, l=30, L=45, stagger=0.5).offset() == 0.5
 
 
-def test_a_stagger_the_z_periodic_cell_cannot_mesh_is_refused_before_building():
-    """At L/l = 1.5 a stagger of 0.45 brings the second fiber's end within a radius of the first
-    fiber's next image: refused with the largest stagger that works."""
-    with pytest.raises(ValueError, match=r"stagger = 0.45 at L/l = 1.5: .* use a stagger up to 0\.2"):
-        build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=0.45)
-    build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=0.2)
+def test_a_cell_too_short_for_the_z_periodic_mesh_is_refused_before_building():
+    """L - l below the inner box a cap needs (here 0.2 d): refused when validated, naming L and
+    the bound; every
+    stagger works once L is long enough, past s = 0.25 at L/l = 1.5 (l/d = 3) on stepped windows."""
+    with pytest.raises(ValidationError, match=r"L must exceed l by at least 3\.75 nm for the z-periodic "
+                                              r"cell \(got L = 32 nm, l = 30 nm, d = 10 nm, n_arc = 2\)"):
+        Params(d=10, l=30, L=32, D_over_d=3.0, element="hex8", stagger=0.3)
+    for s, stepped in ((0.2, False), (0.3, True), (0.45, True)):
+        mesh = build(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element="hex8", stagger=s)
+        assert mesh.info["stepped"] is stepped
 
 
 @pytest.mark.parametrize("element", ["hex8", "hex27"])
 @pytest.mark.parametrize("packing", ["square", "hexagonal"])
-def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element):
-    """Any stagger (here 0.3 of L): both fibers whole inside [0, L], their nodes on the exact
-    capsules, faces of one element only on the four mirror planes, the two periodic faces or a
-    fiber; the periodic faces match node for node."""
-    mesh = build(d=10, l=20, L_over_l=2.5, D_over_d=2.5, element=element, refine=2, packing=packing,
-                 stagger=0.3)
+@pytest.mark.parametrize("L_over_l, stagger, stepped", [(2.5, 0.3, False), (1.5, 0.45, True)],
+                         ids=["box", "stepped"])
+def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element, L_over_l, stagger,
+                                                                stepped):
+    """Any stagger (0.3 of L at L/l = 2.5: one window [0, L]; 0.45 at L/l = 1.5: each column's
+    window in its own gel gap): both fibers whole inside their columns, their nodes on the exact
+    capsules, faces of one element only on the four mirror planes, the periodic faces or a fiber;
+    every periodic face node has its image at +L e_z, and the cell is one period long over every
+    (x, y) (its gel volume)."""
+    mesh = build(d=10, l=20, L_over_l=L_over_l, D_over_d=2.5, element=element, refine=2,
+                 packing=packing, stagger=stagger)
     info = mesh.info
     assert info["part"] == "z-periodic" and info["symmetry"]["periodic"] == ["z"]
+    assert info["stepped"] is stepped
+    starts = info["window_starts_z"]
+    assert (starts[0] != starts[1]) is stepped
     D, L, r, z_c = info["D"], info["L"], 5.0, 5.0
     za, zb = info["fiber_centres_z"]
-    assert zb - za == pytest.approx(0.3 * L)
+    assert zb - za == pytest.approx(stagger * L)
     second = np.array([D, 0.0, zb]) if packing == "square" else np.array([D / 2, SQ3 * D / 2, zb])
     dist_a = _capsule_distance(mesh.points, np.array([0.0, 0.0, za]), z_c)
     dist_b = _capsule_distance(mesh.points, second, z_c)
@@ -328,9 +340,10 @@ def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element
 def test_the_capped_estimate_counts_what_the_mesher_builds(packing, element):
     """The size check's estimate reads the columns' node lines only: it gives the built mesh's
     cells exactly and bounds its nodes, on the mirror cells (s = 0, 1/2, and the whole cell) and
-    the z-periodic cell (other s, four half columns)."""
+    the z-periodic cell (other s, four half columns; one window or stepped ones)."""
     for s, part, refine in ((0.0, "auto", 2), (0.5, "auto", 1), (0.5, "whole", 1), (0.1, "auto", 1),
-                            (0.2, "auto", 2), (0.0, "z-periodic", 1)):
+                            (0.2, "auto", 2), (0.0, "z-periodic", 1), (0.35, "auto", 2),
+                            (0.5, "z-periodic", 1)):
         cell = PackedCell(Params(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element=element, packing=packing,
                                  stagger=s, part=part, refine=refine))
         est, mesh = cell.estimate(), cell.build()

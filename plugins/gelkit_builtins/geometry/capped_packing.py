@@ -290,17 +290,51 @@ def build_cell(col: Column, images: list, box: tuple[float, float, float]) -> Me
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
 
 
-def periodic_z_line(L: float, s: float, z_c: float, h: float, n_arc: int, tol: float):
-    """Level-0 z line of the z-periodic cell of two fibers centred at z = 0 and z = s L: the
-    window [m - L, m] with m the middle of the gel gap between the second fiber's inner box and
-    the first fiber's next image; cap zones uniform (h / n_arc), graded elsewhere."""
+def periodic_z_lines(L: float, s: float, z_c: float, h: float, n_arc: int, tol: float,
+                     stepped: bool) -> list[tuple[np.ndarray, float]]:
+    """Level-0 z lines of the z-periodic cell of two fibers centred at z = 0 and z = s L, one
+    window [lo, lo + L] per fiber: (line, lo) for the first fiber, then the second. Cap zones
+    uniform (h / n_arc), graded elsewhere.
+
+    * ``stepped`` False (the *box*): one window for both, [m - L, m] with m the middle of the gel
+      gap between the second fiber's inner box and the first fiber's next image.
+    * ``stepped`` True (the two inner boxes leave no common gap along z): each fiber's window
+      starts in its own gel gap, where it is farthest from every break point of both fibers
+      (their centres, cylinder ends z_c and inner-box tops z_c + h) and of the other window's
+      start. Both windows take their nodes from one line of period L that holds every break
+      point, so the columns meet node to node where they overlap, and each part of the face
+      between them that only one column covers has its periodic image on the other's."""
     e = z_c + h
-    m = 0.5 * ((s * L + e) + (L - e))
-    lo, hi = m - L, m
-    zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
-    breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
+    if not stepped:
+        m = 0.5 * ((s * L + e) + (L - e))
+        lo, hi = m - L, m
+        zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
+        breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
+        refined = {v for z in zones for v in z}
+        G = line(sorted(breaks), zones, refined, h / n_arc, tol)
+        return [(G, lo), (G, lo)]
+    centres = (0.0, s * L)
+    marks = [c + v for c in centres for v in (-e, -z_c, 0.0, z_c, e)]
+    lows = []
+    for c in centres:
+        lows.append(_cut(c + e - L, c - e, marks + lows, L, c - L / 2))
+    lo = lows[0]
+    wrap = lambda v: lo + (v - lo) % L        # noqa: E731  (into [lo, lo + L))
+    zones = [(wrap(c + z0), wrap(c + z0) + (z1 - z0)) for c in centres for z0, z1 in ((z_c, e), (-e, -z_c))]
+    breaks = [lo, lo + L, *(wrap(v) for v in marks + lows[1:])]
     refined = {v for z in zones for v in z}
-    return line(sorted(breaks), zones, refined, h / n_arc, tol), lo, hi
+    G = line(sorted(uniq(breaks, tol)), zones, refined, h / n_arc, tol)
+    ext = uniq(np.concatenate([G - L, G, G + L]), tol)
+    return [(ext[(ext >= w - tol) & (ext <= w + L + tol)], w) for w in lows]
+
+
+def _cut(lo: float, hi: float, marks: list[float], L: float, prefer: float) -> float:
+    """The point of [lo, hi] farthest from every mark and its images k L (ties: nearest
+    ``prefer``)."""
+    t = np.linspace(lo, hi, 401)
+    b = (np.asarray(marks)[None, :] + L * np.arange(-2, 3)[:, None]).ravel()
+    score = np.abs(t[:, None] - b[None, :]).min(axis=1) - 1e-9 * np.abs(t - prefer)
+    return float(t[int(np.argmax(score))])
 
 
 def periodic_halves(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,

@@ -17,6 +17,11 @@ hexagonal: alternate rows) shifted along z by ``stagger`` s L. The cells used (r
   periodic along z, [0, D] x [0, D/2] x [0, L] (square) or [0, D/2] x [0, sqrt(3) D/2] x [0, L]
   (hexagonal), with a free H_zz and a free translation of the second fiber along z
   (``part = "z-periodic"``; the window along z is chosen so that no fiber crosses z = 0, L).
+  Where the two fibers' ends come too close along z for one window (s above
+  1 - (l + 0.375 d) / L at n_arc = 2: 0.32 at L/l = 1.5, l/d = 20), each fiber's column takes its
+  own window of length L, starting in its own gel gap (``info["stepped"]``): the cell is then one
+  period long over every (x, y) but its periodic faces are stepped. Only L - l below
+  0.1 d + 0.55 d / n_arc (a fiber's end within 1.1 radii of its own image) is refused.
 * ``part = "whole"`` (s = 0 or 1/2): the reduced cell mirrored into the periodic one.
 
 The meshes of capped fibers are :mod:`gelkit_builtins.geometry.capped_packing`'s columns. Through
@@ -129,8 +134,8 @@ class Params(StrictModel):
     part: Literal["auto", "quarter", "z-periodic", "whole"] = "auto"
     """the smallest cell between mirror planes (the quarter; a staggered square array needs
     x in [0, D]; only stagger 0 or 1/2), the cell periodic along z with mirror planes across
-    (any stagger), or the whole periodic cell (stagger 0 or 1/2); auto = the quarter for
-    stagger 0 and 1/2, else z-periodic"""
+    (any stagger; needs L - l >= 0.1 d + 0.55 d / n_arc), or the whole periodic cell (stagger 0
+    or 1/2); auto = the quarter for stagger 0 and 1/2, else z-periodic"""
     element: Literal["hex8", "hex27"] = "hex27"
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
     level: int = Field(0, ge=0, le=6)
@@ -149,6 +154,8 @@ class Params(StrictModel):
         self.spacing()
         self.offset()
         check_level_or_refine(self)
+        if self.capped and self.cell_kind() == "z-periodic":
+            _zperiodic_layout(self)         # L long enough for its z line (a clear refusal)
         return self
 
     def lengths(self) -> tuple[float, float]:
@@ -470,9 +477,10 @@ def _mirror_two_fibers(mesh: Mesh, r: float, D: float) -> Mesh:
 
 
 def _zperiodic_layout(p: Params):
-    """The z-periodic cell's in-plane column (its lines), cap-zone height h and level-0 z line
-    with its window [lo, hi]."""
-    from .capped_packing import periodic_z_line
+    """The z-periodic cell's in-plane column (its lines), cap-zone height h, whether its windows
+    along z are stepped, and the level-0 z line of each fiber's window with the window's start
+    (:func:`capped_packing.periodic_z_lines`)."""
+    from .capped_packing import periodic_z_lines
 
     D = p.spacing()
     L, l = p.lengths()
@@ -481,15 +489,24 @@ def _zperiodic_layout(p: Params):
     c = SQRT3 * D / 4 if p.packing == "hexagonal" else a
     r, z_c = p.d / 2, (l - p.d) / 2
     probe = Column(a, c, L / 2, p.d, l, p.n_arc, 1, bk.ORDER[p.element], mirror_z=False)
-    # the inner boxes of both fibers must leave a gel gap of one cap element before the next image
-    h = min(probe.w, ((L - s * L) / 2 - z_c) / (1 + 0.5 / p.n_arc))
-    if h < 1.1 * r:
-        s_max = (L - 2 * z_c - 2.2 * r * (1 + 0.5 / p.n_arc)) / L
-        raise ValueError(f"stagger = {s:g} at L/l = {L / l:.4g}: the second fiber's end comes within a "
-                         f"fiber radius of the next image of the first along z, which the z-periodic cell "
-                         f"cannot mesh; use a stagger up to {max(s_max, 0):.4g}, exactly 1/2, or a longer L")
-    G, lo, hi = periodic_z_line(L, s, z_c, h, p.n_arc, 1e-9 * max(D, L))
-    return probe, h, G, lo, hi
+    grow = 1 + 0.5 / p.n_arc        # an inner box and a gel gap of half a cap element beside it
+    # one window for both fibers (the box) while their inner boxes, reaching 1.1 r above the
+    # cylinders (or the box's width, if less), leave a gel gap of one cap element before the next
+    # image; else stepped windows, each column's inner box clear of its own next image
+    need = min(probe.w, 1.1 * r)
+    h = min(probe.w, ((L - s * L) / 2 - z_c) / grow)
+    stepped = h < need
+    if stepped:
+        h = min(probe.w, (L / 2 - z_c) / grow)
+        if h < need:
+            raise ValueError(
+                f"L must exceed l by at least {max(2 * need * grow - p.d, 0):.4g} nm for the "
+                f"z-periodic cell (got L = {L:g} nm, l = {l:g} nm, d = {p.d:g} nm, n_arc = {p.n_arc}): "
+                f"a fiber's end would come within 1.1 fiber radii of its own next image, leaving no "
+                f"room for the inner box above its cap; use a longer L (or L_over_l), a larger n_arc, "
+                f"or stagger 0 or 1/2 on the mirror cell (part = \"auto\")")
+    lines = periodic_z_lines(L, s, z_c, h, p.n_arc, 1e-9 * max(D, L), stepped)
+    return probe, h, stepped, lines
 
 
 def _zperiodic_halves(p: Params) -> list:
@@ -501,32 +518,33 @@ def _zperiodic_halves(p: Params) -> list:
     L, l = p.lengths()
     a = D / 2
     c = SQRT3 * D / 4 if p.packing == "hexagonal" else a
-    _probe, h, G, _lo, _hi = _zperiodic_layout(p)
+    _probe, h, _stepped, lines = _zperiodic_layout(p)
     order, m = bk.ORDER[p.element], p.factor()
-    return [half for centre in (0.0, p.offset() * L)
+    return [half for centre, (G, _lo) in zip((0.0, p.offset() * L), lines)
             for half in periodic_halves(a, c, p.d, l, p.n_arc, m, order, G, centre, h)]
 
 
 def build_zperiodic(p: Params) -> Mesh:
-    """Two capped fibers, the second shifted by s L, in the cell periodic along z with mirror
-    planes across: square [0, D] x [0, D/2] x [0, L] (mirror planes x = 0, D and y = 0, D/2),
-    hexagonal [0, D/2] x [0, sqrt(3) D/2] x [0, L]. The window along z starts in the middle of the
-    gel gap between the second fiber and the first's next image, so no fiber crosses z = 0, L."""
-    from .fiber_cell import periodic_pairs
-
+    """Two capped fibers, the second shifted by s L, in a cell periodic along z with mirror planes
+    across: square [0, D] x [0, D/2] (mirror planes x = 0, D and y = 0, D/2), hexagonal
+    [0, D/2] x [0, sqrt(3) D/2], each fiber's column one period L long along z. The window along z
+    starts in the middle of the gel gap between the second fiber and the first's next image, so
+    no fiber crosses the periodic faces; where the two fibers' inner boxes leave no common gap,
+    each column's window starts in its own gap (*stepped*: the periodic faces are the columns'
+    ends and the parts of the face between the columns that only one covers)."""
     D = p.spacing()
     L, l = p.lengths()
     s = p.offset()
-    order, m = bk.ORDER[p.element], p.factor()
+    m = p.factor()
     a = D / 2
     hexagonal = p.packing == "hexagonal"
     b = SQRT3 * D / 2 if hexagonal else a
-    probe, h, G, lo, hi = _zperiodic_layout(p)
-    w = probe.w
+    probe, h, stepped, lines = _zperiodic_layout(p)
+    z0 = min(lo for _G, lo in lines)
     tol = 1e-9 * max(D, L)
     flip = (lambda q: q * [-1.0, 1.0, 1.0] + [D, 0.0, 0.0]) if not hexagonal else \
         (lambda q: q * [-1.0, -1.0, 1.0] + [a, b, 0.0])
-    bs = bk.BlockSet(order)
+    bs = bk.BlockSet(bk.ORDER[p.element])
     halves = _zperiodic_halves(p)       # the estimate counts these same half columns
     for k, (col, sign) in enumerate(halves):
         name, centre, f = ("fiber", 0.0, None) if k < 2 else ("fiber_free", s * L, flip)
@@ -534,29 +552,44 @@ def build_zperiodic(p: Params) -> Mesh:
             pts = xyz.copy()
             pts[..., 2] = centre + sign * xyz[..., 2]
             pts = pts if f is None else f(pts)
-            pts = pts - [0.0, 0.0, lo]
+            pts = pts - [0.0, 0.0, z0]
             bs.add(pts, mask=mask, candidates=cand, flags=None if flag is None else {name: flag})
     box = (D if not hexagonal else a, b if hexagonal else a, L)
     points, cells, flags = bs.merge(tol)
-    planes = bk.plane_sets(points, box, tol)
+    planes = bk.plane_sets(points, (box[0], box[1], max(lo for _G, lo in lines) - z0 + L), tol)
+    pairs = periodic_z_pairs(points, L, tol)
     point_sets = {"fiber": flags["fiber"], "fiber_free": flags["fiber_free"],
                   **{k: v for k, v in planes.items() if not k.endswith("_z")},
-                  "face_z-": planes["sym_z"], "face_z+": planes["face_z"]}
+                  "face_z-": np.sort(pairs[:, 0]), "face_z+": np.sort(pairs[:, 1])}
     cells = bk.orient_positive(points, cells)
-    pairs = {"z": periodic_pairs(points, point_sets["face_z-"], point_sets["face_z+"], 2)}
-    mesh = Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)), pairs)
+    mesh = Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)), {"z": pairs})
     v_fiber = math.pi * p.d ** 2 / 4 * (l - p.d) + math.pi * p.d ** 3 / 6
     names = ["D" if not hexagonal else "D/2", "sqrt(3) D/2" if hexagonal else "D/2"]
-    sym = {"cell": f"[0, {names[0]}] x [0, {names[1]}] x [0, L]",
+    windows = "each fiber's column over its own period L (stepped)" if stepped else "[0, L]"
+    sym = {"cell": f"[0, {names[0]}] x [0, {names[1]}] x {windows}",
            "mirror_planes": ["x = 0", f"x = {names[0]}", "y = 0", f"y = {names[1]}"],
            "periodic": ["z"]}
     mesh.info.update(
         D=D, L=L, d=p.d, l=l, part="z-periodic", cell="z-periodic", fiber="capped",
-        packing=p.packing, stagger=s, fiber_centres_z=[-lo, s * L - lo],
+        packing=p.packing, stagger=s, fiber_centres_z=[-z0, s * L - z0], stepped=stepped,
+        window_starts_z=[lo - z0 for _G, lo in lines],
         fiber_fraction=fiber_fraction(p.packing, D, p.d, l, L), cell_area=4 * box[0] * box[1],
         symmetry=sym, symmetry_text=symmetry_text(sym),
         element=p.element, level=p.level, refine=m,
-        counts={"w": w, "h": h, "n_gap": col.n_gap, "n_x": len(col.lines["x"]) - 1,
-                "n_y": len(col.lines["y"]) - 1, "n_z": len(G) - 1},
+        counts={"w": probe.w, "h": h, "n_gap": col.n_gap, "n_x": len(col.lines["x"]) - 1,
+                "n_y": len(col.lines["y"]) - 1, "n_z": len(lines[0][0]) - 1},
         gel_volume_exact=box[0] * box[1] * L - v_fiber / 2)
     return _checked(mesh, p)
+
+
+def periodic_z_pairs(points: np.ndarray, L: float, tol: float) -> np.ndarray:
+    """(node, its image at +L e_z) for every node that has one, the image's x and y snapped onto
+    the node's: the periodic faces of a cell one period long in z over every (x, y), stepped or
+    not."""
+    from scipy.spatial import cKDTree
+
+    dist, image = cKDTree(points).query(points + [0.0, 0.0, L], distance_upper_bound=tol)
+    node = np.flatnonzero(np.isfinite(dist))
+    pairs = np.stack([node, image[node]], -1)
+    points[pairs[:, 1], :2] = points[pairs[:, 0], :2]
+    return pairs
