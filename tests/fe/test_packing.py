@@ -378,6 +378,26 @@ def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model, k
         assert abs(e1 - e2) < err1 + err2, key
 
 
+@pytest.mark.parametrize("packing, L_over_l, stagger", [
+    ("square", 2.5, 0.3), ("hexagonal", 1.5, 0.45),
+    pytest.param("hexagonal", 2.5, 0.3, marks=pytest.mark.slow),
+    pytest.param("square", 1.5, 0.45, marks=pytest.mark.slow)],
+    ids=["square-box", "hexagonal-stepped", "hexagonal-box", "square-stepped"])
+def test_whole_periodic_cell_reproduces_the_z_periodic_cell(model, packing, L_over_l, stagger):
+    """A stagger without mirror planes along z: the z-periodic cell (mirror planes x, y; free
+    H_zz and the second fiber's t_z) against the whole periodic cell it mirrors into (no mirror
+    plane: free gradient, shears included, the second fiber a rigid body in pieces): the same
+    state, on one cell and on stepped windows. The same mesh mirrored: the coarsest (n_arc = 1)."""
+    kw = dict(d=10.0, l=20.0, L_over_l=L_over_l, D_over_d=2.0, element="hex8", packing=packing,
+              stagger=stagger, n_arc=1)
+    cell = _solve(model, PackedCell(Params(**kw)).build())
+    whole = _solve(model, PackedCell(Params(part="whole", **kw)).build())
+    assert cell.stats["mesh"]["constraints"] == "z-periodic" and whole.stats["mesh"]["constraints"] == "periodic"
+    assert whole.stats["mesh"]["n_macro"] == 12        # 9 H entries + 3 translations
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert whole.steps[-1][key] == pytest.approx(cell.steps[-1][key], abs=1e-9)
+
+
 def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None, scene=None, solver=None):
     import copy
     import tomllib

@@ -263,7 +263,7 @@ def test_staggered_cells_record_their_symmetry():
 
 @pytest.mark.parametrize("kw, message", [
     (dict(l=30, L=45, stagger=0.3, part="quarter"), "stagger = 0.3 keeps no mirror plane across the fibers"),
-    (dict(l=30, L=45, stagger=0.3, part="whole"), 'use part = "z-periodic" (or auto)'),
+    (dict(l=30, L=45, stagger=0.3, part="quarter"), 'use part = "z-periodic" (or auto), or "whole"'),
     (dict(l=30, L=45, stagger=1.5), "stagger must lie in [0, 1]"),
     (dict(l=30), "with l give exactly one of L (nm) or L_over_l (got neither)"),
     (dict(l=30, L=20), "L must be at least l"),
@@ -343,10 +343,40 @@ def test_the_capped_estimate_counts_what_the_mesher_builds(packing, element):
     the z-periodic cell (other s, four half columns; one window or stepped ones)."""
     for s, part, refine in ((0.0, "auto", 2), (0.5, "auto", 1), (0.5, "whole", 1), (0.1, "auto", 1),
                             (0.2, "auto", 2), (0.0, "z-periodic", 1), (0.35, "auto", 2),
-                            (0.5, "z-periodic", 1)):
+                            (0.5, "z-periodic", 1), (0.2, "whole", 1), (0.35, "whole", 1)):
         cell = PackedCell(Params(d=10, l=30, L_over_l=1.5, D_over_d=3.0, element=element, packing=packing,
                                  stagger=s, part=part, refine=refine))
         est, mesh = cell.estimate(), cell.build()
         assert est["cells"] == mesh.n_cells, (s, part)
         assert mesh.n_points <= est["points"] <= 3 * mesh.n_points, (s, part)
         assert est["nodes_per_cell"] == mesh.nodes_per_cell
+
+
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+@pytest.mark.parametrize("L_over_l, stagger", [(2.5, 0.3), (1.5, 0.45)], ids=["box", "stepped"])
+def test_whole_cell_at_any_stagger_is_the_mirrored_z_periodic_cell(packing, L_over_l, stagger):
+    """part = "whole" at a stagger other than 0 and 1/2: the z-periodic cell mirrored across
+    x = 0 and y = 0, no mirror plane left; periodic pairs along x and y are the cell's widths
+    apart, along z one period L (stepped faces too); the first fiber whole at the axis, the
+    second in pieces at the cell's edges (square: x = +-D; hexagonal: the four corners)."""
+    kw = dict(d=10, l=20, L_over_l=L_over_l, D_over_d=2.5, element="hex8", packing=packing,
+              stagger=stagger)
+    cell, whole = build(**kw), build(part="whole", **kw)
+    D, L = cell.info["D"], cell.info["L"]
+    width = [2 * D, D] if packing == "square" else [D, SQ3 * D]
+    assert whole.n_cells == 4 * cell.n_cells
+    assert whole.info["gel_volume"] == pytest.approx(4 * cell.info["gel_volume"], rel=1e-12)
+    assert whole.info["symmetry"]["mirror_planes"] == [] and whole.info["symmetry"]["periodic"] == ["x", "y", "z"]
+    assert whole.info["part"] == "whole" and whole.info["stepped"] is cell.info["stepped"]
+    for axis, c, period in ((0, "x", width[0]), (1, "y", width[1]), (2, "z", L)):
+        pairs = whole.periodic_pairs[c]
+        shift = whole.points[pairs[:, 1]] - whole.points[pairs[:, 0]]
+        assert np.allclose(shift[:, axis], period, rtol=0, atol=1e-12 * L)
+        assert np.allclose(np.delete(shift, axis, axis=1), 0, rtol=0, atol=1e-12 * L)
+    first = whole.points[whole.point_sets["fiber"]]
+    assert np.all(np.hypot(first[:, 0], first[:, 1]) <= 5.0 * (1 + 1e-9))
+    free = whole.points[whole.point_sets["fiber_free"]]
+    centres = [(-D, 0.0), (D, 0.0)] if packing == "square" else \
+        [(i * D / 2, j * SQ3 * D / 2) for i in (-1, 1) for j in (-1, 1)]
+    near = np.array([np.hypot(free[:, 0] - x, free[:, 1] - y) <= 5.0 * (1 + 1e-9) for x, y in centres])
+    assert near.any(axis=0).all() and near.any(axis=1).all()     # every piece at one edge, each edge one

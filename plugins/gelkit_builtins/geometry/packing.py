@@ -22,7 +22,10 @@ hexagonal: alternate rows) shifted along z by ``stagger`` s L. The cells used (r
   own window of length L, starting in its own gel gap (``info["stepped"]``): the cell is then one
   period long over every (x, y) but its periodic faces are stepped. Only L - l below
   0.1 d + 0.55 d / n_arc (a fiber's end within 1.1 radii of its own image) is refused.
-* ``part = "whole"`` (s = 0 or 1/2): the reduced cell mirrored into the periodic one.
+* ``part = "whole"``: the reduced cell mirrored into the periodic one, with no mirror plane
+  (periodic along x, y and z, a free displacement gradient and a free rigid translation of the
+  second fiber): at s = 0 or 1/2 the mirror cell mirrored across its six planes, at other s the
+  z-periodic cell across its four.
 
 The meshes of capped fibers are :mod:`gelkit_builtins.geometry.capped_packing`'s columns. Through
 fibers:
@@ -134,8 +137,9 @@ class Params(StrictModel):
     part: Literal["auto", "quarter", "z-periodic", "whole"] = "auto"
     """the smallest cell between mirror planes (the quarter; a staggered square array needs
     x in [0, D]; only stagger 0 or 1/2), the cell periodic along z with mirror planes across
-    (any stagger; needs L - l >= 0.1 d + 0.55 d / n_arc), or the whole periodic cell (stagger 0
-    or 1/2); auto = the quarter for stagger 0 and 1/2, else z-periodic"""
+    (any stagger; needs L - l >= 0.1 d + 0.55 d / n_arc), or the whole periodic cell (any
+    stagger: one of the two mirrored, no mirror plane); auto = the quarter for stagger 0 and
+    1/2, else z-periodic"""
     element: Literal["hex8", "hex27"] = "hex27"
     """trilinear (8-node) or triquadratic (27-node) hexahedra, VTK node order"""
     level: int = Field(0, ge=0, le=6)
@@ -154,7 +158,7 @@ class Params(StrictModel):
         self.spacing()
         self.offset()
         check_level_or_refine(self)
-        if self.capped and self.cell_kind() == "z-periodic":
+        if self.z_periodic_based():
             _zperiodic_layout(self)         # L long enough for its z line (a clear refusal)
         return self
 
@@ -188,9 +192,10 @@ class Params(StrictModel):
         if not 0 <= s <= 1:
             raise ValueError(f"stagger must lie in [0, 1] (a fraction of L) or be true (1/2); got {s:g}")
         s = min(s, 1 - s)
-        if s not in (0.0, 0.5) and self.part in ("quarter", "whole"):
+        if s not in (0.0, 0.5) and self.part == "quarter":
             raise ValueError(f"stagger = {s:g} keeps no mirror plane across the fibers: part = "
-                             f"{self.part!r} needs stagger 0 or 1/2; use part = \"z-periodic\" (or auto)")
+                             f"{self.part!r} needs stagger 0 or 1/2; use part = \"z-periodic\" (or auto), "
+                             f"or \"whole\"")
         return s
 
     def cell_kind(self) -> str:
@@ -198,6 +203,12 @@ class Params(StrictModel):
         if self.part == "auto":
             return "quarter" if self.offset() in (0.0, 0.5) or not self.capped else "z-periodic"
         return self.part
+
+    def z_periodic_based(self) -> bool:
+        """Capped fibers on the z-periodic cell: ``z-periodic``, or ``whole`` at a stagger other
+        than 0 and 1/2 (the z-periodic cell mirrored across its four mirror planes)."""
+        kind = self.cell_kind()
+        return self.capped and (kind == "z-periodic" or (kind == "whole" and self.offset() not in (0.0, 0.5)))
 
     factor = FiberParams.factor     # m = refine, else 2**level, as fiber-cell
 
@@ -408,13 +419,13 @@ def capped_estimate(p: Params) -> dict:
     node lines of its columns, nothing built: the mirror cells' column and its images, the
     z-periodic cell's four half columns (two fibers, each split at its centre)."""
     o = bk.ORDER[p.element]
-    if p.cell_kind() == "z-periodic":
+    if p.z_periodic_based():
         cols = [col for col, _sign in _zperiodic_halves(p)]
     else:
         col, images, _box, _sym = _column(p)
         cols = [col] * (1 + len(images))
     counts = [col.counts() for col in cols]
-    copies = 8 if p.cell_kind() == "whole" else 1
+    copies = (4 if p.z_periodic_based() else 8) if p.cell_kind() == "whole" else 1
     return {"cells": copies * sum(c for c, _ in counts), "points": copies * sum(n for _, n in counts),
             "nodes_per_cell": (o + 1) ** 3,
             "hint": "lower geometry.level or geometry.refine (or n_arc)"}
@@ -423,9 +434,10 @@ def capped_estimate(p: Params) -> dict:
 def build_capped(p: Params) -> Mesh:
     """Capped fibers: the reduced cell between mirror planes (module docstring of
     :mod:`gelkit_builtins.geometry.capped_packing`), the z-periodic cell, or the whole periodic
-    cell the reduced one mirrors into."""
-    if p.cell_kind() == "z-periodic":
-        return build_zperiodic(p)
+    cell the reduced one mirrors into (at a stagger other than 0 and 1/2 the z-periodic one)."""
+    if p.z_periodic_based():
+        mesh = build_zperiodic(p)
+        return _checked(_mirror_xy(mesh), p) if p.cell_kind() == "whole" else mesh
     D = p.spacing()
     L, l = p.lengths()
     col, images, box, sym = _column(p)
@@ -593,3 +605,38 @@ def periodic_z_pairs(points: np.ndarray, L: float, tol: float) -> np.ndarray:
     pairs = np.stack([node, image[node]], -1)
     points[pairs[:, 1], :2] = points[pairs[:, 0], :2]
     return pairs
+
+
+def _mirror_xy(cell: Mesh) -> Mesh:
+    """The z-periodic cell mirrored across x = 0 and y = 0 into the whole periodic cell (no
+    mirror planes): periodic pairs along x and y from exact reflections, along z the cell's own
+    pairs in each copy; the first fiber's four quarters are ``fiber``, the second's pieces
+    ``fiber_free`` (one rigid body, its pieces linked by the pairs)."""
+    n = cell.n_points
+    signs = [(1.0, 1.0, 1.0), (-1.0, 1.0, 1.0), (1.0, -1.0, 1.0), (-1.0, -1.0, 1.0)]
+    points = np.concatenate([cell.points * s for s in signs]) + 0.0
+    cells = np.concatenate([cell.cells + k * n for k in range(4)])
+    on_sym = np.union1d(cell.point_sets["sym_x"], cell.point_sets["sym_y"])
+    points, cells, new = bk.merge_exact(points, cells, (on_sym[None, :] + n * np.arange(4)[:, None]).ravel())
+    cells = bk.orient_positive(points, cells)
+    copies = lambda idx, ks: np.unique(new[np.concatenate([idx + k * n for k in ks])])  # noqa: E731
+    sets = {name: copies(cell.point_sets[name], range(4)) for name in ("fiber", "fiber_free")}
+    from .fiber_cell import periodic_pairs
+
+    pairs = {}
+    for axis, c in enumerate("xy"):
+        face = cell.point_sets[f"face_{c}"]
+        sets[f"face_{c}-"] = copies(face, [k for k, s in enumerate(signs) if s[axis] < 0])
+        sets[f"face_{c}+"] = copies(face, [k for k, s in enumerate(signs) if s[axis] > 0])
+        pairs[c] = periodic_pairs(points, sets[f"face_{c}-"], sets[f"face_{c}+"], axis)
+    z = np.asarray(cell.periodic_pairs["z"], dtype=np.int64)
+    pairs["z"] = np.unique(np.concatenate([new[z + k * n] for k in range(4)]), axis=0)
+    sets["face_z-"], sets["face_z+"] = np.unique(pairs["z"][:, 0]), np.unique(pairs["z"][:, 1])
+    info = dict(cell.info)
+    names = info["symmetry"]["cell"].split(" x ")
+    sym = {"cell": " x ".join([f"[-{names[0][4:-1]}, {names[0][4:-1]}]",
+                               f"[-{names[1][4:-1]}, {names[1][4:-1]}]", *names[2:]]),
+           "mirror_planes": [], "periodic": ["x", "y", "z"]}
+    info.update(part="whole", cell="whole", symmetry=sym, symmetry_text=symmetry_text(sym),
+                cell_area=cell.info["cell_area"], gel_volume_exact=4 * cell.info["gel_volume_exact"])
+    return Mesh(points, cells, sets, face_sets(cells, sets, len(points)), pairs, info)
