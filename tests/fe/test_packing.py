@@ -266,8 +266,9 @@ def test_capped_hexagonal_quarter_and_whole_cell_agree(model, capped_hex_family)
 def test_staggered_hexagonal_mirror_cell_equals_the_whole_periodic_cell(model):
     """Stagger 1/2 (alternate rows shifted by L/2): the quarter with six mirror planes and the
     second fiber riding the faces x = D/2, y = sqrt(3) D/2, z = L/2, against the whole periodic
-    cell (free gradient, the second fiber a rigid body in eight corner pieces)."""
-    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", stagger=True)
+    cell (free gradient, the second fiber a rigid body in eight corner pieces). The same mesh
+    mirrored, so equal on any mesh: the coarsest (n_arc = 1)."""
+    kw = dict(**CAPPED, D_over_d=2.0, element="hex8", stagger=True, n_arc=1)
     quarter = _solve(model, PackedCell(Params(**kw)).build()).steps[-1]
     whole = _solve(model, PackedCell(Params(part="whole", **kw)).build()).steps[-1]
     for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
@@ -358,21 +359,46 @@ def test_z_periodic_cell_at_stagger_zero_equals_the_aligned_mirror_cell(model, p
         assert res.steps[-1][key] == pytest.approx(aligned[key], abs=1e-9)
 
 
-@pytest.mark.slow
-def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model):
+@pytest.mark.parametrize("kw, stepped", [
+    pytest.param(dict(ZP), False, marks=pytest.mark.slow, id="box"),
+    pytest.param(dict(ZP, L_over_l=1.5), True, marks=pytest.mark.slow, id="stepped"),
+    pytest.param(dict(ZP, L_over_l=1.5, n_arc=1), True, id="stepped-coarse")])
+def test_z_periodic_cell_at_stagger_one_half_reproduces_the_mirror_cell(model, kw, stepped):
     """Stagger 1/2 on two different cells and meshes: the mirror cell (six mirror planes) and the
-    z-periodic cell (its inner boxes lower, to keep the fibers' ends apart): A, alpha_x and
-    alpha_y agree within the sum of their two-mesh error estimates (h, h/2)."""
-    kw = dict(**ZP, packing="hexagonal", stagger=0.5)
+    z-periodic cell (L/l = 2.5: one window, its inner boxes lower to keep the fibers' ends apart;
+    L/l = 1.5: each column's window in its own gel gap, the periodic faces stepped): A, alpha_x,
+    alpha_y and alpha_par agree within the sum of their two-mesh error estimates (h, h/2)."""
+    kw = dict(**kw, packing="hexagonal", stagger=0.5)
     mirror = [_packed(model, refine=m, **kw) for m in (1, 2)]
+    assert PackedCell(Params(**kw, part="z-periodic", element="hex8")).build().info["stepped"] is stepped
     zper = [_packed(model, refine=m, part="z-periodic", **kw) for m in (1, 2)]
-    for key in ("A", "alpha_perp", "alpha_perp_y"):
+    for key in ("A", "alpha_perp", "alpha_perp_y", "alpha_par"):
         e1, err1 = _two_mesh(*(r[key] for r in mirror))
         e2, err2 = _two_mesh(*(r[key] for r in zper))
         assert abs(e1 - e2) < err1 + err2, key
 
 
-def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
+@pytest.mark.parametrize("packing, L_over_l, stagger", [
+    ("square", 2.5, 0.3), ("hexagonal", 1.5, 0.45),
+    pytest.param("hexagonal", 2.5, 0.3, marks=pytest.mark.slow),
+    pytest.param("square", 1.5, 0.45, marks=pytest.mark.slow)],
+    ids=["square-box", "hexagonal-stepped", "hexagonal-box", "square-stepped"])
+def test_whole_periodic_cell_reproduces_the_z_periodic_cell(model, packing, L_over_l, stagger):
+    """A stagger without mirror planes along z: the z-periodic cell (mirror planes x, y; free
+    H_zz and the second fiber's t_z) against the whole periodic cell it mirrors into (no mirror
+    plane: free gradient, shears included, the second fiber a rigid body in pieces): the same
+    state, on one cell and on stepped windows. The same mesh mirrored: the coarsest (n_arc = 1)."""
+    kw = dict(d=10.0, l=20.0, L_over_l=L_over_l, D_over_d=2.0, element="hex8", packing=packing,
+              stagger=stagger, n_arc=1)
+    cell = _solve(model, PackedCell(Params(**kw)).build())
+    whole = _solve(model, PackedCell(Params(part="whole", **kw)).build())
+    assert cell.stats["mesh"]["constraints"] == "z-periodic" and whole.stats["mesh"]["constraints"] == "periodic"
+    assert whole.stats["mesh"]["n_macro"] == 12        # 9 H entries + 3 translations
+    for key in ("alpha_perp", "alpha_perp_y", "alpha_par", "A", "mean_phi"):
+        assert whole.steps[-1][key] == pytest.approx(cell.steps[-1][key], abs=1e-9)
+
+
+def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None, scene=None, solver=None):
     import copy
     import tomllib
     from pathlib import Path
@@ -384,6 +410,8 @@ def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
     data = copy.deepcopy(tomllib.loads(case.read_text()))
     data["sweep"]["parameters"].update(parameters)
     data["geometry"].update(geometry or {})
+    data["scene"].update(scene or {})
+    data["solver"].update(solver or {})
     data["sweep"]["executor"] = "serial"
     data["sweep"].pop("workers", None)
     if drop_refine:
@@ -394,13 +422,18 @@ def _run_case(tmp_path, name, parameters, drop_refine=False, geometry=None):
     return data, res["rows"]
 
 
-def test_stagger_case_coarse(tmp_path):
-    """The shipped stagger case (shorter fibers, l = 40 nm) at one L/l and packing, s = 0 (mirror
-    cell) and 0.2 (z-periodic): the rows record their cell and symmetry, and the figure has its
-    three panels."""
+@pytest.mark.parametrize("geometry, solver", [
+    ({"l": 20.0, "D_over_d": 2.0, "n_arc": 1}, {"linear": "direct"}),
+    pytest.param({"l": 40.0}, {}, marks=pytest.mark.slow)], ids=["coarse", "l40"])
+def test_stagger_case_coarse(tmp_path, geometry, solver):
+    """The shipped stagger case (shorter fibers, l = 20 nm at D/d = 2 on the coarsest column,
+    n_arc = 1, direct solves; the slow one l = 40 nm on the case's mesh and solver) at its
+    refine 2, one L/l and packing, s = 0 (mirror cell) and 0.2 (z-periodic): the rows record
+    their cell and symmetry and their own estimates, and the figure has its three panels with
+    error bars."""
     data, rows = _run_case(tmp_path, "packing_stagger.toml", {
         "geometry.stagger": [0.0, 0.2], "geometry.L_over_l": [2.0], "geometry.packing": ["hexagonal"]},
-        geometry={"l": 40.0})
+        geometry=geometry, solver=solver)
     assert [r["status"] for r in rows] == ["ok", "ok"]
     cells = {r["geometry.stagger"]: r["cell_symmetry"] for r in rows}
     assert cells[0.0].startswith("cell [0, D/2] x [0, sqrt(3) D/2] x [0, L/2]") and "periodic: none" in cells[0.0]
@@ -432,7 +465,7 @@ def test_capped_fraction_case_coarse(tmp_path):
     fraction asked for is the one reported, and the figure is written."""
     data, rows = _run_case(tmp_path, "packing_capped_fraction.toml", {
         "geometry.fiber_fraction": [0.045], "geometry.packing": ["square"]}, drop_refine=True,
-        geometry={"refine": 1})                         # the case's refine 2 is slow here
+        geometry={"refine": 1}, scene={"error_estimate": "none"})   # the case's refine 2 is slow here
     assert len(rows) == 2 and all(r["status"] == "ok" for r in rows)
     for r in rows:
         assert r["fiber_fraction"] == pytest.approx(0.045, rel=1e-12)

@@ -239,6 +239,26 @@ class Column:
         cand = ((ni <= o * ix) & (nj <= o * iy) & (nk <= o * iz)) | bk.boundary_mask(xyz.shape[:3])
         return xyz, keep, cand
 
+    def counts(self) -> tuple[int, int]:
+        """(cells, nodes) of :meth:`arrays` from the lines alone, nothing built: the cells
+        exactly, the nodes block by block (the shared faces of blocks counted in each)."""
+        o, tol = self.order, self.tol
+        zl = self.lines["z"]
+        n = {k: len(v) - 1 for k, v in self.lines.items()}
+        inner = {k: int(np.sum(self.lines[k] < lim - tol)) for k, lim in
+                 (("x", self.w), ("y", self.w), ("z", self.z_c + self.h))}
+        n_cap = int(np.sum((zl > self.z_c + tol) & (zl < self.z_c + self.h + tol)))
+        n_cyl = inner["z"] - n_cap if self.z_c > tol else 0
+        blocks = [(inner["y"], n_cyl), (inner["x"], n_cyl)] if n_cyl else []
+        blocks += [(inner["y"], n_cap), (inner["x"], n_cap), (inner["x"], inner["y"])]
+        cells = sum(u * v * self.n_gap for u, v in blocks)
+        points = sum((o * u + 1) * (o * v + 1) * (o * self.n_gap + 1) for u, v in blocks)
+        grid = n["x"] * n["y"] * n["z"] - inner["x"] * inner["y"] * inner["z"]
+        if grid:
+            cells += grid
+            points += (o * n["x"] + 1) * (o * n["y"] + 1) * (o * n["z"] + 1)
+        return cells, points
+
     def arrays(self):
         """Every block of the column: (xyz, mask, candidates, fiber flag) tuples."""
         out = []
@@ -270,33 +290,64 @@ def build_cell(col: Column, images: list, box: tuple[float, float, float]) -> Me
     return Mesh(points, cells, point_sets, face_sets(cells, point_sets, len(points)))
 
 
-def periodic_z_line(L: float, s: float, z_c: float, h: float, n_arc: int, tol: float):
-    """Level-0 z line of the z-periodic cell of two fibers centred at z = 0 and z = s L: the
-    window [m - L, m] with m the middle of the gel gap between the second fiber's inner box and
-    the first fiber's next image; cap zones uniform (h / n_arc), graded elsewhere."""
+def periodic_z_lines(L: float, s: float, z_c: float, h: float, n_arc: int, tol: float,
+                     stepped: bool) -> list[tuple[np.ndarray, float]]:
+    """Level-0 z lines of the z-periodic cell of two fibers centred at z = 0 and z = s L, one
+    window [lo, lo + L] per fiber: (line, lo) for the first fiber, then the second. Cap zones
+    uniform (h / n_arc), graded elsewhere.
+
+    * ``stepped`` False (the *box*): one window for both, [m - L, m] with m the middle of the gel
+      gap between the second fiber's inner box and the first fiber's next image.
+    * ``stepped`` True (the two inner boxes leave no common gap along z): each fiber's window
+      starts in its own gel gap, where it is farthest from every break point of both fibers
+      (their centres, cylinder ends z_c and inner-box tops z_c + h) and of the other window's
+      start. Both windows take their nodes from one line of period L that holds every break
+      point, so the columns meet node to node where they overlap, and each part of the face
+      between them that only one column covers has its periodic image on the other's."""
     e = z_c + h
-    m = 0.5 * ((s * L + e) + (L - e))
-    lo, hi = m - L, m
-    zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
-    breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
+    if not stepped:
+        m = 0.5 * ((s * L + e) + (L - e))
+        lo, hi = m - L, m
+        zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
+        breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
+        refined = {v for z in zones for v in z}
+        G = line(sorted(breaks), zones, refined, h / n_arc, tol)
+        return [(G, lo), (G, lo)]
+    centres = (0.0, s * L)
+    marks = [c + v for c in centres for v in (-e, -z_c, 0.0, z_c, e)]
+    lows = []
+    for c in centres:
+        lows.append(_cut(c + e - L, c - e, marks + lows, L, c - L / 2))
+    lo = lows[0]
+    wrap = lambda v: lo + (v - lo) % L        # noqa: E731  (into [lo, lo + L))
+    zones = [(wrap(c + z0), wrap(c + z0) + (z1 - z0)) for c in centres for z0, z1 in ((z_c, e), (-e, -z_c))]
+    breaks = [lo, lo + L, *(wrap(v) for v in marks + lows[1:])]
     refined = {v for z in zones for v in z}
-    return line(sorted(breaks), zones, refined, h / n_arc, tol), lo, hi
+    G = line(sorted(uniq(breaks, tol)), zones, refined, h / n_arc, tol)
+    ext = uniq(np.concatenate([G - L, G, G + L]), tol)
+    return [(ext[(ext >= w - tol) & (ext <= w + L + tol)], w) for w in lows]
 
 
-def periodic_column(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,
-                    zline: np.ndarray, centre: float, h: float):
-    """The blocks of a column whose fiber is centred at z = ``centre`` inside the window of the
-    level-0 ``zline``: its upper half (a Column over [centre, top]) and its lower half (a Column
-    over the window's part below the centre, mirrored), as (xyz, mask, candidates, flag)."""
+def _cut(lo: float, hi: float, marks: list[float], L: float, prefer: float) -> float:
+    """The point of [lo, hi] farthest from every mark and its images k L (ties: nearest
+    ``prefer``)."""
+    t = np.linspace(lo, hi, 401)
+    b = (np.asarray(marks)[None, :] + L * np.arange(-2, 3)[:, None]).ravel()
+    score = np.abs(t[:, None] - b[None, :]).min(axis=1) - 1e-9 * np.abs(t - prefer)
+    return float(t[int(np.argmax(score))])
+
+
+def periodic_halves(a: float, c: float, d: float, l: float, n_arc: int, m: int, order: int,
+                    zline: np.ndarray, centre: float, h: float) -> list[tuple[Column, float]]:
+    """The two half columns of a fiber centred at z = ``centre`` inside the window of the level-0
+    ``zline``: (Column over [0, top - centre], +1) for its upper half and (Column over
+    [0, centre - bottom], -1) for its lower half, which is mirrored."""
     out = []
     for sign in (1.0, -1.0):
         part = zline[zline >= centre - 1e-12 * abs(zline).max()] if sign > 0 else \
             zline[zline <= centre + 1e-12 * abs(zline).max()]
         local = np.sort(sign * (part - centre))
         local[0] = 0.0
-        col = Column(a, c, float(local[-1]), d, l, n_arc, m, order, False, zline0=local, h=h)
-        for xyz, mask, cand, flag in col.arrays():
-            pts = xyz.copy()
-            pts[..., 2] = centre + sign * xyz[..., 2]
-            out.append((pts, mask, cand, flag))
-    return col, out
+        out.append((Column(a, c, float(local[-1]), d, l, n_arc, m, order, False, zline0=local, h=h),
+                    sign))
+    return out
