@@ -32,8 +32,11 @@ import scipy.sparse.linalg as spla
 
 #: verdicts written to the cell CSV's ``stability`` column
 STABLE, UNSTABLE, NOT_CHECKED = "stable", "unstable", "not checked"
-#: up to this many unknowns the smallest eigenvalue comes from a dense eigensolver
-DENSE_MAX = 200
+#: up to this many unknowns the smallest eigenvalue comes from a dense eigensolver, above from
+#: shift-invert Lanczos with the factors. Small: from n = 32 on, numpy's eigh hands its work to
+#: the BLAS threads, and on a loaded 2-core machine six 96 x 96 solves took 0.77 s of CPU against
+#: 0.5 ms at n = 24 (the shift-invert path: 5 ms for the same six checks at 96 unknowns)
+DENSE_MAX = 24
 
 
 @dataclass
@@ -258,7 +261,7 @@ def mode_localisation(asm, cons, u, mode) -> dict:
     dJ_c = np.empty(asm.mesh.n_cells)
     for sl in asm._slices:
         dNdX_aJqc, F_iJqc = asm._kinematics(u, sl)
-        du_aic = du.reshape(-1, 3)[asm.mesh.cells[sl]].transpose(1, 2, 0)
+        du_aic = du.reshape(-1, 3)[asm.cell_nodes[sl]].transpose(1, 2, 0)
         G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdX_aJqc)
         Fi_JiQc, J_qc = inv3(F_iJqc)
         dJ_qc = J_qc * np.einsum("iKqc,Kiqc->qc", Fi_JiQc, G_iJqc)
