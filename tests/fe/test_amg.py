@@ -242,6 +242,31 @@ def test_a_hierarchy_kept_across_load_steps_is_rebuilt_when_cg_slows_down(model)
         AMGSolver(reuse="always")
 
 
+def test_a_kept_hierarchy_is_rated_on_gmres_solves_of_an_indefinite_tangent(model):
+    """Negative curvature sends CG to GMRES; that solve is rated as well (a hierarchy never rated
+    there stayed for a whole run of indefinite tangents), and a kept hierarchy on which GMRES
+    fails is dropped. K - c mean|diag K| I: indefinite, same pattern as K."""
+    import scipy.sparse as sp
+
+    K, cons, X = _tangent(model, 8)
+    b = np.random.default_rng(1).standard_normal(cons.n_q)
+    shifted = {c: (K - c * np.abs(K.diagonal()).mean() * sp.eye(K.shape[0])).tocsr() for c in (0.03, 0.1)}
+    for growth, dropped in ((1e9, False), (1e-9, True)):
+        amg = AMGSolver(points=X, reuse="run", rebuild_growth=growth)
+        amg.new_step()
+        amg.solve(K, cons, b, rtol=1e-8)  # built here: the reference rate
+        amg.new_step()
+        x, info = amg.solve(shifted[0.03], cons, b, rtol=1e-8)
+        assert info["method"] == "amg-gmres" and info["status"] == "ok" and amg.builds == 1
+        xd, _ = DirectSolver().solve(shifted[0.03], cons, b)
+        assert np.linalg.norm(x - xd) <= 1e-6 * np.linalg.norm(xd)
+        assert (amg.ml is None) is dropped
+    amg = AMGSolver(points=X, reuse="run", rebuild_growth=1e9)  # never slow enough: only a failure drops it
+    amg.solve(K, cons, b, rtol=1e-8)
+    _, info = amg.solve(shifted[0.1], cons, b, rtol=1e-8)
+    assert info["method"] == "amg-gmres->direct" and amg.ml is None
+
+
 @pytest.mark.parametrize("coarse", [("cg", {"maxiter": 200}), ("pinv", {"rtol": 1e-12}),
                                     ("gauss_seidel", {"iterations": 20}), ("splu", {})],
                          ids=lambda c: c[0])

@@ -302,12 +302,17 @@ class AMGSolver(LinearSolver):
 
         return apply
 
-    def _watch(self, it, hist, status):
-        """Rate of the CG solve (iterations per decade of residual); a kept hierarchy whose rate
-        grew past ``rebuild_growth`` times that after its build is dropped (rebuilt next solve)."""
-        if status != "ok" or it == 0:
+    def _watch(self, it, residual):
+        """Rate of a solve (Krylov iterations per decade of relative residual: CG's, or CG's up to
+        negative curvature plus GMRES's); a kept hierarchy whose rate grew past
+        ``rebuild_growth`` times that after its build is dropped (rebuilt next solve). GMRES
+        solves count too: on an indefinite tangent every solve goes through GMRES, and a
+        hierarchy never rated there was kept for a whole run (through fiber D/d = 3, hex27, the
+        whole path as one AMG step: 900 Krylov iterations on one hierarchy, 368 with a new one
+        per load step)."""
+        if it == 0:
             return
-        decades = -np.log10(max(hist[-1], 1e-300))
+        decades = -np.log10(max(residual, 1e-300))
         fresh = self._fresh or self._rate0 is None
         self._step[0] += it
         self._step[1] += decades
@@ -336,7 +341,8 @@ class AMGSolver(LinearSolver):
             prec = self.preconditioner(A)
             x, it2, hist, status = pcg(A.matvec, rhs, prec, rtol, self.maxiter)
             it += it2
-        self._watch(it, hist, status)
+        if status == "ok":
+            self._watch(it, hist[-1])
         method = "amg-cg"
         if status == "indefinite" and not indefinite_ok:
             self.timings["solve"] += time.perf_counter() - t2
@@ -352,6 +358,10 @@ class AMGSolver(LinearSolver):
             method = "amg-gmres"
             if info == 0:
                 x, status = x2, "ok"
+                nb = np.linalg.norm(rhs)
+                self._watch(it, np.linalg.norm(rhs - A.matvec(x)) / nb if nb else 0.0)
+            elif not self._fresh:  # GMRES failed on a kept hierarchy: the next solve builds one
+                self.ml = None
         t3 = time.perf_counter()
         self.timings["solve"] += t3 - t2
         out = {"method": method, "iterations": it, "status": status, "setup_time": setup,
