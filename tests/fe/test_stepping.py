@@ -198,14 +198,14 @@ def _iterations(geometry, solver):
 def test_large_first_step_with_amg_stays_within_its_iteration_budget():
     """The whole path as one step with AMG-CG on the through fiber (indefinite tangent at the
     start): cut back once, then converged in a bounded number of Newton and Krylov iterations
-    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts / 725 Krylov, energy rule
-    15 / 7 / 730); the answer
-    is the one of the default stepping with the direct solver."""
+    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts / 257-279 Krylov, energy rule
+    15 / 7 / 236-319; 900 Krylov while GMRES solves did not rate the kept AMG hierarchy); the
+    answer is the one of the default stepping with the direct solver."""
     geo = dict(d=10, l=30, L=30, D_over_d=3, element="hex27")
     it, A = _iterations(geo, {"linear": "amg", "initial_substeps": 1})
     _, A_ref = _iterations(geo, {"linear": "direct"})
     assert it["cutbacks"] <= 2 and it["newton"] <= 24 and it["line_search_cuts"] <= 12
-    assert it["krylov"] <= 1500
+    assert it["krylov"] <= 600
     assert A == pytest.approx(A_ref, abs=1e-8)
 
 
