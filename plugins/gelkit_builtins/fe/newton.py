@@ -18,7 +18,10 @@ convergence), a trial is accepted when the residual norm falls instead. ``"resid
 older rule: halve from a = 1, rejecting inadmissible trials, until the residual norm falls.
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
 ``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
-smallest it had (``max_residual_growth``) or whose last ``stall_window`` line-search steps were
+smallest of its Newton iterates (``max_residual_growth``; the predictor's residual is not one of
+them: the first Newton step from it often raises the residual 10-60-fold and then converges,
+and counting it cut the full-size thin end gap back 10 times after one iteration) or whose last
+``stall_window`` line-search steps were
 all damped (< 0.5) without halving the residual: far outside Newton's basin the energy line
 search makes slow progress, and a shorter step is cheaper (one-step path between nearly
 touching fibers, hex27 level 0, alpha0 = 0.6: 115 Newton iterations, 147 without the two rules).
@@ -92,7 +95,8 @@ class NewtonOptions:
     #: cut a load step back once its Krylov iterations / line-search cuts exceed these
     max_step_krylov: int = 2000
     max_step_line_search_cuts: int = 40
-    #: ... or once the residual norm exceeds this multiple of the smallest it had in the step (the
+    #: ... or once the residual norm exceeds this multiple of the smallest of the step's Newton
+    #: iterates, the predictor's not counted (the
     #: energy line search may accept a rising residual: far outside Newton's basin it wanders;
     #: measured from the smallest, not the first, a wandering attempt is given up 6-17 iterations
     #: sooner on the one-step path between nearly touching fibers)
@@ -280,7 +284,9 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            r_best = min(hist["residual"])
+            # the predictor's residual is no reference: the first full Newton step from it often
+            # raises the residual on the way into Newton's basin (module docstring)
+            r_best = min(hist["residual"][1:]) if len(hist["residual"]) > 2 else np.inf
             if r > opt.max_residual_growth * r_best:
                 raise StepFailure(f"the residual grew {r / r_best:.3g}-fold over the step's smallest "
                                   f"(cap max_residual_growth = {opt.max_residual_growth:g})", hist)
