@@ -19,8 +19,9 @@ older rule: halve from a = 1, rejecting inadmissible trials, until the residual 
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
 ``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
 smallest of its Newton iterates (``max_residual_growth``; the predictor's residual is not one of
-them: the first Newton step from it often raises the residual 10-60-fold and then converges,
-and counting it cut the full-size thin end gap back 10 times after one iteration) or whose last
+them: on the full-size hex27 thin end gap the energy line search's first step raised the
+residual 13-62-fold over the predictor's, and 10 of the run's 18 cut-backs came right after that
+one iteration) or whose last
 ``stall_window`` line-search steps were
 all damped (< 0.5) without halving the residual: far outside Newton's basin the energy line
 search makes slow progress, and a shorter step is cheaper (one-step path between nearly
@@ -284,8 +285,8 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            # the predictor's residual is no reference: the first full Newton step from it often
-            # raises the residual on the way into Newton's basin (module docstring)
+            # the predictor's residual is no reference: the first Newton step from it may raise
+            # the residual many-fold (module docstring)
             r_best = min(hist["residual"][1:]) if len(hist["residual"]) > 2 else np.inf
             if r > opt.max_residual_growth * r_best:
                 raise StepFailure(f"the residual grew {r / r_best:.3g}-fold over the step's smallest "
