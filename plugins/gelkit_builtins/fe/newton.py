@@ -18,11 +18,7 @@ convergence), a trial is accepted when the residual norm falls instead. ``"resid
 older rule: halve from a = 1, rejecting inadmissible trials, until the residual norm falls.
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
 ``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
-smallest of its Newton iterates (``max_residual_growth``; the predictor's residual is not one of
-them: on the full-size hex27 thin end gap the energy line search's first step raised the
-residual 13-62-fold over the predictor's, and 10 of the run's 18 cut-backs came right after that
-one iteration) or whose last
-``stall_window`` line-search steps were
+smallest it had (``max_residual_growth``) or whose last ``stall_window`` line-search steps were
 all damped (< 0.5) without halving the residual: far outside Newton's basin the energy line
 search makes slow progress, and a shorter step is cheaper (one-step path between nearly
 touching fibers, hex27 level 0, alpha0 = 0.6: 115 Newton iterations, 147 without the two rules).
@@ -96,8 +92,7 @@ class NewtonOptions:
     #: cut a load step back once its Krylov iterations / line-search cuts exceed these
     max_step_krylov: int = 2000
     max_step_line_search_cuts: int = 40
-    #: ... or once the residual norm exceeds this multiple of the smallest of the step's Newton
-    #: iterates, the predictor's not counted (the
+    #: ... or once the residual norm exceeds this multiple of the smallest it had in the step (the
     #: energy line search may accept a rising residual: far outside Newton's basin it wanders;
     #: measured from the smallest, not the first, a wandering attempt is given up 6-17 iterations
     #: sooner on the one-step path between nearly touching fibers)
@@ -285,9 +280,7 @@ class Newton:
                 break
             if not np.isfinite(r) or r > opt.divergence * r0:
                 raise StepFailure("residual diverged", hist)
-            # the predictor's residual is no reference: the first Newton step from it may raise
-            # the residual many-fold (module docstring)
-            r_best = min(hist["residual"][1:]) if len(hist["residual"]) > 2 else np.inf
+            r_best = min(hist["residual"])
             if r > opt.max_residual_growth * r_best:
                 raise StepFailure(f"the residual grew {r / r_best:.3g}-fold over the step's smallest "
                                   f"(cap max_residual_growth = {opt.max_residual_growth:g})", hist)
@@ -556,7 +549,7 @@ class Newton:
         the lowest-energy stable branch found below the unstable state's energy. The report
         (energies, branches, where the mode lives) goes to ``hist["perturb"]`` and
         ``self.perturbed``."""
-        from gelkit_builtins.fe.stability import mode_localisation
+        from gelkit_builtins.fe.stability import material_convexity, mode_localisation
 
         asm, cons, opt = self.asm, self.cons, self.opt
         v = hist["stability"]
@@ -592,6 +585,8 @@ class Newton:
             if v_b.status == "stable" and E_b < E_u - 1e-12 * abs(E_u) and (best is None or E_b < best[0]):
                 best = (E_b, q_b, h_b, sign)
         self.perturbed.append(report)
+        # the homogeneous theory at the Gauss points of the state the path goes on from
+        report["material"] = material_convexity(asm, cons.expand(q if best is None else best[1]), s)
         if best is None:
             hist["perturb"] = report
             return q, hist
