@@ -549,7 +549,7 @@ class Newton:
         the lowest-energy stable branch found below the unstable state's energy. The report
         (energies, branches, where the mode lives) goes to ``hist["perturb"]`` and
         ``self.perturbed``."""
-        from gelkit_builtins.fe.stability import material_convexity, mode_localisation
+        from gelkit_builtins.fe.stability import mode_localisation
 
         asm, cons, opt = self.asm, self.cons, self.opt
         v = hist["stability"]
@@ -585,8 +585,6 @@ class Newton:
             if v_b.status == "stable" and E_b < E_u - 1e-12 * abs(E_u) and (best is None or E_b < best[0]):
                 best = (E_b, q_b, h_b, sign)
         self.perturbed.append(report)
-        # the homogeneous theory at the Gauss points of the state the path goes on from
-        report["material"] = material_convexity(asm, cons.expand(q if best is None else best[1]), s)
         if best is None:
             hist["perturb"] = report
             return q, hist
