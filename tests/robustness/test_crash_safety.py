@@ -10,6 +10,7 @@ gelkit's, so that the next run may replace them.
 """
 
 import csv
+import io
 import json
 import os
 import random
@@ -95,13 +96,18 @@ def check_run_folder(out: Path) -> dict:
     assert len(vtus) - len(pvd_rows) in (0, 1), (len(vtus), len(pvd_rows))
     for path in vtus:
         assert _read_vtu(path).GetNumberOfCells() > 0, f"{path.name} is incomplete"
-    rows = []
     for path in out.rglob("*.csv"):
-        with open(path, newline="") as fh:
+        # complete: ends with its last row's newline, every row has the header's fields (an empty
+        # field is a missing value, as the CSV writer documents, not a tear)
+        text = path.read_text()
+        assert text.endswith("\n"), f"{path} ends mid-row"
+        header, *lines = list(csv.reader(io.StringIO(text, newline="")))
+        assert lines and all(len(r) == len(header) for r in lines), f"{path}: a torn row"
+    rows = []  # the per-step CSV: one full row per finished step
+    if (out / "cell.csv").exists():
+        with open(out / "cell.csv", newline="") as fh:
             rows = list(csv.DictReader(fh))
-        assert rows, f"{path} has no rows"
         for r in rows:
-            assert None not in r and all(v not in (None, "") for v in r.values()), f"{path}: torn row {r}"
             float(r["alpha_perp"]), float(r["stimulus"])
         assert [int(r["step"]) for r in rows] == list(range(len(rows)))
     for path in out.rglob("*.json"):
