@@ -222,3 +222,32 @@ def test_a_run_with_xdmf_output_can_run_again_into_its_folder(tmp_path):
         res = run_cli("run", case, "--out", tmp_path / "run", "--quiet")
         assert res.exit_code == 0, res.output
     assert (tmp_path / "run" / "c.xdmf").is_file()
+
+
+def test_meshio_and_vtk_read_a_hex27_result_alike(tmp_path):
+    """A hex27 run's step files (VTK_TRIQUADRATIC_HEXAHEDRON): meshio reads 27-node cells, and its
+    points, connectivity, displacement and stress are vtk's own reading of the same file."""
+    from .conftest import cell_case, run_cli
+
+    case = cell_case(tmp_path, geometry="""\
+        [geometry]
+        kind = "fiber-cell"
+        d = 10.0
+        l_over_d = 2.0
+        L_over_l = 1.5
+        D_over_d = 2.0
+        element = "hex27"
+        """)
+    res = run_cli("run", case, "--out", tmp_path / "run", "--quiet")
+    assert res.exit_code == 0, res.output
+    steps = _steps(tmp_path / "run")
+    assert len(steps) >= 2
+    for t, vtu in steps:
+        m, v = meshio.read(vtu), read_vtu(vtu)
+        assert [c.type for c in m.cells] == ["hexahedron27"] and m.cells[0].data.shape[1] == 27
+        assert np.array_equal(m.cells[0].data, v.cells) and np.allclose(m.points, v.points, rtol=0, atol=0)
+        assert np.array_equal(m.point_data["displacement"], v.point_data["displacement"])
+        assert np.array_equal(m.cell_data["cauchy_stress"][0], v.cell_data["cauchy_stress"])
+        assert m.field_data["nodes_per_cell"][0] == 27 and m.field_data["TimeValue"][0] == t
+        assert np.isfinite(m.point_data["displacement"]).all()
+    assert np.abs(m.point_data["displacement"]).max() > 0  # the last step has contracted
