@@ -1,7 +1,7 @@
 """Benchmark: where SuperLU stops beating AMG-CG on whole runs of the cells (not a test).
 
 ``linear = "auto"`` picks the direct solver up to a number of unknowns (AUTO_DIRECT_MAX_DOFS in
-fe/solver.py, a separate one for through-fiber cells, which are one element layer thick). This
+fe/solver.py, one per element, a separate one for through-fiber cells, which are one element layer thick). This
 benchmark measures the crossover it is set from: the same whole contraction run (phi_i = 0.125,
 alpha0 = 0.8, Nv/Vm = 1e-4) with ``linear = "direct"`` and ``linear = "amg"`` (hierarchy kept for
 the run), each in its own process (bench_fe.spawn), on meshes of increasing size, and prints the
@@ -23,7 +23,10 @@ import bench_fe  # noqa: E402  (pins BLAS threads on import)
 
 PLAN = {
     "capped_ld20": [("hex8", "mixed", {"level": 0}), ("hex27", "mixed", {"level": 0, "n_arc": 1}),
-                    ("hex8", "mixed", {"level": 1}), ("hex27", "mixed", {"level": 0})],
+                    ("hex8", "mixed", {"level": 1}), ("hex27", "mixed", {"level": 0}),
+                    # the shipped capped cases' mesh, and its next refine
+                    ("hex27", "mixed", {"n_arc": 1, "n_fiber": 3, "refine": 2}),
+                    ("hex27", "mixed", {"n_arc": 1, "n_fiber": 3, "refine": 3})],
     "through_Dd3": [("hex27", "full", {"level": 0}), ("hex27", "full", {"level": 1}),
                     ("hex27", "full", {"level": 2})],
 }

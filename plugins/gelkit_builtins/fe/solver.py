@@ -28,12 +28,15 @@ from gelkit_builtins.fe.material import GelMaterial
 from gelkit_builtins.fe.newton import Newton, NewtonOptions
 
 
-#: "auto" linear solver: direct up to this many unknowns on 3-D cells. Measured on whole runs of the
-#: capped l/d = 20 cell (bench/bench_auto.py, process CPU time direct/AMG-CG with the hierarchy kept
-#: for the run): 0.92 (hex8, 0.8k unknowns), 0.72 (hex27 n_arc = 1, 1.3k), 1.43 (hex8, 6.6k), 2.10
-#: (hex27, 6.6k); break-even about 1.2k (hex8) and 2.1k (hex27). SuperLU refactorises every Newton
-#: iteration, AMG-CG keeps its hierarchy, and SuperLU's fill grows fast beyond
-AUTO_DIRECT_MAX_DOFS = 2_000
+#: "auto" linear solver: direct up to this many unknowns on 3-D cells, per element (nodes per cell).
+#: Set from whole runs of the capped l/d = 20 cell, process CPU time of direct against AMG-CG with
+#: the hierarchy kept for the run (bench/bench_auto.py; its figures are in the README's generated
+#: "direct against AMG-CG on whole runs" table). hex8: AMG wins from a few thousand unknowns on.
+#: hex27: SuperLU won on every mesh measured, up to the largest (about 27k unknowns); above that it
+#: is not measured, and SuperLU's fill (memory) grows faster than AMG's hierarchy. Since the
+#: stability check factorises the tangent anyway up to STABILITY_MAX_DOFS, a direct solve shares
+#: that factorisation, which AMG cannot.
+AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
 #: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
@@ -323,13 +326,14 @@ class HexFESolver:
         if cons_mesh is not mesh:   # an elastic fiber is bonded to the prestretched gel, stress-free there
             asm.fiber.prestretch(lam_g)
         kind = p.linear
-        limit = AUTO_DIRECT_MAX_DOFS_THROUGH if mesh.info.get("fiber") == "through" else AUTO_DIRECT_MAX_DOFS
+        through = mesh.info.get("fiber") == "through"
+        limit = AUTO_DIRECT_MAX_DOFS_THROUGH if through else AUTO_DIRECT_MAX_DOFS[mesh.cells.shape[1]]
         self.linear_choice = {"requested": kind if isinstance(kind, str) else "object"}
         if isinstance(kind, str) and kind == "auto":
             kind = "direct" if cons.n_q <= limit else "amg"
             self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
                 f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
-                f"SuperLU and AMG-CG on {'through-fiber' if limit == AUTO_DIRECT_MAX_DOFS_THROUGH else '3-D'} cells"))
+                f"SuperLU and AMG-CG on {'through-fiber' if through else f'3-D hex{mesh.cells.shape[1]}'} cells"))
         amg = {k: v for k, v in p.amg.model_dump().items()}
         if amg["p_multigrid"] == "auto":
             amg["p_multigrid"] = PMG_ELASTIC and cons_mesh is not mesh
@@ -341,7 +345,7 @@ class HexFESolver:
                                  nullspace="translations" if cons_mesh is mesh else "rigid")
         opts = NewtonOptions(tol=p.tol, max_iter=p.max_newton, initial_substeps=p.initial_substeps,
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
-                             stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[limit == AUTO_DIRECT_MAX_DOFS_THROUGH],
+                             stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[through],
                              on_unstable=p.on_unstable, line_search=p.line_search,
                              max_step_krylov=p.max_step_krylov,
                              max_step_line_search_cuts=p.max_step_line_search_cuts,
