@@ -9,6 +9,21 @@ REPO = Path(__file__).resolve().parents[1]
 CASES = REPO / "cases"
 
 
+#: the geometry of :func:`tiny_fiber_cell` (TOML values as written)
+TINY_GEOMETRY = {"d": "10.0", "l": "30.0", "L": "30.0", "D_over_d": "3.0", "element": '"hex8"', "level": "0"}
+
+
+def tiny_fiber_cell(scene: str = "", head: str = "", **geometry: str | None) -> str:
+    """The TOML of a small through-fiber ``cell`` case (d = 10 nm, l = L = 30 nm, D/d = 3, hex8
+    level 0, constant chi, hex-fe), ending in its [solver] section so that solver keys can be
+    appended. ``scene``: lines added to [scene]; ``head``: lines before it (a title);
+    ``geometry``: keys replaced (a TOML value) or dropped (None)."""
+    keys = {**TINY_GEOMETRY, **geometry}
+    lines = "".join(f"{k} = {v}\n" for k, v in keys.items() if v is not None)
+    return (f'{head}[scene]\nkind = "cell"\n{scene}[model]\nkind = "constant-chi"\n'
+            f'[geometry]\nkind = "fiber-cell"\n{lines}[solver]\nkind = "hex-fe"\n')
+
+
 @pytest.fixture
 def write_case(tmp_path):
     """Write a TOML case from a (dedented) string; returns its path."""

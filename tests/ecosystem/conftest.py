@@ -16,7 +16,7 @@ d = 10.0
 l_over_d = 2.0
 L_over_l = 1.5
 D_over_d = 2.0
-element = "hex8"
+element = "{element}"
 part = "{part}"
 [solver]
 kind = "hex-fe"
@@ -26,9 +26,9 @@ tol = 1e-11
 """
 
 
-def cell_case(tmp_path, part="eighth", solver="", name="case.toml", geometry=None):
+def cell_case(tmp_path, part="eighth", solver="", name="case.toml", geometry=None, element="hex8"):
     """Write the small cell case; ``geometry`` replaces the [geometry] section."""
-    text = CELL_CASE.format(part=part, solver=textwrap.dedent(solver))
+    text = CELL_CASE.format(part=part, solver=textwrap.dedent(solver), element=element)
     if geometry is not None:
         head, rest = text.split("[geometry]")
         text = head + textwrap.dedent(geometry) + "[solver]" + rest.split("[solver]")[1]

@@ -229,15 +229,7 @@ def test_meshio_and_vtk_read_a_hex27_result_alike(tmp_path):
     points, connectivity, displacement and stress are vtk's own reading of the same file."""
     from .conftest import cell_case, run_cli
 
-    case = cell_case(tmp_path, geometry="""\
-        [geometry]
-        kind = "fiber-cell"
-        d = 10.0
-        l_over_d = 2.0
-        L_over_l = 1.5
-        D_over_d = 2.0
-        element = "hex27"
-        """)
+    case = cell_case(tmp_path, element="hex27")
     res = run_cli("run", case, "--out", tmp_path / "run", "--quiet")
     assert res.exit_code == 0, res.output
     steps = _steps(tmp_path / "run")

@@ -9,6 +9,8 @@ import sys
 
 import pytest
 
+from ..conftest import tiny_fiber_cell
+
 #: run the CLI, then print the top-level packages and scipy subpackages that were imported
 PROBE = """
 import atexit, json, sys
@@ -17,24 +19,8 @@ from gelkit.cli import main
 main()
 """
 
-TINY_FE = """title = "import set"
-[scene]
-kind = "cell"
-output_steps = "{steps}"
-error_estimate = "none"
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = 3.0
-element = "hex8"
-level = 0
-[solver]
-kind = "hex-fe"
-"""
+TINY_FE = tiny_fiber_cell(head='title = "import set"\n',
+                          scene='output_steps = "{steps}"\nerror_estimate = "none"\n')
 
 THEORY = """title = "import set"
 [scene]

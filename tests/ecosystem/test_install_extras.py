@@ -6,6 +6,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+from ..conftest import tiny_fiber_cell
+
 REPO = Path(__file__).resolve().parents[2]
 FE_STACK = ("pyamg", "vtk", "vtkmodules", "meshio")
 
@@ -32,22 +34,7 @@ sys.exit(code)
 
 
 #: a small FE case (hex8, level 0, no error estimate) writing a VTU per step
-TINY_FE = """[scene]
-kind = "cell"
-error_estimate = "none"
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = 3.0
-element = "hex8"
-level = 0
-[solver]
-kind = "hex-fe"
-"""
+TINY_FE = tiny_fiber_cell(scene='error_estimate = "none"\n')
 
 
 def _blocked(*args, cwd, blocked=FE_STACK):

@@ -11,6 +11,8 @@ from pathlib import Path
 
 import pytest
 
+from ..conftest import tiny_fiber_cell
+
 _BIN = Path(sys.executable).with_name("gelkit")
 GELKIT = [str(_BIN)] if _BIN.exists() else [sys.executable, "-m", "gelkit.cli"]
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
@@ -66,22 +68,7 @@ if __name__ == "__main__":
     sys.exit(main())
 '''
 
-FE_CASE = """\
-[scene]
-kind = "cell"
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = 3.0
-element = "hex8"
-level = 0
-[solver]
-kind = "hex-fe"
-"""
+FE_CASE = tiny_fiber_cell()
 # the same cell in many small steps: a run long enough to be stopped midway
 SLOW_FE_CASE = FE_CASE + "initial_substeps = {steps}\ngrowth = 1.0\n"
 

@@ -9,24 +9,11 @@ from pydantic import ValidationError
 
 from gelkit_builtins.scenes.cell import CellContraction
 
+from ..conftest import tiny_fiber_cell
+
 GELKIT = [sys.executable, "-c", "import sys; from gelkit.cli import main; sys.exit(main())"]
 
-CASE = """\
-[scene]
-kind = "cell"
-{scene}
-[model]
-kind = "constant-chi"
-[geometry]
-kind = "fiber-cell"
-d = 10.0
-l = 30.0
-L = 30.0
-D_over_d = {D_over_d}
-element = "hex27"
-[solver]
-kind = "hex-fe"
-"""
+CASE = tiny_fiber_cell(scene="{scene}\n", D_over_d="{D_over_d}", element='"hex27"', level=None)
 
 
 def _gelkit(tmp_path, command, scene="", D_over_d=3.0):
