@@ -69,8 +69,9 @@ if __name__ == "__main__":
 '''
 
 FE_CASE = tiny_fiber_cell()
-# the same cell in many small steps: a run long enough to be stopped midway
-SLOW_FE_CASE = FE_CASE + "initial_substeps = {steps}\ngrowth = 1.0\n"
+# the same cell in many small steps: a run long enough to be stopped midway (solved in 3-D: its
+# z-invariant reduction finishes the steps before a second process has started)
+SLOW_FE_CASE = FE_CASE + 'initial_substeps = {steps}\ngrowth = 1.0\nreduction = "none"\n'
 
 SMALL_MAP = """\
 [scene]

@@ -136,7 +136,7 @@ def test_a_point_that_kills_its_worker_every_time_fails_alone(cli, kit, tmp_path
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT], ids=["SIGTERM", "SIGINT"])
 def test_a_single_fe_run_stopped_by_a_signal_records_interrupted(cli, kit, tmp_path, sig):
-    case, out = cli.case(kit.SLOW_FE_CASE.format(steps=20)), tmp_path / "o"
+    case, out = cli.case(kit.SLOW_FE_CASE.format(steps=200)), tmp_path / "o"
     proc = cli.start("run", case, "--out", out, "--quiet")
     kit.wait_for(lambda: _vtus(out, 2), 120, "two load steps written", proc)
     if sig == signal.SIGINT:
@@ -158,7 +158,7 @@ def test_a_single_fe_run_stopped_by_a_signal_records_interrupted(cli, kit, tmp_p
 
 
 def test_two_runs_into_one_folder_the_second_is_refused_at_once(cli, kit, tmp_path):
-    case, out = cli.case(kit.SLOW_FE_CASE.format(steps=20)), tmp_path / "o"
+    case, out = cli.case(kit.SLOW_FE_CASE.format(steps=200)), tmp_path / "o"
     first = cli.start("run", case, "--out", out, "--quiet")
     kit.wait_for(lambda: _vtus(out, 1), 120, "the first run's first step", first)
     second = cli.run("run", cli.case(kit.FE_CASE, "other.toml"), "--out", out, "--quiet",
