@@ -7,15 +7,18 @@ in a subprocess, without its opt-in stability check): the stepping before the en
 was written. CPU time (process_time of the solve) is reported as a ratio to the "residual" run
 of the same invocation.
 
-Cases (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4):
-- ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, hex27 Q2/P1 level 0,
-  tol 1e-8 (d = 10 nm; l = 30 nm by default, ``--l 200`` for the Fig. 6 cell: minutes);
+Cases (phi_i = 0.125, Nv/Vm = 1e-4, alpha0 = 0.8 unless said; d = 10 nm):
+- ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, Q1/P0 or Q2/P1 (``--element``,
+  default hex27) level 0, tol 1e-8, l = 30 nm (``--l``);
+- ``thin_gap_full``: the same at the full size l = 60 nm, hex27 Q2/P1 level 0, AMG-CG (minutes);
 - ``first_step``: through fiber D/d = 3, hex27 level 0, the whole stimulus path as one first
-  step (``initial_substeps = 1``) with AMG-CG, where the tangent is indefinite at the start.
+  step (``initial_substeps = 1``) with AMG-CG, where the tangent is indefinite at the start;
+- ``touching``: nearly touching through fibers, D/d = 1.05, alpha0 = 0.6, hex27 level 0, the whole
+  path as one first step with the default linear solver.
 
 BLAS threads are pinned to one. Run:
 
-    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap]
+    PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap,touching]
         [--before 7063e54] [--json out.json]
 """
 
@@ -42,15 +45,27 @@ from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
 from gelkit_builtins.theory.flory_rehner import chi_free  # noqa: E402
 
 NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
-CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
+
+
+def chi_path(alpha0: float = ALPHA0) -> tuple[float, float]:
+    """The stimulus path of the free gel from phi_i to phi_i / alpha0^3 (Eq. 9)."""
+    return float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / alpha0**3, NV_VM))
+
+
+CHI = chi_path()
 
 
 def cases(l_thin: float, element: str = "hex27"):
+    """name -> (geometry, solver, alpha0)."""
     return {
         "thin_gap": (dict(d=10.0, l=l_thin, L_over_l=1.02, D_over_d=5.0, element=element, level=0),
-                     dict(formulation="mixed", tol=1e-8)),
+                     dict(formulation="mixed", tol=1e-8), ALPHA0),
+        "thin_gap_full": (dict(d=10.0, l=60.0, L_over_l=1.02, D_over_d=5.0, element="hex27", level=0),
+                          dict(formulation="mixed", tol=1e-8, linear="amg"), ALPHA0),
         "first_step": (dict(d=10.0, l=30.0, L=30.0, D_over_d=3.0, element="hex27", level=0),
-                       dict(linear="amg", initial_substeps=1)),
+                       dict(linear="amg", initial_substeps=1), ALPHA0),
+        "touching": (dict(d=10.0, l=30.0, L=30.0, D_over_d=1.05, element="hex27", level=0),
+                     dict(initial_substeps=1), 0.6),
     }
 
 
@@ -61,9 +76,9 @@ VARIANTS = {
 }
 
 
-def run(geometry, solver):
+def run(geometry, solver, alpha0: float = ALPHA0):
     mesh = FiberCell(FiberCell.Params(**geometry)).build()
-    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, CHI)
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, chi_path(alpha0))
     # an older commit's solver knows fewer options (no line_search: it had the residual rule)
     solver = {k: v for k, v in solver.items() if k in HexFESolver.Params.model_fields}
     t0 = time.process_time()
@@ -103,7 +118,7 @@ def main():
     ap.add_argument("--l", type=float, default=30.0, help="fiber length of the thin-gap cell (nm)")
     ap.add_argument("--element", choices=["hex8", "hex27"], default="hex27",
                     help="element of the thin-gap cell (hex8 Q1/P0: the coarse variant of the tests)")
-    ap.add_argument("--only", choices=["thin_gap", "first_step"], default=None)
+    ap.add_argument("--only", default=None, help="comma-separated subset of " + ", ".join(cases(30.0)))
     ap.add_argument("--variants", default=",".join(VARIANTS),
                     help=f"comma-separated subset of {', '.join(VARIANTS)} (the first is the time baseline)")
     ap.add_argument("--before", default=None, metavar="COMMIT",
@@ -112,14 +127,18 @@ def main():
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
     if args.one:
-        geo, sol = cases(args.l, args.element)[args.one]
-        print(json.dumps(run(geo, {**sol, "check_stability": False})))
+        geo, sol, alpha0 = cases(args.l, args.element)[args.one]
+        print(json.dumps(run(geo, {**sol, "check_stability": False}, alpha0)))
         return
+    only = args.only.split(",") if args.only else None
+    unknown = sorted(set(only or ()) - set(cases(args.l)))
+    if unknown:
+        ap.error(f"--only: no case {', '.join(unknown)}; the cases are {', '.join(cases(args.l))}")
     out = {}
-    for name, (geo, sol) in cases(args.l, args.element).items():
-        if args.only and name != args.only:
+    for name, (geo, sol, alpha0) in cases(args.l, args.element).items():
+        if only and name not in only:
             continue
-        rows = {v: run(geo, {**sol, **VARIANTS[v]}) for v in args.variants.split(",") if v}
+        rows = {v: run(geo, {**sol, **VARIANTS[v]}, alpha0) for v in args.variants.split(",") if v}
         if args.before:
             rows[f"before {args.before}"] = before(args.before, name, args)
         base = next(iter(rows.values()))["time"]
@@ -129,7 +148,7 @@ def main():
             print(f"  {v:17s} steps {r['steps']:3d}  newton {n['newton']:4d}  cuts {n['line_search_cuts']:4d}  "
                   f"krylov {n['krylov']:6d}  cutbacks {n['cutbacks']:2d}  time x{r['time'] / base:5.2f}  "
                   f"A {r['A']}" + (f"  FAILED {r['error']}" if r["error"] else ""))
-        out[name] = rows
+        out[name] = {"geometry": geo, "solver": sol, "alpha0": alpha0, "rows": rows}
     if args.json:
         with open(args.json, "w") as f:
             json.dump(out, f, indent=1)

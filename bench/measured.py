@@ -357,6 +357,10 @@ STUDIES = {
                     "bench/bench_auto.py", ()),
     "amg_scaling": ("AMG-CG against problem size, one tangent of the Fig. 7 cell, hex8 Q1/P0",
                     "bench/bench_amg_scaling.py", ("--refine", "1", "2", "4", "8")),
+    "stability_cost": ("cost of the per-step stability check: CPU time with it on over off, tangents assembled "
+                       "and reused", "bench/bench_stability.py", ()),
+    "stepping": ("Newton's stepping on extreme cells: the energy line search against the residual rule",
+                 "bench/bench_stepping.py", ("--element", "hex8", "--variants", "residual,energy")),
 }
 #: README blocks besides the main section: block -> the records it renders (studies or cases)
 BLOCKS = {
