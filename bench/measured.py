@@ -372,6 +372,9 @@ BLOCKS = {
     "error-estimate": ["error_honesty", "error_cost", "error_tol"],
     "linear-solvers": ["linear_speed", "linear_auto", "amg_scaling"],
     "packing": ["packing_through_fibers", "packing_stagger", "packing_capped_fraction"],
+    "stability": ["stability_cost", "unstable_paths"],
+    "stepping": ["stepping"],
+    "startup": ["startup"],
 }
 
 
@@ -532,8 +535,149 @@ def render_scaling(rows: list[dict]) -> list[str]:
     return out
 
 
+def render_stability_cost(rows: dict) -> list[str]:
+    """bench_stability.py: per variant (this tree, and an older commit with --before) and cell,
+    the fastest CPU time with the check off and on, and the tangents the check assembled or reused."""
+    out = []
+    for variant, cells in rows.items():
+        out += [f"| {'this version' if variant == 'now' else variant}: cell (direct solver) | CPU off s | CPU on s | "
+                "on / off | tangents per run, off → on | check assembled | check reused Newton's tangent | "
+                "factorisation reused |", "| --- | ---: | ---: | ---: | --- | ---: | ---: | ---: |"]
+        for name, r in cells.items():
+            c = r["on"].get("stability_cost") or {}
+            out.append(f"| {name} | {r['off']['cpu']:.2f} | {r['on']['cpu']:.2f} | {r['on']['cpu'] / r['off']['cpu']:.2f} | "
+                       f"{r['off']['tangents']} → {r['on']['tangents']} | {c.get('tangents_assembled', '–')} | "
+                       f"{c.get('tangents_reused', '–')} | {c.get('factorisations_reused', '–')} |")
+        ratios = [r["on"]["cpu"] / r["off"]["cpu"] for r in cells.values()]
+        costs = [r["on"].get("stability_cost") or {} for r in cells.values()]
+        checks = sum(c.get("tangents_assembled", 0) + c.get("tangents_reused", 0) for c in costs)
+        same = sum(r["off"]["tangents"] == r["on"]["tangents"] for r in cells.values())
+        out += ["", f"CPU with the check over without: {min(ratios):.2f}–{max(ratios):.2f}; the run with the check "
+                f"assembles as many tangents as the run without in {same} of {len(cells)} cells; "
+                f"{sum(c.get('factorisations_reused', 0) for c in costs)} of {checks} checks reuse Newton's "
+                "factorisation (fastest of the repeats each; CPU of the solve in one process).", ""]
+    return out[:-1]
+
+
+def _setup(case: dict) -> str:
+    g, s = case["geometry"], case["solver"]
+    kind = "through" if "L" in g else "capped"
+    geo = ", ".join(f"{k} = {v:g}" for k, v in g.items() if k not in ("element", "level", "d") and isinstance(v, float))
+    sol = ", ".join(f"{k} = {v}" for k, v in s.items())
+    return f"{kind} fiber, {geo}, alpha0 = {case['alpha0']:g}, {g['element']} level {g['level']}; {sol}"
+
+
+def render_stepping(rows: dict) -> list[str]:
+    """bench_stepping.py: per case and variant the iteration counts and the CPU time over the
+    first variant's (same invocation)."""
+    out = ["| case | variant | unknowns | steps | Newton | line-search cuts | Krylov | cut-backs | CPU s | "
+           "CPU / first variant | A |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    notes = []
+    for name, case in rows.items():
+        vs = case["rows"]
+        base = next(iter(vs.values()))["time"]
+        for v, r in vs.items():
+            n = {k: "–" if r.get(k) is None else r[k] for k in ("newton", "line_search_cuts", "krylov", "cutbacks")}
+            out.append(f"| {name} | {v}{' (failed)' if r.get('error') else ''} | {r.get('n_unknowns') or '–'} | "
+                       f"{r['steps']} | {n['newton']} | {n['line_search_cuts']} | {n['krylov']} | {n['cutbacks']} | "
+                       f"{r['time']:.2f} | {r['time'] / base:.2f} | {_f(r.get('A'), 10)} |")
+        notes.append(f"`{name}`: {_setup(case)}")
+        if "energy" in vs and "residual" in vs and not vs["energy"].get("error") and not vs["residual"].get("error"):
+            e, r = vs["energy"], vs["residual"]
+            dA = abs(e["A"] - r["A"]) if e.get("A") is not None and r.get("A") is not None else None
+            notes[-1] += (f". Energy rule against residual rule: Newton {r['newton']} → {e['newton']}, cuts "
+                          f"{r['line_search_cuts']} → {e['line_search_cuts']}, cut-backs {r['cutbacks']} → {e['cutbacks']}, "
+                          f"CPU × {e['time'] / r['time']:.2f}" + (f", abs(ΔA) {dA:.1e}" if dA is not None else ""))
+    return out + [""] + [f"- {t}." for t in notes]
+
+
+_STARTUP = {"shipped": "the point as shipped (VTU per step, error estimate)", "no_vtu": 'output_steps = "none"',
+            "no_estimate": 'error_estimate = "none"', "bare": "both", "shipped_3d": 'as shipped, reduction = "none" (3-D)',
+            "baseline": "as shipped, on the --baseline tree", "version": "`gelkit --version`",
+            "imports": "the imports alone", "python": "an empty interpreter"}
+
+
+def render_startup(data: dict) -> list[str]:
+    """bench_startup.py: each variant's process (mean wall, mean and fastest CPU, CPU over
+    shipped's), then the solves alone reduced and in 3-D."""
+    v = data["variants"]
+    ref = v["shipped"]["cpu_mean"]
+    out = [f"| process (runs per variant: {data['repeat']}, round-robin) | wall mean s | CPU mean s | CPU min s | CPU / shipped |",
+           "| --- | ---: | ---: | ---: | ---: |"]
+    out += [f"| {name}: {_STARTUP.get(name, name)} | {r['wall_mean']:.2f} | {r['cpu_mean']:.2f} | {r['cpu_min']:.2f} | "
+            f"{r['cpu_mean'] / ref:.2f} |" for name, r in v.items()]
+    out += ["", f"The imports are {v['imports']['cpu_mean'] / ref:.2f} of the shipped point's CPU time; the "
+            f"rest ({ref - v['imports']['cpu_mean']:.2f} s) is mesh, solves, error estimate and output. "
+            + (f"Solved in 3-D the point costs {v['shipped_3d']['cpu_mean'] / ref:.2f} × the reduced one."
+               if "shipped_3d" in v else "")]
+    sv = data.get("solves") or []
+    if sv:
+        out += ["", "| solve alone (estimate off, no output) | solved as | unknowns | CPU s (fastest) | α⊥ |",
+                "| --- | --- | ---: | ---: | ---: |"]
+        out += [f"| level {r['level']}, reduction = \"{r['reduction']}\" | {r['solved_as']} | {r['unknowns']} | "
+                f"{r['cpu']:.2f} | {r['alpha_perp']:.9f} |" for r in sv]
+        by = {(r["level"], r["reduction"]): r for r in sv}
+        out += ["", "Reduced over 3-D CPU time: " + "; ".join(
+            f"level {lv} {by[lv, 'auto']['cpu'] / by[lv, 'none']['cpu']:.2f} "
+            f"(abs(Δα⊥) {abs(by[lv, 'auto']['alpha_perp'] - by[lv, 'none']['alpha_perp']):.1e})"
+            for lv in sorted({r['level'] for r in sv}) if (lv, "auto") in by and (lv, "none") in by) + "."]
+    return out
+
+
+def render_unstable(rows: list[dict]) -> list[str]:
+    """bench_unstable_paths.py: the onset per path, element, problem and level; the perturbed runs'
+    branch, d2W/dJ2 at the perturbed states and mesh-dependence verdict."""
+    out = ["| path | element | problem | level | unknowns | stability | last stable χ | first unstable χ | "
+           "negative eigenvalues | α⊥ at the end | CPU s |", "| --- | --- | --- | ---: | ---: | --- | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        if r["on_unstable"] != "warn":
+            continue
+        lost = r["chi_unstable"] is not None
+        out.append(f"| {r['path']} | hex27 {'full' if r['formulation'] == 'full' else 'Q2/P1'} | "
+                   f"{'3-D' if r['solved_as'] == 'none' else r['solved_as']} | "
+                   f"{r['level']} | {r['unknowns']} | {'loses stability' if lost else 'stable along the whole path'} | "
+                   f"{_f(r['chi_stable'], 6) if lost else '–'} | {_f(r['chi_unstable'], 6) if lost else '–'} | "
+                   f"{r['negative'] if lost else '–'} | {r['alpha_perp']:.7f} | {r['cpu']:.1f} |")
+    out += ["", "| perturb run (hex27 full, 3-D, level 0) | perturbed states (χ) | d2W/dJ2 at their Gauss points | "
+            "non-convex / non-elliptic points | followed branch below the unstable state (relative energy) | "
+            "α⊥ at the end ± estimate | lower-energy branch |", "| --- | --- | --- | --- | ---: | ---: | --- |"]
+    for r in rows:
+        if r["on_unstable"] != "perturb":
+            continue
+        p, m, b, md = r.get("perturbed") or {}, r.get("material") or {}, r.get("branch") or {}, r.get("mesh_dependence") or {}
+        out.append(f"| {r['path']} | {p.get('reports', 0)} ({_f(p.get('chi_first'), 5)} – {_f(p.get('chi_last'), 5)}) | "
+                   f"{_e(m.get('min_d2W_dJ2'))} – {_e(m.get('max_d2W_dJ2'))} ({m.get('gauss_points', 0)} points) | "
+                   f"{m.get('nonconvex_points', '–')} / {m.get('nonelliptic_points', '–')} | "
+                   f"{_e(b.get('relative')) if b else 'none followed'} | "
+                   f"{r['alpha_perp']:.7f} ± {_e(r['err_alpha_perp'])} | {md.get('verdict', '–')}: "
+                   f"{'; '.join(md.get('reasons') or md.get('evidence') or [])} |")
+    moves = []
+    for path in dict.fromkeys(r["path"] for r in rows):
+        on = [(r["level"], r["chi_unstable"]) for r in rows if r["path"] == path and r["on_unstable"] == "warn"
+              and r["formulation"] == "full" and r["solved_as"] == "none"]
+        if len(on) >= 2:
+            moves.append(f"{path}: " + ", ".join(f"level {lv} {_f(c, 6) if c is not None else 'stable'}" for lv, c in on))
+    if moves:
+        out += ["", "First unstable χ of full hex27 in 3-D per level: " + "; ".join(moves) + "."]
+    ends = []
+    for r in rows:   # the perturbed branch's final alpha_perp against the finest mixed run's
+        mixed = [m for m in rows if m["path"] == r["path"] and m["formulation"] == "mixed" and m["on_unstable"] == "warn"]
+        if r["on_unstable"] != "perturb" or not mixed or not _num(r.get("err_alpha_perp")):
+            continue
+        m = max(mixed, key=lambda m: m["unknowns"])
+        d = abs(r["alpha_perp"] - m["alpha_perp"])
+        ends.append(f"{r['path']}: abs(α⊥ − α⊥ of hex27 Q2/P1 level {m['level']}) = {d:.1e}, "
+                    f"{'within' if d <= r['err_alpha_perp'] else 'beyond'} the perturb run's estimate "
+                    f"{r['err_alpha_perp']:.1e}")
+    if ends:
+        out += ["", "The perturbed branch's end: " + "; ".join(ends) + "."]
+    return out
+
+
 STUDY_RENDER = {"amg_scaling": render_scaling, "error_honesty": render_honesty, "error_tol": render_tol, "error_cost": render_cost,
-                "linear_speed": render_linear_speed, "linear_auto": render_auto}
+                "linear_speed": render_linear_speed, "linear_auto": render_auto,
+                "stability_cost": render_stability_cost, "stepping": render_stepping, "startup": render_startup,
+                "unstable_paths": render_unstable}
 
 
 def render_packing_through(rec: dict) -> list[str]:

@@ -190,19 +190,64 @@ def _section(readme: str, title: str) -> str:
     return readme[start:start + len(title) + (nxt.start() if nxt else len(readme))]
 
 
-def test_sections_with_generated_numbers_quote_no_run_time_by_hand():
-    """The error-estimate, linear-solver and packing prose around the generated blocks quotes no
-    measured time: those live in the blocks."""
+#: measured figures besides run times: CPU or wall seconds, speed ratios ("1.6× the CPU time",
+#: "0.60x the previous version's", "2–4x it") and percentages of a cost ("overhead at 12–17 %")
+MEASURED = [
+    RUN_TIME,
+    re.compile(r"(?i)\b(?:cpu|wall)(?:\s+times?)?\s*(?:of|at|was|is|:|=)?\s*~?\d+(?:\.\d+)?\s?(?:s|ms|min)\b"
+               r"|\d+(?:\.\d+)?\s?(?:s|ms|min)\s+(?:of\s+)?(?:cpu|wall)\b"),
+    re.compile(r"(?i)\d(?:\.\d+)?\s?[×x]\s*(?:the\s+|its\s+|as\s+)?(?:cpu|wall|time|faster|slower|speed|cost|less|"
+               r"more|fewer|quicker|previous|baseline|it\b|that\b)"),
+    re.compile(r"(?i)\b(?:overhead|cpu|wall|cost|costs|time|faster|slower|speed-?up)\b[^.%\n]{0,40}?\d+(?:\.\d+)?\s?%"
+               r"|\d+(?:\.\d+)?\s?%[^.\n]{0,30}?\b(?:overhead|faster|slower|cpu|cost|time|of the run)\b"),
+]
+#: a setting's value, not a measurement: "`sweep.timeout` (10 s)", "= 30 s"
+SETTING = re.compile(r"(?:`[\w.]+`\s*\(\s*|=\s*)$")
+
+
+def measured_figures(text: str) -> list[str]:
+    """The measured figures (run times, CPU/wall seconds, speed ratios, cost percentages) that
+    ``text`` quotes, leaving out settings' values."""
+    return [m.group(0) for pat in MEASURED for m in pat.finditer(text) if not SETTING.search(text[:m.start()])]
+
+
+def test_the_measured_figure_patterns_find_measured_figures_only():
+    quoted = ["at 1.6× the CPU time", "at 377 s CPU", "(141 s)", "1.55 s of CPU for the point", "0.60x the previous "
+              "version's 2.58 s", "0.61x the CPU time for 11x less error", "wall time was 2–4x it",
+              "puts the check's overhead at 12–17 %, against 20–35 %", "estimate cost 5 % of the runs", "CPU time 3 s",
+              "3 × faster"]
+    assert all(measured_figures(s) for s in quoted), [s for s in quoted if not measured_figures(s)]
+    fine = ["scheduler that does not answer within `sweep.timeout` (10 s) is reported", "95 % / 99 % of it are in "
+            "`thresholds.csv`", "a step uses at most 99 % of each point's distance", "max(10 × `solver.tol`, 1e-11)",
+            "bulk-to-shear stiffness ratios of 10³–10⁴", "CPU times are the numbers to compare", "Python ≥ 3.10",
+            "the largest relative error estimate (10 times it)", "2 cores", "α0 = 0.6", "a 2 × 2 array of cells"]
+    assert not [s for s in fine if measured_figures(s)]
+
+
+def _outside_generated(readme: str) -> str:
+    """The README without the generated main section and blocks (their lines left empty, so line
+    numbers stay)."""
     m = _measured()
-    readme = (REPO / "README.md").read_text()
-    for block in m.BLOCKS:
-        b, e = m.markers(block)
-        readme = readme.split(b)[0] + readme.split(e)[1]
-    texts = [_section(readme, "### Error estimate of a cell run"), _section(readme, "## Linear solvers and speed"),
-             readme[readme.index("Fiber packing (`packing_through_fibers.toml`"):readme.index("Scenes and their parameters")]]
-    bad = [mt.group(0) for t in texts for mt in RUN_TIME.finditer(t)]
-    bad += [mt.group(0) for t in texts for mt in re.finditer(r"\d(?:\.\d+)?x\b|\d(?:\.\d+)?×|\d+(?:\.\d+)? ?%", t)]
-    assert not bad, f"hand-typed measurements outside the generated blocks: {bad}"
+    for b, e in [(m.BEGIN, m.END)] + [m.markers(block) for block in m.BLOCKS]:
+        head, rest = readme.split(b)
+        body, tail = rest.split(e)
+        readme = head + "\n" * body.count("\n") + tail
+    return readme
+
+
+def test_the_readme_outside_its_generated_blocks_quotes_no_measured_figure():
+    """Run times, CPU and wall seconds, speed ratios and cost percentages live in the generated
+    section and blocks (bench/measured.py), where a rerun refreshes them; the README's prose states
+    what they show and points at them."""
+    text = _outside_generated((REPO / "README.md").read_text())
+    bad = [f"README.md:{i}: {f!r} in {line.strip()[:90]!r}" for i, line in enumerate(text.splitlines(), 1)
+           for f in measured_figures(line)]
+    assert not bad, "hand-typed measurements outside the generated blocks:\n" + "\n".join(bad)
+
+
+def test_no_case_header_quotes_a_measured_figure():
+    bad = [f"{p.relative_to(REPO)}:{line}: {f!r}" for p, line, t in _case_headers() for f in measured_figures(t)]
+    assert not bad, "measured figures in case headers (put them in bench/measured.py's README section):\n" + "\n".join(bad)
 
 
 def test_the_measured_section_rewrites_in_place_idempotently():
