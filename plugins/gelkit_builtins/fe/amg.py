@@ -83,7 +83,7 @@ class AMGSolver(LinearSolver):
     after the last build (or fails); ``False``: a new hierarchy for every solve;
     ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
     ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
-    coordinates: about 15 % fewer iterations for twice the coarse operators and setup).
+    coordinates: fewer iterations for twice the coarse operators and setup).
     """
 
     name = "amg"
@@ -146,8 +146,8 @@ class AMGSolver(LinearSolver):
         done needed ``rebuild_growth`` times the CG iterations per decade of residual of the step
         it was built in: every step runs Newton's whole forcing sequence (loose solves first,
         tight ones last), so whole steps compare where single solves of different tolerances do
-        not (capped hex27 cell with n_gap = 4: one hierarchy for the run, CG iterations per solve
-        growing from 10 to 98 while each solve's rate stayed within 1.5x of the first, loose one)."""
+        not (on the capped hex27 cell with n_gap = 4 the CG iterations per solve grow several-fold
+        along a step while each solve's rate per decade of residual stays close to the first's)."""
         its, decades, built = self._step
         if its and decades > 0:
             rate = its / decades

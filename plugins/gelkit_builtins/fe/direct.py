@@ -18,7 +18,7 @@ class DirectSolver(LinearSolver):
     degree on K + K^T, diagonal pivots): P K_uu P^T = L U with U = D L^T, whose diagonal signs
     are K_uu's inertia (Sylvester), so the stability check of a converged state reuses this
     factorisation (``factor``) instead of making its own. It is less fill than COLAMD with
-    partial pivoting on the cell tangents (hex8/hex27, 800-1400 unknowns: 0.7-0.9x). Where the
+    partial pivoting on the cell tangents (hex8/hex27, 800-1400 unknowns). Where the
     diagonal pivots fail (a pivot off the diagonal, an exactly zero pivot, or a solve residual
     above ``max_residual`` on an indefinite tangent) it refactorises with partial pivoting
     (``permc_spec``), which handles any nonsingular tangent."""

@@ -94,8 +94,8 @@ class NewtonOptions:
     max_step_line_search_cuts: int = 40
     #: ... or once the residual norm exceeds this multiple of the smallest it had in the step (the
     #: energy line search may accept a rising residual: far outside Newton's basin it wanders;
-    #: measured from the smallest, not the first, a wandering attempt is given up 6-17 iterations
-    #: sooner on the one-step path between nearly touching fibers)
+    #: measured from the smallest, not the first, a wandering attempt is given up sooner on the
+    #: one-step path between nearly touching fibers)
     max_residual_growth: float = 10.0
     #: cut a load step back once this many consecutive line-search steps were all below 0.5 and
     #: together reduced the residual less than 2-fold (a damped phase that does not reach

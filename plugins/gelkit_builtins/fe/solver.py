@@ -38,13 +38,14 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 #: that factorisation, which AMG cannot.
 AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
-#: of the D/d = 3 cell, direct/AMG 0.85 (hex27, 0.3k), 0.66 (1.4k), 0.72 (5.8k); one solve of a
-#: final-state tangent 0.52 (hex8, 13k) and 0.48 (hex27, 23k): break-even extrapolated to 40-90k
+#: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
+#: (hex8 13k, hex27 23k) were all faster direct, the break-even extrapolated beyond this
+#: (bench/bench_auto.py)
 AUTO_DIRECT_MAX_DOFS_THROUGH = 50_000
 #: p_multigrid = "auto": hex27 -> hex8 first coarsening for elastic (meshed) fibers only. Measured on
 #: whole runs of the capped l/d = 20 cell, hex27 level 0 (8.6k unknowns), neo-Hookean fiber at
-#: contrast 1e3, AMG-CG with the hierarchy kept for the run: 0.66x the CPU time (398 CG iterations
-#: against 369, cheaper set-ups of the hierarchies; same A to 1e-12); on rigid fibers it needs more
+#: contrast 1e3, AMG-CG with the hierarchy kept for the run: less CPU time (slightly more CG
+#: iterations, cheaper set-ups of the hierarchies; same A to 1e-12); on rigid fibers it needs more
 #: CG iterations for no net gain
 #: (bench/bench_elastic_fiber.py --element hex27, bench/bench_fe.py)
 PMG_ELASTIC = True
@@ -52,7 +53,7 @@ PMG_ELASTIC = True
 #: on cells up to this many unknowns (3-D, through-fiber), and estimates the smallest eigenvalue with
 #: AMG-preconditioned LOBPCG above. The 3-D limit is set from whole runs of the capped l/d = 20
 #: cell (hex27 Q2/P1, refine 2 and 3 of the n_arc = 1 layout, AMG-CG for Newton): the exact check
-#: took 0.50x the CPU time of LOBPCG at 8.2k unknowns and 0.60x at 22k, with the same verdicts
+#: took less CPU time than LOBPCG at both sizes, with the same verdicts
 STABILITY_MAX_DOFS = (25_000, 50_000)
 
 #: a pyamg stage: a name, [name, {options}], or a list of those (one per level)
@@ -194,7 +195,7 @@ class HexFESolver:
         """largest relative residual of an AMG-CG solve in a Newton iteration (inexact Newton:
         each solve goes to min(forcing_max, max(|R|, 0.1 tol / |R|)), with |R| the relative Newton
         residual: eta ~ |R| keeps Newton quadratic, and 0.1 tol / |R| keeps the last solve accurate
-        enough; on the capped hex27 cell 2.1x fewer CG iterations than 0.1 tol / |R| alone)"""
+        enough; on the capped hex27 cell fewer CG iterations than 0.1 tol / |R| alone)"""
         fail_fast: bool = True
         """cut a grown load step back at once when its predictor is outside Newton's basin (an
         indefinite tangent in the first iteration, or a line-search step below 1/4), instead of

@@ -34,8 +34,8 @@ import scipy.sparse.linalg as spla
 STABLE, UNSTABLE, NOT_CHECKED = "stable", "unstable", "not checked"
 #: up to this many unknowns the smallest eigenvalue comes from a dense eigensolver, above from
 #: shift-invert Lanczos with the factors. Small: from n = 32 on, numpy's eigh hands its work to
-#: the BLAS threads, and on a loaded 2-core machine six 96 x 96 solves took 0.77 s of CPU against
-#: 0.5 ms at n = 24 (the shift-invert path: 5 ms for the same six checks at 96 unknowns)
+#: the BLAS threads, which on a loaded machine costs far more CPU time than the shift-invert path
+#: at the same size
 DENSE_MAX = 24
 
 
