@@ -9,7 +9,7 @@ paths: Nv/Vm = 1e-6 (alpha0 = 0.8) and alpha0 = 0.6 (Nv/Vm = 1e-4). Runs (``Cell
 with the direct solver, one process, BLAS threads pinned to one):
 
 - ``full``: hex27 full integration, the 3-D problem (``reduction = "none"``), levels ``--levels``
-  (default 0 1; level 2 of the Nv/Vm = 1e-6 path costs minutes), ``on_unstable = "warn"``;
+  (default 0 1; ``bench/measured.py run unstable_paths`` adds level 2, its slowest runs), ``on_unstable = "warn"``;
 - ``mixed``: hex27 Q2/P1, 3-D, levels 0 and 1;
 - ``reduced``: hex27 full, the z-invariant problem (the default for this cell), levels 0 and 1;
 - ``perturb``: hex27 full, 3-D, level 0, ``on_unstable = "perturb"`` with the default error

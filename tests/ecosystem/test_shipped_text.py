@@ -184,12 +184,6 @@ def test_every_generated_block_renders_and_rewrites_in_place():
         m.replace_block("no markers", "packing", "x")
 
 
-def _section(readme: str, title: str) -> str:
-    start = readme.index(title)
-    nxt = re.search(r"(?m)^#{1,3} ", readme[start + len(title):])
-    return readme[start:start + len(title) + (nxt.start() if nxt else len(readme))]
-
-
 #: measured figures besides run times: CPU or wall seconds, speed ratios ("1.6× the CPU time",
 #: "0.60x the previous version's", "2–4x it") and percentages of a cost ("overhead at 12–17 %")
 MEASURED = [
