@@ -573,8 +573,10 @@ def render_stepping(rows: dict) -> list[str]:
     out = ["| case | variant | unknowns | steps | Newton | line-search cuts | Krylov | cut-backs | CPU s | "
            "CPU / first variant | A |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     notes = []
+    order = ["residual", "energy", "energy+stability"]   # bench_stepping's VARIANTS (the records sort keys)
     for name, case in rows.items():
-        vs = case["rows"]
+        vs = dict(sorted(case["rows"].items(), key=lambda kv: (order.index(kv[0]) if kv[0] in order else len(order),
+                                                                kv[0])))
         base = next(iter(vs.values()))["time"]
         for v, r in vs.items():
             n = {k: "–" if r.get(k) is None else r[k] for k in ("newton", "line_search_cuts", "krylov", "cutbacks")}
@@ -600,7 +602,7 @@ _STARTUP = {"shipped": "the point as shipped (VTU per step, error estimate)", "n
 def render_startup(data: dict) -> list[str]:
     """bench_startup.py: each variant's process (mean wall, mean and fastest CPU, CPU over
     shipped's), then the solves alone reduced and in 3-D."""
-    v = data["variants"]
+    v = {k: data["variants"][k] for k in [*_STARTUP, *sorted(data["variants"])] if k in data["variants"]}
     ref = v["shipped"]["cpu_mean"]
     out = [f"| process (runs per variant: {data['repeat']}, round-robin) | wall mean s | CPU mean s | CPU min s | CPU / shipped |",
            "| --- | ---: | ---: | ---: | ---: |"]
@@ -614,7 +616,8 @@ def render_startup(data: dict) -> list[str]:
     if sv:
         out += ["", "| solve alone (estimate off, no output) | solved as | unknowns | CPU s (fastest) | α⊥ |",
                 "| --- | --- | ---: | ---: | ---: |"]
-        out += [f"| level {r['level']}, reduction = \"{r['reduction']}\" | {r['solved_as']} | {r['unknowns']} | "
+        out += [f"| level {r['level']}, reduction = \"{r['reduction']}\" | "
+                f"{'3-D' if r['solved_as'] == 'none' else r['solved_as']} | {r['unknowns']} | "
                 f"{r['cpu']:.2f} | {r['alpha_perp']:.9f} |" for r in sv]
         by = {(r["level"], r["reduction"]): r for r in sv}
         out += ["", "Reduced over 3-D CPU time: " + "; ".join(
