@@ -335,6 +335,22 @@ def test_z_periodic_cell_is_body_fitted_conforming_and_periodic(packing, element
     assert abs(info["gel_volume"] / info["gel_volume_exact"] - 1) < (2e-3 if element == "hex8" else 1e-5)
 
 
+@pytest.mark.parametrize("packing", ["square", "hexagonal"])
+@pytest.mark.parametrize("L_over_l", [1.5, 2.0])
+def test_z_periodic_cells_are_no_more_stretched_than_the_aligned_cell(packing, L_over_l):
+    """At any stagger the z-periodic cell's elements are no more elongated (longest over shortest
+    edge) than those of the aligned mirror cell of the same fiber: the other fiber's breaks must
+    not leave one long element between two unrefined break points (the centres, the window's
+    ends) along the fiber (the Fig. 6 fiber at D/d = 3.5)."""
+    kw = dict(d=10.0, l=200.0, L_over_l=L_over_l, D_over_d=3.5, element="hex8", refine=1,
+              packing=packing)
+    aligned = build(stagger=0.0, **kw).info["max_aspect_ratio"]
+    for s in (0.1, 0.2, 0.3, 0.4):
+        info = build(stagger=s, **kw).info
+        assert info["part"] == "z-periodic"
+        assert info["max_aspect_ratio"] <= aligned * (1 + 1e-9), (s, info["max_aspect_ratio"], aligned)
+
+
 @pytest.mark.parametrize("element", ["hex8", "hex27"])
 @pytest.mark.parametrize("packing", ["square", "hexagonal"])
 def test_the_capped_estimate_counts_what_the_mesher_builds(packing, element):

@@ -59,19 +59,22 @@ def graded(length: float, first_lo: float | None, first_hi: float | None) -> np.
 
 
 def line(breaks: list[float], uniform: list[tuple[float, float]], refined: set, h0: float,
-         tol: float) -> np.ndarray:
+         tol: float, h_max: float | None = None) -> np.ndarray:
     """Level-0 element boundaries through the sorted ``breaks``: intervals inside one of the
     ``uniform`` zones get about (length / h0) equal elements, the others are graded from the
-    break points in ``refined`` (first element h0)."""
+    break points in ``refined`` (first element h0). An interval with no refined end is one
+    element, or, with ``h_max``, the fewest equal elements no longer than ``h_max``."""
     b = uniq(breaks, tol)
     out = [b[:1]]
     for lo, hi in zip(b[:-1], b[1:]):
         mid = 0.5 * (lo + hi)
+        near = lambda v: any(abs(v - r) <= tol for r in refined)  # noqa: E731
         if any(z0 - tol <= mid <= z1 + tol for z0, z1 in uniform):
             n = max(1, round((hi - lo) / h0))
             seg = np.linspace(lo, hi, n + 1)
+        elif h_max is not None and not (near(lo) or near(hi)):
+            seg = np.linspace(lo, hi, max(1, math.ceil((hi - lo) / h_max * (1 - 1e-9))) + 1)
         else:
-            near = lambda v: any(abs(v - r) <= tol for r in refined)  # noqa: E731
             seg = lo + graded(hi - lo, h0 if near(lo) else None, h0 if near(hi) else None)
         out.append(seg[1:])
     return np.concatenate(out)
@@ -305,13 +308,17 @@ def periodic_z_lines(L: float, s: float, z_c: float, h: float, n_arc: int, tol: 
       point, so the columns meet node to node where they overlap, and each part of the face
       between them that only one column covers has its periodic image on the other's."""
     e = z_c + h
+    # no element longer than the longest a single column grades to along its own cylinder
+    # (from the cap zone's h / n_arc down to its centre): the breaks of the other fiber can leave
+    # intervals between two unrefined breaks (a fiber's centre, the window's ends)
+    h_max = float(np.diff(graded(z_c, None, h / n_arc)).max()) if z_c > tol else h / n_arc
     if not stepped:
         m = 0.5 * ((s * L + e) + (L - e))
         lo, hi = m - L, m
         zones = [(c + z_c, c + e) for c in (0.0, s * L)] + [(c - e, c - z_c) for c in (0.0, s * L)]
         breaks = [lo, hi, 0.0, s * L] + [v for z in zones for v in z]
         refined = {v for z in zones for v in z}
-        G = line(sorted(breaks), zones, refined, h / n_arc, tol)
+        G = line(sorted(breaks), zones, refined, h / n_arc, tol, h_max)
         return [(G, lo), (G, lo)]
     centres = (0.0, s * L)
     marks = [c + v for c in centres for v in (-e, -z_c, 0.0, z_c, e)]
@@ -323,7 +330,7 @@ def periodic_z_lines(L: float, s: float, z_c: float, h: float, n_arc: int, tol: 
     zones = [(wrap(c + z0), wrap(c + z0) + (z1 - z0)) for c in centres for z0, z1 in ((z_c, e), (-e, -z_c))]
     breaks = [lo, lo + L, *(wrap(v) for v in marks + lows[1:])]
     refined = {v for z in zones for v in z}
-    G = line(sorted(uniq(breaks, tol)), zones, refined, h / n_arc, tol)
+    G = line(sorted(uniq(breaks, tol)), zones, refined, h / n_arc, tol, h_max)
     ext = uniq(np.concatenate([G - L, G, G + L]), tol)
     return [(ext[(ext >= w - tol) & (ext <= w + L + tol)], w) for w in lows]
 
