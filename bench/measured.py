@@ -301,10 +301,14 @@ def paper_notes(name: str, n: dict) -> list[str]:
         errs = [f["err_x"] or 0.0 for f in amax]
         lo, hi = xs.index(min(xs)), xs.index(max(xs))
         spread = xs[hi] - xs[lo]
-        notes.append(f"Maximum of A over D/d at D/d = {min(xs):.3f} – {max(xs):.3f} "
+        over = amax[0]["over"] or ""
+        x_name = "D/d" if over.endswith("D_over_d") else over.split(".")[-1].replace("_", " ")
+        notes.append(f"Maximum of A over {x_name} at {x_name} = {min(xs):.3f} – {max(xs):.3f} "
                      f"({', '.join(f['group'] for f in amax)}): spread {spread:.3f} against the "
                      f"location errors {errs[lo]:.2g} and {errs[hi]:.2g} of its ends, "
                      f"{'within' if spread <= errs[lo] + errs[hi] else 'beyond'} them.")
+    if name == "packing_capped_fraction" and len(amax) >= 2:
+        notes.append(arrangement_notes(amax))
     if name == "fig6_capped_fibers" and len(amax) >= 2:
         by_l = sorted(amax, key=lambda f: -float(f["group"].split("=")[1]))   # L/l falling
         steps = [(b["x"] - a["x"], (a["err_x"] or 0.0) + (b["err_x"] or 0.0)) for a, b in zip(by_l, by_l[1:])]
@@ -338,6 +342,31 @@ def paper_notes(name: str, n: dict) -> list[str]:
                                                               else f"|alpha_par - 1| <= {d:.0e}.")(
                          max(abs(r["alpha_par"] - 1) for r in rows)))
     return notes
+
+
+def arrangement_notes(amax: list[dict]) -> str:
+    """The maxima of A of arrangements that differ in one of packing and stagger: the change of
+    the value and of its location, each against the sum of both ends' errors."""
+    def parse(group):
+        return dict(kv.split(" = ") for kv in group.split(", "))
+
+    at = {tuple(sorted(parse(f["group"]).items())): f for f in amax}
+    out = []
+    for key, a in at.items():
+        g = dict(key)
+        for field, src, dst in (("stagger", "0", "0.5"), ("packing", "square", "hexagonal")):
+            if g.get(field) != src:
+                continue
+            b = at.get(tuple(sorted({**g, field: dst}.items())))
+            if b is None:
+                continue
+            dv, ev = b["value"] - a["value"], (a["err_value"] or 0.0) + (b["err_value"] or 0.0)
+            dx, ex = b["x"] - a["x"], (a["err_x"] or 0.0) + (b["err_x"] or 0.0)
+            rest = ", ".join(f"{k} {v}" for k, v in g.items() if k != field)
+            out.append(f"{rest}, {field} {src} → {dst}: the maximum of A changes by {dv:+.4f} ± {ev:.4f} "
+                       f"({'resolved' if abs(dv) > ev else 'not resolved'}) and moves by {dx:+.4f} ± {ex:.4f} "
+                       f"in fiber fraction ({'resolved' if abs(dx) > ex else 'not resolved'})")
+    return "; ".join(out) + "."
 
 
 # ----------------------------------------------------------------------------- bench studies

@@ -475,3 +475,19 @@ def test_capped_fraction_case_coarse(tmp_path):
     fig.savefig(tmp_path / "fraction.png")
     assert (tmp_path / "fraction.png").stat().st_size > 10_000
     assert fig.axes[0].get_ylabel() == "A"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kw", [dict(ZP, packing="square", stagger=0.3),
+                                dict(ZP, L_over_l=1.5, packing="hexagonal", stagger=0.4)],
+                         ids=["square-box", "hexagonal-stepped"])
+def test_z_periodic_a_converges_at_second_order(model, kw):
+    """Mesh convergence at a stagger with no mirror plane along z (the z-periodic cell, one window
+    and stepped windows): A, alpha_x and alpha_y at h, h/2, h/4 (hex8 Q1/P0) have an observed
+    order near 2, and A's Richardson error estimate at h/4 is below 1e-3."""
+    fam = [_packed(model, refine=m, **kw) for m in (1, 2, 4)]
+    assert PackedCell(Params(**kw, element="hex8")).build().info["part"] == "z-periodic"
+    for key in ("A", "alpha_perp", "alpha_perp_y"):
+        order, _, err = _richardson(*(r[key] for r in fam))
+        assert 1.6 < order < 2.5, (key, order)
+        assert key != "A" or err < 1e-3
