@@ -53,29 +53,29 @@ PLAN = {
     "capped_ld20": [
         ("lv0 direct", {"level": 0}, {"linear": "direct"}),
         ("lv0 amg step-reuse", {"level": 0}, {"linear": "amg", "reuse_hierarchy": "step"}),
-        ("lv0 amg run-reuse (auto)", {"level": 0}, {"linear": "amg", **RUN}),
+        ("lv0 amg run-reuse", {"level": 0}, {"linear": "amg", **RUN}),
         ("lv0 amg p-mg", {"level": 0}, {"linear": "amg", **PMG}),
         ("n_arc3 amg step-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", "reuse_hierarchy": "step"}),
-        ("n_arc3 amg run-reuse (auto)", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
+        ("n_arc3 amg run-reuse", {"level": 0, "n_arc": 3}, {"linear": "amg", **RUN}),
         ("n_arc3 amg p-mg", {"level": 0, "n_arc": 3}, {"linear": "amg", **PMG}),
-        ("lv1 amg run-reuse (auto)", {"level": 1}, {"linear": "amg", **RUN}),
+        ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
         # radial grading: more O-grid layers between the fiber and the inner box (the error sits at
         # the fiber surface); n_fiber = 4 drops two layers along the cylinder
-        ("n_gap3 amg run-reuse (auto)", {"level": 0, "n_gap": 3}, {"linear": "amg", **RUN}),
-        ("n_gap4 amg run-reuse (auto)", {"level": 0, "n_gap": 4}, {"linear": "amg", **RUN}),
+        ("n_gap3 amg run-reuse", {"level": 0, "n_gap": 3}, {"linear": "amg", **RUN}),
+        ("n_gap4 amg run-reuse", {"level": 0, "n_gap": 4}, {"linear": "amg", **RUN}),
         ("n_gap4 amg p-mg", {"level": 0, "n_gap": 4}, {"linear": "amg", **PMG}),
-        ("n_gap4 n_fiber4 amg run-reuse (auto)", {"level": 0, "n_gap": 4, "n_fiber": 4}, {"linear": "amg", **RUN}),
+        ("n_gap4 n_fiber4 amg run-reuse", {"level": 0, "n_gap": 4, "n_fiber": 4}, {"linear": "amg", **RUN}),
     ],
     "through_Dd3": [
-        ("lv0 direct (auto)", {"level": 0}, {"linear": "direct"}),
+        ("lv0 direct", {"level": 0}, {"linear": "direct"}),
         ("lv0 amg", {"level": 0}, {"linear": "amg"}),
-        ("lv1 direct (auto)", {"level": 1}, {"linear": "direct"}),
+        ("lv1 direct", {"level": 1}, {"linear": "direct"}),
         ("lv1 amg run-reuse", {"level": 1}, {"linear": "amg", **RUN}),
-        ("lv2 direct (auto)", {"level": 2}, {"linear": "direct"}),
+        ("lv2 direct", {"level": 2}, {"linear": "direct"}),
     ],
 }
-QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg step-reuse", "lv0 amg run-reuse (auto)", "lv0 amg p-mg"),
-         "through_Dd3": ("lv0 direct (auto)", "lv0 amg", "lv1 direct (auto)")}
+QUICK = {"capped_ld20": ("lv0 direct", "lv0 amg step-reuse", "lv0 amg run-reuse", "lv0 amg p-mg"),
+         "through_Dd3": ("lv0 direct", "lv0 amg", "lv1 direct")}
 #: meshes where the baseline's direct solver is not tried (SuperLU's fill: minutes and gigabytes)
 NO_DIRECT = ({"level": 1}, {"level": 0, "n_arc": 3})
 MESH_LABEL = {json.dumps(m, sort_keys=True): lab for lab, m in
@@ -177,7 +177,7 @@ def main(argv=None):
                     today["label"] = f"{label} today ({args.baseline}: {today.get('linear', '?')})"
                 else:
                     today = spawn({"case": case, "mesh": m, "solver": {}, "out": f"{tmp}/{len(rows)}"})
-                    today["label"] = f"{label} today (auto, VTU every step)"
+                    today["label"] = f"{label} today (auto: {today.get('linear', '?')}, VTU every step)"
                 today["today_of"] = key
                 rows.append(today)
             for label, m, solver in plan:

@@ -529,7 +529,9 @@ def render_linear_speed(rows: list[dict]) -> list[str]:
                 continue
             t = today.get(r["today_of"])
             ratio = r["cpu"] / t["cpu"] if t and "failed" not in t else math.nan
-            label = r["label"].replace("today (auto, VTU every step)", "default (linear = \"auto\", a VTU file per step)")
+            label = re.sub(r"today \(auto(?:: (\w+))?, VTU every step\)",
+                           lambda m: "default (linear = \"auto\"" + (f" → {m[1]}" if m[1] else "")
+                           + ", a VTU file per step)", r["label"])
             out.append(f"| {label}{' (front)' if r.get('front') else ''} | {r['unknowns']} | {r['dA']:.1e} | "
                        f"{r['cpu']:.1f} | {r['MB']:.0f} | {r['newton']} / {r['krylov']} | {ratio:.2f} |")
         out.append("")
