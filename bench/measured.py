@@ -271,6 +271,8 @@ def sweep_numbers(s: dict, case: dict) -> dict:
                              for r in s["rows"] if r.get("status") != "ok"][:5]}
     if ok and (len(swept) == 1 and len(ok) <= 16 or len(swept) == 2 and len(ok) <= 24):   # its curves in full
         keys = swept[::-1] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
+        # a fiber-contrast sweep: the rigid fiber's values with their errors, A per contrast
+        keys += [k for k in ok[0] if re.fullmatch(r"(err_)?(alpha_perp|alpha_par|A)_rigid|A_c[0-9e.+]+", k)]
         out["row_keys"] = keys
         out["rows"] = [{k: r.get(k) for k in keys} for r in sorted(ok, key=lambda r: [str(r[x]) if isinstance(
             r[x], str) else r[x] for x in swept[::-1]])]
@@ -758,6 +760,15 @@ def render_packing_capped(rec: dict) -> list[str]:
             d = diff(at.get((ss[0], L, pk)), at.get((ss[-1], L, pk)))
             if d and len(ss) > 1:
                 out.append(f"L/l = {L:g}, {pk}: stagger {ss[0]:g} → {ss[-1]:g} changes A by {d}")
+            curve = [at[(st, L, pk)] for st in ss if (st, L, pk) in at]
+            if len(curve) > 2:
+                best = max(curve, key=lambda p: p["A"])
+                ahead = [p for p in curve if p is not best and best["A"] - p["A"] <= (best.get("err_A") or 0.0)
+                         + (p.get("err_A") or 0.0)]
+                near = ", ".join(f"{p['geometry.stagger']:g}" for p in ahead)
+                out.append(f"L/l = {L:g}, {pk}: largest A {best['A']:.4f} at stagger {best['geometry.stagger']:g}"
+                           + (f", within the errors of stagger {near}" if ahead else
+                              ", beyond the errors of every other stagger"))
         for st in ss:
             d = diff(at.get((st, L, "square")), at.get((st, L, "hexagonal")))
             if d:

@@ -272,3 +272,30 @@ def test_a_restricted_study_changes_only_its_grid_and_searches():
     assert {k: v for k, v in case.items() if k != "sweep"} == {k: v for k, v in old.items() if k != "sweep"}
     assert note == "D_over_d = 3.0, 3.5; refine searches of A only"
     assert m.restricted(text, [], []) == (text, "")
+
+
+def test_packing_notes_resolve_a_difference_only_beyond_both_errors():
+    """The packing block's sentences on arrangements: a change of a maximum (value or location)
+    or a largest A counts as resolved only when it exceeds the sum of both ends' errors."""
+    m = _measured()
+
+    def ext(group, x, value, err=0.001, err_x=0.003):
+        return {"extremum": "max A", "group": group, "over": "geometry.fiber_fraction", "x": x,
+                "err_x": err_x, "value": value, "err_value": err, "on_boundary": False}
+
+    text = m.arrangement_notes([ext("packing = square, stagger = 0", 0.04, 1.285),
+                                ext("packing = square, stagger = 0.5", 0.09, 1.300),
+                                ext("packing = hexagonal, stagger = 0", 0.041, 1.2855)])
+    assert ("packing square, stagger 0 → 0.5: the maximum of A changes by +0.0150 ± 0.0020 (resolved) "
+            "and moves by +0.0500 ± 0.0060 in fiber fraction (resolved)") in text
+    assert ("stagger 0, packing square → hexagonal: the maximum of A changes by +0.0005 ± 0.0020 "
+            "(not resolved) and moves by +0.0010 ± 0.0060 in fiber fraction (not resolved)") in text
+    pts = [{"geometry.stagger": s, "geometry.L_over_l": 2.0, "geometry.packing": "square", "A": a,
+            "err_A": 0.001} for s, a in ((0.0, 1.260), (0.25, 1.2705), (0.5, 1.272))]
+    rec = {"case": "packing_stagger.toml", "title": "t", "measured": "2026-12-18", "commit": "x",
+           "machine": {"cpu": "c", "cores": 2, "load": [0.0, 0.0]}, "wall_s": 1.0, "cpu_s": 1.0,
+           "workers": 1, "status": "ok", "restricted": "", "reused_points": 0,
+           "numbers": {"points_table": pts, "points_keys": ["geometry.stagger", "A", "err_A"]}}
+    line = m.render_packing_capped(rec)[-1]
+    assert "largest A 1.2720 at stagger 0.5, within the errors of stagger 0.25" in line
+    assert "stagger 0 → 0.5 changes A by +0.0120 ± 0.0020 (resolved)" in line
