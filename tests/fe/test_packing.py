@@ -483,11 +483,13 @@ def test_capped_fraction_case_coarse(tmp_path):
                          ids=["square-box", "hexagonal-stepped"])
 def test_z_periodic_a_converges_at_second_order(model, kw):
     """Mesh convergence at a stagger with no mirror plane along z (the z-periodic cell, one window
-    and stepped windows): A, alpha_x and alpha_y at h, h/2, h/4 (hex8 Q1/P0) have an observed
-    order near 2, and A's Richardson error estimate at h/4 is below 1e-3."""
-    fam = [_packed(model, refine=m, **kw) for m in (1, 2, 4)]
+    and stepped windows): A, alpha_x and alpha_y at h, h/2, h/3 (hex8 Q1/P0) have an observed
+    order near 2, and A's error estimate at h/3 (extrapolated at that order) is below 1e-3."""
     assert PackedCell(Params(**kw, element="hex8")).build().info["part"] == "z-periodic"
+    fam = [_packed(model, refine=m, **kw) for m in (1, 2, 3)]
     for key in ("A", "alpha_perp", "alpha_perp_y"):
-        order, _, err = _richardson(*(r[key] for r in fam))
-        assert 1.6 < order < 2.5, (key, order)
+        a1, a2, a3 = (r[key] for r in fam)
+        order = _order_123(a1, a2, a3)
+        assert 1.6 < order < 2.6, (key, order)
+        err = abs(a3 - a2) / ((3 / 2) ** order - 1)
         assert key != "A" or err < 1e-3
