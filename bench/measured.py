@@ -362,13 +362,18 @@ def arrangement_notes(amax: list[dict]) -> str:
             b = at.get(tuple(sorted({**g, field: dst}.items())))
             if b is None:
                 continue
-            dv, ev = b["value"] - a["value"], (a["err_value"] or 0.0) + (b["err_value"] or 0.0)
-            dx, ex = b["x"] - a["x"], (a["err_x"] or 0.0) + (b["err_x"] or 0.0)
             rest = ", ".join(f"{k} {v}" for k, v in g.items() if k != field)
-            out.append(f"{rest}, {field} {src} → {dst}: the maximum of A changes by {dv:+.4f} ± {ev:.4f} "
-                       f"({'resolved' if abs(dv) > ev else 'not resolved'}) and moves by {dx:+.4f} ± {ex:.4f} "
-                       f"in fiber fraction ({'resolved' if abs(dx) > ex else 'not resolved'})")
+            out.append(f"{rest}, {field} {src} → {dst}: the maximum of A changes by "
+                       f"{_change(a, b, 'value', 'err_value')} and moves by "
+                       f"{_change(a, b, 'x', 'err_x', ' in fiber fraction')}")
     return "; ".join(out) + "."
+
+
+def _change(a: dict, b: dict, key: str, err_key: str, unit: str = "") -> str:
+    """b[key] - a[key] ± the sum of both errors (then ``unit``), and whether the change exceeds
+    that sum."""
+    d, e = b[key] - a[key], (a.get(err_key) or 0.0) + (b.get(err_key) or 0.0)
+    return f"{d:+.4f} ± {e:.4f}{unit} ({'resolved' if abs(d) > e else 'not resolved'})"
 
 
 # ----------------------------------------------------------------------------- bench studies
@@ -750,8 +755,7 @@ def render_packing_capped(rec: dict) -> list[str]:
     def diff(a, b):
         if a is None or b is None or a.get("err_A") is None or b.get("err_A") is None:
             return None
-        d, e = b["A"] - a["A"], a["err_A"] + b["err_A"]
-        return f"{d:+.4f} ± {e:.4f} ({'resolved' if abs(d) > e else 'not resolved'})"
+        return _change(a, b, "A", "err_A")
 
     ss = sorted({k[0] for k in at})
     out = []
