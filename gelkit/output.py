@@ -767,12 +767,14 @@ def versions() -> dict[str, str]:
     their metadata once per process (run.json is written twice a run)."""
     global _VERSIONS
     if _VERSIONS is None:
-        from importlib.metadata import PackageNotFoundError, version
+        from importlib.metadata import PackageNotFoundError, distribution
+
+        from gelkit.registry import metadata_headers
 
         out = {"python": platform.python_version(), "platform": platform.platform()}
         for dist in ("gelkit", "numpy", "scipy", "pyamg", "vtk", "matplotlib", "pydantic"):
             try:
-                out[dist] = version(dist)
+                out[dist] = metadata_headers(distribution(dist))["Version"]
             except PackageNotFoundError:
                 pass
         _VERSIONS = out

@@ -16,7 +16,9 @@ import difflib
 import importlib.util
 import warnings
 from dataclasses import asdict, dataclass
-from importlib.metadata import EntryPoint, entry_points
+from email.message import Message
+from email.parser import HeaderParser
+from importlib.metadata import Distribution, EntryPoint, entry_points
 
 from gelkit.errors import PluginError
 
@@ -113,11 +115,21 @@ def _scan(section: str) -> tuple[dict[str, EntryPoint], list[str]]:
     return found, duplicates
 
 
+def metadata_headers(dist: Distribution) -> Message:
+    """The header fields (Name, Version, ...) of an installed distribution's metadata.
+
+    Only the headers are parsed: ``Distribution.name`` and ``.version`` parse the whole file,
+    long description included (gelkit's is its README), on every access."""
+    text = dist.read_text("METADATA") or dist.read_text("PKG-INFO") or ""
+    return HeaderParser().parsestr(text.replace("\r\n", "\n").partition("\n\n")[0])
+
+
 def origin(ep: EntryPoint) -> str | None:
     """"name version" of the distribution that installs ``ep`` (None if unknown); its metadata is
     read once per process."""
     if ep not in _origins:
-        _origins[ep] = f"{ep.dist.name} {ep.dist.version}" if ep.dist else None
+        head = metadata_headers(ep.dist) if ep.dist else None
+        _origins[ep] = f"{head['Name']} {head['Version']}" if head is not None else None
     return _origins[ep]
 
 

@@ -43,10 +43,16 @@ class StrictModel(BaseModel):
     ``extra="forbid"`` refuses unknown keys; ``strict=True`` refuses a string or a boolean where
     a number is expected (and a float where an integer is); an integer is still a float.
     Non-finite numbers (nan, inf) are refused.
+
+    The field docstrings stay in the source: pydantic's ``use_attribute_docstrings`` (copying
+    them into ``FieldInfo.description``) is off, because on Python < 3.13 it finds each class's
+    source by walking frames and ``inspect.getmodule`` over every loaded module, which made
+    building the models a large part of gelkit's own import time; nothing in gelkit reads the
+    descriptions.
     """
 
-    model_config = ConfigDict(extra="forbid", frozen=True, use_attribute_docstrings=True,
-                              validate_default=True, allow_inf_nan=False, strict=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, validate_default=True,
+                              allow_inf_nan=False, strict=True)
 
 
 class Range(StrictModel):

@@ -32,7 +32,6 @@ import json
 import os
 from pathlib import Path
 from typing import NamedTuple
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
@@ -52,6 +51,19 @@ TENSOR_COMPONENTS = ("XX", "XY", "XZ", "YX", "YY", "YZ", "ZX", "ZY", "ZZ")
 #: numeric codes of the text-valued provenance (field data ``<key>_code``)
 INFO_CODES = {"part": {"eighth": 0, "whole": 1}, "fiber": {"through": 0, "capped": 1}}
 METADATA = "gelkit_metadata"
+
+
+def quoteattr(text: str) -> str:
+    """``text`` as a quoted XML attribute value, as ``xml.sax.saxutils.quoteattr`` writes it
+    (&, <, >, tab and line ends escaped; single quotes around a value holding a double quote
+    alone). Here, because importing xml.sax.saxutils imports xml.sax and urllib.request."""
+    text = text.replace("&", "&amp;").replace(">", "&gt;").replace("<", "&lt;")
+    text = text.replace("\n", "&#10;").replace("\r", "&#13;").replace("\t", "&#9;")
+    if '"' not in text:
+        return f'"{text}"'
+    if "'" not in text:
+        return f"'{text}'"
+    return '"' + text.replace('"', "&quot;") + '"'
 
 
 #: VTK XML type name of each numpy dtype gelkit writes (little-endian on disk)
