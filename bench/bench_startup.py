@@ -18,7 +18,11 @@ Printed per variant: the mean and the fastest wall time of the process, its CPU 
 of the child, the steadier number on a shared machine) and the ratio of the CPU time to
 ``shipped``'s. With ``--baseline DIR`` (a source tree of an earlier version, e.g. from
 ``git archive``) the shipped point also runs on that tree (``baseline``) and the ratio of this
-tree's to it is printed. BLAS threads are not pinned: this is the process a user starts.
+tree's to it is printed. BLAS threads are not pinned: this is the process a user starts. Its
+modules' bytecode comes from a cache, as an installed gelkit has its ``.pyc`` files: every child
+writes and reads it under a temporary ``PYTHONPYCACHEPREFIX`` (never in the source trees), filled
+by one untimed run of every variant first. Without it, an environment that sets
+``PYTHONDONTWRITEBYTECODE`` would compile gelkit's own modules from source in every process.
 
 Then the solves alone, in this process (imports done, error estimate off, no output): the
 point's cell at level 1 and 2 (``--levels``), reduced (``reduction = "auto"``) and in 3-D
@@ -91,8 +95,11 @@ def solves(levels: list[int], repeat: int) -> list[dict]:
 
 def run_once(argv: list[str], tree: Path, cwd: Path) -> tuple[float, float]:
     """(wall, user + sys CPU) of one child process with ``tree`` (and its plugins) first on the
-    path; ``cwd`` outside any source tree (``python -c`` puts the working folder first)."""
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), str(tree / "plugins")]))
+    path; ``cwd`` outside any source tree (``python -c`` puts the working folder first), its
+    bytecode cache ``cwd/pycache`` (module docstring)."""
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(tree), str(tree / "plugins")]),
+               PYTHONPYCACHEPREFIX=str(cwd / "pycache"))
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     t0 = time.perf_counter()
     proc = subprocess.Popen(argv, env=env, cwd=cwd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                             text=True)
@@ -129,6 +136,8 @@ def main():
     variants["imports"] = ([py, "-c", IMPORTS], ROOT)
     variants["python"] = ([py, "-c", "pass"], ROOT)
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in variants}
+    for argv, tree in variants.values():  # untimed: fills the bytecode cache
+        run_once(argv, tree, tmp)
     for _ in range(args.repeat):
         for name, (argv, tree) in variants.items():
             times[name].append(run_once(argv, tree, tmp))
@@ -151,7 +160,7 @@ def main():
               f"{r['unknowns']} unknowns, CPU {r['cpu']:.2f} s, alpha_perp {r['alpha_perp']:.8f}")
     if args.json:
         args.json.write_text(json.dumps({
-            "repeat": args.repeat, "load": load, "cpus": os.cpu_count(),
+            "repeat": args.repeat, "load": load, "cpus": os.cpu_count(), "bytecode_cache": True,
             "variants": {name: {"wall_mean": sum(w for w, _c in rows) / len(rows), "wall_min": min(w for w, _c in rows),
                                 "cpu_mean": sum(c for _w, c in rows) / len(rows), "cpu_min": min(c for _w, c in rows)}
                          for name, rows in times.items()},

@@ -649,7 +649,9 @@ def render_startup(data: dict) -> list[str]:
     out += ["", f"The imports are {v['imports']['cpu_mean'] / ref:.2f} of the shipped point's CPU time; the "
             f"rest ({ref - v['imports']['cpu_mean']:.2f} s) is mesh, solves, error estimate and output. "
             + (f"Solved in 3-D the point costs {v['shipped_3d']['cpu_mean'] / ref:.2f} × the reduced one."
-               if "shipped_3d" in v else "")]
+               if "shipped_3d" in v else "")
+            + (" Every process reads its modules' bytecode from a cache filled by an untimed first run, "
+               "as an installed gelkit does." if data.get("bytecode_cache") else "")]
     sv = data.get("solves") or []
     if sv:
         out += ["", "| solve alone (estimate off, no output) | solved as | unknowns | CPU s (fastest) | α⊥ |",

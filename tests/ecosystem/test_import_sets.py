@@ -65,12 +65,43 @@ def test_an_fe_run_imports_neither_vtk_nor_meshio_nor_matplotlib(tmp_path, steps
         assert len(list((tmp_path / "out" / "cell").glob("cell_*.vtu"))) >= 2
 
 
-def test_a_direct_solve_does_not_import_pyamg(tmp_path):
-    """The cell above has a few hundred unknowns: linear = "auto" picks the direct solver."""
-    tops, mods = _imported(tmp_path, TINY_FE.format(steps="none"))
+#: the through-fiber point as fig5_through_fiber.toml ships it (hex27 Q2/P1, a VTU per step, the
+#: default error estimate, the stability check), at level 0
+SHIPPED_LIKE = tiny_fiber_cell(head='title = "import set"\n', element='"hex27"') + 'formulation = "mixed"\n'
+
+
+def test_a_shipped_through_fiber_point_imports_no_amg_stack(tmp_path):
+    """Direct solves, the companion solve of the error estimate and the stability check (its
+    inertia from the direct solver's factorisation): pyamg (and with it gelkit's p-multigrid and
+    geometric aggregation, which need it) is never imported, nor the modules an FE run never needs."""
+    tops, mods = _imported(tmp_path, SHIPPED_LIKE)
     run = json.loads((tmp_path / "out" / "run.json").read_text())
     assert run["records"]["fe"]["linear"]["chosen"] == "direct"
-    assert "pyamg" not in tops
+    summary = run["summary"]["headline"]
+    assert str(summary["stability"]).startswith("stable") and "refine" in str(summary["error estimate"])
+    assert _loaded(tops, mods, ("pyamg", "gelkit_builtins.fe.p_multigrid", *NOT_FOR_FE)) == []
+    assert len(list((tmp_path / "out" / "cell").glob("cell_*.vtu"))) >= 2
+
+
+def test_a_direct_solve_does_not_import_pyamg_an_amg_solve_does(tmp_path):
+    """The cell above has a few hundred unknowns: linear = "auto" picks the direct solver and pyamg
+    is not imported. linear = "amg" through the command line imports it, and its CG solves reach
+    the direct run's alpha_perp (Newton converges on either linear solver). A small coarsest
+    level (max_coarse) gives the cell's 20 unknowns a hierarchy of several levels."""
+    alphas = {}
+    for linear in ("auto", "amg"):
+        folder = tmp_path / linear
+        folder.mkdir()
+        extra = f'linear = "{linear}"\n' + ("[solver.amg]\nmax_coarse = 6\n" if linear == "amg" else "")
+        tops, _mods = _imported(folder, TINY_FE.format(steps="none") + extra)
+        record = json.loads((folder / "out" / "run.json").read_text())
+        fe = record["records"]["fe"]
+        assert fe["linear"].get("chosen", fe["linear"]["name"]) == ("direct" if linear == "auto" else "amg")
+        assert ("pyamg" in tops) == (linear == "amg")
+        if linear == "amg":
+            assert fe["linear"]["levels"] > 1 and fe["iterations"]["krylov"] > 0
+        alphas[linear] = float(record["summary"]["headline"]["alpha_perp"])
+    assert alphas["amg"] == pytest.approx(alphas["auto"], rel=1e-7)
 
 
 def test_a_theory_case_imports_no_fe_stack(tmp_path):

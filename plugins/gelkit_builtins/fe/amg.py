@@ -291,13 +291,13 @@ class AMGSolver(LinearSolver):
         # hex27 Q2/P1, first load step: eigenvalues [-8e-4, 0.048, 0.50] against the exact
         # [9e-4, 0.021, 0.48]; CG broke down, GMRES needed 100-500 iterations). W^T A W is SPD
         # for any Z, and its error is quadratic in that of Z.
-        KZ = A.K_um.T @ Z
+        KZ = A.K_mu @ Z
         S = A.K_mm - KZ - KZ.T + Z.T @ (A.K_uu @ Z)
         S_inv = np.linalg.inv(S)
 
         def apply(r):
             yu = self.vcycle(r[:n_u])
-            ym = S_inv @ (r[n_u:] - A.K_um.T @ yu)
+            ym = S_inv @ (r[n_u:] - A.K_mu @ yu)
             return np.concatenate([yu - Z @ ym, ym])
 
         return apply

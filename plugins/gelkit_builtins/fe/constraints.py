@@ -26,6 +26,7 @@ offset of each piece), t three more macroscopic unknowns.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import scipy.sparse as sp
@@ -51,6 +52,16 @@ class Constraints:
     @property
     def n_q(self) -> int:
         return self.n_u + self.n_m
+
+    @cached_property
+    def T_u(self) -> sp.csr_matrix:
+        """The local columns of T (made once: slicing T is a copy, once per reduced tangent)."""
+        return self.T[:, : self.n_u]
+
+    @cached_property
+    def T_m(self) -> sp.csr_matrix:
+        """The macroscopic columns of T."""
+        return self.T[:, self.n_u:]
 
     def expand(self, q):
         return self.T @ q + self.g

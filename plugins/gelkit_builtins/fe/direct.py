@@ -87,7 +87,7 @@ class DirectSolver(LinearSolver):
         if not A.n_m:
             return lu.solve(rhs)
         Z = lu.solve(A.K_um.toarray())
-        S = A.K_mm - A.K_um.T @ Z
+        S = A.K_mm - A.K_mu @ Z
         yu = lu.solve(rhs[:n_u])
-        xm = np.linalg.solve(S, rhs[n_u:] - A.K_um.T @ yu)
+        xm = np.linalg.solve(S, rhs[n_u:] - A.K_mu @ yu)
         return np.concatenate([yu - Z @ xm, xm])

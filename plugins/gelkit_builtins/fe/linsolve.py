@@ -62,9 +62,7 @@ class LinearSolver(ABC):
 
 def reduce_blocks(K, cons):
     """(K_uu csr, K_um csr, K_mm dense) of T^T K T."""
-    T = cons.T
-    Tu = T[:, : cons.n_u]
-    Tm = T[:, cons.n_u:]
+    Tu, Tm = cons.T_u, cons.T_m
     sel = None
     if cons.rows is not None:  # a reduced assembler's K lives on cons.rows (K symmetric)
         off = np.ones(K.shape[0], dtype=bool)
@@ -80,7 +78,8 @@ def reduce_blocks(K, cons):
         K_uu = (Tu.T @ (K @ Tu)).tocsr()
         Kc = Tu.T @ K
     K_um = (Kc @ Tm).tocsr() if cons.n_m else sp.csr_matrix((cons.n_u, 0))
-    K_mm = (Tm.T @ (K @ Tm)).toarray() if cons.n_m else np.zeros((0, 0))
+    # K times the few dense macroscopic columns: cheaper than the sparse-sparse product
+    K_mm = Tm.T @ (K @ Tm.toarray()) if cons.n_m else np.zeros((0, 0))
     K_uu.sort_indices()
     return K_uu, K_um, K_mm
 
@@ -91,20 +90,22 @@ class Bordered:
     def __init__(self, K_uu, K_um, K_mm):
         self.K_uu, self.K_um, self.K_mm = K_uu, K_um, K_mm
         self.n_u, self.n_m = K_uu.shape[0], K_mm.shape[0]
+        #: K_um^T, made once (each ``K_um.T`` would build a new matrix, once per Krylov iteration)
+        self.K_mu = K_um.T.tocsr()
 
     def matvec(self, x):
         xu, xm = x[: self.n_u], x[self.n_u:]
         yu = self.K_uu @ xu
         if self.n_m:
             yu = yu + self.K_um @ xm
-            ym = self.K_um.T @ xu + self.K_mm @ xm
+            ym = self.K_mu @ xu + self.K_mm @ xm
             return np.concatenate([yu, ym])
         return yu
 
     def matrix(self):
         if not self.n_m:
             return self.K_uu.tocsc()
-        return sp.bmat([[self.K_uu, self.K_um], [self.K_um.T, sp.csr_matrix(self.K_mm)]], format="csc")
+        return sp.bmat([[self.K_uu, self.K_um], [self.K_mu, sp.csr_matrix(self.K_mm)]], format="csc")
 
 
 

@@ -85,6 +85,7 @@ class _Reduced:
         K_uu, K_um, K_mm = reduce_blocks(K, cons)
         self.K_uu = (0.5 * (K_uu + K_uu.T)).tocsc()
         self.K_um = K_um.tocsc()
+        self.K_mu = self.K_um.T.tocsr()  # made once: a matvec would transpose K_um every time
         self.K_mm = 0.5 * (K_mm + K_mm.T)
         self.n_u, self.n_m = self.K_uu.shape[0], self.K_mm.shape[0]
         diag = np.concatenate([self.K_uu.diagonal(), np.diag(self.K_mm)])
@@ -102,14 +103,14 @@ class _Reduced:
         yu = self.K_uu @ xu
         if not self.n_m:
             return yu
-        return np.concatenate([yu + self.K_um @ xm, self.K_um.T @ xu + self.K_mm @ xm])
+        return np.concatenate([yu + self.K_um @ xm, self.K_mu @ xu + self.K_mm @ xm])
 
     def dense(self):
         A = np.zeros((self.n, self.n))
         A[: self.n_u, : self.n_u] = self.K_uu.toarray()
         if self.n_m:
             A[: self.n_u, self.n_u:] = self.K_um.toarray()
-            A[self.n_u:, : self.n_u] = self.K_um.T.toarray()
+            A[self.n_u:, : self.n_u] = self.K_mu.toarray()
             A[self.n_u:, self.n_u:] = self.K_mm
         return A
 
@@ -153,7 +154,7 @@ def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
     Z = S = None
     if R.n_m:
         Z = lu.solve(R.K_um.toarray())
-        S = R.K_mm - R.K_um.T @ Z
+        S = R.K_mm - R.K_mu @ Z
         S = 0.5 * (S + S.T)
         neg += int((np.linalg.eigvalsh(S) <= 0).sum())
     status = UNSTABLE if neg else STABLE
@@ -165,7 +166,7 @@ def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
         if not R.n_m:
             return lu.solve(b)
         yu = lu.solve(b[:n_u])
-        xm = np.linalg.solve(S, b[n_u:] - R.K_um.T @ yu)
+        xm = np.linalg.solve(S, b[n_u:] - R.K_mu @ yu)
         return np.concatenate([yu - Z @ xm, xm])
 
     s = R.s
