@@ -17,8 +17,8 @@ round-robin (so a change of the machine's load affects every variant alike):
 Printed per variant: the mean and the fastest wall time of the process, its CPU time (user + sys
 of the child, the steadier number on a shared machine) and the ratio of the CPU time to
 ``shipped``'s. With ``--baseline DIR`` (a source tree of an earlier version, e.g. from
-``git archive``) the shipped point also runs on that tree (``baseline``) and the ratio of this
-tree's to it is printed. BLAS threads are not pinned: this is the process a user starts. Its
+``git archive``) the shipped point and the imports also run on that tree (``baseline``,
+``baseline_imports``) and the ratios of this tree's CPU times to them are printed. BLAS threads are not pinned: this is the process a user starts. Its
 modules' bytecode comes from a cache, as an installed gelkit has its ``.pyc`` files: every child
 writes and reads it under a temporary ``PYTHONPYCACHEPREFIX`` (never in the source trees), filled
 by one untimed run of every variant first. Without it, an environment that sets
@@ -132,6 +132,7 @@ def main():
     if args.baseline:
         variants["baseline"] = ([py, "-c", RUN, "run", str(tmp / "shipped.toml"), "--out",
                                  str(tmp / "out_baseline"), "--quiet"], args.baseline.resolve())
+        variants["baseline_imports"] = ([py, "-c", IMPORTS], args.baseline.resolve())
     variants["version"] = ([py, "-c", RUN, "--version"], ROOT)
     variants["imports"] = ([py, "-c", IMPORTS], ROOT)
     variants["python"] = ([py, "-c", "pass"], ROOT)
@@ -154,6 +155,8 @@ def main():
     if args.baseline:
         base = sum(c for _w, c in times["baseline"]) / args.repeat
         print(f"this tree / baseline (cpu, shipped point): {ref / base:.2f}")
+        mean = {k: sum(c for _w, c in times[k]) / args.repeat for k in ("imports", "baseline_imports")}
+        print(f"this tree / baseline (cpu, imports): {mean['imports'] / mean['baseline_imports']:.2f}")
     solved = solves(args.levels, args.repeat) if args.levels else []
     for r in solved:
         print(f"solve alone, level {r['level']}, reduction {r['reduction']:4s} ({r['solved_as']}): "
