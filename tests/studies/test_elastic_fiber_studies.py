@@ -17,6 +17,8 @@ from .conftest import by, coarse, run_coarse, shipped
 def run_scene(name, tmp_path, scene=None, geometry=None):
     data = copy.deepcopy(shipped(name))
     data["scene"].update(scene or {})
+    if "level" in (geometry or {}):
+        data["geometry"].pop("refine", None)   # a level given replaces the shipped refine
     data["geometry"].update(geometry or {})
     run = RunContext(tmp_path, case={}, quiet=True)
     out = validate_case(data, name).build().run(run)
