@@ -149,8 +149,9 @@ def render_case(rec: dict) -> list[str]:
                      f"{est} of {n['points'] - n['failed']} converged points"
                      + (f" ({', '.join(sorted(n['methods']))})" if n["methods"] else "")
                      + "; largest estimated error per point: "
-                     + ", ".join(f"{q} {_e(n['max_err'].get(q))}" for q in QUANTITIES if q in n["max_err"])
-                     + (f" (A: at {n['max_err_A_at']})" if n.get("max_err_A_at") else "")
+                     + ", ".join(f"{k} {_e(n['max_err'][k])}" for q in QUANTITIES
+                                 for k in (q, q + "_rigid") if k in n["max_err"])
+                     + (f" ({next(q for q in n['max_err'] if q.startswith('A'))}: at {n['max_err_A_at']})" if n.get("max_err_A_at") else "")
                      + (f"; estimate cost {n['estimate_share']:.0%} of the runs" if n.get("estimate_share") is not None else "")
                      + (f"; the grid points' own wall times add up to {_time(n['points_wall_s'])}" if n.get("points_wall_s") else "")
                      + ".")
@@ -250,17 +251,20 @@ def sweep_numbers(s: dict, case: dict) -> dict:
     refine = (case.get("sweep") or {}).get("refine") or []
     refine = [refine] if isinstance(refine, dict) else refine
     ok = [r for r in s["rows"] if r.get("status") == "ok"]
+    # a fiber-contrast sweep reports the rigid fiber's quantities (A_rigid, ...) and A per contrast
+    sfx = "_rigid" if ok and "A_rigid" in ok[0] and "A" not in ok[0] else ""
     max_err = {}
     for q in QUANTITIES:
-        errs = [_num(r.get(f"err_{q}")) for r in ok]
+        errs = [_num(r.get(f"err_{q}{sfx}")) for r in ok]
         errs = [e for e in errs if e is not None]
         if errs:
-            max_err[q] = max(errs)
-    worst = max((r for r in ok if _num(r.get("err_A")) is not None), key=lambda r: r["err_A"], default=None)
+            max_err[q + sfx] = max(errs)
+    err_A = f"err_A{sfx}"
+    worst = max((r for r in ok if _num(r.get(err_A)) is not None), key=lambda r: r[err_A], default=None)
     run = sum(_num(r.get("run_s")) or 0.0 for r in ok)
     est_s = sum(_num(r.get("estimate_s")) or 0.0 for r in ok)
     out = {"points": len(s["rows"]), "failed": len(s["rows"]) - len(ok), "points_wall_s": run + est_s,
-           "estimated": sum(_num(r.get("err_A")) is not None for r in ok),
+           "estimated": sum(_num(r.get(err_A)) is not None for r in ok),
            "methods": sorted({str(r.get("error_method")) for r in ok if r.get("error_method")}),
            "max_err": max_err,
            "max_err_A_at": None if worst is None else ", ".join(f"{k.split('.')[-1]} = {_f(worst[k])}" for k in swept),
@@ -272,7 +276,7 @@ def sweep_numbers(s: dict, case: dict) -> dict:
     if ok and (len(swept) == 1 and len(ok) <= 16 or len(swept) == 2 and len(ok) <= 24):   # its curves in full
         keys = swept[::-1] + [k for q in QUANTITIES for k in (q, f"err_{q}") if q in ok[0]]
         # a fiber-contrast sweep: the rigid fiber's values with their errors, A per contrast
-        keys += [k for k in ok[0] if re.fullmatch(r"(err_)?(alpha_perp|alpha_par|A)_rigid|A_c[0-9e.+]+", k)]
+        keys += [k for k in ok[0] if re.fullmatch(r"(err_)?((alpha_perp|alpha_par|A)_rigid|A_c[0-9e.+]+)", k)]
         out["row_keys"] = keys
         out["rows"] = [{k: r.get(k) for k in keys} for r in sorted(ok, key=lambda r: [str(r[x]) if isinstance(
             r[x], str) else r[x] for x in swept[::-1]])]
