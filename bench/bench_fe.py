@@ -48,6 +48,7 @@ FORMULATION = {"through_Dd3": "full", "capped_ld20": "mixed"}
 
 RUN = {"reuse_hierarchy": "run"}
 PMG = {"reuse_hierarchy": "run", "amg": {"p_multigrid": True}}
+R2 = {"refine": 2, "n_arc": 1, "n_fiber": 3}
 #: (label, mesh parameters, solver parameters); "today" rows are added by main()
 PLAN = {
     "capped_ld20": [
@@ -65,6 +66,10 @@ PLAN = {
         ("n_gap4 amg run-reuse", {"level": 0, "n_gap": 4}, {"linear": "amg", **RUN}),
         ("n_gap4 amg p-mg", {"level": 0, "n_gap": 4}, {"linear": "amg", **PMG}),
         ("n_gap4 n_fiber4 amg run-reuse", {"level": 0, "n_gap": 4, "n_fiber": 4}, {"linear": "amg", **RUN}),
+        # the shipped cases' layout (refine 2 of n_arc = 1, n_fiber = 3: the coarser companion of
+        # the error estimate is refine 1), before and with n_gap = 2 (cases/fig7_aspect_ratio.toml)
+        ("r2 amg run-reuse", R2, {"linear": "amg", **RUN}),
+        ("r2 n_gap2 amg run-reuse", {**R2, "n_gap": 2}, {"linear": "amg", **RUN}),
     ],
     "through_Dd3": [
         ("lv0 direct", {"level": 0}, {"linear": "direct"}),
@@ -81,7 +86,8 @@ NO_DIRECT = ({"level": 1}, {"level": 0, "n_arc": 3})
 MESH_LABEL = {json.dumps(m, sort_keys=True): lab for lab, m in
               (("lv0", {"level": 0}), ("lv1", {"level": 1}), ("lv2", {"level": 2}), ("n_arc3", {"level": 0, "n_arc": 3}),
                ("n_gap3", {"level": 0, "n_gap": 3}), ("n_gap4", {"level": 0, "n_gap": 4}),
-               ("n_gap4 n_fiber4", {"level": 0, "n_gap": 4, "n_fiber": 4}))}
+               ("n_gap4 n_fiber4", {"level": 0, "n_gap": 4, "n_fiber": 4}), ("r2", R2),
+               ("r2 n_gap2", {**R2, "n_gap": 2}))}
 
 
 def child(spec: dict) -> dict:

@@ -532,11 +532,11 @@ def render_linear_speed(rows: list[dict]) -> list[str]:
              "through_Dd3": "Fig. 5 cell (D/d = 3), hex27 full"}
     for case, rs in by_case.items():
         today = {r["today_of"]: r for r in rs if "today" in r["label"]}
-        out += [f"| {names.get(case, case)} | unknowns | abs(dA) | CPU s | peak MB | Newton / CG | "
-                "CPU / default on the same mesh |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+        out += [f"| {names.get(case, case)} | unknowns | abs(dA) | CPU s | process wall s | peak MB | Newton / CG | "
+                "CPU / default on the same mesh |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
         for r in sorted(rs, key=lambda r: (r.get("unknowns", 0), r.get("cpu", 0.0))):
             if "failed" in r:
-                out.append(f"| {r['label']} | failed: {r['failed']} | | | | | |")
+                out.append(f"| {r['label']} | failed: {r['failed']} | | | | | | |")
                 continue
             t = today.get(r["today_of"])
             ratio = r["cpu"] / t["cpu"] if t and "failed" not in t else math.nan
@@ -544,11 +544,11 @@ def render_linear_speed(rows: list[dict]) -> list[str]:
                            lambda m: "default (linear = \"auto\"" + (f" → {m[1]}" if m[1] else "")
                            + ", a VTU file per step)", r["label"])
             out.append(f"| {label}{' (front)' if r.get('front') else ''} | {r['unknowns']} | {r['dA']:.1e} | "
-                       f"{r['cpu']:.1f} | {r['MB']:.0f} | {r['newton']} / {r['krylov']} | {ratio:.2f} |")
+                       f"{r['cpu']:.1f} | {r['process']:.1f} | {r['MB']:.0f} | {r['newton']} / {r['krylov']} | {ratio:.2f} |")
         out.append("")
     out.append("abs(dA) is against the Richardson value of A of each cell (`bench/bench_fe.py`); "
                "\"front\": no other row has both a smaller error and less CPU time; every row is its own process "
-               "(imports and mesh included), single-threaded.")
+               "(imports and mesh included), single-threaded; its wall time is the CPU time only on a quiet machine.")
     return out
 
 

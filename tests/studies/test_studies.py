@@ -145,7 +145,9 @@ def test_fig7_coarse(tmp_path, ndarrays_regression):
     """Fig. 7 at level 0 with n_arc = 1: longer fibers hold the gel more along their axis
     (alpha_par rises with l/d, from near alpha0 at l/d = 5) and A rises."""
     name = "fig7_aspect_ratio.toml"
-    out = run_coarse(coarse(name, {"geometry.l_over_d": [5.0, 20.0]}, geometry={"n_arc": 1}), name, tmp_path)
+    data = coarse(name, {"geometry.l_over_d": [5.0, 20.0]}, geometry={"n_arc": 1})
+    data["geometry"].pop("n_gap", None)  # the level-0 layout of the snapshot (conformal O-grid)
+    out = run_coarse(data, name, tmp_path)
     rows = by(out["rows"], "geometry.l_over_d")
     apar = np.array([r["alpha_par"] for r in rows])
     A = np.array([r["A"] for r in rows])
