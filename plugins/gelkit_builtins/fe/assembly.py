@@ -94,27 +94,49 @@ class Assembler:
 
     # ------------------------------------------------------------------ sparsity
     def _build_pattern(self):
-        n_c = self.mesh.n_cells
-        dof_Ac = self.dof_aic.reshape(-1, n_c)  # A = (a, i)
-        nA = dof_Ac.shape[0]
-        dof_cA = np.ascontiguousarray(dof_Ac.T)
-        rows = np.broadcast_to(dof_cA[:, :, None], (n_c, nA, nA)).ravel()
-        cols = np.broadcast_to(dof_cA[:, None, :], (n_c, nA, nA)).ravel()
-        n = self.n_dof
-        pat = sp.csr_matrix((np.ones(rows.size, dtype=np.int8), (rows, cols)), shape=(n, n))
-        pat.sum_duplicates()
-        pat.sort_indices()
-        self.indptr, self.indices = pat.indptr.astype(np.int64), pat.indices.astype(np.int64)
-        key_csr = np.repeat(np.arange(n, dtype=np.int64), np.diff(self.indptr)) * n + self.indices
-        idx = np.searchsorted(key_csr, rows.astype(np.int64) * n + cols)
-        itype = np.int32 if key_csr.size < 2**31 else np.int64
-        self.map_cE = idx.astype(itype).reshape(n_c, nA * nA)
-        self.nnz = key_csr.size
-        # each chunk adds into the data range it touches (small for spatially ordered cells)
+        """CSR pattern of the tangent and the position ``map_cE`` of each cell entry in it.
+
+        Node m carries DOFs 3m, 3m+1, 3m+2, so the pattern is the node graph (nodes sharing a
+        cell) with every entry a full 3x3 block: node a with neighbours m_0 < m_1 < ... (deg_a of
+        them, starting at nptr_a in the node graph) has DOF rows 3a+i starting at
+        9 nptr_a + 3 i deg_a, and column 3 m_j + k at offset 3 j + k in them. Only the node graph
+        (n_a^2 pairs per cell, not (3 n_a)^2) is sorted; the DOF pattern and the map follow
+        chunk by chunk, with indices int32 where they fit.
+        """
+        cells = self.cell_nodes
+        n_c, n_a = cells.shape
+        n_p = self.n_dof // 3
+        key = (cells[:, :, None].astype(np.int64) * n_p + cells[:, None, :]).ravel()
+        pairs, pos_cab = np.unique(key, return_inverse=True)
+        del key
+        row, col = np.divmod(pairs, n_p)
+        del pairs
+        deg = np.bincount(row, minlength=n_p)
+        nptr = np.concatenate([[0], np.cumsum(deg)])
+        self.nnz = nnz = 9 * int(nptr[-1])
+        itype = np.int32 if nnz < 2**31 else np.int64
+        start_pi = 9 * nptr[:-1, None] + 3 * np.arange(3) * deg[:, None]   # DOF row 3a + i
+        self.indptr = np.append(start_pi.ravel(), nnz).astype(itype)
+        # row 3a + i repeats node a's DOF columns 3 m_j + k (j over its neighbours, k = 0..2)
+        cols_jk = (3 * col[:, None] + np.arange(3)).astype(itype).ravel()
+        del row, col
+        shift = np.repeat((start_pi - 3 * nptr[:-1, None]).ravel().astype(itype), 3 * np.repeat(deg, 3))
+        shift -= np.arange(nnz, dtype=itype)
+        self.indices = cols_jk[np.negative(shift, out=shift)]
+        del cols_jk, shift
+        # every tangent shares them (no copy per tangent): read-only against in-place changes
+        self.indptr.flags.writeable = self.indices.flags.writeable = False
+        # map of (c, a, i, b, k): 9 nptr_a + 3 i deg_a + 3 j_ab + k; each chunk adds into the data
+        # range it touches (small for spatially ordered cells), the map relative to its start
+        j_cab = pos_cab.reshape(n_c, n_a, n_a) - nptr[cells][:, :, None]
+        del pos_cab
+        self.map_cE = np.empty((n_c, 9 * n_a * n_a), dtype=itype)
         self._ranges = []
         for sl in self._slices:
-            lo, hi = int(self.map_cE[sl].min()), int(self.map_cE[sl].max()) + 1
-            self.map_cE[sl] -= lo
+            m = (start_pi[cells[sl]][:, :, :, None, None] + 3 * j_cab[sl][:, :, None, :, None]
+                 + np.arange(3)).reshape(len(cells[sl]), -1)
+            lo, hi = int(m.min()), int(m.max()) + 1
+            self.map_cE[sl] = m - lo
             self._ranges.append((lo, hi))
 
     # ------------------------------------------------------------------ kinematics
