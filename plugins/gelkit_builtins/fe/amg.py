@@ -48,6 +48,34 @@ def _stage(v):
     return v
 
 
+def _level(v, i):
+    """Stage of level i of a pyamg option (a list's last entry holds for the levels below it)."""
+    return v[min(i, len(v) - 1)] if isinstance(v, list) else v
+
+
+def strength_where_used(strength, aggregate, smooth):
+    """pyamg's ``strength`` with None (C = A itself, no copy) on the levels whose aggregation is
+    predefined and whose prolongation smoother does not read the strength matrix C (Jacobi
+    without ``filter_entries``, Richardson, none): pyamg builds C on every level, there a scaled
+    copy of A that nothing uses (on the finest level, a transient of A's size). The hierarchy is
+    unchanged."""
+    if not isinstance(aggregate, list):
+        return strength
+    n = 0
+    for stage in aggregate:
+        name, kw = stage if isinstance(stage, tuple) else (stage, {})
+        sm = _level(smooth, n)
+        sm_name, sm_kw = sm if isinstance(sm, tuple) else (sm, {})
+        if name != "predefined" or not (sm_name in ("richardson", None)
+                                        or (sm_name == "jacobi" and not sm_kw.get("filter_entries"))):
+            break
+        n += 1
+    if n == 0:
+        return strength
+    below = [_level(strength, i) for i in range(n, max(n + 1, len(strength) if isinstance(strength, list) else 0))]
+    return [None] * n + below
+
+
 def rigid_body_modes(X, comp):
     """Six rigid-body modes (3 translations, 3 rotations about the centroid, scaled to O(1)) at
     DOFs with node coordinates X (n, 3) and components comp (n,)."""
@@ -236,6 +264,7 @@ class AMGSolver(LinearSolver):
                 B, aggregate = self._geometry(A_c, cons, X, coarse)
             else:
                 B, aggregate = self._geometry(K_uu, cons, X)
+            opts["strength"] = strength_where_used(opts.get("strength"), aggregate, opts.get("smooth"))
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
             opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
             if self.p_multigrid:
