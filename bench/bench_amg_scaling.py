@@ -6,11 +6,13 @@ tests/fe/test_amg.py), solves it with a seeded random right-hand side to a relat
 1e-8 with the default AMGSolver, and reports: CG iterations and their ratio to the coarsest
 level's (the aim: within +-30 %), the time of one V-cycle per unknown and its ratio to
 the coarsest level's (aim: within 1.5x), the hierarchy's memory (matrices, prolongations,
-restrictions: bytes of their index and value arrays) per unknown, and the process's peak
-resident memory per unknown. CPU times (single thread) are reported because wall time on a
+restrictions: bytes of their index and value arrays) per unknown, and the peak resident memory
+of the size per unknown (on Linux the peak is reset at the size's start and counted above the
+resident memory there, so imports and earlier sizes do not count; elsewhere it is the process's
+peak so far). CPU times (single thread) are reported because wall time on a
 shared machine is not the solver's. hex8 Q1/P0 levels 1, 2, 3 are 6.6k, 52k and 420k unknowns;
 level 4 (3.4M) is the first beyond a million, hex27 level 2 about 400k; ``--refine m`` gives the
-sizes between (hex8 refine 11: 1.07M unknowns, about 9 GB peak, most of it assembly). Also per
+sizes between (hex8 refine 3, 6, 11: 22k, 174k and 1.07M unknowns, each about 7x the one before). Also per
 size: nonzeros per row of the finest operator, the finest Gauss-Seidel smoother's CPU time per
 nonzero (one pre-smoothing call: two symmetric sweeps) and the share of the V-cycle spent in the
 finest level's pre- and post-smoothing; the set-up column is wall time. Run:
@@ -26,6 +28,7 @@ for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ[_v] = "1"
 
 import argparse  # noqa: E402
+import gc  # noqa: E402
 import resource  # noqa: E402
 import time  # noqa: E402
 
@@ -53,7 +56,36 @@ def hierarchy_bytes(ml) -> int:
     return total
 
 
+def _status(key: str) -> int:
+    """Bytes of a /proc/self/status entry (VmRSS, VmHWM)."""
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(key + ":"):
+                return int(line.split()[1]) * 1024
+    raise OSError(f"no {key} in /proc/self/status")
+
+
+def reset_peak() -> int | None:
+    """Reset the peak resident memory to the resident memory now and return it (bytes; Linux,
+    /proc/self/clear_refs); None where the peak cannot be reset."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return _status("VmRSS")
+    except OSError:
+        return None
+
+
+def peak_since(start: int | None) -> int:
+    """Peak resident bytes above ``start`` (reset_peak's), or the process's peak if None."""
+    if start is None:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    return _status("VmHWM") - start
+
+
 def one_level(element, formulation, level, pmg, refine=None):
+    gc.collect()
+    start = reset_peak()
     mesh_kw = {"level": level} if refine is None else {"refine": refine}
     mesh = FiberCell(FiberCell.Params(element=element, d=10.0, l_over_d=20.0, L_over_l=2.0, D=40.0,
                                       **mesh_kw)).build()
@@ -84,7 +116,7 @@ def one_level(element, formulation, level, pmg, refine=None):
             "solve_cpu": c1 - c0, "setup": info["setup_time"], "vcycle_cpu": (c2 - c1) / n_cycles,
             "levels": s["levels"], "complexity": s["operator_complexity"],
             "hierarchy_B_per_unknown": hierarchy_bytes(amg.ml) / cons.n_q,
-            "peak_B_per_unknown": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 / cons.n_q}
+            "peak_B_per_unknown": peak_since(start) / cons.n_q, "peak_of": "size" if start is not None else "process"}
 
 
 def main(argv=None):

@@ -392,7 +392,7 @@ STUDIES = {
     "linear_auto": ("direct against AMG-CG on whole runs (where linear = \"auto\" switches)",
                     "bench/bench_auto.py", ()),
     "amg_scaling": ("AMG-CG against problem size, one tangent of the Fig. 7 cell, hex8 Q1/P0",
-                    "bench/bench_amg_scaling.py", ("--refine", "1", "2", "4", "8")),
+                    "bench/bench_amg_scaling.py", ("--refine", "1", "2", "3", "6", "11")),
     "stability_cost": ("cost of the per-step stability check: CPU time with it on over off, tangents assembled "
                        "and reused", "bench/bench_stability.py", ()),
     "stepping": ("Newton's stepping on extreme cells: the energy line search against the residual rule",
@@ -566,11 +566,37 @@ def render_scaling(rows: list[dict]) -> list[str]:
             for r in rows]
     if len(rows) >= 2:
         a, b = rows[0], rows[-1]
+        peak = ("the peak memory of each size is its peak resident memory above the process's at its start"
+                if all(r.get("peak_of") == "size" for r in rows) else
+                "all sizes run in one process: the peak memory per unknown is the process's peak so far over that "
+                "size's unknowns")
         out += ["", f"From {a['unknowns']} to {b['unknowns']} unknowns: CG iterations × "
                 f"{b['iterations'] / a['iterations']:.2f}, V-cycle CPU per unknown × "
-                f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} (all sizes run in one process: the peak "
-                "memory per unknown is the process's peak so far over that size's unknowns)."]
+                f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} ({peak})."]
+    if len(rows) >= 3:
+        out[-1] += " " + scaling_target(rows[-3:])
     return out
+
+
+def scaling_target(rows: list[dict]) -> str:
+    """The AMG scaling target on three sizes (smallest first): CG iterations within ±30 % and
+    V-cycle CPU per unknown within 1.5× of the smallest's, memory per unknown reported."""
+    n = [r["unknowns"] for r in rows]
+    it = [r["iterations"] / rows[0]["iterations"] for r in rows]
+    cyc = [r["ns_per_unknown_vcycle"] / rows[0]["ns_per_unknown_vcycle"] for r in rows]
+    met = {True: "met", False: "not met"}
+
+    def join(xs, fmt):
+        return ", ".join(format(x, fmt) for x in xs)
+
+    apart = " and ".join(f"× {q / p:.1f}" for p, q in zip(n, n[1:]))
+    peak = join([r["peak_B_per_unknown"] / 1e3 for r in rows], ".1f")
+    hier = join([r["hierarchy_B_per_unknown"] / 1e3 for r in rows], ".1f")
+    return (f"Over the last three sizes ({join(n, 'd')} unknowns, {apart} apart), against the smallest: CG "
+            f"iterations × {join(it[1:], '.2f')} (aim within ±30 %: {met[all(0.7 <= x <= 1.3 for x in it)]}), "
+            f"V-cycle CPU per unknown × {join(cyc[1:], '.2f')} (aim within 1.5×: "
+            f"{met[all(1 / 1.5 <= x <= 1.5 for x in cyc)]}); peak memory {peak} kB per unknown, of it the "
+            f"hierarchy {hier} kB.")
 
 
 def render_stability_cost(rows: dict) -> list[str]:
