@@ -282,3 +282,44 @@ def test_a_coarse_solver_with_options_the_validator_accepts_solves(model, coarse
     assert info["status"] == "ok", info
     xd, _ = DirectSolver().solve(K, cons, b)
     assert np.linalg.norm(x - xd) <= 1e-7 * np.linalg.norm(xd)
+
+
+def test_strength_is_skipped_only_where_nothing_reads_it():
+    """Levels with predefined aggregation and Jacobi (unfiltered) or Richardson smoothing get no
+    strength matrix; the levels below keep the user's, level by level; any other smoother or
+    aggregation keeps it everywhere."""
+    from gelkit_builtins.fe.amg import strength_where_used
+
+    sym, ev = ("symmetric", {"theta": 0.0}), ("evolution", {})
+    pre = ("predefined", {"AggOp": None})
+    jac = ("jacobi", {"omega": 4.0 / 3.0})
+    assert strength_where_used(sym, [pre, pre, "standard"], jac) == [None, None, sym]
+    assert strength_where_used([ev, sym], [pre, "standard"], jac) == [None, sym]
+    assert strength_where_used([ev, sym, ev], [pre, pre], "richardson") == [None, None, ev]
+    assert strength_where_used(sym, "standard", jac) == sym
+    assert strength_where_used(sym, [pre, "standard"], ("energy", {})) == sym
+    assert strength_where_used(sym, [pre, "standard"], ("jacobi", {"filter_entries": True})) == sym
+    assert strength_where_used(sym, [pre, pre, "standard"], [jac, ("energy", {})]) == [None, sym]
+
+
+def test_hierarchy_without_the_unused_strength_matrix_is_the_same(model, monkeypatch):
+    """The hierarchy (A, P, R of every level) on the capped cell is the one pyamg builds with the
+    strength matrix computed on every level (its random spectral-radius estimate seeded alike)."""
+    from gelkit_builtins.fe import amg as amg_mod
+    from gelkit_builtins.fe.linsolve import reduce_blocks
+
+    K, cons, X = _capped_tangent(model, 0)
+    K_uu = reduce_blocks(K, cons)[0]
+    levels = []
+    for skip in (True, False):
+        if not skip:
+            monkeypatch.setattr(amg_mod, "strength_where_used", lambda strength, aggregate, smooth: strength)
+        np.random.seed(3)
+        solver = AMGSolver(points=X)
+        solver.setup(K_uu, cons)
+        levels.append(solver.ml.levels)
+    assert len(levels[0]) == len(levels[1]) >= 2
+    for a, b in zip(*levels):
+        for name in ("A", "P", "R"):
+            if getattr(a, name, None) is not None:
+                assert abs(getattr(a, name) - getattr(b, name)).max() == 0.0

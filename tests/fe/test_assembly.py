@@ -119,3 +119,38 @@ def test_pressure_basis_is_orthonormal_and_reproduces_linear_fields(rng):
     np.testing.assert_allclose(asm._project(lin, slice(None)), lin, atol=1e-12)
     quad = X[0] ** 2
     assert np.abs(asm._project(quad, slice(None)) - quad).max() > 1e-4  # a proper projection
+
+
+@pytest.mark.parametrize("element,formulation", CASES)
+def test_pattern_from_the_node_graph_is_the_global_pattern_and_assembles_the_cell_sum(model, rng, element,
+                                                                                     formulation):
+    """The CSR pattern built from the node graph chunk by chunk (Assembler._build_pattern) is the
+    one-shot pattern of all cells' (3 n_a)^2 DOF pairs, every cell entry sits at its (row, column),
+    and the tangent is the plain sum of the cell blocks; cells shuffled and small chunks, so the
+    chunks' data ranges overlap."""
+    sp = pytest.importorskip("scipy.sparse")
+    mesh = box_mesh((3, 2, 2), size=(1.0, 1.3, 0.8), element=element)
+    mesh.points[:] += 0.03 * rng.standard_normal(mesh.points.shape)
+    mesh.cells[:] = mesh.cells[rng.permutation(mesh.n_cells)]
+    asm = Assembler(mesh, GelMaterial(model, GaussianNetwork(NV_VM), PHI_I), formulation, chunk=5)
+    n, n_c = asm.n_dof, mesh.n_cells
+    dof_cA = asm.dof_aic.reshape(-1, n_c).T
+    nA = dof_cA.shape[1]
+    rows, cols = np.repeat(dof_cA, nA, axis=1), np.tile(dof_cA, nA)
+    ref = sp.csr_matrix((np.ones(rows.size), (rows.ravel(), cols.ravel())), shape=(n, n))
+    ref.sum_duplicates()
+    ref.sort_indices()
+    np.testing.assert_array_equal(asm.indptr, ref.indptr)
+    np.testing.assert_array_equal(asm.indices, ref.indices)
+    assert asm.nnz == ref.nnz and asm.indices.dtype == np.int32 and not asm.indices.flags.writeable
+    lo_c = np.concatenate([np.full(sl.stop - sl.start, lo) for sl, (lo, _) in zip(asm._slices, asm._ranges)])
+    pos = asm.map_cE + lo_c[:, None]
+    np.testing.assert_array_equal(np.repeat(np.arange(n), np.diff(asm.indptr))[pos], rows)
+    np.testing.assert_array_equal(asm.indices[pos], cols)
+    u = 0.03 * rng.standard_normal(n)
+    _, K = asm.residual(u, 0.56)
+    dense = np.zeros((n, n))
+    for sl in asm._slices:
+        np.add.at(dense, (rows[sl], cols[sl]), asm._cell_arrays(u, 0.56, sl, True)[1].reshape(len(rows[sl]), -1))
+    np.testing.assert_allclose(K.toarray(), dense, rtol=0, atol=1e-13 * np.abs(dense).max())
+    assert np.shares_memory(K.indices, asm.indices)   # no copy of the pattern per tangent
