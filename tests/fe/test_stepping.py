@@ -70,6 +70,42 @@ def test_a_grown_step_with_an_indefinite_predictor_is_cut_at_once(model, grown):
         assert all(scripted.calls) and len(scripted.calls) >= 2
 
 
+class _UphillKrylov:
+    """Wraps a real linear solver as an iterative one (``iterations`` > 0) whose direction of the
+    first ``bad`` solves is reversed, so not a descent direction, as an inexact Krylov solve of a
+    nearly singular tangent may be; ``solve_exact`` is the wrapped exact solve."""
+
+    def __init__(self, inner, bad):
+        self.inner, self.bad, self.exact_calls = inner, bad, 0
+
+    def new_step(self):
+        self.inner.new_step()
+
+    def solve(self, K, cons, rhs, rtol=None, indefinite_ok=True):
+        x, info = self.inner.solve(K, cons, rhs, rtol=rtol)
+        self.bad -= 1
+        return (-x if self.bad >= 0 else x), {**info, "method": "amg-cg", "iterations": 7}
+
+    def solve_exact(self, K, cons, rhs):
+        self.exact_calls += 1
+        return self.inner.solve(K, cons, rhs)
+
+
+@pytest.mark.parametrize("line_search", ["energy", "residual"])
+def test_a_failed_line_search_on_a_krylov_direction_is_retried_with_the_exact_one(model, line_search):
+    """Where the line search finds no decrease along an iterative direction, Newton re-solves
+    the tangent exactly and goes on (the state is the one of the exact solver throughout); a
+    direct direction that fails is not re-solved."""
+    cons, lin, newton = _direct_newton(model)
+    newton.opt.line_search = line_search
+    q_ref, _ = newton.solve_at(np.zeros(cons.n_q), CHI_I + 0.004, check=False)
+    newton.lin = wrapped = _UphillKrylov(lin, bad=1)
+    q, hist = newton.solve_at(np.zeros(cons.n_q), CHI_I + 0.004, check=False)
+    assert wrapped.exact_calls == 1 and newton.counters["exact_resolves"] == 1
+    assert hist["residual"][-1] < newton.opt.tol
+    assert np.abs(q - q_ref).max() < 1e-8 * max(np.abs(q_ref).max(), 1.0)
+
+
 def test_fail_fast_cuts_a_grown_step_whose_line_search_stalls(model):
     """A grown step whose line search has to cut below 1/4 is given up (and then halved by the
     stepper) rather than ground through; without fail_fast the same step is ground through."""
@@ -213,11 +249,28 @@ def test_thin_end_gap_converges_within_its_iteration_budget():
     """Capped fiber with a thin end gap (L/l = 1.02, D/d = 5; hex8 Q1/P0 level 0, l = 30 nm, the
     coarse variant of bench/bench_stepping.py): the energy line search, with the secant predictor
     shortened to the fraction-to-boundary length, converges along the whole path without
-    line-search cuts (measured: 6 steps, 49 Newton iterations, 0 cuts, 0 cut-backs; the residual
-    rule 9 steps, 57 iterations, 14 cuts; 64 iterations when an inadmissible predictor is
-    dropped instead), to the answer of the residual rule."""
+    line-search cuts (measured: 6 steps, 43 Newton iterations, 2 cuts, 0 cut-backs; 49
+    iterations when Armijo alone accepts a trial near the admissibility boundary whose residual
+    rises (``boundary_residual_growth = inf``); the residual rule 9 steps, 57 iterations, 14 cuts;
+    64 iterations when an inadmissible predictor is dropped instead), to the answer of the
+    residual rule."""
     geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex8")
     it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
-    assert it["newton"] <= 56 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 1
+    assert it["newton"] <= 46 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 1
     _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
     assert A == pytest.approx(A_res, abs=1e-9)
+
+
+@pytest.mark.slow
+def test_thin_end_gap_hex27_is_not_held_at_the_admissibility_boundary():
+    """The thin end gap on hex27 Q2/P1 (l = 30 nm, level 0, direct solver; about 50 s CPU):
+    Armijo alone accepted trials at 99 % of a Gauss point's distance to J = phi0 whose residual
+    rose 3-60-fold, and the residual-growth cap then cut the step back (measured: 46 steps, 297
+    Newton iterations, 22 cut-backs). With such a trial also required not to raise the residual
+    (backing off to the residual rule's power-of-2 step): 18 steps, 155 iterations, 4 cut-backs
+    (residual rule: 15, 130, 4); the answer is the residual rule's."""
+    geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex27")
+    it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
+    assert it["cutbacks"] <= 8 and it["newton"] <= 200
+    _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
+    assert A == pytest.approx(A_res, abs=1e-8)

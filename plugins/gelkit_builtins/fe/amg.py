@@ -324,6 +324,19 @@ class AMGSolver(LinearSolver):
             self.ml = None
 
     # ------------------------------------------------------------------ solve
+    #: largest system :meth:`solve_exact` factorises (SuperLU); above it, a Krylov solve at 1e-12
+    exact_max_dofs = 60_000
+
+    def solve_exact(self, K, cons, rhs):
+        """The exact direction, where Newton's line search failed on an iterative one: SuperLU
+        when ``fallback`` allows it and the system has at most ``exact_max_dofs`` unknowns, else
+        CG/GMRES at relative tolerance 1e-12."""
+        if self.fallback and len(rhs) <= self.exact_max_dofs:
+            x, info = self._direct.solve(K, cons, rhs)
+            return x, {**info, "method": "direct (re-solve)"}
+        x, info = self.solve(K, cons, rhs, rtol=1e-12, indefinite_ok=True)
+        return x, {**info, "method": f"{info['method']} at 1e-12 (re-solve)"}
+
     def solve(self, K, cons, rhs, rtol=1e-8, indefinite_ok=True):
         """``indefinite_ok=False``: return at once with status 'indefinite' when CG meets
         negative curvature (no GMRES or direct fallback; the caller cuts the load step)."""

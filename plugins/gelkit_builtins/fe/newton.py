@@ -89,6 +89,10 @@ class NewtonOptions:
     boundary_fraction: float = 0.99
     #: Armijo constant c of E(q + a d) <= E(q) + c a R.d
     armijo: float = 1e-4
+    #: a trial of the energy line search beyond half the fraction-to-boundary length (when that
+    #: is < 1) is accepted only if the residual norm is at most this multiple of the current one
+    #: (np.inf: Armijo alone)
+    boundary_residual_growth: float = 1.0
     #: cut a load step back once its Krylov iterations / line-search cuts exceed these
     max_step_krylov: int = 2000
     max_step_line_search_cuts: int = 40
@@ -137,7 +141,7 @@ class Newton:
         self.scale = assembler.force_scale()
         self.hooks = {"before_step": [], "after_iteration": [], "after_step": []}
         self.counters = {"newton": 0, "krylov": 0, "linear_solves": 0, "cutbacks": 0,
-                         "line_search_cuts": 0}
+                         "line_search_cuts": 0, "exact_resolves": 0}
         #: verdicts so far by status ("stable", "unstable", "not checked")
         self.stability_counts: dict[str, int] = {}
         #: where the path first lost stability (set by :meth:`run`), None while it has not
@@ -295,13 +299,29 @@ class Newton:
             if fail_fast and it == 0 and info.get("status") == "indefinite":
                 raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
             if opt.line_search == "energy":
-                qt, rt, alpha, cuts = self._energy_line_search(q, u, R, r, dq, s, hist)
+                def line_search(*a, _d=descent):
+                    return self._energy_line_search(*a, descent=_d)
             else:
-                qt, rt, alpha, cuts = self._residual_line_search(q, r, dq, s, hist)
+                def line_search(q, u, R, r, dq, s, hist):
+                    return self._residual_line_search(q, r, dq, s, hist)
+            qt, rt, alpha, cuts = line_search(q, u, R, r, dq, s, hist)
             step_cuts += cuts
+            if qt is None and not descent and info.get("iterations", 0) > 0 and "direct" not in info.get("method", ""):
+                # an inexact Krylov direction of a nearly singular tangent (unstable branch) may
+                # not be a descent direction, or descend only for tiny steps: solve exactly, retry
+                slope = float(R @ dq)
+                dq, info = self._exact_direction(K, R, hist)
+                qt, rt, alpha, cuts = line_search(q, u, R, r, dq, s, hist)
+                step_cuts += cuts
+                if qt is None:
+                    raise StepFailure(
+                        f"line search found no admissible decrease, neither along the {info['krylov']} "
+                        f"direction (R.d = {slope:+.2g}) nor along the re-solved {info['method']} one "
+                        f"(R.d = {float(R @ dq):+.2g})", hist)
             hist["line_search"].append(alpha)
             if qt is None:
-                raise StepFailure("line search found no admissible decrease", hist)
+                raise StepFailure(f"line search found no admissible decrease along the {info.get('method')} "
+                                  f"direction (R.d = {float(R @ dq):+.2g})", hist)
             if fail_fast and alpha < 0.25:
                 raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
             if step_krylov > opt.max_step_krylov or step_cuts > opt.max_step_line_search_cuts:
@@ -346,12 +366,38 @@ class Newton:
             shift = 1e-3 if shift == 0.0 else 10 * shift
         return dq, info
 
-    def _energy_line_search(self, q, u, R, r, dq, s, hist):
+    def _exact_direction(self, K, R, hist):
+        """-K^-1 R by the linear solver's exact path (``solve_exact``: AMG's direct fallback where
+        the size allows, else a Krylov solve at 1e-12), after an iterative one failed the line
+        search. ``info["krylov"]`` names the iterative method that failed."""
+        failed = hist["linear"][-1].get("method", "iterative") if hist["linear"] else "iterative"
+        exact = getattr(self.lin, "solve_exact", None)
+        try:
+            if exact is not None:
+                dq, info = exact(K, self.cons, -R)
+            else:
+                dq, info = self.lin.solve(K, self.cons, -R, rtol=1e-12, indefinite_ok=True)
+        except (RuntimeError, np.linalg.LinAlgError) as exc:
+            raise StepFailure(f"linear solve failed ({exc})", hist) from None
+        if not np.all(np.isfinite(dq)):
+            raise StepFailure("linear solve returned a non-finite correction", hist)
+        self.counters["linear_solves"] += 1
+        self.counters["krylov"] += info.get("iterations", 0)
+        self.counters["exact_resolves"] += 1
+        hist["krylov"].append(info.get("iterations", 0))
+        hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
+        return dq, {**info, "krylov": failed}
+
+    def _energy_line_search(self, q, u, R, r, dq, s, hist, descent=False):
         """Armijo backtracking on the energy from the fraction-to-boundary step (module
-        docstring). Returns (q_trial, residual or None, alpha, cuts); q_trial None on failure."""
+        docstring). Returns (q_trial, residual or None, alpha, cuts); q_trial None on failure.
+        A trial beyond half the fraction-to-boundary length a_b < 1 (some Gauss point near its
+        barrier) must also not raise the residual norm (not with ``descent``, which leaves a
+        saddle and so raises it)."""
         opt, asm = self.opt, self.asm
         du = self.cons.T @ dq
         alpha = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
+        near = 0.5 * alpha if alpha < 1.0 and not descent else np.inf
         slope = float(R @ dq)
         E0 = asm.energy(u, s)
         resolvable = slope < 0 and abs(alpha * slope) > 1e-10 * max(abs(E0), 1e-300)
@@ -364,10 +410,20 @@ class Newton:
                 if resolvable:
                     Et = asm.energy(ut, s)
                     if Et <= E0 + opt.armijo * alpha * slope:
-                        return qt, None, alpha, cuts
+                        if alpha <= near:
+                            return qt, None, alpha, cuts
+                        _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
+                        rt = np.linalg.norm(Rt) / self.scale
+                        if rt <= opt.boundary_residual_growth * r:
+                            return qt, rt, alpha, cuts
+                        Et = np.inf  # near the barrier with a rising residual: back off
                     # minimiser of the quadratic through E0, slope and Et, kept in [0.1, 0.5] alpha
-                    a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
-                    a_new = float(np.clip(a_new, 0.1 * alpha, 0.5 * alpha))
+                    if np.isfinite(Et):
+                        a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
+                        a_new = float(np.clip(a_new, 0.1 * alpha, 0.5 * alpha))
+                    else:  # the residual rule's trial: the largest power of 2 below, else half
+                        p2 = 2.0 ** np.floor(np.log2(alpha))
+                        a_new = float(p2 if p2 < alpha else 0.5 * alpha)
                 else:
                     _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
                     rt = np.linalg.norm(Rt) / self.scale
