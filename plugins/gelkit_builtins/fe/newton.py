@@ -12,10 +12,21 @@ fraction-to-boundary length min(1, a_max), a_max the largest step that keeps eve
 admissible (J > phi0, i.e. phi < 1; theta > phi0 and J > 0 for the mixed elements) with at most
 ``boundary_fraction`` of each point's distance to the boundary used up, computed directly from
 the cubic det(F + a dF) (:meth:`Assembler.max_step`); it then backtracks (quadratic
-interpolation) until Armijo's condition E(q + a d) <= E(q) + c a R.d holds. Where d is not a
-descent direction (indefinite tangent) or the energy change is below round-off (near
-convergence), a trial is accepted when the residual norm falls instead. ``"residual"`` keeps the
-older rule: halve from a = 1, rejecting inadmissible trials, until the residual norm falls.
+interpolation) until Armijo's condition E(q + a d) <= E(q) + c a R.d holds. Where a_max < 1, a
+trial beyond a_max / 2 (some Gauss point past half its way to the barrier) must also not raise
+the residual norm (``boundary_residual_growth``); failing that, the search backs off to the
+residual rule's trial, the largest power of 2 below. Armijo alone accepted such trials with the
+residual 3-60 times higher, and the residual-growth cap below then cut the load step back
+(thin end gap, hex27 l = 30 nm: 297 Newton iterations and 22 cut-backs, 155 and 4 with the
+check, the residual rule 130 and 4). Descent Newton (``"perturb"``) leaves a saddle, which
+raises the residual: it keeps Armijo alone. Where d is not a descent direction (indefinite
+tangent) or the energy change is below round-off (near convergence), a trial is accepted when
+the residual norm falls instead. ``"residual"`` keeps the older rule: halve from a = 1,
+rejecting inadmissible trials, until the residual norm falls. When either search fails along
+the direction of an iterative (Krylov) solve, the tangent is solved again exactly
+(``solve_exact``: AMG's SuperLU fallback up to ``AMGSolver.exact_max_dofs`` unknowns, else a
+Krylov solve at 1e-12) and the search is retried once: near a singular tangent (an unstable
+branch) an inexact direction may not descend at all.
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
 ``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
 smallest it had (``max_residual_growth``) or whose last ``stall_window`` line-search steps were
