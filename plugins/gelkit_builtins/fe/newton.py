@@ -16,9 +16,9 @@ interpolation) until Armijo's condition E(q + a d) <= E(q) + c a R.d holds. Wher
 trial beyond a_max / 2 (some Gauss point past half its way to the barrier) must also not raise
 the residual norm (``boundary_residual_growth``); failing that, the search backs off to the
 residual rule's trial, the largest power of 2 below. Armijo alone accepted such trials with the
-residual 3-60 times higher, and the residual-growth cap below then cut the load step back
-(thin end gap, hex27 l = 30 nm: 297 Newton iterations and 22 cut-backs, 155 and 4 with the
-check, the residual rule 130 and 4). Descent Newton (``"perturb"``) leaves a saddle, which
+residual several times higher, and the residual-growth cap below then cut the load step back
+(on thin end gaps with hex27 most cut-backs came from this; ``bench/bench_stepping.py`` measures
+both rules). Descent Newton (``"perturb"``) leaves a saddle, which
 raises the residual: it keeps Armijo alone. Where d is not a descent direction (indefinite
 tangent) or the energy change is below round-off (near convergence), a trial is accepted when
 the residual norm falls instead. ``"residual"`` keeps the older rule: halve from a = 1,
