@@ -167,6 +167,38 @@ def test_stop_fails_at_the_onset_keeping_the_stable_steps(onset):
     assert steps[-1]["stimulus"] < ref["stimulus_unstable"]
 
 
+def test_a_step_that_fails_on_the_unstable_branch_says_so_and_what_to_do(onset, monkeypatch):
+    """In "warn" mode a step that fails after the onset (here forced: every Newton solve past it
+    fails) names the branch, where it turned unstable, and the other two modes; before the onset
+    (or in "stop"/"perturb") the message has no such hint."""
+    from gelkit_builtins.fe import newton as nw
+
+    real = nw.Newton._newton
+
+    def fail_past_the_onset(self, q0, s, grown=False, descent=False):
+        if self.stability_lost is not None:
+            raise nw.StepFailure("forced failure", {"residual": [1.0]})
+        return real(self, q0, s, grown, descent)
+
+    monkeypatch.setattr(nw.Newton, "_newton", fail_past_the_onset)
+    sc = cell_scene(scene={"nv_vm": 1e-6})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StabilityWarning)
+        with pytest.raises(ConvergenceError, match="forced failure") as ei:
+            sc.run(None)
+    msg = str(ei.value)
+    s_hi = onset.result.stats["stability"]["lost"]["stimulus_unstable"]
+    assert "unstable branch since chi = " in msg and f"{s_hi:.8g}" in msg
+    assert "on_unstable = 'perturb'" in msg and "'stop'" in msg
+    bare = nw.Newton.__new__(nw.Newton)  # the hint alone: none before the onset or off "warn"
+    bare.opt, bare.stimulus_name, bare.stability_lost = nw.NewtonOptions(), "chi", None
+    assert bare._unstable_branch_hint() == ""
+    bare.stability_lost = {"stimulus_unstable": s_hi}
+    assert "turning point" in bare._unstable_branch_hint()
+    bare.opt.on_unstable = "perturb"
+    assert bare._unstable_branch_hint() == ""
+
+
 def test_perturb_reports_both_energies_at_the_onset(onset):
     sc = cell_scene(scene={"nv_vm": 1e-6}, solver={"on_unstable": "perturb"})
     with pytest.warns(StabilityWarning, match="lower-energy branch") as caught:

@@ -541,7 +541,8 @@ class Newton:
                         f"load step {len(steps)} failed: {e.reason} (relative residual {res[-1]:.3g} after "
                         f"{len(res) - 1} Newton iteration(s)); {why}. Reached {name} = "
                         f"{stimulus(t):.10g} (t = {t:.6g} of the path {stimulus(0.0):.10g} -> {stimulus(1.0):.10g}); "
-                        f"the last attempt aimed at {name} = {s:.10g}. {len(steps)} finished step(s) are kept.",
+                        f"the last attempt aimed at {name} = {s:.10g}. {len(steps)} finished step(s) are kept."
+                        + self._unstable_branch_hint(),
                         step=len(steps), stimulus=s, reached=stimulus(t),
                         history={"failures": failures, "steps": steps}, locate=False) from None
                 continue
@@ -560,6 +561,19 @@ class Newton:
         return steps
 
     # ------------------------------------------------------------------ unstable states
+    def _unstable_branch_hint(self) -> str:
+        """What a step failure on an unstable branch ("warn" carried on along it) most likely is,
+        and what to do: the branch may turn back in the stimulus (no equilibrium of it ahead),
+        where the tangent is nearly singular and Newton stalls."""
+        lost = self.stability_lost
+        if lost is None or self.opt.on_unstable != "warn":
+            return ""
+        return (f" The path had been on an unstable branch since {self.stimulus_name} = "
+                f"{lost['stimulus_unstable']:.8g} (on_unstable = 'warn' follows it); near a turning point of "
+                f"that branch there is no equilibrium of it ahead and the tangent is nearly singular. "
+                f"on_unstable = 'perturb' follows the lower-energy stable branch instead, and 'stop' ends the "
+                f"run where stability is lost.")
+
     def _on_unstable(self, stimulus, t, q, t_new, q_new, hist, steps):
         """An accepted step came out unstable: locate the onset (first time), then warn, stop or
         perturb (``on_unstable``). Returns the state and history to accept."""
