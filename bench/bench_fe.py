@@ -7,6 +7,9 @@ Cells (phi_i = 0.125, alpha0 = 0.8, Nv/Vm = 1e-4, constant chi):
 - ``through_Dd3``: the Fig. 5 cell at D/d = 3 (d = 10 nm, L = l = 30 nm), hex27 full
   integration; reference A = 1.3416052, the Richardson value of its hex27 convergence study.
 
+The Fig. 7 cell runs at the Newton tolerance of ``cases/fig7_aspect_ratio.toml`` (read from it),
+the Fig. 5 cell at the solver's default.
+
 Every configuration (mesh x solver settings) runs in its own Python process, so the numbers
 include what a user waits for: ``process`` is the wall time of the whole process (imports, mesh,
 solve), ``solve`` the solver alone, ``cpu`` the CPU time of the whole process, ``MB`` its peak
@@ -45,6 +48,8 @@ GEOMETRY = {
 #: Richardson references of A (module docstring)
 A_REF = {"through_Dd3": 1.3416052, "capped_ld20": 1.2555179}
 FORMULATION = {"through_Dd3": "full", "capped_ld20": "mixed"}
+#: the shipped case whose Newton tolerance a cell is run at (the other cell: the solver's default)
+TOL_CASE = {"capped_ld20": "fig7_aspect_ratio.toml"}
 
 RUN = {"reuse_hierarchy": "run"}
 PMG = {"reuse_hierarchy": "run", "amg": {"p_multigrid": True}}
@@ -90,6 +95,17 @@ MESH_LABEL = {json.dumps(m, sort_keys=True): lab for lab, m in
                ("r2 n_gap2", {**R2, "n_gap": 2}))}
 
 
+def case_tol(case: str) -> dict:
+    """``{"tol": ...}`` of the shipped case the cell stands for (``TOL_CASE``), else ``{}``."""
+    if case not in TOL_CASE:
+        return {}
+    import tomllib
+
+    text = (Path(__file__).resolve().parents[1] / "cases" / TOL_CASE[case]).read_text()
+    tol = tomllib.loads(text).get("solver", {}).get("tol")
+    return {} if tol is None else {"tol": tol}
+
+
 def child(spec: dict) -> dict:
     """One configuration in this process (``--child``): imports, mesh, solve; JSON-ready numbers."""
     import resource
@@ -106,7 +122,8 @@ def child(spec: dict) -> dict:
     chi = (float(chi_free(phi_i, nv_vm)), float(chi_free(phi_i / alpha0**3, nv_vm)))
     mesh = FiberCell(FiberCell.Params(**{"element": "hex27", **GEOMETRY[spec["case"]], **spec["mesh"]})).build()
     problem = CellProblem(mesh, ConstantChi(), nv_vm, phi_i, chi, options={"name": "bench"})
-    params = {"formulation": spec.get("formulation", FORMULATION[spec["case"]]), **spec["solver"]}
+    params = {"formulation": spec.get("formulation", FORMULATION[spec["case"]]), **case_tol(spec["case"]),
+              **spec["solver"]}
     solver = HexFESolver(HexFESolver.Params(**params))
     run = None
     if spec.get("out"):
