@@ -58,7 +58,7 @@ class DirectSolver(LinearSolver):
             lu = None
         if lu is not None and np.array_equal(lu.perm_r, lu.perm_c):
             t2 = time.perf_counter()
-            x = self._solve(A, lu, rhs)
+            x = A.factor_solve(lu)[0](rhs)
             res = np.linalg.norm(A.matvec(x) - rhs) / max(np.linalg.norm(rhs), 1e-300)
             factor_time, solve_time = t2 - t1, time.perf_counter() - t2
             if np.isfinite(res) and res <= self.max_residual:
@@ -69,7 +69,7 @@ class DirectSolver(LinearSolver):
             t2 = time.perf_counter()
             lu = spla.splu(K_uu, permc_spec=self.permc_spec)
             t3 = time.perf_counter()
-            x = self._solve(A, lu, rhs)
+            x = A.factor_solve(lu)[0](rhs)
             factor_time += t3 - t2
             solve_time += time.perf_counter() - t3
             res = np.linalg.norm(A.matvec(x) - rhs) / max(np.linalg.norm(rhs), 1e-300)
@@ -80,14 +80,3 @@ class DirectSolver(LinearSolver):
         return x, {"method": "direct", "iterations": 0, "status": "ok", "residual": float(res),
                    "symmetric": self.factor is not None,
                    "reduce_time": t1 - t0, "factor_time": factor_time, "solve_time": solve_time}
-
-    @staticmethod
-    def _solve(A, lu, rhs):
-        n_u = A.n_u
-        if not A.n_m:
-            return lu.solve(rhs)
-        Z = lu.solve(A.K_um.toarray())
-        S = A.K_mm - A.K_mu @ Z
-        yu = lu.solve(rhs[:n_u])
-        xm = np.linalg.solve(S, rhs[n_u:] - A.K_mu @ yu)
-        return np.concatenate([yu - Z @ xm, xm])

@@ -102,6 +102,25 @@ class Bordered:
             return np.concatenate([yu, ym])
         return yu
 
+    def factor_solve(self, lu, symmetric_schur: bool = False):
+        """(solve, S): ``solve(b)`` = A^-1 b with K_uu factorised as ``lu`` (``lu.solve``) and the
+        macroscopic DOFs by the Schur complement S = K_mm - K_mu K_uu^-1 K_um (made once here,
+        symmetrised with ``symmetric_schur``); S is None without macroscopic DOFs."""
+        if not self.n_m:
+            return lu.solve, None
+        n_u, K_mu = self.n_u, self.K_mu
+        Z = lu.solve(self.K_um.toarray())
+        S = self.K_mm - K_mu @ Z
+        if symmetric_schur:
+            S = 0.5 * (S + S.T)
+
+        def solve(b):
+            yu = lu.solve(b[:n_u])
+            xm = np.linalg.solve(S, b[n_u:] - K_mu @ yu)
+            return np.concatenate([yu - Z @ xm, xm])
+
+        return solve, S
+
     def matrix(self):
         if not self.n_m:
             return self.K_uu.tocsc()

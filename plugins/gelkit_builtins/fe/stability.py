@@ -30,6 +30,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse.linalg as spla
 
+from gelkit_builtins.fe.linsolve import Bordered, reduce_blocks
+
 #: verdicts written to the cell CSV's ``stability`` column
 STABLE, UNSTABLE, NOT_CHECKED = "stable", "unstable", "not checked"
 #: up to this many unknowns the smallest eigenvalue comes from a dense eigensolver, above from
@@ -76,18 +78,12 @@ class StabilityVerdict:
         return cls(NOT_CHECKED, reason=reason)
 
 
-class _Reduced:
-    """T^T K T as blocks (K_uu, K_um, K_mm) with its diagonal; matvec on the whole vector."""
+class _Reduced(Bordered):
+    """T^T K T as symmetrised blocks (K_uu, K_um, K_mm, :class:`Bordered`) with its diagonal."""
 
     def __init__(self, K, cons):
-        from gelkit_builtins.fe.linsolve import reduce_blocks
-
         K_uu, K_um, K_mm = reduce_blocks(K, cons)
-        self.K_uu = (0.5 * (K_uu + K_uu.T)).tocsc()
-        self.K_um = K_um.tocsc()
-        self.K_mu = self.K_um.T.tocsr()  # made once: a matvec would transpose K_um every time
-        self.K_mm = 0.5 * (K_mm + K_mm.T)
-        self.n_u, self.n_m = self.K_uu.shape[0], self.K_mm.shape[0]
+        super().__init__((0.5 * (K_uu + K_uu.T)).tocsc(), K_um.tocsc(), 0.5 * (K_mm + K_mm.T))
         diag = np.concatenate([self.K_uu.diagonal(), np.diag(self.K_mm)])
         # a non-positive diagonal entry already proves K indefinite; scale by |d| (kept > 0)
         self.d = np.maximum(np.abs(diag), 1e-300 + 1e-14 * np.abs(diag).max())
@@ -96,14 +92,6 @@ class _Reduced:
     @property
     def n(self):
         return self.n_u + self.n_m
-
-    def matvec(self, x):
-        x = np.asarray(x)
-        xu, xm = x[: self.n_u], x[self.n_u:]
-        yu = self.K_uu @ xu
-        if not self.n_m:
-            return yu
-        return np.concatenate([yu + self.K_um @ xm, self.K_mu @ xu + self.K_mm @ xm])
 
     def dense(self):
         A = np.zeros((self.n, self.n))
@@ -151,23 +139,12 @@ def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
     if lu is None:
         return lobpcg_check(K, cons, reason="the symmetric factorisation pivoted off the diagonal")
     neg = int((lu.U.diagonal() <= 0).sum())
-    Z = S = None
-    if R.n_m:
-        Z = lu.solve(R.K_um.toarray())
-        S = R.K_mm - R.K_mu @ Z
-        S = 0.5 * (S + S.T)
+    solve, S = R.factor_solve(lu, symmetric_schur=True)  # (T^T K T)^-1 b by the block factorisation
+    if S is not None:
         neg += int((np.linalg.eigvalsh(S) <= 0).sum())
     status = UNSTABLE if neg else STABLE
     if not eigen:
         return StabilityVerdict(status, None, neg, "inertia")
-    n_u = R.n_u
-
-    def solve(b):  # (T^T K T)^-1 b by the block factorisation
-        if not R.n_m:
-            return lu.solve(b)
-        yu = lu.solve(b[:n_u])
-        xm = np.linalg.solve(S, b[n_u:] - R.K_mu @ yu)
-        return np.concatenate([yu - Z @ xm, xm])
 
     s = R.s
     if R.n <= DENSE_MAX:
