@@ -309,20 +309,14 @@ class Newton:
             step_krylov += info.get("iterations", 0)
             if fail_fast and it == 0 and info.get("status") == "indefinite":
                 raise StepFailure("indefinite tangent at the predictor of a grown step", hist)
-            if opt.line_search == "energy":
-                def line_search(*a, _d=descent):
-                    return self._energy_line_search(*a, descent=_d)
-            else:
-                def line_search(q, u, R, r, dq, s, hist):
-                    return self._residual_line_search(q, r, dq, s, hist)
-            qt, rt, alpha, cuts = line_search(q, u, R, r, dq, s, hist)
+            qt, rt, alpha, cuts = self._line_search(q, u, R, r, dq, s, hist, descent)
             step_cuts += cuts
             if qt is None and not descent and info.get("iterations", 0) > 0 and "direct" not in info.get("method", ""):
                 # an inexact Krylov direction of a nearly singular tangent (unstable branch) may
                 # not be a descent direction, or descend only for tiny steps: solve exactly, retry
                 slope = float(R @ dq)
                 dq, info = self._exact_direction(K, R, hist)
-                qt, rt, alpha, cuts = line_search(q, u, R, r, dq, s, hist)
+                qt, rt, alpha, cuts = self._line_search(q, u, R, r, dq, s, hist, descent)
                 step_cuts += cuts
                 if qt is None:
                     raise StepFailure(
@@ -358,16 +352,7 @@ class Newton:
         diag = None
         for _ in range(8 if descent else 1):
             Ks = K if shift == 0.0 else K + shift * diag
-            try:
-                dq, info = self.lin.solve(Ks, self.cons, -R, rtol=rtol, indefinite_ok=indefinite_ok)
-            except (RuntimeError, np.linalg.LinAlgError) as exc:  # e.g. SuperLU: exactly singular
-                raise StepFailure(f"linear solve failed ({exc})", hist) from None
-            if not np.all(np.isfinite(dq)):
-                raise StepFailure("linear solve returned a non-finite correction", hist)
-            self.counters["linear_solves"] += 1
-            self.counters["krylov"] += info.get("iterations", 0)
-            hist["krylov"].append(info.get("iterations", 0))
-            hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
+            dq, info = self._linear_solve(self.lin.solve, Ks, R, hist, rtol=rtol, indefinite_ok=indefinite_ok)
             if not descent or R @ dq < 0:
                 break
             import scipy.sparse as sp
@@ -383,21 +368,33 @@ class Newton:
         search. ``info["krylov"]`` names the iterative method that failed."""
         failed = hist["linear"][-1].get("method", "iterative") if hist["linear"] else "iterative"
         exact = getattr(self.lin, "solve_exact", None)
+        if exact is not None:
+            dq, info = self._linear_solve(exact, K, R, hist)
+        else:
+            dq, info = self._linear_solve(self.lin.solve, K, R, hist, rtol=1e-12, indefinite_ok=True)
+        self.counters["exact_resolves"] += 1
+        return dq, {**info, "krylov": failed}
+
+    def _linear_solve(self, solve, K, R, hist, **kw):
+        """-K^-1 R by ``solve(K, cons, -R, **kw)``, counted in the counters and ``hist``; a failed
+        solve (e.g. SuperLU: exactly singular) or a non-finite correction fails the step."""
         try:
-            if exact is not None:
-                dq, info = exact(K, self.cons, -R)
-            else:
-                dq, info = self.lin.solve(K, self.cons, -R, rtol=1e-12, indefinite_ok=True)
+            dq, info = solve(K, self.cons, -R, **kw)
         except (RuntimeError, np.linalg.LinAlgError) as exc:
             raise StepFailure(f"linear solve failed ({exc})", hist) from None
         if not np.all(np.isfinite(dq)):
             raise StepFailure("linear solve returned a non-finite correction", hist)
         self.counters["linear_solves"] += 1
         self.counters["krylov"] += info.get("iterations", 0)
-        self.counters["exact_resolves"] += 1
         hist["krylov"].append(info.get("iterations", 0))
         hist["linear"].append({k: v for k, v in info.items() if k != "cg_history"})
-        return dq, {**info, "krylov": failed}
+        return dq, info
+
+    def _line_search(self, q, u, R, r, dq, s, hist, descent):
+        """The line search ``line_search`` names (module docstring)."""
+        if self.opt.line_search == "energy":
+            return self._energy_line_search(q, u, R, r, dq, s, hist, descent=descent)
+        return self._residual_line_search(q, r, dq, s, hist)
 
     def _energy_line_search(self, q, u, R, r, dq, s, hist, descent=False):
         """Armijo backtracking on the energy from the fraction-to-boundary step (module
