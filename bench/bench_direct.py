@@ -27,9 +27,16 @@ analyses every tangent costs), ``ratio 22`` the same over factor alone (what it 
 pattern's analysis is kept for a run: the tangent's sparsity pattern does not change); ``res`` the
 relative residual of the bordered system; ``neg`` the number of negative eigenvalues of K_uu
 counted by the factorisation. The machine may be loaded: compare the ratios of one invocation.
-Run (pypardiso installed: ``pip install gelkit[pardiso]``):
+
+``--runs``: whole contraction runs instead (``RUNS``: capped l/d = 20 cells, hex8 and hex27, the
+shipped Fig. 7 mesh among them; through-fiber D/d = 3 cells, z-invariant), ``linear = "direct"``
+against ``linear = "pardiso"`` (what gelkit's PardisoSolver does: the analysis kept for the run),
+each in its own single-threaded process (bench_fe.spawn): CPU time of the process, the ratio
+direct/pardiso (> 1: PARDISO wins) and |dA|. ``AUTO_PARDISO_MIN_DOFS`` in fe/solver.py is set
+from these. Run (pypardiso installed: ``pip install gelkit[pardiso]``):
 
     PYTHONPATH=.:plugins python bench/bench_direct.py [--cells fig7 fig6 fig5] [--repeat 3]
+    PYTHONPATH=.:plugins python bench/bench_direct.py --runs
 """
 
 from __future__ import annotations
@@ -209,13 +216,49 @@ def measure(cell: str, repeat: int) -> list[dict]:
     return rows
 
 
+#: whole runs (``--runs``): (bench_fe cell, element, formulation, mesh); the shipped Fig. 7 mesh among them
+RUNS = [("capped_ld20", "hex8", "mixed", {"level": 0}), ("capped_ld20", "hex8", "mixed", {"level": 1}),
+        ("capped_ld20", "hex27", "mixed", {"level": 0, "n_arc": 1}), ("capped_ld20", "hex27", "mixed", {"level": 0}),
+        ("capped_ld20", "hex27", "mixed", {"n_arc": 1, "n_fiber": 3, "refine": 2, "n_gap": 2}),
+        ("through_Dd3", "hex27", "full", {"level": 1}), ("through_Dd3", "hex27", "full", {"level": 2}),
+        ("through_Dd3", "hex27", "full", {"level": 3})]
+
+
+def runs() -> list[dict]:
+    """Whole contraction runs with ``linear = "direct"`` and ``linear = "pardiso"``, each in its
+    own single-threaded process (bench_fe.spawn): process CPU time, pardiso/direct ratio, |dA|."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import bench_fe
+
+    out = []
+    print(f"{'cell':12} {'element':7} {'mesh':46} {'unknowns':>8} {'direct cpu':>10} {'pardiso cpu':>11} "
+          f"{'ratio':>6} {'|A_d - A_p|':>11}", flush=True)
+    for case, element, formulation, mesh in RUNS:
+        spec = {"case": case, "mesh": {**mesh, "element": element}, "formulation": formulation}
+        d = bench_fe.spawn({**spec, "solver": {"linear": "direct"}})
+        p = bench_fe.spawn({**spec, "solver": {"linear": "pardiso"}})
+        if "failed" in d or "failed" in p:
+            print(f"{case:12} {element:7} {json.dumps(mesh):46} failed: {d.get('failed') or p.get('failed')}")
+            continue
+        row = {"case": case, "element": element, "mesh": mesh, "unknowns": d["unknowns"], "direct_cpu": d["cpu"],
+               "pardiso_cpu": p["cpu"], "ratio": d["cpu"] / p["cpu"], "dA": abs(d["A"] - p["A"]),
+               "direct_MB": d["MB"], "pardiso_MB": p["MB"]}
+        out.append(row)
+        print(f"{case:12} {element:7} {json.dumps(mesh):46} {row['unknowns']:>8} {d['cpu']:10.2f} {p['cpu']:11.2f} "
+              f"{row['ratio']:6.2f} {row['dA']:11.1e}", flush=True)
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cells", nargs="*", default=list(CELLS), choices=list(CELLS))
     ap.add_argument("--repeat", type=int, default=3, help="factorisations per variant (the fastest is kept)")
+    ap.add_argument("--runs", action="store_true", help="whole runs, direct against pardiso (RUNS), instead")
     ap.add_argument("--json", default=None)
     args = ap.parse_args(argv)
-    rows = [r for cell in args.cells for r in measure(cell, args.repeat)]
+    rows = runs() if args.runs else [r for cell in args.cells for r in measure(cell, args.repeat)]
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -233,7 +233,7 @@ class Newton:
             v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
         else:
             K, lu, source = self._tangent_for(q, s)
-            if self.cons.n_q <= opt.stability_max_dofs or getattr(self.lin, "name", "") == "direct":
+            if self.cons.n_q <= opt.stability_max_dofs or getattr(self.lin, "name", "") in ("direct", "pardiso"):
                 v = st.inertia_check(K, self.cons, lu=lu)
             else:
                 v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)

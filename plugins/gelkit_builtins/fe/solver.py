@@ -37,6 +37,11 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 #: stability check factorises the tangent anyway up to STABILITY_MAX_DOFS, a direct solve shares
 #: that factorisation, which AMG cannot.
 AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
+#: "auto" takes PARDISO (the gelkit[pardiso] extra, fe/pardiso.py) for its direct solves where it
+#: is installed and the cell has at least this many unknowns (per element, nodes per cell, and
+#: "through" for through-fiber cells; absent: never). Set from bench/bench_direct.py: factorisations of
+#: the shipped cells' tangents and whole runs, PARDISO against SuperLU in the same run
+AUTO_PARDISO_MIN_DOFS: dict = {27: 5_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
 #: (hex8 13k, hex27 23k) were all faster direct, the break-even extrapolated beyond this
@@ -175,10 +180,24 @@ class HexFESolver:
         """step growth after an easy step"""
         max_cutbacks: int = Field(12, ge=0, le=50)
         """consecutive halvings of a failing step before giving up"""
-        linear: Literal["auto", "amg", "direct"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
-        """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
-        AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
+        linear: Literal["auto", "amg", "direct", "pardiso"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
+        """linear solver: AMG-CG, SciPy SuperLU, MKL PARDISO (the gelkit[pardiso] extra, fe/pardiso.py),
+        or auto (direct on small or through-fiber cells, see AUTO_DIRECT_MAX_DOFS; PARDISO for it where
+        installed and measured faster, AUTO_PARDISO_MIN_DOFS); from Python also a LinearSolver object
+        (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
+
+        @field_validator("linear")
+        @classmethod
+        def _pardiso_installed(cls, v):
+            if isinstance(v, str) and v == "pardiso":
+                from gelkit_builtins.fe.pardiso import missing
+
+                why = missing()
+                if why:
+                    raise ValueError(f"linear = \"pardiso\" {why}")
+            return v
+
         krylov_maxiter: int = Field(500, ge=1, le=100_000)
         reuse_hierarchy: bool | Literal["step", "run"] = "run"
         """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
@@ -335,6 +354,8 @@ class HexFESolver:
             self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
                 f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
                 f"SuperLU and AMG-CG on {'through-fiber' if through else f'3-D hex{mesh.cells.shape[1]}'} cells"))
+            if kind == "direct":
+                kind = self._auto_pardiso(cons.n_q, through, mesh.cells.shape[1])
         amg = {k: v for k, v in p.amg.model_dump().items()}
         if amg["p_multigrid"] == "auto":
             amg["p_multigrid"] = PMG_ELASTIC and cons_mesh is not mesh
@@ -353,6 +374,25 @@ class HexFESolver:
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
+
+    def _auto_pardiso(self, n_q: int, through: bool, nodes: int) -> str:
+        """"auto" chose a direct solver: "pardiso" where it is installed and measured faster than
+        SuperLU (AUTO_PARDISO_MIN_DOFS), else "direct"; ``linear_choice`` says which and why."""
+        lo = AUTO_PARDISO_MIN_DOFS.get("through" if through else nodes)
+        choice = self.linear_choice
+        if lo is None or n_q < lo:
+            choice["direct_solver"] = (f"SuperLU: PARDISO is not measured faster on {'through-fiber' if through else f'3-D hex{nodes}'} "
+                                f"cells of {n_q} unknowns" + ("" if lo is None else f" (only from {lo})"))
+            return "direct"
+        from gelkit_builtins.fe.pardiso import missing
+
+        why = missing()
+        if why:
+            choice["direct_solver"] = f"SuperLU: PARDISO would be faster from {lo} unknowns here but {why}"
+            return "direct"
+        choice.update(chosen="pardiso", direct_solver=f"PARDISO: installed, and measured faster than SuperLU on "
+                      f"{'through-fiber' if through else f'3-D hex{nodes}'} cells from {lo} unknowns ({n_q} here)")
+        return "pardiso"
 
     def _reduction(self, mesh):
         """The node columns of a through cell solved as its z-invariant problem (None: the full
@@ -448,7 +488,7 @@ class HexFESolver:
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
                         "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,
-                        "reduce": lt.get("reduce", 0.0), "factorisation_setup": lt["setup"] if lin.name == "direct" else 0.0,
+                        "reduce": lt.get("reduce", 0.0), "factorisation_setup": lt["setup"] if lin.name in ("direct", "pardiso") else 0.0,
                         "krylov": lt["solve"] if lin.name == "amg" else 0.0,
                         "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
             "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},

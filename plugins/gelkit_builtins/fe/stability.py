@@ -7,7 +7,8 @@ macroscopic stretches), is positive definite. Two methods, by size:
 
 ``inertia`` (up to the direct-solver sizes): K_uu = P^T L D L^T P by SuperLU with diagonal
     pivots in symmetric mode (perm_r == perm_c is checked: then P K_uu P^T = L U with U = D L^T
-    and the signs of U's diagonal are K_uu's inertia, Sylvester's law); the macroscopic block adds
+    and the signs of U's diagonal are K_uu's inertia, Sylvester's law), or the PARDISO solver's
+    L D L^T where it ran without perturbed pivots (its own count); the macroscopic block adds
     the inertia of its Schur complement S = K_mm - K_mu K_uu^-1 K_um (Haynsworth). The count is
     exact. The smallest eigenvalue is then found by shift-invert Lanczos about 0 with the same
     factors (ARPACK), enough eigenpairs to hold every negative one the inertia counted.
@@ -124,21 +125,34 @@ def _symmetric_ldl(K_uu):
     return lu
 
 
+def negative_pivots(lu) -> int | None:
+    """The number of negative eigenvalues of K_uu from a symmetric factorisation of it: a
+    PARDISO L D L^T reports it (``negative``, with ``exact`` when no pivot was perturbed: see
+    :mod:`gelkit_builtins.fe.pardiso`); a SuperLU one in symmetric mode (perm_r == perm_c) has it
+    as the non-positive entries of U's diagonal. None for any other factorisation."""
+    if hasattr(lu, "negative"):
+        return lu.negative if lu.exact else None
+    if np.array_equal(lu.perm_r, lu.perm_c):
+        return int((lu.U.diagonal() <= 0).sum())
+    return None
+
+
 def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
     """Exact count of the negative eigenvalues of T^T K T (module docstring), and the smallest
-    eigenvalue of the scaled tangent with its mode if ``eigen``. ``lu``: a symmetric-mode
-    SuperLU factorisation of K's block K_uu already made (the direct solver's, perm_r == perm_c),
-    used instead of a new one."""
+    eigenvalue of the scaled tangent with its mode if ``eigen``. ``lu``: a symmetric
+    factorisation of K's block K_uu already made (the direct solver's: SuperLU in symmetric mode
+    with perm_r == perm_c, or PARDISO's with an exact inertia, :func:`negative_pivots`), used
+    instead of a new one; any other is ignored."""
     R = _Reduced(K, cons)
-    if lu is not None and not np.array_equal(lu.perm_r, lu.perm_c):
-        lu = None
-    try:
-        lu = lu if lu is not None else _symmetric_ldl(R.K_uu)
-    except RuntimeError:  # an exactly zero pivot: singular, so not positive definite
-        return StabilityVerdict(UNSTABLE, 0.0, None, "inertia", "the tangent is exactly singular")
-    if lu is None:
-        return lobpcg_check(K, cons, reason="the symmetric factorisation pivoted off the diagonal")
-    neg = int((lu.U.diagonal() <= 0).sum())
+    neg = None if lu is None else negative_pivots(lu)
+    if neg is None:
+        try:
+            lu = _symmetric_ldl(R.K_uu)
+        except RuntimeError:  # an exactly zero pivot: singular, so not positive definite
+            return StabilityVerdict(UNSTABLE, 0.0, None, "inertia", "the tangent is exactly singular")
+        if lu is None:
+            return lobpcg_check(K, cons, reason="the symmetric factorisation pivoted off the diagonal")
+        neg = negative_pivots(lu)
     solve, S = R.factor_solve(lu, symmetric_schur=True)  # (T^T K T)^-1 b by the block factorisation
     if S is not None:
         neg += int((np.linalg.eigvalsh(S) <= 0).sum())
@@ -287,5 +301,5 @@ def material_convexity(asm, u, s) -> dict:
             "max_d2W_dJ2": d2_max, "nonelliptic_points": nonelliptic, "min_acoustic_ratio": q_min}
 
 
-__all__ = ["StabilityVerdict", "inertia_check", "lobpcg_check", "check", "mode_localisation",
+__all__ = ["StabilityVerdict", "negative_pivots", "inertia_check", "lobpcg_check", "check", "mode_localisation",
            "material_convexity", "STABLE", "UNSTABLE", "NOT_CHECKED"]
