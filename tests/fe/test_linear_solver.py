@@ -112,7 +112,7 @@ def test_auto_records_which_solver_it_chose_and_why(model):
 
 
 def test_unknown_linear_solver_names_are_refused():
-    with pytest.raises(ValueError, match="'amg', 'direct' or a LinearSolver"):
+    with pytest.raises(ValueError, match="'amg', 'direct', 'pardiso' or a LinearSolver"):
         make_linear_solver("cholesky")
 
 

@@ -186,3 +186,28 @@ def test_a_solve_above_the_residual_bound_is_redone_by_superlu(monkeypatch):
     assert info["method"] == "pardiso -> direct" and "residual" in info["fallback"]
     assert lin.counts["fallbacks"] == 1
     np.testing.assert_allclose(x, DirectSolver().solve(K, cons, rhs)[0], rtol=1e-10, atol=1e-14)
+
+
+@needs_pardiso
+def test_pardiso_inertia_of_a_shifted_laplacian_matches_its_closed_form():
+    """The 7-point Laplacian on an m^3 grid (Dirichlet) has the eigenvalues
+    sum_i (2 - 2 cos(pi k_i / (m + 1))); shifted by sigma, PARDISO's negative pivots are the
+    count of those below sigma, with one thread and with two."""
+    m, sigma = 10, 0.7
+    L1 = sp.diags([-1.0, 2.0, -1.0], [-1, 0, 1], shape=(m, m))
+    eye = sp.identity(m)
+    A = (sp.kron(sp.kron(L1, eye), eye) + sp.kron(sp.kron(eye, L1), eye) + sp.kron(sp.kron(eye, eye), L1)
+         - sigma * sp.identity(m**3)).tocsr()
+    lam1 = 2 - 2 * np.cos(np.pi * np.arange(1, m + 1) / (m + 1))
+    lam = (lam1[:, None, None] + lam1[None, :, None] + lam1[None, None, :]).ravel() - sigma
+    assert np.abs(lam).min() > 1e-3  # no eigenvalue at the shift
+    U = sp.triu(A, format="csr")
+    U.sort_indices()
+    b = np.ones(m**3)
+    for threads in (1, 2):
+        h = pardiso._Pardiso(threads)
+        h.analyse(U)
+        h.factorise(U.data)
+        f = pardiso._Factor(h)
+        assert f.exact and f.negative == int((lam < 0).sum()) > 0
+        assert np.linalg.norm(A @ f.solve(b) - b) <= 1e-10 * np.linalg.norm(b)

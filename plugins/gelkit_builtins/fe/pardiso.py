@@ -17,13 +17,16 @@ analysis (ordering, elimination tree; PARDISO phase 11) is made once and kept wh
 stays; each tangent then costs one numeric factorisation (phase 22). bench/bench_direct.py
 measures both against SuperLU on the shipped cells' tangents.
 
-PARDISO uses MKL's threads: MKL_NUM_THREADS (which a sweep sets per worker) or MKL's default.
+Threads: MKL_NUM_THREADS where set (a sweep sets it per worker), else one. On the 2-core machine
+gelkit was measured on, two threads took more CPU time and no less wall time than one
+(bench/bench_direct.py), and ``linear = "auto"``'s choice is measured single-threaded.
 """
 
 from __future__ import annotations
 
 import ctypes
 import functools
+import os
 import time
 
 import numpy as np
@@ -59,6 +62,8 @@ def _library():
     lib.pardiso.argtypes = [ctypes.POINTER(ctypes.c_int64), i32, i32, i32, i32, i32, ctypes.c_void_p, i32, i32,
                             i32, i32, i32, i32, ctypes.c_void_p, ctypes.c_void_p, i32]
     lib.pardiso.restype = None
+    lib.MKL_Set_Num_Threads_Local.argtypes = [ctypes.c_int]
+    lib.MKL_Set_Num_Threads_Local.restype = ctypes.c_int
     return lib, ""
 
 
@@ -70,10 +75,12 @@ def missing() -> str | None:
     return f"needs pypardiso (Intel MKL PARDISO), not usable here ({why}): {INSTALL}; or use linear = \"direct\" (SciPy SuperLU)"
 
 
-def mkl_threads() -> int | None:
-    """The threads MKL (PARDISO) will use, None without MKL."""
-    lib, _ = _library()
-    return None if lib is None else int(lib.MKL_Get_Max_Threads())
+def default_threads() -> int:
+    """PARDISO's threads: MKL_NUM_THREADS where set to a positive integer, else 1 (module docstring)."""
+    try:
+        return max(1, int(os.environ.get("MKL_NUM_THREADS", "1")))
+    except ValueError:
+        return 1
 
 
 class _Pardiso:
@@ -83,11 +90,11 @@ class _Pardiso:
 
     MTYPE = -2
 
-    def __init__(self):
+    def __init__(self, threads: int = 1):
         lib, why = _library()
         if lib is None:
             raise ImportError(missing())
-        self.lib = lib
+        self.lib, self.threads = lib, int(threads)
         self.pt = np.zeros(64, dtype=np.int64)  # PARDISO's internal memory handle
         self.iparm = np.zeros(64, dtype=np.int32)
         p = self.iparm
@@ -109,6 +116,16 @@ class _Pardiso:
         i32 = ctypes.c_int32
         dummy = np.zeros(1)
         data = self.data if self.data is not None else dummy
+        prev = self.lib.MKL_Set_Num_Threads_Local(i32(self.threads))  # this thread's MKL calls only
+        try:
+            self._pardiso(phase, data, b, x, nrhs, err, dummy)
+        finally:
+            self.lib.MKL_Set_Num_Threads_Local(i32(prev))
+        if err.value:
+            raise PardisoError(f"PARDISO phase {phase}: error {err.value} ({ERRORS.get(err.value, 'unknown')})")
+
+    def _pardiso(self, phase, data, b, x, nrhs, err, dummy):
+        i32 = ctypes.c_int32
         self.lib.pardiso(self.pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)), ctypes.byref(i32(1)),
                          ctypes.byref(i32(1)), ctypes.byref(i32(self.MTYPE)), ctypes.byref(i32(phase)),
                          ctypes.byref(i32(self.n)), data.ctypes.data,
@@ -118,8 +135,6 @@ class _Pardiso:
                          self.iparm.ctypes.data_as(ctypes.POINTER(i32)), ctypes.byref(i32(0)),
                          (dummy if b is None else b).ctypes.data, (dummy if x is None else x).ctypes.data,
                          ctypes.byref(err))
-        if err.value:
-            raise PardisoError(f"PARDISO phase {phase}: error {err.value} ({ERRORS.get(err.value, 'unknown')})")
 
     def same_pattern(self, U) -> bool:
         return (self.indptr is not None and U.shape[0] == self.n and np.array_equal(U.indptr, self.indptr)
@@ -132,7 +147,11 @@ class _Pardiso:
         self.indptr = np.ascontiguousarray(U.indptr, dtype=np.int32)
         self.indices = np.ascontiguousarray(U.indices, dtype=np.int32)
         self.data = np.ascontiguousarray(U.data, dtype=np.float64)
-        self._call(11)
+        try:
+            self._call(11)
+        except PardisoError:
+            self.indptr = None  # nothing analysed: the next pattern is analysed anew
+            raise
 
     def factorise(self, data) -> None:
         """Numeric factorisation of the analysed pattern with the values ``data``."""
@@ -198,9 +217,11 @@ class PardisoSolver(LinearSolver):
     #: relative residual of a solve above which it is redone by SuperLU
     max_residual = DirectSolver.max_residual
 
-    def __init__(self):
+    def __init__(self, threads: int | None = None):
         super().__init__()
-        self._h = _Pardiso()
+        #: MKL threads of the factorisations and solves (None: :func:`default_threads`)
+        self.threads = default_threads() if threads is None else int(threads)
+        self._h = _Pardiso(self.threads)
         self._superlu: DirectSolver | None = None
         #: (K, factor) of the last solve when its inertia is exact (the stability check's), else None
         self.factor = None
@@ -209,7 +230,7 @@ class PardisoSolver(LinearSolver):
         self.fallback_reasons: list[str] = []
 
     def __repr__(self):
-        head = f"PardisoSolver(MKL PARDISO, symmetric indefinite, METIS, {mkl_threads()} MKL threads"
+        head = f"PardisoSolver(MKL PARDISO, symmetric indefinite, METIS, {self.threads} MKL thread(s)"
         if self.last is None:
             return head + ", nothing factorised yet)"
         n, nnz, fill = self.last
@@ -218,7 +239,7 @@ class PardisoSolver(LinearSolver):
                 f"{self.counts['fallbacks']} SuperLU fallbacks)")
 
     def describe(self) -> dict:
-        return {**super().describe(), "mkl_threads": mkl_threads(), **self.counts,
+        return {**super().describe(), "threads": self.threads, **self.counts,
                 "fallback_reasons": self.fallback_reasons[:5]}
 
     def solve(self, K, cons, rhs, rtol=None, indefinite_ok=True):
