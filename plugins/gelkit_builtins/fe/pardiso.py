@@ -91,7 +91,7 @@ class _Pardiso:
     MTYPE = -2
 
     def __init__(self, threads: int = 1):
-        lib, why = _library()
+        lib, _ = _library()
         if lib is None:
             raise ImportError(missing())
         self.lib, self.threads = lib, int(threads)
@@ -226,7 +226,7 @@ class PardisoSolver(LinearSolver):
         #: (K, factor) of the last solve when its inertia is exact (the stability check's), else None
         self.factor = None
         self.last = None  # (unknowns, nnz of K_uu, nnz of L) of the last factorisation
-        self.counts = {"analyses": 0, "factorisations": 0, "perturbed": 0, "fallbacks": 0}
+        self.counts = {"analyses": 0, "factorisations": 0, "perturbed_factorisations": 0, "fallbacks": 0}
         self.fallback_reasons: list[str] = []
 
     def __repr__(self):
@@ -257,7 +257,7 @@ class PardisoSolver(LinearSolver):
             h.factorise(U.data)
             self.counts["factorisations"] += 1
             f = _Factor(h)
-            self.counts["perturbed"] += f.perturbed > 0
+            self.counts["perturbed_factorisations"] += f.perturbed > 0
             self.last = (A.n_u, int(U.nnz), int(h.iparm[17]))
             t2 = time.perf_counter()
             x = A.factor_solve(f)[0](rhs)
