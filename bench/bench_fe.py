@@ -75,6 +75,9 @@ PLAN = {
         # the error estimate is refine 1), before and with n_gap = 2 (cases/fig7_aspect_ratio.toml)
         ("r2 amg run-reuse", R2, {"linear": "amg", **RUN}),
         ("r2 n_gap2 amg run-reuse", {**R2, "n_gap": 2}, {"linear": "amg", **RUN}),
+        # the optional PARDISO direct solver (gelkit[pardiso]; without it these rows say "failed")
+        ("lv0 pardiso", {"level": 0}, {"linear": "pardiso"}),
+        ("r2 n_gap2 pardiso", {**R2, "n_gap": 2}, {"linear": "pardiso"}),
     ],
     "through_Dd3": [
         ("lv0 direct", {"level": 0}, {"linear": "direct"}),
