@@ -155,6 +155,25 @@ def test_auto_refuses_an_expensive_finer_companion_and_says_why():
     assert math.isnan(out["err_A"]) and "error_max_unknowns = 10" in out["headline"]["error estimate"]
 
 
+def test_the_finer_companion_is_sized_as_the_solver_will_solve_it():
+    """A through fiber is solved as its z-invariant problem: the size check of the finer companion
+    counts its node columns (3 per column off the fiber), not the 3-D nodes, and the count bounds
+    the solve's own unknowns (the periodic ties remove the rest); in 3-D it is 3 per free node."""
+    cell = {"d": 10, "l": 30, "L": 30, "D_over_d": 2}
+    s = scene(cell, 2)
+    n = CompanionEstimator.unknowns(s.geometry, s.solver)
+    n3 = CompanionEstimator.unknowns(s.geometry)
+    assert n < n3
+    mesh = s.geometry.build()
+    free = mesh.n_points - len(mesh.point_sets["fiber"])
+    assert n3 == 3 * free
+    solved = s.solver.solve(s.problem()).stats["mesh"]["n_unknowns"]
+    assert 0.5 * n < solved <= n
+    # admitted on the count it will solve: a limit between the two counts
+    out = scene(cell, 1, error_max_unknowns=(n + n3) // 2).run(None)
+    assert math.isfinite(out["err_A"]) and out["error_method"] == "refine 1 against refine 2"
+
+
 def test_companions_are_the_coarser_meshes():
     est = CompanionEstimator()
     assert est.companion_factors(1) == [2] and est.companion_factors(2) == [1]

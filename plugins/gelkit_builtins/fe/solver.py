@@ -249,6 +249,21 @@ class HexFESolver:
         return {"unknowns": unknowns,
                 "bytes": entries * self.BYTES_PER_MATRIX_ENTRY + unknowns * self.BYTES_PER_UNKNOWN}
 
+    def unknowns_of(self, mesh) -> int:
+        """Unknowns this solver solves on the built ``mesh`` before its constraints' ties: 3 per
+        node off a rigid fiber, or 3 per node column when the z-invariant reduction applies (the
+        reduction of :meth:`build`), so a size check counts what will be solved."""
+        from gelkit_builtins.fe.zinvariant import reduction_for
+
+        held = np.zeros(mesh.n_points, dtype=bool)
+        if mesh.info.get("fiber_material", "rigid") == "rigid":
+            held[np.asarray(mesh.point_sets.get("fiber", ()), dtype=np.int64)] = True
+        columns, _why = reduction_for(mesh, self.params.reduction, mesh.info.get("fiber_material", "rigid"),
+                                      self.params.amg.p_multigrid)
+        if columns is None:
+            return 3 * int((~held).sum())
+        return 3 * len(np.unique(columns.rep[~held]))
+
     def add_hook(self, name: str, fn):
         """Attach ``fn`` to a lifecycle event: before_step(t, s), after_iteration(info),
         after_step(record, u, state) where state has the assembler and constraints."""

@@ -306,7 +306,8 @@ class CellContraction:
         skipped: dict[str, str] = {}
 
         def fits(fam, m):
-            n = CompanionEstimator.unknowns(self.on_family(fam, m).geometry)
+            scene = self.on_family(fam, m)
+            n = CompanionEstimator.unknowns(scene.geometry, scene.solver)
             return n, free is None or n * BYTES_PER_UNKNOWN <= free
 
         def solve(fam, m, with_run=None):
@@ -318,10 +319,11 @@ class CellContraction:
             problem = scene.problem()
             result = scene.solver.solve(problem, with_run)
             rec = {"values": scene.values(result), "seconds": time.perf_counter() - t0,
-                   "cpu": time.process_time() - c0, "unknowns": n,
+                   "cpu": time.process_time() - c0,
+                   "unknowns": int(result.stats.get("mesh", {}).get("n_unknowns", n)), "n_mesh": n,
                    "problem": problem, "result": result, "scene": scene, "output": with_run is not None}
             solved[fam, m] = rec
-            log[f"{fam[0]}/{fam[1]}"]["solves"][m] = {"seconds": rec["seconds"], "cpu_seconds": rec["cpu"], "unknowns": n,
+            log[f"{fam[0]}/{fam[1]}"]["solves"][m] = {"seconds": rec["seconds"], "cpu_seconds": rec["cpu"], "unknowns": rec["unknowns"],
                                                       q: rec["values"][q]}
             return rec
 
@@ -447,13 +449,13 @@ class CellContraction:
             return {"refine": None, "why": f"refine {m} predicted (e(refine {m0}) = {e0:.2e}, order "
                                            f"{order:.2f}), beyond max_refine = {p.max_refine}"}
         s1, s2 = solved[fam, 1], solved[fam, 2]
-        beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["unknowns"] / s1["unknowns"])
+        beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["n_mesh"] / s1["n_mesh"])
         beta = min(max(beta, 1.0), 2.0)
         seconds = 0.0
         for k in (m - 2, m - 1, m):
             if k >= 1 and (fam, k) not in solved:
                 n_k = n_m if k == m else fits(fam, k)[0]
-                seconds += s2["cpu"] * (n_k / s2["unknowns"]) ** beta
+                seconds += s2["cpu"] * (n_k / s2["n_mesh"]) ** beta  # n counted alike
         return {"refine": m, "error": e0 * (m0 / m) ** order, "seconds": seconds, "beta": beta,
                 "from_refine": m0, "order": order}
 

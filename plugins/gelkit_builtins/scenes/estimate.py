@@ -158,9 +158,13 @@ class CompanionEstimator:
         return type(geometry)(geometry.params.model_copy(update={"level": 0, "refine": k}))
 
     @staticmethod
-    def unknowns(geometry) -> int:
-        """Unknowns of the geometry's mesh (3 per node off the rigid fiber), from the mesh alone."""
+    def unknowns(geometry, solver=None) -> int:
+        """Unknowns of a solve on the geometry's mesh, from the mesh alone: what ``solver`` solves
+        there (its ``unknowns_of``, e.g. a through cell's z-invariant columns), else 3 per node
+        off the rigid fiber."""
         mesh = geometry.build()
+        if solver is not None and hasattr(solver, "unknowns_of"):
+            return int(solver.unknowns_of(mesh))
         fiber = len(mesh.point_sets.get("fiber", ())) if hasattr(mesh, "point_sets") else 0
         return 3 * (mesh.n_points - fiber)
 
@@ -178,7 +182,7 @@ class CompanionEstimator:
             return ErrorEstimate.none(f"the geometry {type(scene.geometry).__name__} has no refine family", quantities)
         ks = self.companion_factors(m)
         if self.mode == "auto" and ks == [m + 1]:
-            n = self.unknowns(self.on_factor(scene.geometry, m + 1))
+            n = self.unknowns(self.on_factor(scene.geometry, m + 1), scene.solver)
             if n > self.max_unknowns:
                 return ErrorEstimate.none(
                     f"refine {m} has no coarser mesh and refine {m + 1} has {n} unknowns > "
