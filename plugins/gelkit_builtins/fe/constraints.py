@@ -63,6 +63,12 @@ class Constraints:
         """The macroscopic columns of T."""
         return self.T[:, self.n_u:]
 
+    @cached_property
+    def T_u_rows(self) -> np.ndarray:
+        """The row of each local column of T_u (made once), where T_u is a pure selection (one
+        unit entry per column, the ``eighth`` constraints): K_uu = K[T_u_rows][:, T_u_rows]."""
+        return self.T_u.tocsc().indices
+
     def expand(self, q):
         return self.T @ q + self.g
 

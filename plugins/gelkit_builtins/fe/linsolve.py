@@ -70,7 +70,7 @@ def reduce_blocks(K, cons):
         if cons.select is not None and not np.diff(K.indptr)[off].any():
             sel = cons.select
     elif cons.kind == "eighth":
-        sel = Tu.tocsc().indices  # pure selection: row of each local column
+        sel = cons.T_u_rows  # pure selection: the row of each local column
     if sel is not None:
         Kc = K[sel]
         K_uu = Kc[:, sel].tocsr()
