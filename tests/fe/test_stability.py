@@ -226,6 +226,29 @@ def test_perturb_reports_both_energies_at_the_onset(onset):
     assert sc.estimate.companions and out["headline"]["lower-energy branch"] == md["message"]
 
 
+def test_the_mesh_dependence_advice_follows_its_reasons():
+    """Past the spinodal the advice is that no mesh converges the pattern (not a finer mesh or
+    another element); an onset of the mesh alone asks for a finer mesh, and for the mixed
+    element only where the run used the full one."""
+    from gelkit_builtins.scenes.cell import branch_mesh_dependence
+
+    def material(nonconvex):
+        return {"gauss_points": 100, "nonconvex_points": nonconvex, "nonelliptic_points": 0,
+                "min_d2W_dJ2": -1e-3 if nonconvex else 1e-3, "max_d2W_dJ2": 1.0}
+
+    stab = {"lost": {"stimulus_unstable": 0.56}, "perturbed": [{"material": material(0)}]}
+    companions = {1: {"steps": {"stable": 10, "unstable": 0}, "lost": None}}
+    full = branch_mesh_dependence(stab, companions, 2, 1e-4, "full")
+    mixed = branch_mesh_dependence(stab, companions, 2, 1e-4, "mixed")
+    assert full["verdict"] == mixed["verdict"] == "mesh-dependent"
+    assert full["message"].endswith('Refine the mesh or use formulation = "mixed"')
+    assert mixed["message"].endswith("Refine the mesh") and "formulation" not in mixed["message"]
+    stab["perturbed"] = [{"material": material(7)}]
+    spin = branch_mesh_dependence(stab, companions, 2, 1e-4, "mixed")
+    assert "the spinodal" in spin["message"] and "refining does not converge the pattern" in spin["message"]
+    assert "Refine the mesh" not in spin["message"]
+
+
 def test_material_convexity_is_the_homogeneous_d2W_dJ2():
     """At a uniform isotropic state J = lam^3 the Gauss-point check equals the closed form of the
     homogeneous theory for constant chi, d2W/dJ2 = phi^2/J (1/(1 - phi) - 2 chi) + Nv/Vm phi0/(2 J^2)
@@ -249,6 +272,40 @@ def test_material_convexity_is_the_homogeneous_d2W_dJ2():
         q = 1 + J ** (4 / 3) * min(d2, 0.0) / (2 * c1)
         assert got["min_acoustic_ratio"] == pytest.approx(q, rel=1e-9, abs=1e-12)
         assert got["nonelliptic_points"] == (got["gauss_points"] if q <= 0 else 0)
+
+
+def test_material_convexity_of_the_mixed_element_reads_the_mixing_at_theta():
+    """The mixed element's energy has the mixing part at theta = Pi J (the projected volume
+    ratio) and the network at the Gauss-point J, so its d2W/dJ2 is Nv/Vm phi0/(2 J^2) +
+    phi_t^2/theta (1/(1 - phi_t) - 2 chi) with phi_t = phi0/theta. At a non-affine state, where
+    J and theta differ, the check gives that; the Gauss-point formula (the full element's) gives
+    other numbers there."""
+    from gelkit_builtins.fe.material import det3
+
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**THROUGH)).build()
+    problem = CellProblem(mesh, ConstantChi(), NV_VM, PHI_I, (CHI_I, CHI_F))
+    asm = HexFESolver(HexFESolver.Params(reduction="none", formulation="mixed")).build(problem)[0]
+    assert asm.formulation == "mixed"
+    h = np.ptp(mesh.points, axis=0).max() / 20   # about a node spacing
+    u = (-0.1 * mesh.points + 0.05 * h * np.random.default_rng(1).standard_normal(mesh.points.shape)).ravel()
+    chi = 0.56
+    J, theta = [], []
+    for sl in asm._slices:
+        J_qc = det3(asm._kinematics(u, sl)[1])
+        J.append(J_qc.ravel())
+        theta.append(asm._project(J_qc, sl).ravel())
+    J, theta = np.concatenate(J), np.concatenate(theta)
+    assert np.abs(J - theta).max() > 1e-2 * J.mean() and J.min() > 0 and theta.min() > PHI_I  # not affine
+    phi_t, phi = PHI_I / theta, PHI_I / J
+    net = NV_VM * PHI_I / (2 * J**2)
+    d2 = net + phi_t**2 / theta * (1 / (1 - phi_t) - 2 * chi)
+    got = st.material_convexity(asm, u, chi)
+    assert got["gauss_points"] == J.size
+    assert got["min_d2W_dJ2"] == pytest.approx(d2.min(), rel=1e-9)
+    assert got["max_d2W_dJ2"] == pytest.approx(d2.max(), rel=1e-9)
+    assert got["nonconvex_points"] == int((d2 < 0).sum())
+    pointwise = net + phi**2 / J * (1 / (1 - phi) - 2 * chi)
+    assert abs(pointwise.min() - d2.min()) > 1e-6 * abs(d2.min())
 
 
 def test_the_check_reuses_newtons_tangent_and_agrees_with_a_fresh_one():

@@ -262,7 +262,10 @@ def material_convexity(asm, u, s) -> dict:
     Q = 2 c1 I + J^2 p' m m^T (m = F^-T n) has the smallest eigenvalue
     2 c1 + J^2 p'_neg |F^-1|_2^2 over the directions n (p'_neg: p' where negative, else 0):
     below 0 the material loses strong
-    ellipticity (localisation). Returns counts and extremes (plain numbers, for run.json)."""
+    ellipticity (localisation). The mixed formulation evaluates the mixing part at the
+    projected volume ratio theta = Pi J, as its energy does (p' = U_net''(J) + U_mix''(theta));
+    its Gauss-point J may leave (phi0, inf) where theta does not. Returns counts and extremes
+    (plain numbers, for run.json)."""
     from gelkit_builtins.fe.material import inv3
 
     asm = getattr(asm, "gel", asm)  # a bonded elastic fiber: the gel's cells
@@ -273,7 +276,12 @@ def material_convexity(asm, u, s) -> dict:
         _, F_iJqc = asm._kinematics(u, sl)
         Fi_JiQc, J_qc = inv3(F_iJqc)
         I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
-        _p, dp = mat.pressure_terms(I1_qc, J_qc, s)
+        if getattr(asm, "formulation", "full") == "mixed":  # the mixing energy lives on theta = Pi J
+            _p, dp_net = mat.network_pressure(I1_qc, J_qc)
+            _p, dp_mix = mat.mixing_pressure(asm._project(J_qc, sl), s)
+            dp = dp_net + dp_mix
+        else:
+            _p, dp = mat.pressure_terms(I1_qc, J_qc, s)
         dp = np.broadcast_to(dp, J_qc.shape)
         c1 = np.broadcast_to(mat.c1(I1_qc, J_qc), J_qc.shape)
         smax2 = np.linalg.norm(np.moveaxis(Fi_JiQc, (0, 1), (-2, -1)), ord=2, axis=(-2, -1)) ** 2

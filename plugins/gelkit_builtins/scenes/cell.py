@@ -496,7 +496,8 @@ class CellContraction:
                 rel = [est.errors[q] / abs(out[q]) for q in ("alpha_perp", "alpha_par", "A")
                        if math.isfinite(est.errors[q]) and out[q]]
                 verdict = branch_mesh_dependence(stab, getattr(self, "companion_stability", {}),
-                                                 CompanionEstimator.factor(self.geometry), max(rel, default=math.nan))
+                                                 CompanionEstimator.factor(self.geometry), max(rel, default=math.nan),
+                                                 (result.stats.get("mesh") or {}).get("formulation"))
                 stab["mesh_dependence"] = verdict
                 out["headline"]["lower-energy branch"] = verdict["message"]
                 import warnings
@@ -524,7 +525,8 @@ class CellContraction:
 ONSET_SHIFT_FACTOR = 10.0
 
 
-def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_error: float = math.nan) -> dict:
+def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_error: float = math.nan,
+                           formulation: str | None = None) -> dict:
     """Is the lower-energy branch that ``on_unstable = "perturb"`` followed a property of the
     mesh? Decided from two computations, never from a list of known cases:
 
@@ -540,10 +542,15 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
       relative error estimate. The branches followed on both meshes (energy below the unstable
       state, largest displacement change) are reported beside.
 
+    The message's advice follows the reasons: past the spinodal no mesh converges the pattern
+    (only the cell averages, within their error estimates, mean something); an instability of
+    the mesh alone calls for a finer mesh, or the mixed element where ``formulation`` is "full".
+
     Returns ``verdict`` ("mesh-dependent", "no sign of mesh dependence" or "undecided"), the
     ``reasons`` and other ``evidence``, and a one-line ``message``."""
     reasons, evidence = [], []
     mats = [r["material"] for r in stab.get("perturbed", []) if r.get("material")]
+    bad = 0
     if mats:
         n_pts = sum(x["gauss_points"] for x in mats)
         bad = sum(x["nonconvex_points"] for x in mats)
@@ -598,7 +605,15 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
                else "undecided")
     head = 'the lower-energy branch that on_unstable = "perturb" follows '
     if verdict == "mesh-dependent":
-        msg = head + "is mesh-dependent: " + "; ".join(reasons) + ". Refine the mesh or use formulation = \"mixed\""
+        if bad:
+            advice = ("the gel separates into swollen and collapsed regions whose size only the mesh "
+                      "sets, so refining does not converge the pattern; compare the cell averages with "
+                      "their error estimates")
+        elif formulation == "full":
+            advice = "refine the mesh or use formulation = \"mixed\""
+        else:
+            advice = "refine the mesh"
+        msg = head + "is mesh-dependent: " + "; ".join(reasons) + ". " + advice[0].upper() + advice[1:]
     elif verdict == "undecided":
         msg = head + "may be mesh-dependent (not decided): " + "; ".join(evidence)
     else:
