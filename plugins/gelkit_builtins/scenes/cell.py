@@ -306,7 +306,8 @@ class CellContraction:
         skipped: dict[str, str] = {}
 
         def fits(fam, m):
-            n = CompanionEstimator.unknowns(self.on_family(fam, m).geometry)
+            scene = self.on_family(fam, m)
+            n = CompanionEstimator.unknowns(scene.geometry, scene.solver)
             return n, free is None or n * BYTES_PER_UNKNOWN <= free
 
         def solve(fam, m, with_run=None):
@@ -318,10 +319,11 @@ class CellContraction:
             problem = scene.problem()
             result = scene.solver.solve(problem, with_run)
             rec = {"values": scene.values(result), "seconds": time.perf_counter() - t0,
-                   "cpu": time.process_time() - c0, "unknowns": n,
+                   "cpu": time.process_time() - c0,
+                   "unknowns": int(result.stats.get("mesh", {}).get("n_unknowns", n)), "n_mesh": n,
                    "problem": problem, "result": result, "scene": scene, "output": with_run is not None}
             solved[fam, m] = rec
-            log[f"{fam[0]}/{fam[1]}"]["solves"][m] = {"seconds": rec["seconds"], "cpu_seconds": rec["cpu"], "unknowns": n,
+            log[f"{fam[0]}/{fam[1]}"]["solves"][m] = {"seconds": rec["seconds"], "cpu_seconds": rec["cpu"], "unknowns": rec["unknowns"],
                                                       q: rec["values"][q]}
             return rec
 
@@ -447,13 +449,13 @@ class CellContraction:
             return {"refine": None, "why": f"refine {m} predicted (e(refine {m0}) = {e0:.2e}, order "
                                            f"{order:.2f}), beyond max_refine = {p.max_refine}"}
         s1, s2 = solved[fam, 1], solved[fam, 2]
-        beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["unknowns"] / s1["unknowns"])
+        beta = math.log(max(s2["cpu"], 1e-9) / max(s1["cpu"], 1e-9)) / math.log(s2["n_mesh"] / s1["n_mesh"])
         beta = min(max(beta, 1.0), 2.0)
         seconds = 0.0
         for k in (m - 2, m - 1, m):
             if k >= 1 and (fam, k) not in solved:
                 n_k = n_m if k == m else fits(fam, k)[0]
-                seconds += s2["cpu"] * (n_k / s2["unknowns"]) ** beta
+                seconds += s2["cpu"] * (n_k / s2["n_mesh"]) ** beta  # n counted alike
         return {"refine": m, "error": e0 * (m0 / m) ** order, "seconds": seconds, "beta": beta,
                 "from_refine": m0, "order": order}
 
@@ -494,7 +496,8 @@ class CellContraction:
                 rel = [est.errors[q] / abs(out[q]) for q in ("alpha_perp", "alpha_par", "A")
                        if math.isfinite(est.errors[q]) and out[q]]
                 verdict = branch_mesh_dependence(stab, getattr(self, "companion_stability", {}),
-                                                 CompanionEstimator.factor(self.geometry), max(rel, default=math.nan))
+                                                 CompanionEstimator.factor(self.geometry), max(rel, default=math.nan),
+                                                 (result.stats.get("mesh") or {}).get("formulation"))
                 stab["mesh_dependence"] = verdict
                 out["headline"]["lower-energy branch"] = verdict["message"]
                 import warnings
@@ -522,7 +525,8 @@ class CellContraction:
 ONSET_SHIFT_FACTOR = 10.0
 
 
-def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_error: float = math.nan) -> dict:
+def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_error: float = math.nan,
+                           formulation: str | None = None) -> dict:
     """Is the lower-energy branch that ``on_unstable = "perturb"`` followed a property of the
     mesh? Decided from two computations, never from a list of known cases:
 
@@ -538,10 +542,15 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
       relative error estimate. The branches followed on both meshes (energy below the unstable
       state, largest displacement change) are reported beside.
 
+    The message's advice follows the reasons: past the spinodal no mesh converges the pattern
+    (only the cell averages, within their error estimates, mean something); an instability of
+    the mesh alone calls for a finer mesh, or the mixed element where ``formulation`` is "full".
+
     Returns ``verdict`` ("mesh-dependent", "no sign of mesh dependence" or "undecided"), the
     ``reasons`` and other ``evidence``, and a one-line ``message``."""
     reasons, evidence = [], []
     mats = [r["material"] for r in stab.get("perturbed", []) if r.get("material")]
+    bad = 0
     if mats:
         n_pts = sum(x["gauss_points"] for x in mats)
         bad = sum(x["nonconvex_points"] for x in mats)
@@ -596,7 +605,15 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
                else "undecided")
     head = 'the lower-energy branch that on_unstable = "perturb" follows '
     if verdict == "mesh-dependent":
-        msg = head + "is mesh-dependent: " + "; ".join(reasons) + ". Refine the mesh or use formulation = \"mixed\""
+        if bad:
+            advice = ("the gel separates into swollen and collapsed regions whose size only the mesh "
+                      "sets, so refining does not converge the pattern; compare the cell averages with "
+                      "their error estimates")
+        elif formulation == "full":
+            advice = "refine the mesh or use formulation = \"mixed\""
+        else:
+            advice = "refine the mesh"
+        msg = head + "is mesh-dependent: " + "; ".join(reasons) + ". " + advice[0].upper() + advice[1:]
     elif verdict == "undecided":
         msg = head + "may be mesh-dependent (not decided): " + "; ".join(evidence)
     else:
