@@ -133,3 +133,62 @@ def test_the_headline_of_an_extremum_on_the_boundary_says_so():
     assert "not computed" not in text
     inside = extremum_text(row | {"on_boundary": False, "err_A": math.nan, "err_geometry.D_over_d": 0.05})
     assert "err_A=not estimated" in inside and "err_geometry.D_over_d=0.05" in inside
+
+
+# ---------------------------------------------------------------- the seeded parabolic search
+def _brent_evaluations(f, lo, hi, xtol):
+    """Evaluations Brent's bounded method (scipy) needs on the bracket alone, for comparison."""
+    from scipy.optimize import minimize_scalar
+
+    return minimize_scalar(lambda x: -f(x), bounds=(lo, hi), method="bounded",
+                           options={"xatol": xtol}).nfev
+
+
+def test_first_evaluation_is_the_vertex_of_the_grids_parabola():
+    """On a parabola the grid's three values around its best point already give the maximum: the
+    search evaluates there first, then only confirms the bracket (two probes xtol / 2 away)."""
+    calls = []
+    f = parabola(0.37)
+    xs = [0.0, 0.25, 0.5, 0.75, 1.0]
+    found = find_extremum(xs, [f(x) for x in xs], lambda x: calls.append(x) or f(x), maximize=True,
+                          xtol=0.05, max_evals=8)
+    assert calls[0] == pytest.approx(0.37, abs=1e-12)
+    assert found.converged and found.x == pytest.approx(0.37, abs=1e-12) and found.evaluations <= 3
+    assert found.bracket == (0.0, 0.5)  # the grid neighbours of its best point, 0.25
+
+
+@pytest.mark.parametrize("x0", [3.2, 3.44, 3.62, 3.9])
+@pytest.mark.parametrize("skew", [-0.003, 0.0, 0.002])
+def test_converges_to_xtol_with_fewer_evaluations_than_brent_on_the_bracket(x0, skew):
+    """A skewed flat maximum like A against D/d (cubic term) on the Fig. 6 grid, xtol = 0.05:
+    converged, the true maximum within xtol of the returned x, both neighbours within xtol, and
+    fewer evaluations than Brent's method needs on the same bracket from scratch."""
+    f = lambda x: 1.3 - 0.01 * (x - x0) ** 2 + skew * (x - x0) ** 3  # noqa: E731
+    xs = [1.5, 2.0, 2.5, 3.0, 3.5, 4.0, 5.0, 6.0]
+    found = find_extremum(xs, [f(x) for x in xs], f, maximize=True, xtol=0.05, max_evals=8)
+    assert found.converged and not found.on_boundary
+    assert abs(found.x - x0) <= 0.05
+    pts = sorted(x for x, _ in found.points)
+    i = pts.index(found.x)
+    assert pts[i] - pts[i - 1] <= 0.05 * (1 + 1e-9) and pts[i + 1] - pts[i] <= 0.05 * (1 + 1e-9)
+    assert found.evaluations < _brent_evaluations(f, *found.bracket, 0.05)
+    assert found.evaluations <= 4
+
+
+def test_golden_steps_take_over_where_the_parabola_misleads():
+    """A unimodal kink |x - x0| (no parabola fits it): the safeguards still shrink the bracket
+    to xtol around x0."""
+    x0 = 0.61
+    f = lambda x: -abs(x - x0) ** 0.5  # noqa: E731
+    xs = [0.0, 0.5, 1.0, 1.5]
+    found = find_extremum(xs, [f(x) for x in xs], f, maximize=True, xtol=1e-3, max_evals=60)
+    assert found.converged and abs(found.x - x0) <= 1e-3
+    assert found.bracket == (0.0, 1.0)
+
+
+def test_unconverged_within_max_evals_says_so():
+    f = lambda x: -abs(x - 0.61) ** 0.5  # noqa: E731
+    xs = [0.0, 0.5, 1.0, 1.5]
+    found = find_extremum(xs, [f(x) for x in xs], f, maximize=True, xtol=1e-6, max_evals=3)
+    assert found.evaluations == 3 and found.converged is False
+    assert found.value >= f(0.5)  # the best point seen, the grid's included

@@ -1,8 +1,10 @@
 """The refine search: a bounded scalar search for the extremum of one output along one field.
 
-It starts from the best point of a grid and searches the bracket of its two neighbours with
-Brent's bounded method (golden-section steps with parabolic interpolation). It knows nothing
-about executors or folders: ``f(x)`` is any callable returning the output at ``x`` (``None`` for a
+It starts from the best point of a grid and searches the bracket of its two neighbours by
+safeguarded parabolic interpolation seeded with the grid's own three values there (the first
+evaluation is the vertex of the parabola through them, not a golden-section point that ignores
+them), falling back on golden-section steps as Brent's method does. It knows nothing about
+executors or folders: ``f(x)`` is any callable returning the output at ``x`` (``None`` for a
 failed evaluation, which counts as the worst value), so it can be tested on a closed form.
 """
 
@@ -11,6 +13,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from typing import Callable, Sequence
+
+#: golden-section fraction (3 - sqrt 5) / 2 of Brent's fallback step
+GOLDEN = 0.5 * (3.0 - math.sqrt(5.0))
 
 
 @dataclass(frozen=True)
@@ -36,10 +41,17 @@ def find_extremum(xs: Sequence[float], values: Sequence[float | None],
                   max_evals: int) -> Extremum | None:
     """Refine the extremum of ``values`` over the increasing grid ``xs`` with at most
     ``max_evals`` calls of ``f``. None when fewer than three grid values are known; a grid
-    extremum at either end is returned as it is (``on_boundary``), as no bracket holds it."""
-    import numpy as np
-    from scipy.optimize import minimize_scalar
+    extremum at either end is returned as it is (``on_boundary``), as no bracket holds it.
 
+    Inside the bracket (a, b) of the grid's best point x, every step evaluates f at the vertex
+    of the parabola through x and its nearest known neighbours on either side (at first the
+    grid's three points). Safeguards as in Brent's method: a vertex that is not finite, leaves
+    the bracket or moves less than half as far as the step before last is replaced by a
+    golden-section step into the larger side; no evaluation comes closer than xtol / 2 to a
+    known point, and a vertex on a side already resolved (its neighbour within xtol) gives way
+    to a probe xtol / 2 into the other side. Converged when the best point's neighbours on
+    both sides lie within ``xtol`` of it: a unimodal output then has its extremum within xtol
+    of the returned x."""
     sign = -1.0 if maximize else 1.0
     good = [(x, v) for x, v in zip(xs, values) if v is not None and math.isfinite(v)]
     if len(good) < 3:
@@ -47,20 +59,47 @@ def find_extremum(xs: Sequence[float], values: Sequence[float | None],
     k = min(range(len(good)), key=lambda i: sign * good[i][1])
     if k in (0, len(good) - 1):
         return Extremum(good[k][0], good[k][1], True, 0, None, tuple(good))
-    seen = [(sign * good[k][1], good[k][0])]  # the grid's best point counts too
-
-    def objective(x):
-        v = f(float(x))
-        seen.append((math.inf if v is None or not math.isfinite(v) else sign * float(v), float(x)))
-        return seen[-1][0]
-
-    with np.errstate(invalid="ignore"):  # a failed point is +inf: no parabolic step from it
-        res = minimize_scalar(objective, bounds=(good[k - 1][0], good[k + 1][0]), method="bounded",
-                              options={"xatol": xtol, "maxiter": max_evals})
-    best, best_x = min(seen)  # Brent's last iterate need not be the best one evaluated
-    known = tuple(sorted({(x, v) for x, v in good} | {(x, sign * v) for v, x in seen[1:] if math.isfinite(v)}))
-    return Extremum(best_x, sign * best, False, int(res.nfev), bool(res.success), known,
-                    (good[k - 1][0], good[k + 1][0]))
+    lo, hi = good[k - 1][0], good[k + 1][0]
+    known = {float(x): sign * float(v) for x, v in good[k - 1:k + 2]}  # objective: minimised
+    delta = 0.5 * xtol
+    steps: list[float] = []   # |u - x| of every parabolic or golden step (Brent's e)
+    evaluations, converged = 0, False
+    while True:
+        inner = {x: v for x, v in known.items() if lo < x < hi}
+        x = min(inner, key=lambda p: (inner[p], abs(p - good[k][0])))
+        a = max(p for p in known if p < x)
+        b = min(p for p in known if p > x)
+        if max(x - a, b - x) <= xtol * (1 + 1e-12):
+            converged = True
+            break
+        if evaluations >= max_evals:
+            break
+        fa, fx, fb = known[a], known[x], known[b]
+        u = vertex((a, x, b), (fa, fx, fb)) if math.isfinite(fa) and math.isfinite(fb) else math.nan
+        far = a if x - a > b - x else b
+        golden = (not math.isfinite(u) or not a < u < b
+                  or (abs(u - x) >= delta and len(steps) >= 2 and abs(u - x) >= 0.5 * steps[-2]))
+        if golden:
+            u = x + GOLDEN * (far - x)
+        else:
+            side = b if u > x else a
+            if abs(side - x) <= xtol:  # that side is resolved: probe the other one
+                side = far
+                u = x + math.copysign(delta, side - x)
+            elif abs(u - x) < delta:
+                u = x + math.copysign(delta, side - x)
+        # keep the new point at least delta from the neighbour on its side (the middle of a
+        # narrower gap)
+        left, right = (x, b) if u > x else (a, x)
+        u = min(max(u, left + delta), right - delta) if right - left > 2 * delta else 0.5 * (left + right)
+        steps.append(abs(u - x))
+        v = f(float(u))
+        evaluations += 1
+        known[float(u)] = math.inf if v is None or not math.isfinite(v) else sign * float(v)
+    inner = {x: v for x, v in known.items() if lo < x < hi}
+    best_x = min(inner, key=lambda p: (inner[p], abs(p - good[k][0])))
+    points = sorted({(x, v) for x, v in good} | {(x, sign * v) for x, v in known.items() if math.isfinite(v)})
+    return Extremum(best_x, sign * known[best_x], False, evaluations, converged, tuple(points), (lo, hi))
 
 
 def vertex(xs: Sequence[float], ys: Sequence[float]) -> float:
