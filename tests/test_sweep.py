@@ -234,11 +234,13 @@ def test_searches_asking_for_one_point_run_it_once(write_case, tmp_path):
 
 def test_refine_steps_around_failed_points_quietly(write_case, tmp_path, parabola):
     """A point that fails inside the search counts as the worst value: the search goes on, returns
-    the best point that ran, and numpy's nan warnings of Brent's step from +inf stay quiet."""
+    the best point that ran, and numpy's nan warnings of a parabolic step from +inf stay quiet.
+    The failing band holds 1.234, the vertex of the grid's parabola and so the search's first
+    evaluation."""
     case = write_case("""
         [scene]
         kind = "parabola"
-        fail_between = [0.85, 0.9]
+        fail_between = [1.2, 1.25]
         [sweep]
         executor = "serial"
         [sweep.parameters]

@@ -14,7 +14,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from gelkit.case import validate_case
+from gelkit.case import estimate, validate_case
 from gelkit.errors import CaseError
 from gelkit.sweep.executors import Executor, Stop, StopOnSignal, SweepInterrupted, THREAD_VARS
 from gelkit.sweep.search import extremum_errors, find_extremum
@@ -143,6 +143,7 @@ def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
     if skipped:
         run.log(f"resuming: {skipped} of {total} points already finished with the same inputs")
     run.record("sweep_points", {"total": total, "skipped": skipped, "run": len(todo)})
+    todo = largest_first(todo, [jobs[k][1] for k in todo], case_file)
     with run.progress(total, "sweep") as bar:
         bar.advance(skipped)
         futures = [executor.submit(jobs[k][1], case_file, jobs[k][2]) for k in todo]
@@ -152,6 +153,26 @@ def _run_jobs(jobs, executor, case_file, run, total) -> list[dict]:
         records[k] = fut.result() if exc is None else {
             "status": "failed", "error": f"{type(exc).__name__}: {exc}", "summary": {}}
     return records
+
+
+def largest_first(todo: list[int], raws: list[dict], case_file: str) -> list[int]:
+    """The points ``todo`` (their raw cases ``raws``) in the order they are handed to the
+    workers: largest estimated solve first (:func:`gelkit.case.estimate`, unknowns, else
+    bytes), so that the last points to start are small ones and no worker is left alone with a
+    long point at the end; points without an estimate keep their place after the estimated
+    ones, and equal sizes keep the grid's order. Results are written per point folder, so
+    sweep.csv keeps the grid's order whatever the order of the runs."""
+    def size(raw) -> float:
+        try:
+            est = estimate(validate_case(raw, case_file).sections)
+        except CaseError:
+            return -1.0
+        if est is None:
+            return -1.0
+        return float(est.unknowns if est.unknowns is not None else est.bytes)
+
+    sizes = [size(raw) for raw in raws]
+    return [k for _s, _i, k in sorted(zip((-s for s in sizes), range(len(todo)), todo))]
 
 
 def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict], set[str]]:

@@ -365,3 +365,23 @@ def test_convergence_plot_drops_the_panel_of_a_quantity_exact_on_every_mesh():
     assert "exact on every mesh: alpha_par" in through._suptitle.get_text()
     capped = plot_error_vs_time(rows(1e-4), "hex8", "capped")
     assert [ax.get_title() for ax in capped.axes] == ["alpha_perp", "alpha_par", "A"]
+
+
+def test_fig6_points_go_to_the_workers_largest_first():
+    """The sweep hands its points to the workers largest estimated solve first (the outer gel
+    layer, so the unknowns, grow with D/d and with L/l), so the last points to start are
+    small; a point whose case does not validate keeps its place at the end."""
+    from gelkit.sweep.run import largest_first
+    from gelkit.sweep.spec import apply
+
+    name = "fig6_capped_fibers.toml"
+    data = shipped(name)
+    points = [{"geometry.D_over_d": D, "geometry.L_over_l": L}
+              for D in (1.5, 10.0, 3.5) for L in (1.1, 2.0)]
+    raws = [apply(data, p) for p in points] + [apply(data, {"geometry.D_over_d": -1.0})]
+    order = largest_first(list(range(7)), raws, str(CASES / name))
+    assert [points[k] for k in order[:3]] == [
+        {"geometry.D_over_d": 10.0, "geometry.L_over_l": 2.0},
+        {"geometry.D_over_d": 10.0, "geometry.L_over_l": 1.1},
+        {"geometry.D_over_d": 3.5, "geometry.L_over_l": 2.0}]
+    assert order[-1] == 6 and sorted(order) == list(range(7))
