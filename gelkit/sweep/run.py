@@ -182,8 +182,8 @@ def refine(spec, data, case_file, rows, executor, pdir, run) -> tuple[list[dict]
 
     used: set[str] = set()
     # one entry per point folder: its record, or the future of its run. Searches side by side
-    # ask for the same point at once (equal brackets start at the same golden-section point);
-    # the second waits for the first's run instead of running it again into the same folder.
+    # may ask for the same point at once (one output's maximum and another's minimum on one
+    # bracket); the second waits for the first's run instead of running it again into the same folder.
     shared: dict[str, object] = {}
     value_errors: dict[tuple[str, str], float] = {}
     lock = threading.Lock()
