@@ -36,7 +36,8 @@ class Refine(StrictModel):
     minimize: str | None = None
     """output to minimise"""
     xtol: float = Field(1e-2, gt=0)
-    """absolute tolerance on the field value"""
+    """absolute tolerance on the field value: the search has converged when the best point's
+    evaluated neighbours on both sides lie within xtol of it (gelkit.sweep.search)"""
     max_evals: int = Field(12, ge=1, le=200)
     """evaluations per group at most"""
 
