@@ -77,7 +77,7 @@ def main() -> None:
     L = [float(v) for v in args.L.split(",")]
     out: dict = {}
     with tempfile.TemporaryDirectory() as tmp:
-        case = Path(tmp) / "fig6_search.toml"
+        case = Path(tmp) / "restricted.toml"
         case.write_text(case_text(L))
         for name, fn in (("seeded", find_extremum), ("brent", brent_on_bracket)):
             sweep_run.find_extremum = fn
