@@ -18,12 +18,26 @@ their own manifests, inside the sweep's ``points/``.
 
 run.json is strict JSON: a non-finite number (NaN, Infinity) is written as null and its field
 is named under ``nonfinite``; ``files`` names only files that exist.
+
+Syncs to disk: a run's files are flushed to the disk once each, when the run commits, not every
+time they are rewritten (a CSV or PVD that grows by a row per load step). Until then a finished
+file lives in the page cache, which a crash or kill of the process does not lose (only a power
+loss does), and every rename is atomic either way. run.json is flushed before every rename (it is
+always strict JSON on disk); the commit (:meth:`Manifest.commit`, at the run's final run.json)
+flushes every file the run renamed since its last commit, the manifest's journal and the run's
+folders, and only then writes the final run.json, so a run.json that says the run finished
+never names a file that is not on the disk. After a power loss in mid-run, run.json says
+"running" and a file the run wrote meanwhile may be shorter than the manifest says: a rerun then
+lists it as changed and refuses, deleting nothing. A file written outside a run folder is
+flushed before its rename. The number of syncs of a run is thus a few per file it writes,
+whatever its number of steps.
 """
 
 from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import hashlib
 import io
 import json
@@ -86,6 +100,9 @@ class Manifest:
         self._lock = threading.Lock()
         self._fd: int | None = None  # the journal, open for appending once the first entry comes
         self._size: int | None = 0  # its length after the last complete entry (None: unknown)
+        self._unsynced: set[Path] = set()  # files renamed into place, not yet flushed to disk
+        self._journal_unsynced = False  # journal lines appended since its last flush
+        self._renamed_into: set[Path] = set()  # folders with renames not yet flushed to disk
 
     def __repr__(self) -> str:
         return (f"Manifest({str(self.root)!r}, run {self.run_id}, {len(self.files)} files, "
@@ -168,12 +185,15 @@ class Manifest:
         new = {Path(*parts[:k]).as_posix() for k in range(1, len(parts) + 1)} - self.dirs
         if new:
             self.dirs |= new
+            self._renamed_into |= {(self.root / d).parent for d in new}  # a folder's new entry
             self._append({"dirs": sorted(new)})
 
-    def register(self, path: Path, content: Path) -> None:
+    def register(self, path: Path, content: Path, durable: bool = True) -> None:
         """Record that ``content`` (a complete temporary file) becomes ``path``; called before the
         rename, so every file with a final name is listed (the previous version too, for a run
-        killed between the two)."""
+        killed between the two). ``durable``: the entry is flushed to disk now (with every entry
+        before it); else at the next durable entry or :meth:`commit`, and ``path`` is flushed
+        there too (module docstring)."""
         rel = (Path(os.path.realpath(path.parent)) / path.name).relative_to(self.root).as_posix()
         entry = {"size": os.path.getsize(content), "hash": file_digest(content)}
         with self._lock:
@@ -182,7 +202,44 @@ class Manifest:
                 entry["prev"] = {"size": old.get("size"), "hash": old.get("hash")}
             self.files[rel] = entry
             self._add_dirs(Path(rel).parts[:-1])
-            self._append({"file": rel} | entry)
+            self._append({"file": rel} | entry, sync=durable)
+            target = self.root / rel
+            self._renamed_into.add(target.parent)
+            if durable:
+                self._unsynced.discard(target)
+            else:
+                self._unsynced.add(target)
+
+    def commit(self) -> None:
+        """Flush to disk what the run wrote since its last commit: each file renamed into place
+        meanwhile (once, however often it was rewritten), the journal, then the folders those
+        renames went into. A file removed since is skipped. Raises OutputError if a flush fails."""
+        with self._lock:
+            try:
+                self._flush_files()
+                if self._fd is not None and self._journal_unsynced:
+                    _datasync(self._fd)
+                    self._journal_unsynced = False
+                self._flush_dirs()
+            except OSError as exc:
+                raise OutputError(f"cannot write {self.root}: {exc.strerror or exc}") from None
+
+    def _flush_files(self) -> None:
+        pending, self._unsynced = sorted(self._unsynced), set()
+        for path in pending:
+            try:
+                fd = os.open(path, os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
+            except FileNotFoundError:
+                continue
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
+
+    def _flush_dirs(self) -> None:
+        dirs, self._renamed_into = sorted(self._renamed_into, key=lambda d: (-len(d.parts), d)), set()
+        for d in dirs:
+            _sync_dir(d)
 
     def owns(self, rel: str, path: Path) -> str | None:
         """None if the file at ``path`` is one this run wrote, unchanged; else why not."""
@@ -230,9 +287,10 @@ class Manifest:
             raise OutputError(f"cannot write {self.root / MANIFEST}: {exc.strerror}") from None
         return True
 
-    def _append(self, entry: dict) -> None:
-        """Append one line to the journal and flush it to disk (the lock is held); the first
-        entry of a journal not yet on disk goes into its header."""
+    def _append(self, entry: dict, sync: bool = False) -> None:
+        """Append one line to the journal (the lock is held); ``sync``: flush it to disk now,
+        with every line before it (else at the next flush or :meth:`commit`). The first entry of
+        a journal not yet on disk goes into its header."""
         if self._open():
             return  # the header holds this entry already
         data = (json.dumps(entry, sort_keys=True) + "\n").encode()
@@ -241,7 +299,10 @@ class Manifest:
                 raise OSError(0, "an earlier entry could not be written")
             if os.write(self._fd, data) != len(data):  # a full disk: part of the line
                 raise OSError(28, os.strerror(28))
-            (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(self._fd)
+            self._journal_unsynced = True
+            if sync:
+                _datasync(self._fd)
+                self._journal_unsynced = False
             self._size += len(data)
         except OSError as exc:
             # cut the line off again, so that no later entry follows a torn one; if that fails
@@ -260,15 +321,41 @@ class Manifest:
             tmp.write_text(json.dumps(data, sort_keys=True) + "\n")
 
     def close(self) -> None:
-        """Compact the journal into its header (at the end of a run). If that cannot be written
-        (a full disk), the journal stays as it is: it says the same."""
+        """Compact the journal into its header (at the end of a run), after flushing the files
+        not yet on disk (:meth:`commit`). If that cannot be written (a full disk), the journal
+        stays as it is: it says the same."""
         with self._lock:
             if self._fd is None:
                 return
+            with contextlib.suppress(OSError):
+                self._flush_files()
             os.close(self._fd)
             self._fd = None
-            with contextlib.suppress(OutputError):
+            with contextlib.suppress(OutputError, OSError):
                 self._write_compacted()
+                self._renamed_into.add(self.root)
+            with contextlib.suppress(OSError):
+                self._flush_dirs()
+
+
+def _datasync(fd: int) -> None:
+    (os.fdatasync if hasattr(os, "fdatasync") else os.fsync)(fd)
+
+
+def _sync_dir(path: Path) -> None:
+    """Flush a folder's entries (the renames into it) to disk; where folders cannot be opened
+    (Windows), renames are flushed with the files."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except (FileNotFoundError, PermissionError, IsADirectoryError):
+        return
+    try:
+        os.fsync(fd)
+    except OSError as exc:
+        if exc.errno not in (errno.EINVAL, errno.EBADF):  # a file system that cannot sync folders
+            raise
+    finally:
+        os.close(fd)
 
 
 _ACTIVE: dict[Path, Manifest] = {}  # run folder -> the manifest of the run writing there
@@ -308,14 +395,17 @@ def amending(folder: str | os.PathLike) -> Iterator[Path]:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
+def atomic_path(path: str | os.PathLike, record: bool = True, durable: bool | None = None) -> Iterator[Path]:
     """Yield a temporary path beside ``path``; on success rename it onto ``path``. Inside a
     run folder the file is entered in the run's manifest before it takes its name (``record``
-    False: the manifest itself). A failing write (disk full, read-only folder) raises
-    OutputError naming ``path``."""
+    False: the manifest itself) and flushed to disk when the run commits; ``durable`` True
+    flushes it before the rename (the default outside a run folder, and for the manifest). A
+    failing write (disk full, read-only folder) raises OutputError naming ``path``."""
     path = Path(path)
     owner = _owner_of(path)
     prefix = owner.temp_prefix(path.name) if owner is not None else f".{path.name}."
+    if durable is None:
+        durable = owner is None or not record
     try:
         if owner is not None and record:
             owner.open()  # named on disk before its temporary exists
@@ -326,13 +416,14 @@ def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
     try:
         yield Path(tmp)
         os.chmod(tmp, _FILE_MODE)
-        fd = os.open(tmp, os.O_RDONLY)  # on disk before it takes the real name
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        if durable:
+            fd = os.open(tmp, os.O_RDONLY)  # on disk before it takes the real name
+            try:
+                os.fsync(fd)
+            finally:
+                os.close(fd)
         if owner is not None and record:
-            owner.register(path, Path(tmp))
+            owner.register(path, Path(tmp), durable=durable)
         os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
@@ -342,10 +433,10 @@ def atomic_path(path: str | os.PathLike, record: bool = True) -> Iterator[Path]:
         raise
 
 
-def atomic_write(path: str | os.PathLike, data: bytes | str) -> Path:
-    """Write ``data`` to ``path`` atomically."""
+def atomic_write(path: str | os.PathLike, data: bytes | str, durable: bool | None = None) -> Path:
+    """Write ``data`` to ``path`` atomically (``durable``: see :func:`atomic_path`)."""
     mode = "wb" if isinstance(data, bytes) else "w"
-    with atomic_path(path) as tmp, open(tmp, mode) as fh:
+    with atomic_path(path, durable=durable) as tmp, open(tmp, mode) as fh:
         fh.write(data)
     return Path(path)
 
@@ -702,7 +793,9 @@ class RunContext:
         }
         if self.out is not None:
             try:
-                atomic_write(self.out / RUN_FILE, json_text(info))
+                if status != "running" and self.manifest is not None:
+                    self.manifest.commit()  # what the final record names is on disk first
+                atomic_write(self.out / RUN_FILE, json_text(info), durable=True)
             except OutputError as exc:
                 self.record_error = str(exc)
                 if status == "running":
