@@ -11,10 +11,12 @@ import pytest
 
 from ..conftest import tiny_fiber_cell
 
-#: run the CLI, then print the top-level packages and scipy subpackages that were imported
+#: run the CLI, then print the modules that were imported (a module whose loading is deferred
+#: to its first use, and never used, does not count: its code never ran)
 PROBE = """
 import atexit, json, sys
-atexit.register(lambda: print("MODULES", json.dumps(sorted(sys.modules))))
+atexit.register(lambda: print("MODULES", json.dumps(sorted(
+    n for n, m in sys.modules.items() if type(m).__name__ != "_LazyModule"))))
 from gelkit.cli import main
 main()
 """
@@ -54,10 +56,16 @@ NOT_FOR_FE = ("vtk", "vtkmodules", "meshio", "h5py", "matplotlib", "scipy.optimi
               "scipy.special")
 
 
+#: what importing scipy would load and a run never uses: numpy's Fortran wrapper generator (with
+#: the charset detector it imports) and its test helpers (with unittest); the command line
+#: defers them to their first use (gelkit/cli.py)
+NOT_AT_START = ("numpy.f2py", "numpy.testing", "charset_normalizer", "unittest")
+
+
 @pytest.mark.parametrize("steps", ["none", "all"])
 def test_an_fe_run_imports_neither_vtk_nor_meshio_nor_matplotlib(tmp_path, steps):
     tops, mods = _imported(tmp_path, TINY_FE.format(steps=steps))
-    assert _loaded(tops, mods, NOT_FOR_FE) == []
+    assert _loaded(tops, mods, NOT_FOR_FE + NOT_AT_START) == []
     assert "gelkit_builtins" in tops and "scipy.sparse.linalg" in mods      # it did solve
     wrote = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert ("cell.pvd" in wrote) == (steps == "all")
@@ -79,8 +87,22 @@ def test_a_shipped_through_fiber_point_imports_no_amg_stack(tmp_path):
     assert run["records"]["fe"]["linear"]["chosen"] == "direct"
     summary = run["summary"]["headline"]
     assert str(summary["stability"]).startswith("stable") and "refine" in str(summary["error estimate"])
-    assert _loaded(tops, mods, ("pyamg", "gelkit_builtins.fe.p_multigrid", *NOT_FOR_FE)) == []
+    assert _loaded(tops, mods, ("pyamg", "gelkit_builtins.fe.p_multigrid", *NOT_FOR_FE, *NOT_AT_START)) == []
+    assert "scipy.sparse.linalg" in mods and "numpy.polynomial" in mods   # what it uses, it loaded
     assert len(list((tmp_path / "out" / "cell").glob("cell_*.vtu"))) >= 2
+
+
+def test_a_deferred_numpy_module_is_the_real_one_at_its_first_use(tmp_path):
+    """After the command line has deferred numpy.f2py and numpy.testing and scipy is imported,
+    using them runs their code: the attribute a caller reads is numpy's own."""
+    code = ("import sys; from gelkit import cli; cli._defer_unused_numpy_modules(); import scipy.sparse, numpy\n"
+            "assert 'charset_normalizer' not in sys.modules and 'unittest' not in sys.modules\n"
+            "numpy.testing.assert_allclose(numpy.ones(2), [1.0, 1.0])\n"
+            "from numpy.f2py import run_main\n"
+            "assert 'unittest' in sys.modules and type(sys.modules['numpy.f2py']).__name__ == 'module'\n"
+            "print('ok', callable(run_main))")
+    res = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0 and res.stdout.split() == ["ok", "True"], res.stdout + res.stderr
 
 
 def test_a_direct_solve_does_not_import_pyamg_an_amg_solve_does(tmp_path):
