@@ -11,7 +11,8 @@ round-robin (so a change of the machine's load affects every variant alike):
 - ``shipped_3d``: the shipped point solved as the full 3-D problem (``reduction = "none"``);
 - ``version``: ``gelkit --version`` (the command line's start-up alone);
 - ``imports``: ``import gelkit.cli, gelkit.runner`` and the plugins the case loads (numpy,
-  scipy.sparse.linalg, pydantic, typer: the floor of any FE run);
+  scipy.sparse.linalg, pydantic, typer: the floor of any FE run), as ``gelkit run`` makes them
+  (numpy's submodules a run does not use deferred first where the tree's command line does);
 - ``python``: an empty interpreter.
 
 Printed per variant: the mean and the fastest wall time of the process, its CPU time (user + sys
@@ -47,7 +48,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 CASE = ROOT / "cases" / "fig5_through_fiber.toml"
 RUN = "import sys; from gelkit.cli import main; sys.exit(main())"
-IMPORTS = ("import gelkit.cli, gelkit.runner, gelkit_builtins.scenes.cell, gelkit_builtins.fe.solver, "
+IMPORTS = ("import gelkit.cli; getattr(gelkit.cli, 'defer_unused_numpy_modules', lambda: None)()\n"
+           "import gelkit.runner, gelkit_builtins.scenes.cell, gelkit_builtins.fe.solver, "
            "gelkit_builtins.geometry.fiber_cell, gelkit_builtins.models.constant_chi")
 
 

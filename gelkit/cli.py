@@ -17,6 +17,7 @@ import typer
 
 from gelkit import __version__
 from gelkit.errors import CaseError, GelkitError, Interrupted
+from gelkit.startup import defer_unused_numpy_modules
 
 app = typer.Typer(
     name="gelkit",
@@ -42,40 +43,6 @@ def _main(version: Annotated[Optional[bool], typer.Option(
     """gelkit: hydrogel swelling, contraction and fiber-reinforced unit cells."""
 
 
-#: numpy submodules that numpy loads on first use and that a run does not use, but which
-#: SciPy's array-API layer touches when scipy is imported (it copies every public numpy
-#: attribute): numpy.f2py brings in charset_normalizer, numpy.testing brings in unittest.
-#: (numpy.random, numpy.ma and numpy.polynomial are used: scipy, np.unique, Gauss points.)
-_DEFERRED_NUMPY = ("f2py", "testing", "ctypeslib")
-
-
-def _defer_unused_numpy_modules() -> None:
-    """Make the numpy submodules of :data:`_DEFERRED_NUMPY` load on their first use instead of
-    when scipy is imported (about a tenth of a small run's CPU time). Each becomes a module
-    object whose code runs the moment anything reads one of its attributes
-    (``importlib.util.LazyLoader``), so whatever uses them (matplotlib uses numpy.ma) gets the
-    real module. Done in this process (the command line's) only, before scipy is imported; a
-    process that has imported scipy already is left as it is."""
-    if "scipy" in sys.modules:
-        return
-    import importlib.util
-
-    import numpy
-
-    for name in _DEFERRED_NUMPY:
-        full = f"numpy.{name}"
-        if full in sys.modules or name in vars(numpy):
-            continue
-        spec = importlib.util.find_spec(full)
-        if spec is None or spec.loader is None:
-            continue
-        spec.loader = importlib.util.LazyLoader(spec.loader)
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[full] = module
-        spec.loader.exec_module(module)
-        setattr(numpy, name, module)
-
-
 def _fail(exc: Exception, code: int) -> typer.Exit:
     typer.echo("\n".join([str(exc), *getattr(exc, "__notes__", ())]), err=True)
     return typer.Exit(code)
@@ -88,7 +55,7 @@ CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: Case 
 @app.command()
 def validate(case: CaseArg):
     """Check a case file without running it: every problem is listed, one per line."""
-    _defer_unused_numpy_modules()
+    defer_unused_numpy_modules()
     from gelkit.runner import load_case
 
     try:
@@ -106,7 +73,7 @@ def run(case: CaseArg,
                                 "refused.")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False):
     """Run a case file; results, plots and run.json go into one folder."""
-    _defer_unused_numpy_modules()
+    defer_unused_numpy_modules()
     from gelkit.runner import run_case
 
     try:
@@ -142,7 +109,7 @@ def mesh(case: CaseArg,
                                  "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk (legacy VTK).")] = None):
     """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU, no extra
     needed) or, through meshio, as XDMF or Gmsh."""
-    _defer_unused_numpy_modules()
+    defer_unused_numpy_modules()
     from gelkit.runner import load_case
     from gelkit.registry import missing_extra
 

@@ -73,6 +73,9 @@ def _worker(conn, parent_pid: int) -> None:
     if hasattr(signal, "pthread_sigmask"):
         signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
     watch_parent(parent_pid)
+    from gelkit.startup import defer_unused_numpy_modules
+
+    defer_unused_numpy_modules()
     while True:
         try:
             task = conn.recv()

@@ -58,7 +58,7 @@ NOT_FOR_FE = ("vtk", "vtkmodules", "meshio", "h5py", "matplotlib", "scipy.optimi
 
 #: what importing scipy would load and a run never uses: numpy's Fortran wrapper generator (with
 #: the charset detector it imports) and its test helpers (with unittest); the command line
-#: defers them to their first use (gelkit/cli.py)
+#: defers them to their first use (gelkit/startup.py)
 NOT_AT_START = ("numpy.f2py", "numpy.testing", "charset_normalizer", "unittest")
 
 
@@ -95,7 +95,7 @@ def test_a_shipped_through_fiber_point_imports_no_amg_stack(tmp_path):
 def test_a_deferred_numpy_module_is_the_real_one_at_its_first_use(tmp_path):
     """After the command line has deferred numpy.f2py and numpy.testing and scipy is imported,
     using them runs their code: the attribute a caller reads is numpy's own."""
-    code = ("import sys; from gelkit import cli; cli._defer_unused_numpy_modules(); import scipy.sparse, numpy\n"
+    code = ("import sys; from gelkit.startup import defer_unused_numpy_modules; defer_unused_numpy_modules(); import scipy.sparse, numpy\n"
             "assert 'charset_normalizer' not in sys.modules and 'unittest' not in sys.modules\n"
             "numpy.testing.assert_allclose(numpy.ones(2), [1.0, 1.0])\n"
             "from numpy.f2py import run_main\n"
