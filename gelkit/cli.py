@@ -17,6 +17,7 @@ import typer
 
 from gelkit import __version__
 from gelkit.errors import CaseError, GelkitError, Interrupted
+from gelkit.startup import defer_unused_numpy_modules
 
 app = typer.Typer(
     name="gelkit",
@@ -54,6 +55,7 @@ CaseArg = Annotated[Path, typer.Argument(help="TOML case file (see README: Case 
 @app.command()
 def validate(case: CaseArg):
     """Check a case file without running it: every problem is listed, one per line."""
+    defer_unused_numpy_modules()
     from gelkit.runner import load_case
 
     try:
@@ -71,6 +73,7 @@ def run(case: CaseArg,
                                 "refused.")] = None,
         quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False):
     """Run a case file; results, plots and run.json go into one folder."""
+    defer_unused_numpy_modules()
     from gelkit.runner import run_case
 
     try:
@@ -106,6 +109,7 @@ def mesh(case: CaseArg,
                                  "<case name>_mesh.vtu), .xdmf, .msh (Gmsh 4.1), .vtk (legacy VTK).")] = None):
     """Build the mesh of a case's \\[geometry] section and write it for ParaView (VTU, no extra
     needed) or, through meshio, as XDMF or Gmsh."""
+    defer_unused_numpy_modules()
     from gelkit.runner import load_case
     from gelkit.registry import missing_extra
 
