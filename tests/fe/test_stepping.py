@@ -247,18 +247,48 @@ def test_large_first_step_with_amg_stays_within_its_iteration_budget():
 
 def test_thin_end_gap_converges_within_its_iteration_budget():
     """Capped fiber with a thin end gap (L/l = 1.02, D/d = 5; hex8 Q1/P0 level 0, l = 30 nm, the
-    coarse variant of bench/bench_stepping.py): the energy line search, with the secant predictor
-    shortened to the fraction-to-boundary length, converges along the whole path without
-    line-search cuts (measured: 6 steps, 43 Newton iterations, 2 cuts, 0 cut-backs; 49
-    iterations when Armijo alone accepts a trial near the admissibility boundary whose residual
-    rises (``boundary_residual_growth = inf``); the residual rule 9 steps, 57 iterations, 14 cuts;
-    64 iterations when an inadmissible predictor is dropped instead), to the answer of the
-    residual rule."""
+    coarse variant of bench/bench_stepping.py), to the answer of the residual rule. By default a
+    secant predictor that would leave the fraction-to-boundary set is dropped (the step starts
+    from the last converged state; measured: 9 steps, 58 Newton iterations, 3 line-search cuts,
+    1 cut-back, against the residual rule's 9, 57, 14, 1). Shortened to the fraction-to-boundary
+    length instead (``shorten_predictor``, the earlier default), it saves iterations on this hex8
+    cell (measured: 6 steps, 43 iterations, 2 cuts, 0 cut-backs; 49 iterations when Armijo alone
+    accepts a trial near the admissibility boundary whose residual rises,
+    ``boundary_residual_growth = inf``), while on the hex27 Q2/P1 thin gaps it collapses single
+    Gauss points and costs more than it saves (bench/bench_stepping.py)."""
     geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex8")
     it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
-    assert it["newton"] <= 46 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 1
+    assert it["newton"] <= 62 and it["line_search_cuts"] <= 5 and it["cutbacks"] <= 1
+    it_s, A_s = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "shorten_predictor": True})
+    assert it_s["newton"] <= 46 and it_s["line_search_cuts"] <= 5 and it_s["cutbacks"] <= 1
     _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
-    assert A == pytest.approx(A_res, abs=1e-9)
+    assert A == pytest.approx(A_res, abs=1e-9) and A_s == pytest.approx(A_res, abs=1e-9)
+
+
+def test_energy_rule_drops_a_secant_predictor_that_leaves_the_fraction_to_boundary_set(model):
+    """The next step's start (Newton._predictor): the secant where all of it keeps every Gauss
+    point within the fraction-to-boundary limit; else, with the energy rule, the last converged
+    state itself (not the secant shortened to that limit, which puts a Gauss point at 1 % of its
+    distance to the boundary: ``shorten_predictor``); with the residual rule the secant where it
+    is admissible."""
+    cons, lin, newton = _direct_newton(model)
+    asm = newton.asm
+    q = np.zeros(cons.n_q)
+    v = np.random.default_rng(0).standard_normal(cons.n_q)  # distorts some element to collapse
+    reach = asm.max_step(cons.expand(q), cons.T @ v, 1.0, cap=1e6)  # where it first hits the boundary
+    assert 0 < reach < 1e6
+    far, near = -2.0 * reach * v, -0.2 * reach * v  # q_prev: the secant q - q_prev goes 2x / 0.2x as far
+    assert newton._predictor(q, far, 1.0) is q
+    qn = newton._predictor(q, near, 1.0)
+    assert np.allclose(qn, q - near)
+    newton.opt.shorten_predictor = True
+    qs = newton._predictor(q, far, 1.0)
+    a = asm.max_step(cons.expand(q), cons.T @ (q - far), newton.opt.boundary_fraction, newton.opt.admissible_margin)
+    assert np.allclose(qs, q + a * (q - far)) and 0.4 < a < 0.5 and asm.admissible(cons.expand(qs))
+    newton.opt.shorten_predictor = False
+    newton.opt.line_search = "residual"
+    assert newton._predictor(q, far, 1.0) is q  # inadmissible
+    assert np.allclose(newton._predictor(q, -0.9 * reach * v, 1.0), 0.9 * reach * v)
 
 
 @pytest.mark.slow
@@ -274,3 +304,38 @@ def test_thin_end_gap_hex27_is_not_held_at_the_admissibility_boundary():
     assert it["cutbacks"] <= 8 and it["newton"] <= 200
     _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
     assert A == pytest.approx(A_res, abs=1e-8)
+
+
+class _CountedKrylov:
+    """Wraps a real linear solver as an iterative one that reports ``per_solve`` Krylov
+    iterations for each solve."""
+
+    def __init__(self, inner, per_solve):
+        self.inner, self.per_solve = inner, per_solve
+
+    def new_step(self):
+        self.inner.new_step()
+
+    def solve(self, K, cons, rhs, rtol=None, indefinite_ok=True):
+        x, info = self.inner.solve(K, cons, rhs, rtol=rtol)
+        return x, {**info, "method": "amg-cg", "iterations": self.per_solve}
+
+
+def test_a_step_that_converges_on_the_iteration_that_crosses_the_krylov_cap_is_kept(model):
+    """max_step_krylov cuts back a step that is still iterating, not one whose last iteration
+    converged (thin end gap, full-size AMG cell: a converged step was thrown away for 2167 Krylov
+    iterations against the cap of 2000, and halved); one iteration earlier the cap still cuts."""
+    from gelkit_builtins.fe.newton import StepFailure
+
+    cons, lin, newton = _direct_newton(model)
+    newton.lin = _CountedKrylov(lin, per_solve=10)
+    s = CHI_I + 0.004
+    _, hist = newton.solve_at(np.zeros(cons.n_q), s, check=False)
+    n = len(hist["krylov"])  # solves to convergence, the last one converging
+    assert n >= 3 and hist["residual"][-1] < newton.opt.tol
+    newton.opt.max_step_krylov = 10 * n - 1  # crossed by the converging solve
+    q, hist2 = newton.solve_at(np.zeros(cons.n_q), s, check=False)
+    assert hist2["residual"][-1] < newton.opt.tol and len(hist2["krylov"]) == n
+    newton.opt.max_step_krylov = 10 * (n - 1) - 1  # crossed one iteration before convergence
+    with pytest.raises(StepFailure, match="Krylov iterations"):
+        newton.solve_at(np.zeros(cons.n_q), s, check=False)

@@ -1,7 +1,9 @@
 """Adaptive load stepping and Newton's method with an energy line search and a stability check.
 
 The load parameter t runs from 0 to 1; ``stimulus(t)`` gives the model's stimulus (chi or T).
-Each step starts from a secant predictor (kept only if admissible), Newton iterates on the
+Each step starts from a secant predictor (:meth:`Newton._predictor`: kept only if admissible,
+with the energy rule only if the whole of it keeps every Gauss point within the
+fraction-to-boundary limit below, else the step starts from the last converged state), Newton iterates on the
 reduced residual R = T^T f(T q + g) = dE/dq, E the cell's energy (:meth:`Assembler.energy`: the
 free macroscopic stretch does no external work, so equilibria are stationary points of E).
 Residual norms are relative to the force scale mu * ||int |grad N| dV|| (mu the gel's shear
@@ -28,11 +30,20 @@ the direction of an iterative (Krylov) solve, the tangent is solved again exactl
 Krylov solve at 1e-12) and the search is retried once: near a singular tangent (an unstable
 branch) an inexact direction may not descend at all.
 A load step whose Krylov iterations or line-search cuts exceed ``max_step_krylov`` /
-``max_step_line_search_cuts`` is cut back, and so is one whose residual rises tenfold above the
+``max_step_line_search_cuts`` while it has not converged is cut back (an iteration that crosses a
+cap and converges keeps its step), and so is one whose residual rises tenfold above the
 smallest it had (``max_residual_growth``) or whose last ``stall_window`` line-search steps were
 all damped (< 0.5) without halving the residual: far outside Newton's basin the energy line
 search makes slow progress, and a shorter step is cheaper (one-step path between nearly
-touching fibers, hex27 level 0, alpha0 = 0.6: 115 Newton iterations, 147 without the two rules).
+touching fibers, hex27 level 0, alpha0 = 0.6: 114 Newton iterations, 147 without the two rules).
+
+The secant of a step is not shortened to the fraction-to-boundary length (``shorten_predictor``)
+by default: on thin end gaps with hex27 Q2/P1 (whose single Gauss points may nearly collapse,
+J ~ 0.006 at equilibrium) the shortened secant put a Gauss point at 1 % of its J, with an
+indefinite tangent there, and Newton then went through long damped GMRES phases (full-size
+cell with AMG: 248 Newton iterations and 15 cut-backs against 138 and 3 from the last state, the
+residual rule 118 and 3; l = 30 nm with the direct solver: 155 / 4 against 121 / 3); on the
+hex8 Q1/P0 variant the shortened secant saves iterations (43 against 58).
 
 No state with J <= phi0 (a collapsed or inverted element) is ever passed to the material.
 A non-finite residual or tangent at an admissible state is a fault of the material or mixing
@@ -54,12 +65,18 @@ turns unstable the onset is bisected (``onset_bisections``) and ``on_unstable`` 
 unstable mode both ways, relaxes it with descent Newton and follows the lower-energy stable
 branch, reporting both energies.
 
+Diagnostics: the logger ``gelkit.newton`` writes one debug line per Newton iteration (residual,
+linear method and Krylov iterations, R.d / (|R| |d|), the line search's start and each rejected
+trial with its reason, the accepted step) and one per load step; it is silent unless configured,
+e.g. ``logging.getLogger("gelkit.newton").setLevel(logging.DEBUG)`` with a handler.
+
 Hooks (FElupe-style lifecycle): callables attached to ``Newton.hooks[name]`` with names
 ``before_step(t, s)``, ``after_iteration(info)``, ``after_step(record, u)``.
 """
 
 from __future__ import annotations
 
+import logging
 import time
 from dataclasses import dataclass, field
 
@@ -67,6 +84,10 @@ import numpy as np
 
 from gelkit.errors import ConvergenceError
 from gelkit_builtins.fe.stability import UNSTABLE, StabilityVerdict
+
+#: per-iteration diagnostics at debug level (residual, linear solve, R.d, line-search trials);
+#: silent unless a handler is configured, e.g. ``logging.basicConfig(level=logging.DEBUG)``
+log = logging.getLogger("gelkit.newton")
 
 
 @dataclass
@@ -81,6 +102,9 @@ class NewtonOptions:
     max_line_search: int = 12
     admissible_margin: float = 1e-10
     predictor: bool = True
+    #: energy rule: shorten a secant predictor that would use up some Gauss point's
+    #: fraction-to-boundary to that length (True), or start from the last converged state (False)
+    shorten_predictor: bool = False
     divergence: float = 1e6
     #: "auto": check every converged step for stability (stability module); "off": skip (the
     #: verdict is then "not checked")
@@ -158,6 +182,8 @@ class Newton:
         #: where the path first lost stability (set by :meth:`run`), None while it has not
         self.stability_lost: dict | None = None
         self._last_mode = None
+        #: the last line search's start and rejected trials (debug log)
+        self._trace: list[str] = []
         #: (q, K, relative residual) of the last tangent Newton assembled
         self._tangent = None
         #: what the stability checks cost: tangents assembled for them, Newton tangents and
@@ -315,6 +341,10 @@ class Newton:
                 # an inexact Krylov direction of a nearly singular tangent (unstable branch) may
                 # not be a descent direction, or descend only for tiny steps: solve exactly, retry
                 slope = float(R @ dq)
+                if log.isEnabledFor(logging.DEBUG):
+                    log.debug("s %.8g it %d r %.3e | %s %s %s it | R.d/|R||d| %+.2e | search failed [%s]: exact re-solve",
+                              s, it, r, info.get("method"), info.get("status"), info.get("iterations", 0),
+                              slope / max(np.linalg.norm(R) * np.linalg.norm(dq), 1e-300), " ".join(self._trace))
                 dq, info = self._exact_direction(K, R, hist)
                 qt, rt, alpha, cuts = self._line_search(q, u, R, r, dq, s, hist, descent)
                 step_cuts += cuts
@@ -324,12 +354,18 @@ class Newton:
                         f"direction (R.d = {slope:+.2g}) nor along the re-solved {info['method']} one "
                         f"(R.d = {float(R @ dq):+.2g})", hist)
             hist["line_search"].append(alpha)
+            if log.isEnabledFor(logging.DEBUG):
+                log.debug("s %.8g it %d r %.3e | %s %s %s it | R.d/|R||d| %+.2e | alpha %.3g cuts %d [%s] | r_new %s",
+                          s, it, r, info.get("method"), info.get("status"), info.get("iterations", 0),
+                          float(R @ dq) / max(np.linalg.norm(R) * np.linalg.norm(dq), 1e-300), alpha, cuts,
+                          " ".join(self._trace), "-" if rt is None else f"{rt:.3e}")
             if qt is None:
                 raise StepFailure(f"line search found no admissible decrease along the {info.get('method')} "
                                   f"direction (R.d = {float(R @ dq):+.2g})", hist)
             if fail_fast and alpha < 0.25:
                 raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
-            if step_krylov > opt.max_step_krylov or step_cuts > opt.max_step_line_search_cuts:
+            converged = rt is not None and rt < opt.tol
+            if not converged and (step_krylov > opt.max_step_krylov or step_cuts > opt.max_step_line_search_cuts):
                 raise StepFailure(f"the step cost {step_krylov} Krylov iterations and {step_cuts} "
                                   f"line-search cuts (caps {opt.max_step_krylov}, "
                                   f"{opt.max_step_line_search_cuts})", hist)
@@ -337,7 +373,7 @@ class Newton:
             self.counters["newton"] += 1
             self._call("after_iteration", {"iteration": it + 1, "residual": rt, "alpha": alpha,
                                            "linear": info})
-            if rt is not None and rt < opt.tol:
+            if converged:
                 hist["residual"].append(rt)
                 return q, hist
             u, R, K = self.residual_q(q, s, hist=hist)
@@ -411,6 +447,7 @@ class Newton:
         resolvable = slope < 0 and abs(alpha * slope) > 1e-10 * max(abs(E0), 1e-300)
         cuts = 0
         alpha_min = 0.5 ** opt.max_line_search  # as small as the halving rule gets
+        trace = self._trace = [f"a_max {alpha:.3g} {'energy' if resolvable else 'residual'}"]
         while alpha >= alpha_min and cuts < opt.max_line_search:
             qt = q + alpha * dq
             ut = self.cons.expand(qt)
@@ -424,7 +461,10 @@ class Newton:
                         rt = np.linalg.norm(Rt) / self.scale
                         if rt <= opt.boundary_residual_growth * r:
                             return qt, rt, alpha, cuts
+                        trace.append(f"{alpha:.3g}:r*{rt / r:.2g}")
                         Et = np.inf  # near the barrier with a rising residual: back off
+                    else:
+                        trace.append(f"{alpha:.3g}:dE/|aRd| {(Et - E0) / abs(alpha * slope):+.2g}")
                     # minimiser of the quadratic through E0, slope and Et, kept in [0.1, 0.5] alpha
                     if np.isfinite(Et):
                         a_new = -slope * alpha**2 / (2 * (Et - E0 - slope * alpha))
@@ -437,8 +477,10 @@ class Newton:
                     rt = np.linalg.norm(Rt) / self.scale
                     if rt < (1 - 1e-4 * alpha) * r:
                         return qt, rt, alpha, cuts
+                    trace.append(f"{alpha:.3g}:r*{rt / r:.2g}")
                     a_new = 0.5 * alpha
             else:
+                trace.append(f"{alpha:.3g}:inadmissible")
                 a_new = 0.5 * alpha
             alpha = a_new
             cuts += 1
@@ -449,6 +491,7 @@ class Newton:
         """The older rule: halve from 1, rejecting inadmissible trials, until |R| falls."""
         opt = self.opt
         alpha, cuts = 1.0, 0
+        trace = self._trace = []
         for _ in range(opt.max_line_search):
             qt = q + alpha * dq
             if self.asm.admissible(self.cons.expand(qt), opt.admissible_margin):
@@ -456,10 +499,36 @@ class Newton:
                 rt = np.linalg.norm(Rt) / self.scale
                 if rt < (1 - 1e-4 * alpha) * r:
                     return qt, rt, alpha, cuts
+                trace.append(f"{alpha:.3g}:r*{rt / r:.2g}")
+            else:
+                trace.append(f"{alpha:.3g}:inadmissible")
             alpha *= 0.5
             cuts += 1
             self.counters["line_search_cuts"] += 1
         return None, None, 0.0, cuts
+
+    def _predictor(self, q, q_prev, ratio):
+        """The start of the next load step: the secant q + ratio (q - q_prev) where it is admissible
+        (energy rule: where the whole of it stays inside the fraction-to-boundary set, every Gauss
+        point keeping at least 1 - ``boundary_fraction`` of its distance to the boundary), else the
+        last converged state q itself (the same object). ``shorten_predictor`` instead shortens
+        an energy-rule secant to the fraction-to-boundary length (module docstring)."""
+        opt = self.opt
+        if not opt.predictor:
+            return q
+        dq = (q - q_prev) * ratio
+        u = self.cons.expand(q)
+        if opt.line_search == "energy":
+            a = self.asm.max_step(u, self.cons.T @ dq, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
+            if a < 1.0 and not opt.shorten_predictor:
+                log.debug("secant predictor dropped: it would use up the fraction-to-boundary at %.3g of it", a)
+                return q
+            dq = a * dq
+        qp = q + dq
+        if self.asm.admissible(self.cons.expand(qp), opt.admissible_margin):
+            return qp
+        log.debug("secant predictor dropped: inadmissible")
+        return q
 
     def run(self, stimulus, q0=None, record=None):
         """March t from 0 to 1. ``record(t, s, q, u, hist)`` builds each step's record.
@@ -501,16 +570,7 @@ class Newton:
             t_new = t + dt if 1.0 - (t + dt) > 1e-12 else 1.0
             s = stimulus(t_new)
             self._call("before_step", t_new, s)
-            q_start = q
-            if opt.predictor and q_prev is not None:
-                dq = (q - q_prev) * ((t_new - t) / dt_prev)
-                if opt.line_search == "energy":  # shortened to the fraction-to-boundary length
-                    a = self.asm.max_step(self.cons.expand(q), self.cons.T @ dq, opt.boundary_fraction,
-                                          opt.admissible_margin, cap=1.0)
-                    dq = a * dq
-                qp = q + dq
-                if self.asm.admissible(self.cons.expand(qp), opt.admissible_margin):
-                    q_start = qp
+            q_start = q if q_prev is None else self._predictor(q, q_prev, (t_new - t) / dt_prev)
             self.lin.new_step()
             ts = time.perf_counter()
             try:
@@ -524,6 +584,7 @@ class Newton:
                     history={"failures": failures, "steps": steps, "non_finite": e.where},
                     locate=False) from None
             except StepFailure as e:
+                log.debug("step t %.6g -> %.6g failed: %s", t, t_new, e.reason)
                 cut += 1
                 self.counters["cutbacks"] += 1
                 failures.append({"t": t_new, "stimulus": s, "reason": e.reason, **e.history})
@@ -546,6 +607,7 @@ class Newton:
             if hist["stability"].status == UNSTABLE:
                 q_new, hist = self._on_unstable(stimulus, t, q, t_new, q_new, hist, steps)
             self._count(hist)
+            log.debug("step t %.6g -> %.6g accepted after %d iteration(s)", t, t_new, len(hist["residual"]) - 1)
             cut = 0
             q_prev, dt_prev = q, t_new - t
             q, t = q_new, t_new

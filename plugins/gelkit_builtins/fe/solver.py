@@ -212,6 +212,12 @@ class HexFESolver:
         line_search: Literal["energy", "residual"] = "energy"
         """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
         the older residual-norm backtracking"""
+        shorten_predictor: bool = False
+        """energy line search: a secant predictor that would take some Gauss point past the
+        fraction-to-boundary limit is shortened to that length (true) instead of dropped, the step
+        then starting from the last converged state (false; bench/bench_stepping.py: on the
+        thin-end-gap cells with hex27 Q2/P1 the shortened predictor collapses single Gauss points,
+        costing Newton iterations and cut-backs; on hex8 it saves some)"""
         max_step_krylov: int = Field(2000, ge=1, le=10_000_000)
         """Krylov iterations a load step may use before it is cut back"""
         max_step_line_search_cuts: int = Field(40, ge=1, le=10_000)
@@ -348,6 +354,7 @@ class HexFESolver:
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[through],
                              on_unstable=p.on_unstable, line_search=p.line_search,
+                             shorten_predictor=p.shorten_predictor,
                              max_step_krylov=p.max_step_krylov,
                              max_step_line_search_cuts=p.max_step_line_search_cuts,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
