@@ -197,7 +197,7 @@ def test_fraction_to_boundary_step_keeps_every_point_admissible(model, rng, elem
 def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monkeypatch):
     """The whole path as one first step between nearly touching fibers (alpha0 = 0.6, D/d = 1.05):
     no residual, tangent or energy is ever evaluated at J <= phi0 (theta <= phi0), and the Newton
-    count stays bounded (measured: 115 with the energy line search, 147 without its cut-back
+    count stays bounded (measured: 114 with the energy line search, 147 without its cut-back
     rules on the residual's growth over its smallest and on stalled damped steps; 103 with the
     residual rule)."""
     bad, seen = [], [0]
@@ -234,8 +234,9 @@ def _iterations(geometry, solver):
 def test_large_first_step_with_amg_stays_within_its_iteration_budget():
     """The whole path as one step with AMG-CG on the through fiber (indefinite tangent at the
     start): cut back once, then converged in a bounded number of Newton and Krylov iterations
-    (bench/bench_stepping.py: residual rule 14 Newton / 17 cuts / 257-279 Krylov, energy rule
-    15 / 7 / 236-319; 900 Krylov while GMRES solves did not rate the kept AMG hierarchy); the
+    (bench/bench_stepping.py, solved as its z-invariant problem: residual rule 14 Newton / 29 cuts /
+    15 Krylov, energy rule 15 / 10 / 16; 900 Krylov on the 3-D problem while GMRES solves did not
+    rate the kept AMG hierarchy); the
     answer is the one of the default stepping with the direct solver."""
     geo = dict(d=10, l=30, L=30, D_over_d=3, element="hex27")
     it, A = _iterations(geo, {"linear": "amg", "initial_substeps": 1})
@@ -293,15 +294,17 @@ def test_energy_rule_drops_a_secant_predictor_that_leaves_the_fraction_to_bounda
 
 @pytest.mark.slow
 def test_thin_end_gap_hex27_is_not_held_at_the_admissibility_boundary():
-    """The thin end gap on hex27 Q2/P1 (l = 30 nm, level 0, direct solver; about 50 s CPU):
+    """The thin end gap on hex27 Q2/P1 (l = 30 nm, level 0, direct solver; about 45 s CPU, both rules):
     Armijo alone accepted trials at 99 % of a Gauss point's distance to J = phi0 whose residual
     rose 3-60-fold, and the residual-growth cap then cut the step back (measured: 46 steps, 297
     Newton iterations, 22 cut-backs). With such a trial also required not to raise the residual
-    (backing off to the residual rule's power-of-2 step): 18 steps, 155 iterations, 4 cut-backs
-    (residual rule: 15, 130, 4); the answer is the residual rule's."""
+    (backing off to the residual rule's power-of-2 step): 18 steps, 155 iterations, 4 cut-backs;
+    with the secant predictor dropped rather than shortened where it would take a Gauss point past
+    the fraction-to-boundary limit: 14 steps, 121 iterations, 30 cuts, 3 cut-backs (residual rule:
+    15, 130, 91 cuts, 4); the answer is the residual rule's."""
     geo = dict(d=10, l=30, L_over_l=1.02, D_over_d=5, element="hex27")
     it, A = _iterations(geo, {"formulation": "mixed", "tol": 1e-8})
-    assert it["cutbacks"] <= 8 and it["newton"] <= 200
+    assert it["cutbacks"] <= 4 and it["newton"] <= 135
     _, A_res = _iterations(geo, {"formulation": "mixed", "tol": 1e-8, "line_search": "residual"})
     assert A == pytest.approx(A_res, abs=1e-8)
 
