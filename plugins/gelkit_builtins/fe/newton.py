@@ -40,10 +40,11 @@ touching fibers, hex27 level 0, alpha0 = 0.6: 114 Newton iterations, 147 without
 The secant of a step is not shortened to the fraction-to-boundary length (``shorten_predictor``)
 by default: on thin end gaps with hex27 Q2/P1 (whose single Gauss points may nearly collapse,
 J ~ 0.006 at equilibrium) the shortened secant put a Gauss point at 1 % of its J, with an
-indefinite tangent there, and Newton then went through long damped GMRES phases (full-size
-cell with AMG: 248 Newton iterations and 15 cut-backs against 138 and 3 from the last state, the
-residual rule 118 and 3; l = 30 nm with the direct solver: 155 / 4 against 121 / 3); on the
-hex8 Q1/P0 variant the shortened secant saves iterations (43 against 58).
+indefinite tangent there, and Newton then went through long damped GMRES phases
+(``bench/bench_stepping.py``, full-size cell with AMG: 248 Newton iterations and 15 cut-backs
+with the shortened secant, 145 and 3 without, the residual rule 118 and 3; l = 30 nm with the
+direct solver: 155 / 4 against 121 / 3, the residual rule 130 / 4); on the hex8 Q1/P0 variant the
+shortened secant saves iterations (43 against 58).
 
 No state with J <= phi0 (a collapsed or inverted element) is ever passed to the material.
 A non-finite residual or tangent at an admissible state is a fault of the material or mixing
