@@ -226,6 +226,26 @@ def test_perturb_reports_both_energies_at_the_onset(onset):
     assert sc.estimate.companions and out["headline"]["lower-energy branch"] == md["message"]
 
 
+def test_an_estimate_across_meshes_that_disagree_on_stability_says_so(onset):
+    """Where the run loses stability and a companion of its error estimate stays stable (or the
+    other way round) the meshes may end on different branches: the estimate's note says so.
+    Where both lose it (the Nv/Vm = 1e-6 path and its refine-2 companion) there is no note."""
+    from gelkit_builtins.scenes.cell import branch_mismatch
+
+    lost = {"steps": {"stable": 5, "unstable": 3}, "lost": {"stimulus_unstable": 0.5872}}
+    stable = {"steps": {"stable": 8, "unstable": 0}, "lost": None}
+    unchecked = {"steps": {"stable": 0, "unstable": 0}, "lost": None}
+    note = branch_mismatch(lost, {1: stable}, 2)
+    assert "refine 2 loses stability at 0.5872 while its companion refine 1 stays stable" in note
+    assert "different branches" in note
+    assert "companion refine 3 loses stability at 0.5872 while refine 2 stays stable" in branch_mismatch(
+        stable, {3: lost}, 2)
+    assert branch_mismatch(lost, {1: lost}, 2) == branch_mismatch(stable, {1: stable}, 2) == ""
+    assert branch_mismatch(unchecked, {1: lost}, 2) == branch_mismatch(lost, {1: unchecked}, 2) == ""
+    assert onset.companion_stability and all(c.get("lost") for c in onset.companion_stability.values())
+    assert "different branches" not in onset.estimate.note
+
+
 def test_the_mesh_dependence_advice_follows_its_reasons():
     """Past the spinodal the advice is that no mesh converges the pattern (not a finer mesh or
     another element); an onset of the mesh alone asks for a finer mesh, and for the mixed

@@ -240,6 +240,10 @@ class CellContraction:
         self.run_values, self.companion_stability = self.values(result), {}
         est = self.estimator().estimate(self, self.run_values, self._solve_values,
                                         QUANTITIES + tuple(self.extra_orders()), self.extra_orders())
+        mixed = branch_mismatch(result.stats.get("stability"), self.companion_stability,
+                                CompanionEstimator.factor(self.geometry))
+        if mixed and est.estimated:
+            est.note = "; ".join(t for t in (est.note, mixed) if t)
         return self._summary(problem, result, run_s, est, run)
 
     def extra_orders(self) -> dict[str, float]:
@@ -619,6 +623,36 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
     else:
         msg = head + "shows no sign of mesh dependence: " + "; ".join(evidence)
     return {"verdict": verdict, "reasons": reasons, "evidence": evidence, "message": msg}
+
+
+def branch_mismatch(stab: dict | None, companions: dict, m: int | None) -> str:
+    """'' when the run and its companion solves agree on stability along the path, else a note
+    for the error estimate: where one path lost stability and a companion's stayed stable (or
+    the other way round), their final states may lie on different branches, and their difference
+    is then not the discretisation error alone."""
+    def lost_at(st):
+        if not st:
+            return None, False
+        n = st.get("steps") or {}
+        checked = bool(n.get("stable") or n.get("unstable"))
+        return (st.get("lost") or {}).get("stimulus_unstable"), checked
+
+    s_run, checked = lost_at(stab)
+    if not checked:
+        return ""
+    parts = []
+    for k, cs in sorted((companions or {}).items(), key=lambda kv: kv[0] or 0):
+        s_k, checked_k = lost_at(cs)
+        if not checked_k or (s_run is None) == (s_k is None):
+            continue
+        if s_run is not None:
+            parts.append(f"refine {m} loses stability at {s_run:.6g} while its companion refine {k} stays stable")
+        else:
+            parts.append(f"its companion refine {k} loses stability at {s_k:.6g} while refine {m} stays stable")
+    if not parts:
+        return ""
+    return ("; ".join(parts) + ": the meshes may end on different branches, so the estimate may not be "
+            "the discretisation error alone (on_unstable = \"perturb\" says whether the branch is the mesh's)")
 
 
 def stability_headline(stab: dict) -> str:
