@@ -323,3 +323,32 @@ def test_hierarchy_without_the_unused_strength_matrix_is_the_same(model, monkeyp
         for name in ("A", "P", "R"):
             if getattr(a, name, None) is not None:
                 assert abs(getattr(a, name) - getattr(b, name)).max() == 0.0
+
+
+def test_hierarchy_is_the_same_whatever_the_global_rng_and_leaves_it_alone(model):
+    """pyamg's spectral-radius estimate draws its start from numpy's global generator; the
+    solver seeds it for the set-up: two set-ups after different global draws build the same
+    hierarchy and take the same CG iterations, and the caller's global stream goes on as if
+    the set-up had not run."""
+    from gelkit_builtins.fe.linsolve import reduce_blocks
+
+    K, cons, X = _capped_tangent(model, 0)
+    K_uu = reduce_blocks(K, cons)[0]
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    levels, iters = [], []
+    for seed in (1, 2):
+        np.random.seed(seed)
+        expected = np.random.rand(3)
+        np.random.seed(seed)
+        solver = AMGSolver(points=X, reuse=False)
+        solver.setup(K_uu, cons)
+        assert np.array_equal(np.random.rand(3), expected)  # the global stream is untouched
+        levels.append(solver.ml.levels)
+        np.random.seed(seed + 10)
+        iters.append(solver.solve(K, cons, b, rtol=1e-8)[1]["iterations"])
+    assert len(levels[0]) == len(levels[1]) >= 2
+    for a, c in zip(*levels):
+        for name in ("A", "P", "R"):
+            if getattr(a, name, None) is not None:
+                assert abs(getattr(a, name) - getattr(c, name)).max() == 0.0
+    assert iters[0] == iters[1]

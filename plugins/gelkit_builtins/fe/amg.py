@@ -91,6 +91,28 @@ def rigid_body_modes(X, comp):
     return B
 
 
+class _SeededGlobalRNG:
+    """numpy's global generator seeded with ``seed`` inside the block and restored after it.
+    pyamg starts its spectral-radius estimates (the Jacobi prolongation smoother's omega /
+    rho(D^-1 A)) from ``np.random.rand``: unseeded, a hierarchy's entries change from run to run
+    with whatever drew from the global generator before, and with them at times the CG
+    iterations (one tangent of the capped hex27 cell, n_arc = 3, geometric aggregation at
+    beta = 2: 26 and 29 in two set-ups); seeded, they repeat to the bit, and the caller's
+    global stream is left as it was."""
+
+    def __init__(self, seed: int = 0):
+        self.seed, self._state = int(seed), None
+
+    def __enter__(self):
+        self._state = np.random.get_state()
+        np.random.seed(self.seed)
+        return self
+
+    def __exit__(self, *exc):
+        np.random.set_state(self._state)
+        return False
+
+
 def _stage_name(v) -> str:
     v = _stage(v)
     if isinstance(v, tuple):
@@ -267,17 +289,19 @@ class AMGSolver(LinearSolver):
             opts["strength"] = strength_where_used(opts.get("strength"), aggregate, opts.get("smooth"))
             # pyamg counts max_coarse in block rows (B.shape[1] DOFs each on coarse levels)
             opts["max_coarse"] = max(1, int(opts.get("max_coarse", 300)) // B.shape[1])
-            if self.p_multigrid:
-                from pyamg.multilevel import MultilevelSolver
-                from pyamg.relaxation.smoothing import change_smoothers
+            with _SeededGlobalRNG(0):  # the same hierarchy every run (_SeededGlobalRNG)
+                if self.p_multigrid:
+                    from pyamg.multilevel import MultilevelSolver
+                    from pyamg.relaxation.smoothing import change_smoothers
 
-                ml_c = pyamg.smoothed_aggregation_solver(A_c, B=B, aggregate=aggregate, **opts)
-                fine = MultilevelSolver.Level()
-                fine.A, fine.P, fine.R, fine.B = K_uu, P_u, P_u.T.tocsr(), self._nullspace(cons, X)
-                self.ml = MultilevelSolver([fine, *ml_c.levels], coarse_solver=opts.get("coarse_solver", "pinv"))
-                change_smoothers(self.ml, opts["presmoother"], opts["postsmoother"])
-            else:
-                self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
+                    ml_c = pyamg.smoothed_aggregation_solver(A_c, B=B, aggregate=aggregate, **opts)
+                    fine = MultilevelSolver.Level()
+                    fine.A, fine.P, fine.R, fine.B = K_uu, P_u, P_u.T.tocsr(), self._nullspace(cons, X)
+                    self.ml = MultilevelSolver([fine, *ml_c.levels],
+                                               coarse_solver=opts.get("coarse_solver", "pinv"))
+                    change_smoothers(self.ml, opts["presmoother"], opts["postsmoother"])
+                else:
+                    self.ml = pyamg.smoothed_aggregation_solver(K_uu, B=B, aggregate=aggregate, **opts)
             # pyamg leaves coarse A and P, R as BSR (blocks of B's width): its BSR Gauss-Seidel
             # and BSR products are 2-6x slower per nonzero than CSR here; point GS on CSR instead
             for lv in self.ml.levels:
