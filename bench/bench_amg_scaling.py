@@ -15,7 +15,13 @@ level 4 (3.4M) is the first beyond a million, hex27 level 2 about 400k; ``--refi
 sizes between (hex8 refine 3, 6, 11: 22k, 174k and 1.07M unknowns, each about 7x the one before). Also per
 size: nonzeros per row of the finest operator, the finest Gauss-Seidel smoother's CPU time per
 nonzero (one pre-smoothing call: two symmetric sweeps) and the share of the V-cycle spent in the
-finest level's pre- and post-smoothing; the set-up column is wall time. Run:
+finest level's pre- and post-smoothing; the set-up column is wall time. Variants of the
+solver: ``--amg JSON`` (AMGSolver options, stages as [name, {opts}], e.g.
+'{"aggregate": ["geometric", {"beta": 2.0}]}'), ``--nullspace rigid``, ``--cycle W`` (a W-cycle:
+two coarse-grid corrections on every level below the finest, each followed by the level's
+smoothing; this script's own, AMGSolver has only the V-cycle): a W-cycle that needs as many CG
+iterations as the V-cycle shows that the coarse levels' inexact solves are not what makes the
+iterations grow. Run:
 
     PYTHONPATH=.:plugins python bench/bench_amg_scaling.py [--element hex8] [--levels 1 2 3] [--refine 4 8]
 """
@@ -32,10 +38,13 @@ import gc  # noqa: E402
 import resource  # noqa: E402
 import time  # noqa: E402
 
+import json  # noqa: E402
+import types  # noqa: E402
+
 import numpy as np  # noqa: E402
 
 from gelkit.interfaces import CellProblem  # noqa: E402
-from gelkit_builtins.fe.amg import AMGSolver  # noqa: E402
+from gelkit_builtins.fe.amg import AMGSolver, _stage  # noqa: E402
 from gelkit_builtins.fe.solver import HexFESolver  # noqa: E402
 from gelkit_builtins.geometry.fiber_cell import FiberCell  # noqa: E402
 from gelkit_builtins.models.constant_chi import ConstantChi  # noqa: E402
@@ -83,7 +92,24 @@ def peak_since(start: int | None) -> int:
     return _status("VmHWM") - start
 
 
-def one_level(element, formulation, level, pmg, refine=None):
+def w_cycle(self, lvl, b):
+    """AMGSolver._cycle as a W-cycle: on every level below the finest, two coarse-grid
+    corrections, each between the level's pre- and post-smoothing."""
+    levels = self.ml.levels
+    if len(levels) == 1:
+        return self.ml.coarse_solver(levels[0].A, b)
+    L = levels[lvl]
+    x = np.zeros_like(b)
+    for k in range(1 if lvl == 0 else 2):
+        L.presmoother(L.A, x, b)
+        bc = L.R @ (b - L.A @ x)
+        xc = self.ml.coarse_solver(levels[-1].A, bc) if lvl == len(levels) - 2 else self._cycle(lvl + 1, bc)
+        x += L.P @ xc
+        L.postsmoother(L.A, x, b)
+    return x
+
+
+def one_level(element, formulation, level, pmg, refine=None, amg_opts=None, nullspace="translations", cycle="V"):
     gc.collect()
     start = reset_peak()
     mesh_kw = {"level": level} if refine is None else {"refine": refine}
@@ -94,7 +120,10 @@ def one_level(element, formulation, level, pmg, refine=None):
     _, K = asm.residual(cons.expand(np.zeros(cons.n_q)), CHI[0] + 0.004)
     del _
     b = np.random.default_rng(0).standard_normal(cons.n_q)
-    amg = AMGSolver({"p_multigrid": pmg}, points=mesh.points, cells=mesh.cells)
+    amg = AMGSolver({"p_multigrid": pmg, **{k: _stage(v) for k, v in (amg_opts or {}).items()}},
+                    points=mesh.points, cells=mesh.cells, nullspace=nullspace)
+    if cycle == "W":
+        amg._cycle = types.MethodType(w_cycle, amg)
     c0 = time.process_time()
     _, info = amg.solve(K, cons, b, rtol=1e-8)
     c1 = time.process_time()
@@ -127,10 +156,15 @@ def main(argv=None):
                     help="subdivision factors instead of levels (refine 4, 8 = levels 2, 3; hex8 refine 11: 1.07M unknowns)")
     ap.add_argument("--p-multigrid", action="store_true", help="hex27 only")
     ap.add_argument("--json", default=None, help="write the rows (bench/measured.py run amg_scaling)")
+    ap.add_argument("--amg", type=json.loads, default=None, help="AMGSolver options (JSON)")
+    ap.add_argument("--nullspace", default="translations", choices=("translations", "rigid"))
+    ap.add_argument("--cycle", default="V", choices=("V", "W"))
     args = ap.parse_args(argv)
     rows = []
     formulation = "mixed"
-    print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8 (one thread; CPU times)")
+    variant = "".join(f", {k} {v}" for k, v in (("amg", args.amg), ("nullspace", args.nullspace),
+                                                   ("cycle", args.cycle)) if v not in (None, "translations", "V"))
+    print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8{variant} (one thread; CPU times)")
     print(f"{'refine' if args.refine else 'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
           f"{'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8} {'nnz/row':>7} {'GS ns/nnz':>9} "
           f"{'GS share':>8} {'setup wall':>10} {'solve cpu':>9}", flush=True)
@@ -138,14 +172,12 @@ def main(argv=None):
     sizes = [("level", lv) for lv in args.levels] if args.refine is None else [("refine", m) for m in args.refine]
     for kind, level in sizes:
         r = one_level(args.element, formulation, level if kind == "level" else 0, args.p_multigrid,
-                      level if kind == "refine" else None)
+                      level if kind == "refine" else None, args.amg, args.nullspace, args.cycle)
         per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
         base = base or (r["iterations"], per)
         rows.append({kind: level, **{k: v for k, v in r.items() if k != "levels"}, "n_levels": r["levels"],
                      "ns_per_unknown_vcycle": per, "element": args.element})
         if args.json:   # after every size: an interrupted study keeps what it finished
-            import json
-
             with open(args.json, "w") as fh:
                 json.dump(rows, fh, indent=1)
         print(f"{level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / base[0]:6.2f} {r['levels']:>6} "
