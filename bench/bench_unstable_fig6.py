@@ -16,6 +16,9 @@ that decide are solved). Runs (one process, BLAS threads pinned to one; ``--runs
   persist, move or vanish on the finer mesh;
 - ``out<k>``: refine 2 with the outer layer n_out = k level-0 elements (finer outside the
   fiber), ``on_unstable = "stop"``, no estimate;
+- ``h8r<m>``: hex8 Q1/P0 (the other mixed element) at refine m, ``on_unstable = "stop"``, no
+  estimate (refine 4 has hex27 refine 2's nodes, with 4 element layers between the fiber's tip and
+  the end plane instead of 2);
 - ``tip<k>``: refine 2 with n_fiber = k level-0 elements along the fiber's cylinder
   (finer near the cap), ``on_unstable = "stop"``, no estimate.
 
@@ -87,6 +90,8 @@ def where(mesh, cells: list[int]) -> dict:
 def run(name: str, chi_end: float) -> dict:
     if name == "perturb":
         over, on_unstable, estimate = {}, "perturb", "auto"
+    elif name.startswith("h8r"):
+        over, on_unstable, estimate = {"element": "hex8", "refine": int(name[3:])}, "stop", "none"
     elif name.startswith("r"):
         over, on_unstable, estimate = {"refine": int(name[1:])}, "stop", "none"
     elif name.startswith("out"):
@@ -94,7 +99,7 @@ def run(name: str, chi_end: float) -> dict:
     elif name.startswith("tip"):
         over, on_unstable, estimate = {"n_fiber": int(name[3:])}, "stop", "none"
     else:
-        raise SystemExit(f"unknown run {name!r}: perturb, r<m>, out<k> or tip<k>")
+        raise SystemExit(f"unknown run {name!r}: perturb, r<m>, h8r<m>, out<k> or tip<k>")
     from gelkit.errors import ConvergenceError
 
     sc = _scene(chi_end, over, on_unstable, estimate)
@@ -151,7 +156,7 @@ def run(name: str, chi_end: float) -> dict:
 
 def show(r: dict) -> None:
     g = r["geometry"]
-    mesh = f"refine {g['refine']}, n_fiber {g['n_fiber']}, n_out {g.get('n_out', 'default')}"
+    mesh = f"{g['element']} refine {g['refine']}, n_fiber {g['n_fiber']}, n_out {g.get('n_out', 'default')}"
     if r.get("chi_unstable") is None:
         onset = f"stable to chi = {r['chi_end']}"
     else:
@@ -177,7 +182,7 @@ def show(r: dict) -> None:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", default=["perturb", "r3"], help="perturb, r<m>, out<k>, tip<k>")
+    ap.add_argument("--runs", nargs="+", default=["perturb", "r3"], help="perturb, r<m>, h8r<m>, out<k>, tip<k>")
     ap.add_argument("--chi-end", type=float, default=0.5895, help="where the stimulus path is cut")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
