@@ -37,6 +37,16 @@ from gelkit_builtins.fe.newton import Newton, NewtonOptions
 #: stability check factorises the tangent anyway up to STABILITY_MAX_DOFS, a direct solve shares
 #: that factorisation, which AMG cannot.
 AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
+#: "auto" takes PARDISO (the gelkit[pardiso] extra, fe/pardiso.py) for its direct solves where it
+#: is installed and the cell has at least this many unknowns (per element, nodes per cell, and
+#: "through" for through-fiber cells; absent: never). Set from whole runs, direct against pardiso in
+#: the same invocation of bench/bench_direct.py --runs, single-threaded, process CPU time: capped
+#: l/d = 20 hex27 cells 1.6-1.8x less with PARDISO at 6,588 and 10,068 unknowns (the shipped Fig. 7
+#: mesh), a tie at 1,298; hex8 a tie at 838 (above 2,000 "auto" takes AMG there); through-fiber
+#: (z-invariant) cells 0.99-1.17x from 400 to 6,592 unknowns, within the machine's noise: not taken.
+#: The factorisation alone of the Fig. 7 and Fig. 6 (D/d = 10, 23k unknowns) tangents was 4.6-8.8x
+#: faster with the analysis kept (bench/bench_direct.py)
+AUTO_PARDISO_MIN_DOFS: dict = {27: 6_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
 #: (hex8 13k, hex27 23k) were all faster direct, the break-even extrapolated beyond this
@@ -175,10 +185,24 @@ class HexFESolver:
         """step growth after an easy step"""
         max_cutbacks: int = Field(12, ge=0, le=50)
         """consecutive halvings of a failing step before giving up"""
-        linear: Literal["auto", "amg", "direct"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
-        """linear solver: AMG-CG, SciPy SuperLU, or auto (direct on small or through-fiber cells, see
-        AUTO_DIRECT_MAX_DOFS); from Python also a LinearSolver object (fe/linsolve.py), used as given"""
+        linear: Literal["auto", "amg", "direct", "pardiso"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
+        """linear solver: AMG-CG, SciPy SuperLU, MKL PARDISO (the gelkit[pardiso] extra, fe/pardiso.py),
+        or auto (direct on small or through-fiber cells, see AUTO_DIRECT_MAX_DOFS; PARDISO for it where
+        installed and measured faster, AUTO_PARDISO_MIN_DOFS); from Python also a LinearSolver object
+        (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
+
+        @field_validator("linear")
+        @classmethod
+        def _pardiso_installed(cls, v):
+            if isinstance(v, str) and v == "pardiso":
+                from gelkit_builtins.fe.pardiso import missing
+
+                why = missing()
+                if why:
+                    raise ValueError(f"linear = \"pardiso\" {why}")
+            return v
+
         krylov_maxiter: int = Field(500, ge=1, le=100_000)
         reuse_hierarchy: bool | Literal["step", "run"] = "run"
         """keep the AMG coarse levels for the whole run, rebuilt only when CG iterations per decade of
@@ -212,6 +236,12 @@ class HexFESolver:
         line_search: Literal["energy", "residual"] = "energy"
         """Newton line search: Armijo on the total energy from the fraction-to-boundary step, or
         the older residual-norm backtracking"""
+        shorten_predictor: bool = False
+        """energy line search: a secant predictor that would take some Gauss point past the
+        fraction-to-boundary limit is shortened to that length (true) instead of dropped, the step
+        then starting from the last converged state (false; bench/bench_stepping.py: on the
+        thin-end-gap cells with hex27 Q2/P1 the shortened predictor collapses single Gauss points,
+        costing Newton iterations and cut-backs; on hex8 it saves some)"""
         max_step_krylov: int = Field(2000, ge=1, le=10_000_000)
         """Krylov iterations a load step may use before it is cut back"""
         max_step_line_search_cuts: int = Field(40, ge=1, le=10_000)
@@ -350,6 +380,8 @@ class HexFESolver:
             self.linear_choice.update(chosen=kind, unknowns=int(cons.n_q), direct_max_unknowns=limit, reason=(
                 f"{cons.n_q} unknowns {'<=' if kind == 'direct' else '>'} {limit}, the measured break-even of "
                 f"SuperLU and AMG-CG on {'through-fiber' if through else f'3-D hex{mesh.cells.shape[1]}'} cells"))
+            if kind == "direct":
+                kind = self._auto_pardiso(cons.n_q, through, mesh.cells.shape[1])
         amg = {k: v for k, v in p.amg.model_dump().items()}
         if amg["p_multigrid"] == "auto":
             amg["p_multigrid"] = PMG_ELASTIC and cons_mesh is not mesh
@@ -363,11 +395,31 @@ class HexFESolver:
                              growth=p.growth, max_cutbacks=p.max_cutbacks,
                              stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[through],
                              on_unstable=p.on_unstable, line_search=p.line_search,
+                             shorten_predictor=p.shorten_predictor,
                              max_step_krylov=p.max_step_krylov,
                              max_step_line_search_cuts=p.max_step_line_search_cuts,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
         newton = Newton(asm, cons, lin, opts, stimulus_name=getattr(problem.mixing, "stimulus", "stimulus"))
         return asm, cons, lin, newton, lam_g
+
+    def _auto_pardiso(self, n_q: int, through: bool, nodes: int) -> str:
+        """"auto" chose a direct solver: "pardiso" where it is installed and measured faster than
+        SuperLU (AUTO_PARDISO_MIN_DOFS), else "direct"; ``linear_choice`` says which and why."""
+        lo = AUTO_PARDISO_MIN_DOFS.get("through" if through else nodes)
+        choice = self.linear_choice
+        if lo is None or n_q < lo:
+            choice["direct_solver"] = (f"SuperLU: PARDISO is not measured faster on {'through-fiber' if through else f'3-D hex{nodes}'} "
+                                f"cells of {n_q} unknowns" + ("" if lo is None else f" (only from {lo})"))
+            return "direct"
+        from gelkit_builtins.fe.pardiso import missing
+
+        why = missing()
+        if why:
+            choice["direct_solver"] = f"SuperLU: PARDISO would be faster from {lo} unknowns here but {why}"
+            return "direct"
+        choice.update(chosen="pardiso", direct_solver=f"PARDISO: installed, and measured faster than SuperLU on "
+                      f"{'through-fiber' if through else f'3-D hex{nodes}'} cells from {lo} unknowns ({n_q} here)")
+        return "pardiso"
 
     def _reduction(self, mesh):
         """The node columns of a through cell solved as its z-invariant problem (None: the full
@@ -463,7 +515,7 @@ class HexFESolver:
             "timings": {"assembly": tm["tangent"] + tm["residual"], "tangent": tm["tangent"],
                         "residual": tm["residual"], "pattern_setup": asm.setup_time,
                         "amg_setup": lt.get("setup", 0.0) if lin.name == "amg" else 0.0,
-                        "reduce": lt.get("reduce", 0.0), "factorisation_setup": lt["setup"] if lin.name == "direct" else 0.0,
+                        "reduce": lt.get("reduce", 0.0), "factorisation_setup": lt["setup"] if lin.name in ("direct", "pardiso") else 0.0,
                         "krylov": lt["solve"] if lin.name == "amg" else 0.0,
                         "linear_solve": lt["solve"], "total": time.perf_counter() - t_start},
             "iterations": {**newton.counters, "n_tangents": tm["n_tangent"], "n_residuals": tm["n_residual"]},
