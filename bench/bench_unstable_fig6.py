@@ -19,6 +19,7 @@ that decide are solved). Runs (one process, BLAS threads pinned to one; ``--runs
 - ``h8r<m>``: hex8 Q1/P0 (the other mixed element) at refine m, ``on_unstable = "stop"``, no
   estimate (refine 4 has hex27 refine 2's nodes, with 4 element layers between the fiber's tip and
   the end plane instead of 2);
+- ``perturb-h8r<m>``: as ``perturb`` on hex8 Q1/P0 at refine m (companions refine m-1, m-2);
 - ``tip<k>``: refine 2 with n_fiber = k level-0 elements along the fiber's cylinder
   (finer near the cap), ``on_unstable = "stop"``, no estimate.
 
@@ -90,6 +91,8 @@ def where(mesh, cells: list[int]) -> dict:
 def run(name: str, chi_end: float) -> dict:
     if name == "perturb":
         over, on_unstable, estimate = {}, "perturb", "auto"
+    elif name.startswith("perturb-h8r"):
+        over, on_unstable, estimate = {"element": "hex8", "refine": int(name[11:])}, "perturb", "auto"
     elif name.startswith("h8r"):
         over, on_unstable, estimate = {"element": "hex8", "refine": int(name[3:])}, "stop", "none"
     elif name.startswith("r"):
@@ -182,7 +185,7 @@ def show(r: dict) -> None:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", default=["perturb", "r3"], help="perturb, r<m>, h8r<m>, out<k>, tip<k>")
+    ap.add_argument("--runs", nargs="+", default=["perturb", "r3"], help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>")
     ap.add_argument("--chi-end", type=float, default=0.5895, help="where the stimulus path is cut")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
