@@ -27,7 +27,7 @@ Printed and (``--json``) written per run: unknowns, the onset (last stable and f
 chi of the bisection, negative eigenvalues) or "stable to chi_end", the steps per verdict,
 alpha_perp, A at chi_end, CPU time. Run:
 
-    PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py [--runs perturb r3] [--json out.json]
+    PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py [--runs perturb tip5 h8r4 r3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -185,7 +185,7 @@ def show(r: dict) -> None:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", default=["perturb", "r3"], help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>")
+    ap.add_argument("--runs", nargs="+", default=["perturb", "tip5", "h8r4"], help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>")
     ap.add_argument("--chi-end", type=float, default=0.5895, help="where the stimulus path is cut")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
