@@ -21,11 +21,12 @@ that decide are solved). Runs (one process, BLAS threads pinned to one; ``--runs
   the end plane instead of 2);
 - ``perturb-h8r<m>``: as ``perturb`` on hex8 Q1/P0 at refine m (companions refine m-1, m-2);
 - ``tip<k>``: refine 2 with n_fiber = k level-0 elements along the fiber's cylinder
-  (finer near the cap), ``on_unstable = "stop"``, no estimate.
+  (the end gap's element layers stay as they are), ``on_unstable = "stop"``, no estimate.
 
 Printed and (``--json``) written per run: unknowns, the onset (last stable and first unstable
 chi of the bisection, negative eigenvalues) or "stable to chi_end", the steps per verdict,
-alpha_perp, A at chi_end, CPU time. Run:
+alpha_perp, A at chi_end, CPU time. The default runs are ``perturb tip5 h8r4``; ``r3`` (refine 3:
+22266 nodes against refine 2's 7094) is the uniformly finer mesh. Run:
 
     PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py [--runs perturb tip5 h8r4 r3] [--json out.json]
 """
