@@ -280,24 +280,15 @@ def material_convexity(asm, u, s) -> dict:
     projected volume ratio theta = Pi J, as its energy does (p' = U_net''(J) + U_mix''(theta));
     its Gauss-point J may leave (phi0, inf) where theta does not. Returns counts and extremes
     (plain numbers, for run.json)."""
-    from gelkit_builtins.fe.material import inv3
-
     asm = getattr(asm, "gel", asm)  # a bonded elastic fiber: the gel's cells
-    mat = asm.material
     n = nonconvex = nonelliptic = 0
     d2_min, d2_max, q_min = np.inf, -np.inf, np.inf
     for sl in asm._slices:
         _, F_iJqc = asm._kinematics(u, sl)
-        Fi_JiQc, J_qc = inv3(F_iJqc)
-        I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
-        if getattr(asm, "formulation", "full") == "mixed":  # the mixing energy lives on theta = Pi J
-            _p, dp_net = mat.network_pressure(I1_qc, J_qc)
-            _p, dp_mix = mat.mixing_pressure(asm._project(J_qc, sl), s)
-            dp = dp_net + dp_mix
-        else:
-            _p, dp = mat.pressure_terms(I1_qc, J_qc, s)
-        dp = np.broadcast_to(dp, J_qc.shape)
-        c1 = np.broadcast_to(mat.c1(I1_qc, J_qc), J_qc.shape)
+        # the assembler's own split: full, dp_theta None; mixed, the mixing part at theta = Pi J
+        Fi_JiQc, J_qc, c1, _p, dp_q, dp_theta = asm._stress_terms(F_iJqc, s, sl)
+        dp = np.broadcast_to(dp_q if dp_theta is None else dp_q + dp_theta, J_qc.shape)
+        c1 = np.broadcast_to(c1, J_qc.shape)
         smax2 = np.linalg.norm(np.moveaxis(Fi_JiQc, (0, 1), (-2, -1)), ord=2, axis=(-2, -1)) ** 2
         q = (2 * c1 + J_qc**2 * np.minimum(dp, 0.0) * smax2) / (2 * c1)  # relative to the shear part
         n += J_qc.size
