@@ -21,7 +21,16 @@ that decide are solved). Runs (one process, BLAS threads pinned to one; ``--runs
   the end plane instead of 2);
 - ``perturb-h8r<m>``: as ``perturb`` on hex8 Q1/P0 at refine m (companions refine m-1, m-2);
 - ``tip<k>``: refine 2 with n_fiber = k level-0 elements along the fiber's cylinder
-  (the end gap's element layers stay as they are), ``on_unstable = "stop"``, no estimate.
+  (the end gap's element layers stay as they are), ``on_unstable = "stop"``, no estimate;
+- ``gap<k>``: refine 2 with n_gap = k level-0 radial elements from the fiber to the inner box
+  (the case has the conformal count 1): k times the element layers across the end gap between
+  the tip and the inner box's top, ``on_unstable = "stop"``, no estimate;
+- ``arc<k>``: refine 2 with n_arc = k level-0 elements per 45 degrees (the case has 1): finer
+  across the gap's width (the radial count follows the conformal rule), ``on_unstable = "stop"``,
+  no estimate.
+
+``--cell near`` solves ``cases/fig6_near_through.toml``'s thin end gap instead (L/l = 1.02,
+D/d = 6; give ``--chi-end`` past its onset chi ~ 0.5658, e.g. 0.58).
 
 Printed and (``--json``) written per run: unknowns, the onset (last stable and first unstable
 chi of the bisection, negative eigenvalues) or "stable to chi_end", the steps per verdict,
@@ -102,8 +111,12 @@ def run(name: str, chi_end: float) -> dict:
         over, on_unstable, estimate = {"n_out": int(name[3:])}, "stop", "none"
     elif name.startswith("tip"):
         over, on_unstable, estimate = {"n_fiber": int(name[3:])}, "stop", "none"
+    elif name.startswith("gap"):
+        over, on_unstable, estimate = {"n_gap": int(name[3:])}, "stop", "none"
+    elif name.startswith("arc"):
+        over, on_unstable, estimate = {"n_arc": int(name[3:])}, "stop", "none"
     else:
-        raise SystemExit(f"unknown run {name!r}: perturb, r<m>, h8r<m>, out<k> or tip<k>")
+        raise SystemExit(f"unknown run {name!r}: perturb, r<m>, h8r<m>, out<k>, tip<k>, gap<k> or arc<k>")
     from gelkit.errors import ConvergenceError
 
     sc = _scene(chi_end, over, on_unstable, estimate)
@@ -160,7 +173,8 @@ def run(name: str, chi_end: float) -> dict:
 
 def show(r: dict) -> None:
     g = r["geometry"]
-    mesh = f"{g['element']} refine {g['refine']}, n_fiber {g['n_fiber']}, n_out {g.get('n_out', 'default')}"
+    mesh = (f"{g['element']} refine {g['refine']}, n_arc {g['n_arc']}, n_gap {g.get('n_gap', 'default')}, "
+            f"n_fiber {g['n_fiber']}, n_out {g.get('n_out', 'default')}")
     if r.get("chi_unstable") is None:
         onset = f"stable to chi = {r['chi_end']}"
     else:
@@ -186,10 +200,15 @@ def show(r: dict) -> None:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", default=["perturb", "tip5", "h8r4"], help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>")
+    ap.add_argument("--runs", nargs="+", default=["perturb", "tip5", "h8r4"],
+                    help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>, gap<k>, arc<k>")
     ap.add_argument("--chi-end", type=float, default=0.5895, help="where the stimulus path is cut")
+    ap.add_argument("--cell", choices=["fig6", "near"], default="fig6",
+                    help="fig6: D/d = 10, L/l = 1.1 (default); near: fig6_near_through's L/l = 1.02, D/d = 6")
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
+    if args.cell == "near":
+        CELL.update(L_over_l=1.02, D_over_d=6.0)
     rows = []
     for name in args.runs:
         rows.append(run(name, args.chi_end))

@@ -279,6 +279,35 @@ def test_overrides_change_the_counts():
     assert more.n_cells > base.n_cells and more.info["min_jacobian"] > 0
 
 
+
+@pytest.mark.parametrize("L_over_l, D_over_d, layers", [(1.1, 10.0, (2, 2)), (1.02, 6.0, (2, 0))])
+def test_the_end_gap_column_is_the_top_cap_block_rays_then_the_top_layer(L_over_l, D_over_d, layers):
+    """The axis from the cap's pole (z = l/2) to the end plane (z = L/2) of the Fig. 6 cases' mesh
+    (hex27 refine 2 of n_arc = 1, n_fiber = 3): the top cap block's n_gap graded rays up to the
+    inner box's top z_c + h, then the Cartesian top layer's n_top elements (none when the box's top
+    is the end plane). Counted from the built mesh's corner nodes on the axis (the README's end-gap
+    paragraphs quote these layers); refine 1's axis nodes are refine 2's every other one."""
+    def axis_z(refine):
+        mesh = build(d=10, l=200, L_over_l=L_over_l, D_over_d=D_over_d, element="hex27", n_arc=1,
+                     n_fiber=3, refine=refine)
+        corners = np.unique(mesh.cells[:, :8])
+        on_axis = corners[np.hypot(*mesh.points[corners, :2].T) < 1e-9]
+        z = np.unique(np.round(mesh.points[on_axis, 2], 9))
+        return mesh, z[z >= 100.0 - 1e-9]
+
+    mesh, z = axis_z(2)
+    c = mesh.info["counts"]
+    assert (c["n_gap"], c["n_top"]) == layers
+    assert len(z) - 1 == c["n_gap"] + c["n_top"]
+    assert z[0] == pytest.approx(100.0) and z[-1] == pytest.approx(100.0 * L_over_l)
+    zc, h = 95.0, min(10.0, 100.0 * L_over_l - 95.0)       # z_c = (l - d)/2, h = min(w, L/2 - z_c)
+    np.testing.assert_allclose(z[c["n_gap"]], zc + h)          # the rays end on the box's top
+    rays = np.diff(z[: c["n_gap"] + 1])
+    np.testing.assert_allclose(rays[1:] / rays[:-1], c["grading_ratio"])
+    _, z1 = axis_z(1)
+    np.testing.assert_allclose(z[::2], z1)
+
+
 # ---------------------------------------------------------------- meshed (elastic) fiber
 
 ELASTIC = {"kind": "neo-hookean", "contrast": 1e3}

@@ -22,6 +22,13 @@ an *inner box* around the fiber (w = D/2 for D <= 5r, else w = 2r = d) and z_c =
   inner box's elements removed; its spacing starts at the inner box's and grows by at most 1.5
   per element towards the outer faces. Its elements are boxes (scaled Jacobian 1).
 
+End gap (capped fiber): the axis from the cap's pole z = l/2 to the end plane z = L/2 crosses the
+top cap block's n_gap graded rays up to the inner box's top z_c + h, then the top layer's n_top
+elements (none when h = L/2 - z_c <= w). A finer end gap does not remove the loss of
+stability the thin end gap of cases/fig6_near_through.toml (L/l = 1.02) shows on its path: it
+persists with more rays (n_gap) and comes earlier on meshes finer across the gap's width
+(n_arc, refine); README, "The thin end gap", and bench/bench_unstable_fig6.py.
+
 Every block is a map of its parametric grid; hex27 mid-nodes are the same map at parametric
 midpoints, so every node of an element face on the fiber lies on the exact cylinder or sphere.
 Blocks are merged by a KD-tree on their boundary nodes; the whole cell is the eighth mirrored
