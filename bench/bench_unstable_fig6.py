@@ -17,9 +17,10 @@ that decide are solved). Runs (one process, BLAS threads pinned to one; ``--runs
 - ``out<k>``: refine 2 with the outer layer n_out = k level-0 elements (finer outside the
   fiber), ``on_unstable = "stop"``, no estimate;
 - ``h8r<m>``: hex8 Q1/P0 (the other mixed element) at refine m, ``on_unstable = "stop"``, no
-  estimate (refine 4 has hex27 refine 2's nodes, with 4 element layers between the fiber's tip and
-  the end plane instead of 2);
+  estimate (refine 4 has hex27 refine 2's nodes, with 8 element layers on the axis between the
+  fiber's tip and the end plane instead of 4);
 - ``perturb-h8r<m>``: as ``perturb`` on hex8 Q1/P0 at refine m (companions refine m-1, m-2);
+- ``perturb-r<m>``: as ``perturb`` on hex27 Q2/P1 at refine m (companions refine m-1, m-2);
 - ``tip<k>``: refine 2 with n_fiber = k level-0 elements along the fiber's cylinder
   (the end gap's element layers stay as they are), ``on_unstable = "stop"``, no estimate;
 - ``gap<k>``: refine 2 with n_gap = k level-0 radial elements from the fiber to the inner box
@@ -34,10 +35,13 @@ D/d = 6; give ``--chi-end`` past its onset chi ~ 0.5658, e.g. 0.58).
 
 Printed and (``--json``) written per run: unknowns, the onset (last stable and first unstable
 chi of the bisection, negative eigenvalues) or "stable to chi_end", the steps per verdict,
-alpha_perp, A at chi_end, CPU time. The default runs are ``perturb tip5 h8r4``; ``r3`` (refine 3:
-22266 nodes against refine 2's 7094) is the uniformly finer mesh. Run:
+alpha_perp, A at chi_end, CPU time. The default runs are ``perturb tip5 gap2 h8r4``; ``r3``
+(refine 3: 22266 nodes against refine 2's 7094) is the uniformly finer mesh. A finer end gap
+moves the onset to smaller chi rather than removing it (``gap2``, ``h8r4``; with ``--cell near``
+also ``r3`` and ``arc2``). Run:
 
-    PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py [--runs perturb tip5 h8r4 r3] [--json out.json]
+    PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py [--runs perturb tip5 gap2 h8r4 r3] [--json out.json]
+    PYTHONPATH=.:plugins python bench/bench_unstable_fig6.py --cell near --chi-end 0.58 --runs r2 r3 gap2 arc2
 """
 
 from __future__ import annotations
@@ -103,6 +107,8 @@ def run(name: str, chi_end: float) -> dict:
         over, on_unstable, estimate = {}, "perturb", "auto"
     elif name.startswith("perturb-h8r"):
         over, on_unstable, estimate = {"element": "hex8", "refine": int(name[11:])}, "perturb", "auto"
+    elif name.startswith("perturb-r"):
+        over, on_unstable, estimate = {"refine": int(name[9:])}, "perturb", "auto"
     elif name.startswith("h8r"):
         over, on_unstable, estimate = {"element": "hex8", "refine": int(name[3:])}, "stop", "none"
     elif name.startswith("r"):
@@ -116,7 +122,7 @@ def run(name: str, chi_end: float) -> dict:
     elif name.startswith("arc"):
         over, on_unstable, estimate = {"n_arc": int(name[3:])}, "stop", "none"
     else:
-        raise SystemExit(f"unknown run {name!r}: perturb, r<m>, h8r<m>, out<k>, tip<k>, gap<k> or arc<k>")
+        raise SystemExit(f"unknown run {name!r}: perturb, perturb-r<m>, r<m>, h8r<m>, out<k>, tip<k>, gap<k> or arc<k>")
     from gelkit.errors import ConvergenceError
 
     sc = _scene(chi_end, over, on_unstable, estimate)
@@ -200,8 +206,8 @@ def show(r: dict) -> None:
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", nargs="+", default=["perturb", "tip5", "h8r4"],
-                    help="perturb, perturb-h8r<m>, r<m>, h8r<m>, out<k>, tip<k>, gap<k>, arc<k>")
+    ap.add_argument("--runs", nargs="+", default=["perturb", "tip5", "gap2", "h8r4"],
+                    help="perturb, perturb-h8r<m>, perturb-r<m>, r<m>, h8r<m>, out<k>, tip<k>, gap<k>, arc<k>")
     ap.add_argument("--chi-end", type=float, default=0.5895, help="where the stimulus path is cut")
     ap.add_argument("--cell", choices=["fig6", "near"], default="fig6",
                     help="fig6: D/d = 10, L/l = 1.1 (default); near: fig6_near_through's L/l = 1.02, D/d = 6")
