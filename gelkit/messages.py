@@ -9,6 +9,7 @@ Used by the case schema (gelkit.case) and the sweep spec (gelkit.sweep) alike; i
 from __future__ import annotations
 
 import difflib
+import re
 import types
 import typing
 
@@ -62,6 +63,10 @@ def format_validation_error(exc: ValidationError, model: type[BaseModel], prefix
         loc, info, parent, reached = _walk(model, list(err["loc"]))
         entries.append((tuple(loc), err["type"], err["msg"].removeprefix("Value error, "), info,
                         parent if err["type"] != "value_error" else reached, err.get("input")))
+    # a field typed ``Literal[...] | InstanceOf[X]`` (a name, or an object from Python) reports, for
+    # a case file's bad name, also that X cannot be checked from JSON: say only what a file can give
+    entries = [e for e in entries if e[1] != "needs_python_object"
+               or not any(o[0] == e[0] and o[1] != "needs_python_object" for o in entries)]
     lines, typed = [], {}
     for loc, kind, msg, info, parent, given in entries:
         if kind in EXPECTED:
@@ -98,6 +103,9 @@ def _line(prefix, loc, kind, msg, info, parent, given) -> str:
         return f"{where}: {msg}"
     if kind == "missing":
         return f"{where}: required, but missing"
+    if kind == "literal_error" and isinstance(given, str):  # a misspelt name: offer the nearest
+        names = re.findall(r"'([^']*)'", msg)
+        return f"{where}: must be one of {', '.join(map(repr, names))}{close_match(given, names)} (got {given!r})"
     rng = _range_text(info, loc)
     if rng and kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
         msg = f"must satisfy {rng}"

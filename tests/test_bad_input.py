@@ -97,6 +97,8 @@ CASES = [
     # every parameter has a range
     ("solver-chunk-negative", CELL + "chunk = -1\n", ["solver.chunk: must satisfy 1 <= chunk", "(got -1)"]),
     ("solver-tol-one", CELL + "tol = 1\n", ["solver.tol: must satisfy 0 < tol < 1"]),
+    ("solver-linear-misspelt", CELL + "linear = \"pardso\"\n",
+     ["solver.linear: must be one of 'auto', 'amg', 'direct', 'pardiso' (did you mean 'pardiso'?) (got 'pardso')"]),
     ("amg-unknown-stage", CELL + "[solver.amg]\nsmooth = \"jacobo\"\n",
      ["solver.amg.smooth: unknown pyamg smooth 'jacobo'; allowed: jacobi, richardson, energy"]),
     ("amg-unknown-stage-with-options", CELL + "[solver.amg]\npresmoother = [\"gauss_sidel\", {iterations = 1}]\n",
@@ -301,3 +303,13 @@ def test_a_model_non_finite_in_a_phi_window_is_blamed_on_the_model(tmp_path, sce
     assert "model plugin 'nan-window'" in msg and "_NaNWindow" in msg, msg
     assert "f_mix = nan at phi = 0.3" in msg and "chi = " in msg, msg
     assert "fault of the model" in msg and "no contracting root" not in msg, msg
+
+
+def test_a_misspelt_solver_name_says_only_what_a_case_file_can_give(tmp_path):
+    """solver.linear also takes a solver object from Python; a case file's bad name must not
+    also be told that pydantic cannot check that object's type from JSON."""
+    case = tmp_path / "c.toml"
+    case.write_text(CELL + "linear = \"pardso\"\n")
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2, res.output
+    assert "isinstance" not in res.output and res.output.count("solver.linear") == 1, res.output

@@ -85,6 +85,18 @@ def test_a_case_asking_for_pardiso_without_it_is_refused_before_the_run(tmp_path
         HexFESolver.Params(linear="pardiso")
 
 
+def test_a_convergence_variant_asking_for_pardiso_without_it_is_refused_before_the_study(tmp_path, without_pypardiso):
+    case = tmp_path / "conv.toml"
+    case.write_text(CELL.replace('kind = "cell"', 'kind = "convergence"\nlevels = [0]\n'
+                                 'variants = [{ element = "hex27" }, { element = "hex27", linear = "pardiso" }]')
+                        .replace('linear = "pardiso"\n', ""))
+    out = tmp_path / "out"
+    res = CliRunner().invoke(app, ["run", str(case), "--out", str(out)])
+    assert res.exit_code == 2, res.output
+    assert "scene.variants.1.linear" in res.output and "gelkit[pardiso]" in res.output, res.output
+    assert not out.exists()
+
+
 def test_auto_keeps_superlu_without_pardiso_and_says_why(monkeypatch, without_pypardiso):
     monkeypatch.setitem(fe_solver.AUTO_PARDISO_MIN_DOFS, 27, 100)  # this small cell would qualify
     s = HexFESolver(HexFESolver.Params(formulation="mixed"))

@@ -42,8 +42,9 @@ class Variant(StrictModel):
     element: Literal["hex8", "hex27"] = "hex27"
     formulation: Literal["mixed", "full"] = "mixed"
     """mixed (Q1/P0 on hex8, Q2/P1-disc on hex27) or full integration (2^3 / 3^3 points)"""
-    linear: Literal["auto", "amg", "direct"] | None = None
-    """linear solver; None keeps the [solver] section's choice"""
+    linear: Literal["auto", "amg", "direct", "pardiso"] | None = None
+    """linear solver; None keeps the [solver] section's choice ("pardiso" needs the gelkit[pardiso]
+    extra, checked before the study starts)"""
     label: str | None = None
     """name in the table and legend (default: element-formulation)"""
     tols: list[float] | None = None
@@ -163,6 +164,13 @@ class Convergence:
             if f not in type(sp).model_fields:
                 problems.append(f"solver.kind: scene 'convergence' needs a solver with a '{f}' "
                                 "parameter (e.g. hex-fe)")
+        for i, v in enumerate(p.variants):
+            if v.linear == "pardiso":
+                from gelkit_builtins.fe.pardiso import missing
+
+                why = missing()
+                if why:
+                    problems.append(f"scene.variants.{i}.linear: linear = \"pardiso\" {why}")
         if p.reference != "auto" and p.reference not in [v.name() for v in p.variants]:
             problems.append(f"scene.reference: {p.reference!r} is not a variant; variants: "
                             + ", ".join(v.name() for v in p.variants))
