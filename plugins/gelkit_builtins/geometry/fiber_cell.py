@@ -27,7 +27,8 @@ top cap block's n_gap graded rays up to the inner box's top z_c + h, then the to
 elements (none when h = L/2 - z_c <= w). A finer end gap does not remove the loss of
 stability the thin end gap of cases/fig6_near_through.toml (L/l = 1.02) shows on its path: it
 persists with more rays (n_gap) and comes earlier on meshes finer across the gap's width
-(n_arc, refine); README, "The thin end gap", and bench/bench_unstable_fig6.py.
+(n_arc, refine): README, "Case files" (the thin end gap in the stability item), and
+bench/bench_unstable_fig6.py.
 
 Every block is a map of its parametric grid; hex27 mid-nodes are the same map at parametric
 midpoints, so every node of an element face on the fiber lies on the exact cylinder or sphere.
