@@ -132,6 +132,20 @@ def test_pardiso_runs_agree_with_superlu_on_a_small_cell():
 
 
 @needs_pardiso
+def test_the_check_factorises_with_pardiso_where_newton_left_no_factorisation():
+    """The initial state converges without a Newton iteration, so no factorisation of its tangent
+    is left to reuse: the check factorises it with PARDISO (the solver's kept analysis) instead of
+    SuperLU, and its verdict and smallest eigenvalue are SuperLU's (a run with the direct solver)."""
+    out = {lin: HexFESolver(HexFESolver.Params(linear=lin, formulation="mixed")).solve(problem_of(CAPPED))
+           for lin in ("direct", "pardiso")}
+    d, p = out["direct"], out["pardiso"]
+    assert p.stats["linear"]["stability_factorisations"] >= 1
+    assert p.stats["linear"]["analyses"] == 1 and p.stats["linear"]["fallbacks"] == 0
+    assert p.steps[0]["newton_iterations"] == 0 and p.steps[0]["stability"] == d.steps[0]["stability"] == "stable"
+    assert p.steps[0]["min_eigenvalue"] == pytest.approx(d.steps[0]["min_eigenvalue"], rel=1e-5)
+
+
+@needs_pardiso
 def test_pardiso_inertia_of_an_indefinite_tangent():
     """A tangent shifted to be indefinite (a known-unstable state): PARDISO's solve matches a
     dense one, its count of negative eigenvalues (K_uu's and the Schur block's) equals a dense

@@ -279,11 +279,21 @@ class Newton:
             lu = factor[1] if factor is not None and factor[0] is K else None
             cost["tangents_reused"] += 1
             cost["factorisations_reused"] += lu is not None
-            return K, lu, ("converged state" if tan[0] is q else
-                           f"last Newton iterate (relative residual {tan[2]:.1e})")
+            return K, lu if lu is not None else self._inertia_factor(K), (
+                "converged state" if tan[0] is q else f"last Newton iterate (relative residual {tan[2]:.1e})")
         _, _, K = self.residual_q(q, s)
         cost["tangents_assembled"] += 1
-        return K, None, "converged state"
+        return K, self._inertia_factor(K), "converged state"
+
+    def _inertia_factor(self, K):
+        """A symmetric factorisation of K for the check by the linear solver's own method where it
+        has one (``inertia_factor``: PARDISO's, with its kept analysis), else None (the check
+        factorises with SuperLU); only on the sizes the inertia check covers."""
+        make = getattr(self.lin, "inertia_factor", None)
+        if make is None or not (self.cons.n_q <= self.opt.stability_max_dofs
+                                or getattr(self.lin, "name", "") in ("direct", "pardiso")):
+            return None
+        return make(K, self.cons)
 
     def _count(self, hist):
         st = hist["stability"].status

@@ -226,7 +226,8 @@ class PardisoSolver(LinearSolver):
         #: (K, factor) of the last solve when its inertia is exact (the stability check's), else None
         self.factor = None
         self.last = None  # (unknowns, nnz of K_uu, nnz of L) of the last factorisation
-        self.counts = {"analyses": 0, "factorisations": 0, "perturbed_factorisations": 0, "fallbacks": 0}
+        self.counts = {"analyses": 0, "factorisations": 0, "perturbed_factorisations": 0, "fallbacks": 0,
+                       "stability_factorisations": 0}
         self.fallback_reasons: list[str] = []
 
     def __repr__(self):
@@ -241,6 +242,34 @@ class PardisoSolver(LinearSolver):
     def describe(self) -> dict:
         return {**super().describe(), "threads": self.threads, **self.counts,
                 "fallback_reasons": self.fallback_reasons[:5]}
+
+    def inertia_factor(self, K, cons):
+        """A PARDISO L D L^T of the symmetrised K_uu of ``K`` for the stability check (its inertia,
+        then the shift-invert solves of its eigen-solve), made with the analysis this solver keeps,
+        or None where a pivot was perturbed or PARDISO failed (the check then factorises with
+        SuperLU itself, :func:`gelkit_builtins.fe.stability.inertia_check`). It becomes the
+        solver's last factorisation (``factor``). Timed under ``timings["stability"]``."""
+        t0 = time.perf_counter()
+        K_uu = reduce_blocks(K, cons)[0]
+        U = sp.triu(0.5 * (K_uu + K_uu.T), format="csr")
+        U.sort_indices()
+        self.factor = None
+        h = self._h
+        try:
+            if not h.same_pattern(U):
+                h.analyse(U)
+                self.counts["analyses"] += 1
+            h.factorise(U.data)
+        except PardisoError:
+            return None
+        finally:
+            self.timings["stability"] = self.timings.get("stability", 0.0) + time.perf_counter() - t0
+        self.counts["stability_factorisations"] += 1
+        f = _Factor(h)
+        if not f.exact:
+            return None
+        self.factor = (K, f)
+        return f
 
     def solve(self, K, cons, rhs, rtol=None, indefinite_ok=True):
         t0 = time.perf_counter()
