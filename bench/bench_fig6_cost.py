@@ -7,15 +7,18 @@ refine 2, Newton tol 1e-8, stability checked, the default error estimate). Each 
 runs in this process, one BLAS/MKL thread; CPU time (``time.process_time``) is taken per phase by
 wrapping the solver's pieces (measurement only, nothing changes):
 
-- ``assembly``: residual and tangent assemblies (``Assembler.residual``), incl. the line search's;
-- ``linear``: the Newton solves (reduction, factorisation, solve), ``factor`` the factorisations in it;
-- ``stability``: the stability checks of converged steps (factorisation, inertia, eigen-solve),
-  ``bisect`` the onset bisection (its Newton solves and checks, inside ``stability`` only for the
-  checks);
+- ``assembly`` (asm): residual and tangent assemblies (``Assembler.residual``), incl. the line search's;
+- ``linear`` (lin): the Newton solves (reduction, factorisation, solve), ``factor`` (fact) the
+  factorisations (PARDISO's analyses and factorisations, SuperLU's) outside the stability checks;
+- ``stability`` (stab): the stability checks of converged steps (factorisation, inertia,
+  eigen-solve), ``stabF`` their SuperLU factorisations, ``bisect`` the onset bisection (its
+  Newton solves and checks; its checks are also in ``stability``);
 - ``companion``: the whole refine-1 companion solve; ``run``: the whole refine-2 solve.
 
-Columns per row also give the load steps, Newton iterations, factorisations (Newton's and the
-stability checks'), cut-backs, A and its error estimate. Variants (``--variants``):
+Columns per row also give the load steps, Newton iterations, ``solves`` Newton's linear solves,
+``nfact`` PARDISO's numeric factorisations (Newton's and the stability checks'; with SuperLU
+the solves), ``nstabF`` the checks' own SuperLU factorisations, cut-backs, A and its error
+estimate (``--verbose``: each accepted load step and each failed one). Variants (``--variants``):
 ``direct`` (SciPy SuperLU), ``pardiso`` (MKL PARDISO), ``auto`` (the case's default: PARDISO from
 6000 unknowns where installed), and any of those with ``+key=value`` solver overrides, e.g.
 ``auto+initial_substeps=4``. Rows are printed as they finish, then a total per variant and its CPU
@@ -23,7 +26,7 @@ ratio to the first variant. The machine may be loaded by other jobs: ratios with
 invocation are what to compare.
 
     PYTHONPATH=.:plugins python bench/bench_fig6_cost.py [--points 8:1.5 10:2] [--variants direct pardiso]
-        [--chi-end X] [--json out.json]
+        [--chi-end X] [--verbose] [--json out.json]
 """
 
 from __future__ import annotations
@@ -182,6 +185,8 @@ def run_point(D: float, L: float, variant: str, chi_end: float | None) -> dict:
             "bisect": ph.get("bisect", 0.0),
             "steps": main["steps"], "newton": it["newton"], "linear_solves": it["linear_solves"],
             "stability_factorisations": main["calls"].get("stability_factor", 0),
+            "factorisations": st["linear"].get("factorisations", it["linear_solves"])
+            + st["linear"].get("stability_factorisations", 0),
             "cutbacks": it["cutbacks"], "tangents": it["n_tangents"], "residuals": it["n_residuals"],
             "stability_steps": st["stability"]["steps"], "lost": (st["stability"]["lost"] or {}).get("stimulus_unstable"),
             "companion_steps": [c["steps"] for c in comps], "path": main["path"], "failures": main["failures"],
@@ -193,7 +198,8 @@ COLS = [("D/d", "D_over_d", "{:g}"), ("L/l", "L_over_l", "{:g}"), ("variant", "v
         ("comp", "companion", "{:.1f}"), ("asm", "assembly", "{:.1f}"), ("lin", "linear", "{:.1f}"),
         ("fact", "factor", "{:.1f}"), ("stab", "stability", "{:.1f}"), ("stabF", "stability_factor", "{:.1f}"),
         ("bisect", "bisect", "{:.1f}"), ("steps", "steps", "{}"), ("newton", "newton", "{}"),
-        ("nfac", "linear_solves", "{}"), ("nstabF", "stability_factorisations", "{}"),
+        ("solves", "linear_solves", "{}"), ("nfact", "factorisations", "{}"),
+        ("nstabF", "stability_factorisations", "{}"),
         ("cuts", "cutbacks", "{}"), ("A", "A", "{:.8f}"), ("err_A", "err_A", "{:.1e}")]
 
 

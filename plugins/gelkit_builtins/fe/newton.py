@@ -103,6 +103,9 @@ class NewtonOptions:
     max_line_search: int = 12
     admissible_margin: float = 1e-10
     predictor: bool = True
+    #: the predictor's order: 1 the secant through the last two accepted states, 2 the parabola
+    #: through the last three (the secant while there are fewer)
+    predictor_order: int = 1
     #: energy rule: shorten a secant predictor that would use up some Gauss point's
     #: fraction-to-boundary to that length (True), or start from the last converged state (False)
     shorten_predictor: bool = False
@@ -518,7 +521,7 @@ class Newton:
             self.counters["line_search_cuts"] += 1
         return None, None, 0.0, cuts
 
-    def _predictor(self, q, q_prev, ratio):
+    def _predictor(self, q, q_prev, ratio, dq=None):
         """The start of the next load step: the secant q + ratio (q - q_prev) where it is admissible
         (energy rule: where the whole of it stays inside the fraction-to-boundary set, every Gauss
         point keeping at least 1 - ``boundary_fraction`` of its distance to the boundary), else the
@@ -527,7 +530,8 @@ class Newton:
         opt = self.opt
         if not opt.predictor:
             return q
-        dq = (q - q_prev) * ratio
+        if dq is None:
+            dq = (q - q_prev) * ratio
         u = self.cons.expand(q)
         if opt.line_search == "energy":
             a = self.asm.max_step(u, self.cons.T @ dq, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
@@ -540,6 +544,17 @@ class Newton:
             return qp
         log.debug("secant predictor dropped: inadmissible")
         return q
+
+    def _extrapolation(self, path, t_new):
+        """``predictor_order`` 2: the step q(t_new) - q of the parabola through the last three
+        accepted states (t, q) of ``path`` (Lagrange), None with fewer (the secant then)."""
+        if self.opt.predictor_order < 2 or len(path) < 3:
+            return None
+        (t0, q0), (t1, q1), (t2, q2) = path
+        l0 = (t_new - t1) * (t_new - t2) / ((t0 - t1) * (t0 - t2))
+        l1 = (t_new - t0) * (t_new - t2) / ((t1 - t0) * (t1 - t2))
+        l2 = (t_new - t0) * (t_new - t1) / ((t2 - t0) * (t2 - t1))
+        return l0 * q0 + l1 * q1 + (l2 - 1.0) * q2
 
     def run(self, stimulus, q0=None, record=None):
         """March t from 0 to 1. ``record(t, s, q, u, hist)`` builds each step's record.
@@ -573,6 +588,7 @@ class Newton:
         self._call("after_step", rec, self.cons.expand(q))
         t, dt = 0.0, 1.0 / opt.initial_substeps
         q_prev, dt_prev = None, None
+        path = [(0.0, q)]  # the last accepted states (t, q), for the quadratic predictor
         failures = []
         self.failures = failures
         cut = 0
@@ -581,7 +597,8 @@ class Newton:
             t_new = t + dt if 1.0 - (t + dt) > 1e-12 else 1.0
             s = stimulus(t_new)
             self._call("before_step", t_new, s)
-            q_start = q if q_prev is None else self._predictor(q, q_prev, (t_new - t) / dt_prev)
+            q_start = q if q_prev is None else self._predictor(q, q_prev, (t_new - t) / dt_prev,
+                                                               self._extrapolation(path, t_new))
             self.lin.new_step()
             ts = time.perf_counter()
             try:
@@ -621,6 +638,7 @@ class Newton:
             log.debug("step t %.6g -> %.6g accepted after %d iteration(s)", t, t_new, len(hist["residual"]) - 1)
             cut = 0
             q_prev, dt_prev = q, t_new - t
+            path = (path + [(t_new, q_new)])[-3:]
             q, t = q_new, t_new
             self.last_q = q
             rec = record(t, s, q, self.cons.expand(q), hist, time.perf_counter() - ts)

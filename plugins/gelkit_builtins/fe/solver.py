@@ -242,6 +242,10 @@ class HexFESolver:
         then starting from the last converged state (false; bench/bench_stepping.py: on the
         thin-end-gap cells with hex27 Q2/P1 the shortened predictor collapses single Gauss points,
         costing Newton iterations and cut-backs; on hex8 it saves some)"""
+        predictor: Literal["secant", "quadratic"] = "secant"
+        """the start of a load step: extrapolated from the last two accepted states (secant) or
+        the last three (quadratic, the secant for the second step); either is dropped where it
+        is inadmissible (shorten_predictor)"""
         max_step_krylov: int = Field(2000, ge=1, le=10_000_000)
         """Krylov iterations a load step may use before it is cut back"""
         max_step_line_search_cuts: int = Field(40, ge=1, le=10_000)
@@ -396,6 +400,7 @@ class HexFESolver:
                              stability="auto" if p.check_stability else "off", stability_max_dofs=STABILITY_MAX_DOFS[through],
                              on_unstable=p.on_unstable, line_search=p.line_search,
                              shorten_predictor=p.shorten_predictor,
+                             predictor_order=2 if p.predictor == "quadratic" else 1,
                              max_step_krylov=p.max_step_krylov,
                              max_step_line_search_cuts=p.max_step_line_search_cuts,
                              forcing_max=p.forcing_max, fail_fast=p.fail_fast)
