@@ -26,7 +26,9 @@ ratio to the first variant. The machine may be loaded by other jobs: ratios with
 invocation are what to compare.
 
     PYTHONPATH=.:plugins python bench/bench_fig6_cost.py [--points 8:1.5 10:2] [--variants direct pardiso]
-        [--chi-end X] [--verbose] [--json out.json]
+        [--chi-end X] [--verbose] [--json out.json] [--case FILE]
+
+``--points grid`` runs every point of the case's grid (not its refine searches).
 """
 
 from __future__ import annotations
@@ -88,7 +90,7 @@ def variant_params(variant: str, case: dict) -> dict:
     return params
 
 
-def run_point(D: float, L: float, variant: str, chi_end: float | None) -> dict:
+def run_point(D: float, L: float, variant: str, chi_end: float | None, case_file: Path = CASE) -> dict:
     import gelkit_builtins.fe.direct as direct
     import gelkit_builtins.fe.stability as stability
     from gelkit_builtins.fe.assembly import Assembler
@@ -98,7 +100,7 @@ def run_point(D: float, L: float, variant: str, chi_end: float | None) -> dict:
     from gelkit_builtins.models.constant_chi import ConstantChi
     from gelkit_builtins.scenes.cell import CellContraction
 
-    case = tomllib.loads(CASE.read_text())
+    case = tomllib.loads(Path(case_file).read_text())
     geo = {k: v for k, v in case["geometry"].items() if k != "kind"} | {"D_over_d": D, "L_over_l": L}
 
     class Cell(CellContraction):
@@ -210,20 +212,25 @@ def line(row: dict) -> str:
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--points", nargs="+", default=["8:1.5", "10:2"],
-                    help="D/d:L/l pairs (default 8:1.5 10:2)")
+                    help="D/d:L/l pairs (default 8:1.5 10:2), or 'grid': the case's whole grid")
     ap.add_argument("--variants", nargs="+", default=["direct", "pardiso"])
     ap.add_argument("--chi-end", type=float, default=None, help="cut the stimulus path at this chi")
     ap.add_argument("--json", type=Path)
+    ap.add_argument("--case", type=Path, default=CASE,
+                    help="the case file (default: this tree's; e.g. an older tree's with PYTHONPATH set to it)")
     ap.add_argument("--verbose", action="store_true", help="print each point's load steps and failures")
     a = ap.parse_args(argv)
     print("CPU seconds (process_time), one thread; machine load (1-min average) at start "
           f"{os.getloadavg()[0]:.2f}")
     print(" | ".join(h for h, _k, _f in COLS))
     rows = []
+    if a.points == ["grid"]:
+        par = tomllib.loads(a.case.read_text())["sweep"]["parameters"]
+        a.points = [f"{D}:{L}" for L in par["geometry.L_over_l"] for D in par["geometry.D_over_d"]]
     for pt in a.points:
         D, L = map(float, pt.split(":"))
         for v in a.variants:
-            row = run_point(D, L, v, a.chi_end)
+            row = run_point(D, L, v, a.chi_end, a.case)
             rows.append(row)
             print(line(row), flush=True)
             if a.verbose:
