@@ -1,7 +1,8 @@
 """Adaptive load stepping and Newton's method with an energy line search and a stability check.
 
 The load parameter t runs from 0 to 1; ``stimulus(t)`` gives the model's stimulus (chi or T).
-Each step starts from a secant predictor (:meth:`Newton._predictor`: kept only if admissible,
+Each step starts from a secant predictor, or with ``predictor_order`` 2 from the parabola through
+the last three accepted states (:meth:`Newton._extrapolation`), (:meth:`Newton._predictor`: kept only if admissible,
 with the energy rule only if the whole of it keeps every Gauss point within the
 fraction-to-boundary limit below, else the step starts from the last converged state), Newton iterates on the
 reduced residual R = T^T f(T q + g) = dE/dq, E the cell's energy (:meth:`Assembler.energy`: the
