@@ -1,10 +1,11 @@
 """Adaptive load stepping and Newton's method with an energy line search and a stability check.
 
 The load parameter t runs from 0 to 1; ``stimulus(t)`` gives the model's stimulus (chi or T).
-Each step starts from a secant predictor, or with ``predictor_order`` 2 from the parabola through
-the last three accepted states (:meth:`Newton._extrapolation`), (:meth:`Newton._predictor`: kept only if admissible,
-with the energy rule only if the whole of it keeps every Gauss point within the
-fraction-to-boundary limit below, else the step starts from the last converged state), Newton iterates on the
+Each step starts from a predictor, the secant through the last two accepted states or, with
+``predictor_order`` 2, the parabola through the last three (:meth:`Newton._extrapolation`)
+(:meth:`Newton._predictor`: kept only if admissible, with the energy rule only if the whole of
+it keeps every Gauss point within the fraction-to-boundary limit below, else the step starts
+from the last converged state), Newton iterates on the
 reduced residual R = T^T f(T q + g) = dE/dq, E the cell's energy (:meth:`Assembler.energy`: the
 free macroscopic stretch does no external work, so equilibria are stationary points of E).
 Residual norms are relative to the force scale mu * ||int |grad N| dV|| (mu the gel's shear

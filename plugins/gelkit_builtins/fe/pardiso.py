@@ -6,7 +6,8 @@ K_uu is symmetric, so PARDISO factorises it as real symmetric indefinite (matrix
 upper triangle): P K_uu P^T = L D L^T with Bunch-Kaufman 1x1 and 2x2 pivots in D after a METIS
 nested-dissection ordering. D's signs are K_uu's inertia (Sylvester's law), which PARDISO reports
 (iparm(22), iparm(23)), so the stability check of a converged state reuses this factorisation
-like SuperLU's. PARDISO replaces a pivot below 1e-8 of the matrix's size by that size (a
+like SuperLU's; a tangent Newton left unfactorised (the initial state's, for one) the check has
+factorised by PARDISO as well (:meth:`PardisoSolver.inertia_factor`), not by SuperLU. PARDISO replaces a pivot below 1e-8 of the matrix's size by that size (a
 "perturbed pivot") and then refines the solution iteratively: such a factorisation is of a
 nearby matrix, so its inertia is not offered to the stability check (which then factorises the
 tangent itself with SuperLU), and a solve whose residual stays above ``max_residual`` is redone
