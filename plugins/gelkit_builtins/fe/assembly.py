@@ -38,7 +38,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from gelkit.thermo import mixing_density
-from gelkit_builtins.fe.material import det3, inv3
+from gelkit_builtins.fe.material import adj3, det3, inv3
 from gelkit_builtins.lagrange import element_for
 
 FORMULATIONS = ("full", "mixed")
@@ -185,27 +185,34 @@ class Assembler:
         return bool(np.isfinite(vol) and vol > phi0 * (1 + margin) and jmin > 0)
 
     # ------------------------------------------------------------------ energy / boundary
-    def energy(self, u, s) -> float:
+    def energy(self, u, s, margin: float | None = None) -> float:
         """Total energy E(u) of the cell (kT/v times volume), whose gradient is :meth:`residual`.
 
         Full: sum_c int W(F) dV with W of Eq. 22. Mixed: sum_c int [phi0 W_net(I1, J) + J f_mix at
         theta = Pi J] dV, the network (Eq. 2, with its -ln J barrier) at the Gauss points and only
         the mixing energy on the projected volume ratio (module docstring). Requires an admissible
         u (:meth:`admissible`); the free macroscopic stretch does no external work, so equilibrium
-        is a stationary point of E and a stable one a local minimum.
+        is a stationary point of E and a stable one a local minimum. With ``margin``, u is checked
+        as :meth:`admissible` does, on the same kinematics, and E = inf where it is not (the
+        material is then not evaluated on an inadmissible cell chunk).
         """
         mat = self.material
         phi0 = mat.phi0
+        floor = None if margin is None else phi0 * (1 + margin)
         E = 0.0
         for sl in self._slices:
             _, F_iJqc = self._kinematics(u, sl)
             dV_qc = self.dV_qc[:, sl]
             if self.formulation == "full":
+                if floor is not None and not det3(F_iJqc).min() > floor:
+                    return np.inf
                 W_qc = mat.energy(F_iJqc, s)
             else:
                 I1_qc = np.einsum("iJqc,iJqc->qc", F_iJqc, F_iJqc)
                 J_qc = det3(F_iJqc)
                 theta_qc = self._project(J_qc, sl)
+                if floor is not None and not (theta_qc.min() > floor and J_qc.min() > 0):
+                    return np.inf
                 W_qc = (phi0 * mat.network.energy(phi0 ** (-2 / 3) * I1_qc, J_qc / phi0)
                         + mixing_density(mat.mixing, theta_qc, phi0, s)[0])
             E += float((W_qc * dV_qc).sum())
@@ -219,26 +226,34 @@ class Assembler:
             J_q(a) - b >= (1 - fraction) (J_q(0) - b),   b = phi0 (1 + margin)   (full: J; mixed: theta)
             J_q(a) >= (1 - fraction) J_q(0)                                      (mixed: Gauss-point J)
 
-        J_q(a) = det(F + a G) = J (1 + a tr M + a^2 (tr^2 M - tr M^2)/2 + a^3 det M), M = F^-1 G, is a
-        cubic in a; theta = Pi J is the same cubic with projected coefficients. The first root of
+        J_q(a) = det(F + a G) = det F + a adj(F):G^T + a^2 adj(G):F^T + a^3 det G (adj the adjugate,
+        inv3's cofactor matrix) is a cubic in a, its coefficients products of F's and G's entries (no
+        inverse); theta = Pi J is the same cubic with projected coefficients. The first root of
         each cubic in (0, cap] is found directly (:func:`first_root`), so no trial is rejected.
         """
         phi0 = self.material.phi0
         b = phi0 * (1 + margin)
         alpha = float(cap)
+        uu_pix = np.stack([u.reshape(-1, 3), du.reshape(-1, 3)], axis=-1)
         for sl in self._slices:
-            dNdX_aJqc, F_iJqc = self._kinematics(u, sl)
-            du_aic = du.reshape(-1, 3)[self.cell_nodes[sl]].transpose(1, 2, 0)
-            G_iJqc = np.einsum("aic,aJqc->iJqc", du_aic, dNdX_aJqc)
-            Fi_JiQc, J_qc = inv3(F_iJqc)
-            M_ijqc = np.einsum("iKqc,Kjqc->ijqc", Fi_JiQc, G_iJqc)
-            tr = np.einsum("iiqc->qc", M_ijqc)
-            tr2 = np.einsum("ijqc,jiqc->qc", M_ijqc, M_ijqc)
-            coef_kqc = J_qc * np.stack([np.ones_like(tr), tr, 0.5 * (tr**2 - tr2), det3(M_ijqc)])
+            # F (x = 0) and G (x = 1) in one batched product over cells, and their adjugates
+            dNdX_aJqc = self.dNdX_aJqc[..., sl]
+            n_a, _, n_q, n_c = dNdX_aJqc.shape
+            FG_cixJq = np.matmul(uu_pix[self.cell_nodes[sl]].transpose(0, 2, 3, 1).reshape(n_c, 6, n_a),
+                                 dNdX_aJqc.transpose(3, 0, 1, 2).reshape(n_c, n_a, 3 * n_q))
+            FG_iJxqc = np.ascontiguousarray(FG_cixJq.reshape(n_c, 3, 2, 3, n_q).transpose(1, 3, 2, 4, 0))
+            for i in range(3):
+                FG_iJxqc[i, i, 0] += 1.0 + self.F_offset[i]
+            adj_ijxqc = adj3(FG_iJxqc)
+            det_xqc = np.einsum("jxqc,jxqc->xqc", FG_iJxqc[0], adj_ijxqc[:, 0])  # Laplace on row 0
+            mix_xqc = np.einsum("ijxqc,jixqc->xqc", adj_ijxqc, FG_iJxqc[:, :, ::-1])  # adj F:G^T, adj G:F^T
+            coef_kqc = np.stack([det_xqc[0], mix_xqc[0], mix_xqc[1], det_xqc[1]])
             if self.formulation == "full":
                 vol_kqc, floor = coef_kqc, b
             else:
-                vol_kqc = np.stack([self._project(c_qc, sl) for c_qc in coef_kqc])
+                Q_qkc = self.Q_qkc[..., sl]  # the four coefficients projected at once (_project)
+                vol_kqc = np.einsum("qkc,nkc->nqc", Q_qkc,
+                                    np.einsum("qkc,nqc->nkc", Q_qkc, coef_kqc * self.dV_qc[:, sl]))
                 floor = b
                 gauss = coef_kqc.copy()
                 gauss[0] *= fraction  # J_q(a) - (1 - fraction) J_q(0)
@@ -347,7 +362,16 @@ def first_root(coef_kn, cap: float, iterations: int = 60) -> float:
     """Smallest a in (0, cap] where any cubic p_n(a) = sum_k coef_kn[k] a^k (coef_kn[0] > 0) reaches
     zero, or ``cap`` if none does. Between successive critical points (roots of p', closed form)
     p is monotone, so the first candidate (critical point or cap) with p <= 0 brackets the first
-    root after the previous candidate; the roots are then bisected for all cubics at once."""
+    root after the previous candidate; the roots are then bisected for all cubics at once (those
+    whose bracket starts beyond another's end dropped: they cannot hold the smallest)."""
+    # p(a) >= c0 + cap min(c1, 0) + cap^2 min(c2, 0) + cap^3 min(c3, 0) on [0, cap]: most cubics
+    # (Gauss points far from their boundary) have no root there, and only the others are searched
+    c0, c1, c2, c3 = coef_kn
+    low = c0 + cap * (np.minimum(c1, 0) + cap * (np.minimum(c2, 0) + cap * np.minimum(c3, 0)))
+    near = np.flatnonzero(~(low > 0))
+    if near.size == 0:
+        return float(cap)
+    coef_kn = coef_kn[:, near]
     c0, c1, c2, c3 = coef_kn
     pval = lambda a: c0 + a * (c1 + a * (c2 + a * c3))  # noqa: E731
     # critical points of p: 3 c3 a^2 + 2 c2 a + c1 = 0
@@ -373,10 +397,12 @@ def first_root(coef_kn, cap: float, iterations: int = 60) -> float:
     if not np.any(bad):
         return float(cap)
     lo, hi = lo[bad], hi[bad]
-    c = [ck[bad] for ck in coef_kn]
+    keep = lo < hi.min()  # a bracket beyond another cubic's end does not hold the smallest root
+    lo, hi = lo[keep], hi[keep]
+    c0, c1, c2, c3 = (ck[bad][keep] for ck in coef_kn)
     for _ in range(iterations):
         mid = 0.5 * (lo + hi)
-        pos = c[0] + mid * (c[1] + mid * (c[2] + mid * c[3])) > 0
+        pos = pval(mid) > 0
         lo, hi = np.where(pos, mid, lo), np.where(pos, hi, mid)
     return float(min(lo.min(), cap))
 

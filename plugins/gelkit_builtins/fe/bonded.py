@@ -118,8 +118,11 @@ class SolidAssembler(Assembler):
                 alpha = 1.0 / t_max
         return alpha
 
-    def energy(self, u, s=None) -> float:
-        """Strain energy of the solid, sum_q W dV (kT/v times the volume unit)."""
+    def energy(self, u, s=None, margin: float | None = None) -> float:
+        """Strain energy of the solid, sum_q W dV (kT/v times the volume unit); with ``margin``,
+        inf where u is not :meth:`admissible`."""
+        if margin is not None and not self.admissible(u, margin):
+            return np.inf
         return self._J_p * float(sum((self.material.energy(self._gradient(u, sl)[1], self.mu_ref)
                                       * self.dV_qc[:, sl]).sum() for sl in self._slices))
 
@@ -199,9 +202,11 @@ class BondedAssembler:
         return min(self.gel.max_step(u, du, fraction, margin, cap),
                    self.fiber.max_step(u, du, fraction, margin, cap))
 
-    def energy(self, u, s) -> float:
-        """Total energy: the gel's (``Assembler.energy``) plus the fiber's strain energy."""
-        return float(self.gel.energy(u, s)) + self.fiber.energy(u, s)
+    def energy(self, u, s, margin: float | None = None) -> float:
+        """Total energy: the gel's (``Assembler.energy``) plus the fiber's strain energy; with
+        ``margin``, inf where u is not :meth:`admissible`."""
+        E_gel = float(self.gel.energy(u, s, margin))
+        return E_gel if not np.isfinite(E_gel) else E_gel + self.fiber.energy(u, s, margin)
 
     def cell_fields(self, u, s):
         """Cell averages over the whole mesh: the gel's J, polymer_fraction (0 in the fiber) and

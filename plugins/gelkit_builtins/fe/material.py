@@ -35,9 +35,8 @@ def det3(F):
             + F[0, 2] * (F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]))
 
 
-def inv3(F):
-    """(F^-1, det F) of (3, 3, ...) arrays by cofactors."""
-    J = det3(F)
+def adj3(F):
+    """The adjugate adj F = det F F^-1 (transposed cofactor matrix) of (3, 3, ...) arrays."""
     C = np.empty_like(F)
     C[0, 0] = F[1, 1] * F[2, 2] - F[1, 2] * F[2, 1]
     C[0, 1] = F[0, 2] * F[2, 1] - F[0, 1] * F[2, 2]
@@ -48,7 +47,12 @@ def inv3(F):
     C[2, 0] = F[1, 0] * F[2, 1] - F[1, 1] * F[2, 0]
     C[2, 1] = F[0, 1] * F[2, 0] - F[0, 0] * F[2, 1]
     C[2, 2] = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
-    return C / J, J
+    return C
+
+
+def inv3(F):
+    """(F^-1, det F) of (3, 3, ...) arrays by cofactors."""
+    return adj3(F) / (J := det3(F)), J
 
 
 class GelMaterial:
