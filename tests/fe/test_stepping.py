@@ -153,6 +153,27 @@ def test_energy_method_is_the_potential_of_the_residual(model, rng, element, for
     assert dE == pytest.approx(asm.residual(u, s, tangent=False) @ v, rel=1e-6)
 
 
+@pytest.mark.parametrize("element,formulation", CASES)
+def test_energy_with_a_margin_is_inf_exactly_where_the_state_is_not_admissible(model, rng, element, formulation):
+    """Assembler.energy(u, s, margin): the energy where :meth:`admissible` holds, inf where it does
+    not (along a ray through the boundary, on both sides of the fraction-to-boundary step)."""
+    asm = _distorted(model, rng, element, formulation)
+    u = 0.02 * rng.standard_normal(asm.n_dof)
+    du = 0.5 * rng.standard_normal(asm.n_dof)
+    reach = asm.max_step(u, du, 1.0, 1e-10, cap=100.0)  # where some point reaches the boundary
+    assert reach < 100.0
+    seen = set()
+    for x in reach * np.array([0.0, 0.5, 0.99, 1.01, 1.5, 3.0]):
+        E = asm.energy(u + x * du, 0.56, margin=1e-10)
+        ok = asm.admissible(u + x * du, 1e-10)
+        seen.add(ok)
+        if ok:
+            assert E == asm.energy(u + x * du, 0.56) and np.isfinite(E)
+        else:
+            assert x > reach and E == np.inf
+    assert seen == {True, False}
+
+
 def test_first_root_of_cubics_matches_numpy_roots(rng):
     coef = rng.standard_normal((4, 400))
     coef[0] = np.abs(coef[0]) + 0.1
@@ -192,6 +213,51 @@ def test_fraction_to_boundary_step_keeps_every_point_admissible(model, rng, elem
 
     assert used(a) == pytest.approx(tau, abs=1e-6)
     assert used(1.01 * a) > tau
+
+
+def test_energy_line_search_evaluates_each_state_once(model, monkeypatch):
+    """What one Newton iteration of the energy rule assembles (hex8 through fiber, a step with
+    damped iterations): one tangent per iterate, one fraction-to-boundary step per search, one
+    energy per trial (the admissibility check on the energy's own kinematics: no separate pass),
+    and E(q) of an iterate reached by an energy trial taken from that trial, not evaluated again.
+    Residual-mode trials (energy change below round-off, near convergence) are checked for
+    admissibility and evaluated by their residual, and the next search then evaluates E(q)."""
+    cons, lin, newton = _direct_newton(model)
+    calls, states = {}, {}
+    for name in ("energy", "admissible", "max_step", "residual"):
+        orig = getattr(Assembler, name)
+
+        def spy(self, u, *a, _orig=orig, _name=name, **kw):
+            key = "tangent" if _name == "residual" and kw.get("tangent", True) else _name
+            calls[key] = calls.get(key, 0) + 1
+            states.setdefault(key, []).append(u.tobytes())
+            return _orig(self, u, *a, **kw)
+
+        monkeypatch.setattr(Assembler, name, spy)
+    searches = []  # (mode, trials) of each energy line search
+    orig_search = newton._energy_line_search
+
+    def search(*a, **kw):
+        out = orig_search(*a, **kw)
+        searches.append((newton._trace[0].split()[-1], out[3] + 1))
+        return out
+
+    monkeypatch.setattr(newton, "_energy_line_search", search)
+    q, hist = newton.solve_at(np.zeros(cons.n_q), CHI_I + 0.5 * (CHI_F - CHI_I), check=False)
+    n_it = len(hist["line_search"])
+    assert n_it >= 5 and min(hist["line_search"]) < 0.2  # damped iterations with rejected trials
+    modes = [m for m, _ in searches]
+    assert len(searches) == n_it and modes[0] == "energy" and modes[-1] == "residual"
+    trials = {m: sum(t for mm, t in searches if mm == m) for m in ("energy", "residual")}
+    assert trials["energy"] > n_it  # some energy trials were rejected
+    # E(q) is evaluated for the first search and after a residual-mode one, else known
+    known = 1 + sum(1 for a, b in zip(modes[:-1], modes[1:]) if a == "residual")
+    assert calls["energy"] == trials["energy"] + known
+    assert len(set(states["energy"])) == calls["energy"]  # no state's energy twice
+    assert calls["admissible"] == trials["residual"]
+    assert calls["max_step"] == n_it
+    # a tangent per iterate (the last one converged on its trial's residual: none there)
+    assert calls["tangent"] == n_it and len(set(states["tangent"])) == n_it
 
 
 def test_line_search_never_evaluates_a_state_with_J_at_or_below_phi0(model, monkeypatch):

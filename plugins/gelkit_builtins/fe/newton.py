@@ -150,6 +150,11 @@ class NewtonOptions:
     #: damped Newton with GMRES (capped hex27 cell: 7 iterations and 95 s, against 4 iterations
     #: and 9 s after the cut-back). Steps that were not grown keep the patient path.
     fail_fast: bool = True
+    #: a descent ("perturb") is one energy minimisation from a pushed state, with no shorter load
+    #: step to fall back on: its own caps on Newton iterations and line-search cuts (the load
+    #: step's rules on residual growth, stalls and cuts do not apply to it)
+    descent_max_iter: int = 100
+    descent_max_line_search_cuts: int = 400
 
 
 @dataclass
@@ -192,6 +197,10 @@ class Newton:
         self.stability_cost = {"tangents_assembled": 0, "tangents_reused": 0, "factorisations_reused": 0}
         #: reports of the "perturb" escapes (energies of the unstable state and the branches)
         self.perturbed: list[dict] = []
+        #: energy line search: E at the current iterate and at its last trial (None: not evaluated)
+        self._E_q = self._E_trial = None
+        #: the shift of the last descent direction (:meth:`_descent_direction`)
+        self._descent_sigma = 1e-3
 
     def _call(self, name, *args):
         for h in self.hooks[name]:
@@ -302,28 +311,33 @@ class Newton:
 
     # ------------------------------------------------------------------ Newton
     def _newton(self, q0, s, grown: bool = False, descent: bool = False):
-        """Newton iterations at fixed s. ``descent``: make every direction a descent direction of
-        the energy (shifted tangent K + sigma diag|K| where R.d >= 0), so that Newton runs
-        downhill from a saddle instead of back to it ("perturb")."""
+        """Newton iterations at fixed s. ``descent``: minimise the energy from a pushed state
+        ("perturb"): every direction comes from a positive definite shifted tangent
+        (:meth:`_descent_direction`), so that Newton runs downhill from a saddle instead of back
+        to it, with the energy line search (Armijo alone) and the descent's own caps."""
         opt = self.opt
+        max_iter = opt.descent_max_iter if descent else opt.max_iter
+        max_cuts = opt.descent_max_line_search_cuts if descent else opt.max_step_line_search_cuts
         q = q0.copy()
         hist = {"residual": [], "krylov": [], "line_search": [], "linear": []}
         u, R, K = self.residual_q(q, s, hist=hist)
         r = np.linalg.norm(R) / self.scale
         self._tangent = (q, K, r)
         hist["residual"].append(r)
+        #: the energy at q where the energy line search has it (its accepted trial's), else None
+        self._E_q = self._E_trial = None
         r0 = max(r, 1e-300)
         fail_fast = grown and opt.fail_fast
         step_krylov = step_cuts = 0
-        for it in range(opt.max_iter + 1):
+        for it in range(max_iter + 1):
             if r < opt.tol:
                 return q, hist
-            if it == opt.max_iter:
+            if it == max_iter:
                 break
-            if not np.isfinite(r) or r > opt.divergence * r0:
+            if not np.isfinite(r) or (r > opt.divergence * r0 and not descent):  # a descent's r0 is a saddle's
                 raise StepFailure("residual diverged", hist)
             r_best = min(hist["residual"])
-            if r > opt.max_residual_growth * r_best:
+            if not descent and r > opt.max_residual_growth * r_best:  # a descent leaves a saddle: r rises
                 raise StepFailure(f"the residual grew {r / r_best:.3g}-fold over the step's smallest "
                                   f"(cap max_residual_growth = {opt.max_residual_growth:g})", hist)
             w, alphas = opt.stall_window, hist["line_search"]
@@ -356,8 +370,9 @@ class Newton:
                         f"(R.d = {float(R @ dq):+.2g})", hist)
             hist["line_search"].append(alpha)
             if log.isEnabledFor(logging.DEBUG):
-                log.debug("s %.8g it %d r %.3e | %s %s %s it | R.d/|R||d| %+.2e | alpha %.3g cuts %d [%s] | r_new %s",
+                log.debug("s %.8g it %d r %.3e | %s %s %s it%s | R.d/|R||d| %+.2e | alpha %.3g cuts %d [%s] | r_new %s",
                           s, it, r, info.get("method"), info.get("status"), info.get("iterations", 0),
+                          f" shift {info['shift']:.3g}" if "shift" in info else "",
                           float(R @ dq) / max(np.linalg.norm(R) * np.linalg.norm(dq), 1e-300), alpha, cuts,
                           " ".join(self._trace), "-" if rt is None else f"{rt:.3e}")
             if qt is None:
@@ -366,11 +381,11 @@ class Newton:
             if fail_fast and alpha < 0.25:
                 raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
             converged = rt is not None and rt < opt.tol
-            if not converged and (step_krylov > opt.max_step_krylov or step_cuts > opt.max_step_line_search_cuts):
-                raise StepFailure(f"the step cost {step_krylov} Krylov iterations and {step_cuts} "
-                                  f"line-search cuts (caps {opt.max_step_krylov}, "
-                                  f"{opt.max_step_line_search_cuts})", hist)
+            if not converged and (step_krylov > opt.max_step_krylov or step_cuts > max_cuts):
+                raise StepFailure(f"the {'descent' if descent else 'step'} cost {step_krylov} Krylov iterations "
+                                  f"and {step_cuts} line-search cuts (caps {opt.max_step_krylov}, {max_cuts})", hist)
             q = qt
+            self._E_q = self._E_trial  # the accepted trial's energy, E(q) of the next search
             self.counters["newton"] += 1
             self._call("after_iteration", {"iteration": it + 1, "residual": rt, "alpha": alpha,
                                            "linear": info})
@@ -381,23 +396,48 @@ class Newton:
             r = np.linalg.norm(R) / self.scale
             self._tangent = (q, K, r)
             hist["residual"].append(r)
-        raise StepFailure(f"no convergence in {opt.max_iter} Newton iterations", hist)
+        raise StepFailure(f"no convergence in {max_iter} Newton iterations", hist)
 
     def _direction(self, K, R, rtol, indefinite_ok, descent, hist):
-        """Newton direction -K^-1 R (with ``descent``: shifted until R.d < 0)."""
-        shift = 0.0
-        diag = None
-        for _ in range(8 if descent else 1):
-            Ks = K if shift == 0.0 else K + shift * diag
-            dq, info = self._linear_solve(self.lin.solve, Ks, R, hist, rtol=rtol, indefinite_ok=indefinite_ok)
-            if not descent or R @ dq < 0:
-                break
-            import scipy.sparse as sp
+        """Newton direction -K^-1 R (with ``descent``: :meth:`_descent_direction`)."""
+        if descent:
+            return self._descent_direction(K, R, rtol, hist)
+        return self._linear_solve(self.lin.solve, K, R, hist, rtol=rtol, indefinite_ok=indefinite_ok)
 
-            if diag is None:
-                diag = sp.diags(np.abs(K.diagonal()))
-            shift = 1e-3 if shift == 0.0 else 10 * shift
-        return dq, info
+    def _descent_direction(self, K, R, rtol, hist):
+        """-(K + sigma D)^-1 R, D = diag|K|, with sigma = 0 where K is positive definite, else the
+        first of sigma_0 / 4, sigma_0, 4 sigma_0, ... (sigma_0 the last shift that served, at first
+        twice the unstable mode's eigenvalue of the Jacobi-scaled tangent: ``_descent_sigma``)
+        that makes the reduced shifted tangent positive definite: by its inertia (an exact
+        factorisation, up to ``stability_max_dofs`` unknowns or with a direct solver), else as CG
+        sees it (no negative curvature). Positive definite, it gives a descent direction that
+        leaves a saddle along its unstable mode, by the factor -lambda / (lambda + sigma) of the
+        push there per iteration, so sigma must stay near |lambda|: a shift chosen only to make
+        R.d < 0 pointed back to the saddle (the pushed state's residual dominated by other
+        components), and a fixed shift 1e-3 >> |lambda| ~ 1e-5 left it by 0.7 % per iteration.
+        ``info["shift"]`` is sigma."""
+        import scipy.sparse as sp
+
+        from gelkit_builtins.fe import stability as st
+
+        exact = (self.cons.n_q <= self.opt.stability_max_dofs
+                 or getattr(self.lin, "name", "") in ("direct", "pardiso"))
+        diag = sp.diags(np.abs(K.diagonal()))
+        sigma0 = self._descent_sigma
+        shifts = [0.0] + [sigma0 * 4.0**k for k in range(-1, 16)]
+        for shift in shifts:
+            Ks = K if shift == 0.0 else (K + shift * diag).tocsr()
+            last = shift == shifts[-1]
+            if exact and not last and st.inertia_check(Ks, self.cons, eigen=False).status != st.STABLE:
+                continue
+            dq, info = self._linear_solve(self.lin.solve, Ks, R, hist, rtol=rtol, indefinite_ok=exact or last)
+            if info.get("status") == "indefinite" and not last:
+                continue
+            if R @ dq < 0 or last:
+                break
+        if shift > 0:
+            self._descent_sigma = shift
+        return dq, {**info, "shift": shift}
 
     def _exact_direction(self, K, R, hist):
         """-K^-1 R by the linear solver's exact path (``solve_exact``: AMG's direct fallback where
@@ -428,8 +468,9 @@ class Newton:
         return dq, info
 
     def _line_search(self, q, u, R, r, dq, s, hist, descent):
-        """The line search ``line_search`` names (module docstring)."""
-        if self.opt.line_search == "energy":
+        """The line search ``line_search`` names (module docstring); a descent always searches on
+        the energy (it leaves a saddle, so its residual rises)."""
+        if self.opt.line_search == "energy" or descent:
             return self._energy_line_search(q, u, R, r, dq, s, hist, descent=descent)
         return self._residual_line_search(q, r, dq, s, hist)
 
@@ -444,7 +485,9 @@ class Newton:
         alpha = asm.max_step(u, du, opt.boundary_fraction, opt.admissible_margin, cap=1.0)
         near = 0.5 * alpha if alpha < 1.0 and not descent else np.inf
         slope = float(R @ dq)
-        E0 = asm.energy(u, s)
+        # E(q): the previous search's accepted trial computed it (also kept for a retry at q)
+        E0 = self._E_q = asm.energy(u, s) if self._E_q is None else self._E_q
+        self._E_trial = None
         resolvable = slope < 0 and abs(alpha * slope) > 1e-10 * max(abs(E0), 1e-300)
         cuts = 0
         alpha_min = 0.5 ** opt.max_line_search  # as small as the halving rule gets
@@ -452,9 +495,15 @@ class Newton:
         while alpha >= alpha_min and cuts < opt.max_line_search:
             qt = q + alpha * dq
             ut = self.cons.expand(qt)
-            if asm.admissible(ut, opt.admissible_margin):  # holds by construction (round-off guard)
+            # admissible by construction (a round-off guard); the energy checks it on its own
+            # kinematics (inf where it fails), so only a non-finite energy needs the separate check
+            if resolvable:
+                Et = self._E_trial = asm.energy(ut, s, opt.admissible_margin)
+                admissible = bool(np.isfinite(Et)) or asm.admissible(ut, opt.admissible_margin)
+            else:
+                admissible = asm.admissible(ut, opt.admissible_margin)
+            if admissible:
                 if resolvable:
-                    Et = asm.energy(ut, s)
                     if Et <= E0 + opt.armijo * alpha * slope:
                         if alpha <= near:
                             return qt, None, alpha, cuts
@@ -473,6 +522,8 @@ class Newton:
                     else:  # the residual rule's trial: the largest power of 2 below, else half
                         p2 = 2.0 ** np.floor(np.log2(alpha))
                         a_new = float(p2 if p2 < alpha else 0.5 * alpha)
+                elif descent and slope < 0:  # an energy change below round-off: the positive definite model's step
+                    return qt, None, alpha, cuts
                 else:
                     _, Rt, _ = self.residual_q(qt, s, tangent=False, hist=hist)
                     rt = np.linalg.norm(Rt) / self.scale
@@ -712,6 +763,7 @@ class Newton:
                 if E_2a >= E_a:
                     break
                 a, E_a = 2 * a, E_2a
+            self._descent_sigma = 2 * abs(v.min_eigenvalue) if v.min_eigenvalue else 1e-3
             try:
                 q_b, h_b = self._newton(q + a * d, s, descent=True)
             except StepFailure as e:
