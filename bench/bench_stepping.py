@@ -5,7 +5,9 @@ the default (energy + stability check) for the check's overhead, and, with ``--b
 the code of an older commit (extracted with ``git archive`` into a temporary directory and run
 in a subprocess, without its opt-in stability check): the stepping before the energy line search
 was written. CPU time (process_time of the solve) is reported as a ratio to the "residual" run
-of the same invocation.
+of the same invocation; ``--repeat N`` runs every variant of a case N times, alternating, and
+keeps each variant's smallest CPU time (cases whose first run takes over 10 s run once), which
+steadies the ratio of the sub-second cases on a loaded machine.
 
 Cases (phi_i = 0.125, Nv/Vm = 1e-4, alpha0 = 0.8 unless said; d = 10 nm):
 - ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, Q1/P0 or Q2/P1 (``--element``,
@@ -19,7 +21,7 @@ Cases (phi_i = 0.125, Nv/Vm = 1e-4, alpha0 = 0.8 unless said; d = 10 nm):
 BLAS threads are pinned to one. Run:
 
     PYTHONPATH=.:plugins python bench/bench_stepping.py [--l 30] [--element hex8] [--only thin_gap,touching]
-        [--before 7063e54] [--json out.json]
+        [--repeat 5] [--before 7063e54] [--json out.json]
 """
 
 from __future__ import annotations
@@ -123,6 +125,8 @@ def main():
                     help=f"comma-separated subset of {', '.join(VARIANTS)} (the first is the time baseline)")
     ap.add_argument("--before", default=None, metavar="COMMIT",
                     help="also run the code of this older commit (git archive into a temporary directory)")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs per variant (alternating; the smallest CPU time is kept; cases over 10 s run once)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # subprocess: one case, JSON on stdout
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -138,9 +142,16 @@ def main():
     for name, (geo, sol, alpha0) in cases(args.l, args.element).items():
         if only and name not in only:
             continue
-        rows = {v: run(geo, {**sol, **VARIANTS[v]}, alpha0) for v in args.variants.split(",") if v}
+        variants = [v for v in args.variants.split(",") if v]
+        rows = {v: run(geo, {**sol, **VARIANTS[v]}, alpha0) for v in variants}
         if args.before:
             rows[f"before {args.before}"] = before(args.before, name, args)
+        for _ in range(args.repeat - 1):
+            if max(r["time"] for r in rows.values()) > 10.0:
+                break
+            for v in rows:
+                again = before(args.before, name, args) if v.startswith("before") else run(geo, {**sol, **VARIANTS[v]}, alpha0)
+                rows[v]["time"] = min(rows[v]["time"], again["time"])
         base = next(iter(rows.values()))["time"]
         print(f"{name} ({next(iter(rows.values()))['n_unknowns']} unknowns; time: CPU over the first variant's)")
         for v, r in rows.items():

@@ -21,7 +21,12 @@ residual rule's trial, the largest power of 2 below. Armijo alone accepted such 
 residual several times higher, and the residual-growth cap below then cut the load step back
 (on thin end gaps with hex27 most cut-backs came from this; ``bench/bench_stepping.py`` measures
 both rules). Descent Newton (``"perturb"``) leaves a saddle, which
-raises the residual: it keeps Armijo alone. Where d is not a descent direction (indefinite
+raises the residual: it searches on the energy with Armijo alone (whatever ``line_search``
+says), takes the model step where the energy change is below round-off, and its directions
+come from positive definite shifted tangents (:meth:`Newton._descent_direction`). Per
+iteration the energy rule assembles one tangent (with the residual), one fraction-to-boundary
+step and one energy per trial, the trial's admissibility checked on the energy's own
+kinematics; E(q) is the accepted trial's energy. Where d is not a descent direction (indefinite
 tangent) or the energy change is below round-off (near convergence), a trial is accepted when
 the residual norm falls instead. ``"residual"`` keeps the older rule: halve from a = 1,
 rejecting inadmissible trials, until the residual norm falls. When either search fails along
@@ -63,8 +68,9 @@ solver's symmetric L D L^T factorisation of it, whose inertia is then free. Wher
 turns unstable the onset is bisected (``onset_bisections``) and ``on_unstable`` decides:
 "warn" continues and records the stimulus where stability was lost (``self.stability_lost``),
 "stop" raises a ConvergenceError keeping the stable steps, "perturb" pushes the state along the
-unstable mode both ways, relaxes it with descent Newton and follows the lower-energy stable
-branch, reporting both energies.
+unstable mode both ways, relaxes it with descent Newton (an energy minimisation with its own
+caps ``descent_max_iter`` and ``descent_max_line_search_cuts``: there is no shorter step to fall
+back on) and follows the lower-energy stable branch, reporting both energies.
 
 Diagnostics: the logger ``gelkit.newton`` writes one debug line per Newton iteration (residual,
 linear method and Krylov iterations, R.d / (|R| |d|), the line search's start and each rejected
