@@ -21,7 +21,7 @@ S_UNSTABLE = 0.5600
 
 @pytest.fixture(scope="module")
 def saddle():
-    """(newton, q, verdict) at chi = 0.56 on the Nv/Vm = 1e-6 path, past the onset."""
+    """(problem, q, verdict) at chi = 0.56 on the Nv/Vm = 1e-6 path, past the onset."""
     chi_i = float(chi_free(PHI_I, NV_VM))
     mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(d=10.0, l=30.0, L=30.0, D_over_d=3.0,
                                                             element="hex27", level=0)).build()
@@ -32,19 +32,25 @@ def saddle():
         q, _ = newton.solve_at(q, chi_i + t * (S_UNSTABLE - chi_i), check=False)
     v = newton.stability(q, S_UNSTABLE)
     assert v.status == "unstable" and v.min_eigenvalue < 0
-    return newton, q, v
+    return problem, q, v
 
 
-@pytest.mark.parametrize("sign", [1.0, -1.0])
-def test_descent_from_a_pushed_saddle_reaches_a_stable_state_below_it(saddle, sign):
+@pytest.mark.parametrize("linear,sign", [("direct", 1.0), ("direct", -1.0), ("amg", 1.0)])
+def test_descent_from_a_pushed_saddle_reaches_a_stable_state_below_it(saddle, linear, sign):
     """Pushed by 1e-6, 1e-4 or 1e-2 of the cell size along +-mode, the descent converges to a state
     that is stable (inertia of its tangent) and lower in energy than the saddle, the same state
-    from every push. Its directions come from a positive definite shifted tangent: with a shift
-    chosen only to make R.d < 0, the pushes of 1e-6 and 1e-4 went back towards the saddle and the
-    line search then found no decrease (measured), as the thin end gap's descent crept at the
-    saddle's residual until it hit the cap on line-search cuts."""
-    newton, q, v = saddle
-    asm, cons = newton.asm, newton.cons
+    from every push. Its directions come from a positive definite shifted tangent (by inertia
+    with the direct solver; with AMG, forced here to judge it by CG's negative curvature as above
+    ``stability_max_dofs``): with a shift chosen only to make R.d < 0, the pushes of 1e-6 and
+    1e-4 went back towards the saddle and the line search then found no decrease (measured), as
+    the thin end gap's descent crept at the saddle's residual until it hit the cap on
+    line-search cuts."""
+    from gelkit_builtins.fe import stability as st
+
+    problem, q, v = saddle
+    _, cons, _, newton, _ = HexFESolver(HexFESolver.Params(reduction="none", linear=linear)).build(problem)
+    newton.opt.stability_max_dofs = 0
+    asm = newton.asm
     E_u = asm.energy(cons.expand(q), S_UNSTABLE)
     size = float(np.ptp(asm.mesh.points, axis=0).max())
     d = sign * v.mode
@@ -54,7 +60,8 @@ def test_descent_from_a_pushed_saddle_reaches_a_stable_state_below_it(saddle, si
         newton._descent_sigma = 2 * abs(v.min_eigenvalue)
         q_b, hist = newton._newton(q + a * d, S_UNSTABLE, descent=True)
         assert hist["residual"][-1] < newton.opt.tol
-        assert newton.stability(q_b, S_UNSTABLE).status == "stable"
+        _, _, K = newton.residual_q(q_b, S_UNSTABLE)
+        assert st.inertia_check(K, cons, eigen=False).status == "stable"
         E_b = asm.energy(cons.expand(q_b), S_UNSTABLE)
         assert E_b < E_u - 1e-12 * abs(E_u)
         ends.append((cons.T @ q_b, E_b))

@@ -69,8 +69,8 @@ turns unstable the onset is bisected (``onset_bisections``) and ``on_unstable`` 
 "warn" continues and records the stimulus where stability was lost (``self.stability_lost``),
 "stop" raises a ConvergenceError keeping the stable steps, "perturb" pushes the state along the
 unstable mode both ways, relaxes it with descent Newton (an energy minimisation with its own
-caps ``descent_max_iter`` and ``descent_max_line_search_cuts``: there is no shorter step to fall
-back on) and follows the lower-energy stable branch, reporting both energies.
+caps ``descent_max_iter``, ``descent_max_line_search_cuts`` and ``descent_max_krylov``: there
+is no shorter step to fall back on) and follows the lower-energy stable branch, reporting both energies.
 
 Diagnostics: the logger ``gelkit.newton`` writes one debug line per Newton iteration (residual,
 linear method and Krylov iterations, R.d / (|R| |d|), the line search's start and each rejected
@@ -161,6 +161,7 @@ class NewtonOptions:
     #: step's rules on residual growth, stalls and cuts do not apply to it)
     descent_max_iter: int = 100
     descent_max_line_search_cuts: int = 400
+    descent_max_krylov: int = 20000
 
 
 @dataclass
@@ -324,6 +325,7 @@ class Newton:
         opt = self.opt
         max_iter = opt.descent_max_iter if descent else opt.max_iter
         max_cuts = opt.descent_max_line_search_cuts if descent else opt.max_step_line_search_cuts
+        max_krylov = opt.descent_max_krylov if descent else opt.max_step_krylov
         q = q0.copy()
         hist = {"residual": [], "krylov": [], "line_search": [], "linear": []}
         u, R, K = self.residual_q(q, s, hist=hist)
@@ -387,9 +389,9 @@ class Newton:
             if fail_fast and alpha < 0.25:
                 raise StepFailure(f"line search cut to {alpha:g} in a grown step", hist)
             converged = rt is not None and rt < opt.tol
-            if not converged and (step_krylov > opt.max_step_krylov or step_cuts > max_cuts):
+            if not converged and (step_krylov > max_krylov or step_cuts > max_cuts):
                 raise StepFailure(f"the {'descent' if descent else 'step'} cost {step_krylov} Krylov iterations "
-                                  f"and {step_cuts} line-search cuts (caps {opt.max_step_krylov}, {max_cuts})", hist)
+                                  f"and {step_cuts} line-search cuts (caps {max_krylov}, {max_cuts})", hist)
             q = qt
             self._E_q = self._E_trial  # the accepted trial's energy, E(q) of the next search
             self.counters["newton"] += 1
