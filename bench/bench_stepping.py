@@ -6,8 +6,8 @@ the code of an older commit (extracted with ``git archive`` into a temporary dir
 in a subprocess, without its opt-in stability check): the stepping before the energy line search
 was written. CPU time (process_time of the solve) is reported as a ratio to the "residual" run
 of the same invocation; ``--repeat N`` runs every variant of a case N times, alternating, and
-keeps each variant's smallest CPU time (cases whose first run takes over 10 s run once), which
-steadies the ratio of the sub-second cases on a loaded machine.
+keeps each variant's smallest CPU time (a case whose first run needs more than ``REPEAT_MAX_CPU``
+seconds of CPU runs once), which steadies the ratio of the sub-second cases on a loaded machine.
 
 Cases (phi_i = 0.125, Nv/Vm = 1e-4, alpha0 = 0.8 unless said; d = 10 nm):
 - ``thin_gap``: capped fiber with a thin end gap, L/l = 1.02, D/d = 5, Q1/P0 or Q2/P1 (``--element``,
@@ -55,6 +55,8 @@ def chi_path(alpha0: float = ALPHA0) -> tuple[float, float]:
 
 
 CHI = chi_path()
+#: --repeat: a case whose first run needs more CPU seconds than this runs once
+REPEAT_MAX_CPU = 10.0
 
 
 def cases(l_thin: float, element: str = "hex27"):
@@ -126,7 +128,8 @@ def main():
     ap.add_argument("--before", default=None, metavar="COMMIT",
                     help="also run the code of this older commit (git archive into a temporary directory)")
     ap.add_argument("--repeat", type=int, default=1,
-                    help="runs per variant (alternating; the smallest CPU time is kept; cases over 10 s run once)")
+                    help="runs per variant (alternating; the smallest CPU time is kept; a case whose first run "
+                         "needs more than REPEAT_MAX_CPU seconds runs once)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)  # subprocess: one case, JSON on stdout
     ap.add_argument("--json", default=None)
     args = ap.parse_args()
@@ -147,7 +150,7 @@ def main():
         if args.before:
             rows[f"before {args.before}"] = before(args.before, name, args)
         for _ in range(args.repeat - 1):
-            if max(r["time"] for r in rows.values()) > 10.0:
+            if max(r["time"] for r in rows.values()) > REPEAT_MAX_CPU:
                 break
             for v in rows:
                 again = before(args.before, name, args) if v.startswith("before") else run(geo, {**sol, **VARIANTS[v]}, alpha0)
