@@ -257,7 +257,7 @@ def test_the_mesh_dependence_advice_follows_its_reasons():
                 "min_d2W_dJ2": -1e-3 if nonconvex else 1e-3, "max_d2W_dJ2": 1.0}
 
     stab = {"lost": {"stimulus_unstable": 0.56}, "perturbed": [{"material": material(0)}]}
-    companions = {1: {"steps": {"stable": 10, "unstable": 0}, "lost": None}}
+    companions = {3: {"steps": {"stable": 10, "unstable": 0}, "lost": None}}  # finer, stable
     full = branch_mesh_dependence(stab, companions, 2, 1e-4, "full")
     mixed = branch_mesh_dependence(stab, companions, 2, 1e-4, "mixed")
     assert full["verdict"] == mixed["verdict"] == "mesh-dependent"
@@ -267,6 +267,23 @@ def test_the_mesh_dependence_advice_follows_its_reasons():
     spin = branch_mesh_dependence(stab, companions, 2, 1e-4, "mixed")
     assert "the spinodal" in spin["message"] and "refining does not converge the pattern" in spin["message"]
     assert "Refine the mesh" not in spin["message"]
+
+
+def test_a_coarser_companion_that_stays_stable_does_not_decide_mesh_dependence():
+    """A coarser mesh can miss an unstable mode it cannot resolve (the thin end gap: refine 1
+    stays stable while refine 2, 3 and n_arc = 2 all lose stability, the finer the earlier), so a
+    stable coarser companion is evidence, not a reason; a stable finer one is a reason."""
+    from gelkit_builtins.scenes.cell import branch_mesh_dependence
+
+    mat = {"gauss_points": 100, "nonconvex_points": 0, "nonelliptic_points": 0,
+           "min_d2W_dJ2": 1e-3, "max_d2W_dJ2": 1.0}
+    stab = {"lost": {"stimulus_unstable": 0.5658}, "perturbed": [{"material": mat}]}
+    stable = {"steps": {"stable": 12, "unstable": 0}, "lost": None}
+    coarse = branch_mesh_dependence(stab, {1: stable}, 2, 1e-4, "mixed")
+    assert coarse["verdict"] == "undecided" and not coarse["reasons"], coarse
+    assert any("a coarser mesh may not resolve the unstable mode" in t for t in coarse["evidence"])
+    fine = branch_mesh_dependence(stab, {3: stable}, 2, 1e-4, "mixed")
+    assert fine["verdict"] == "mesh-dependent" and "refine 3 stays stable" in fine["reasons"][0]
 
 
 def test_material_convexity_is_the_homogeneous_d2W_dJ2():

@@ -540,8 +540,9 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
       model has no gradient term, so nothing but the mesh sets the size of the pattern the
       state separates into;
     * the companion solves of the error estimate (other members of the mesh family, same path
-      and settings): a companion that stays stable along the whole path shows that the
-      instability belongs to the run's mesh, and so does an onset that moves between the meshes
+      and settings): a finer companion that stays stable along the whole path shows that the
+      instability belongs to the run's mesh (a coarser one does not: it may be too coarse to
+      resolve the unstable mode, as on a thin end gap), and so does an onset that moves between the meshes
       by more than :data:`ONSET_SHIFT_FACTOR` times ``rel_error`` (relative), the run's largest
       relative error estimate. The branches followed on both meshes (energy below the unstable
       state, largest displacement change) are reported beside.
@@ -572,7 +573,7 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
                             "homogeneous theory has no instability there")
     lost = stab.get("lost") or {}
     s_on = lost.get("stimulus_unstable")
-    compared = 0
+    compared = undeciding = 0
     for k, cs in sorted((companions or {}).items(), key=lambda kv: kv[0] or 0):
         if not cs:
             continue
@@ -581,8 +582,14 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
             continue
         compared += 1
         if cs.get("lost") is None and not n["unstable"]:
-            reasons.append(f"the companion mesh refine {k} stays stable along the whole path ({n['stable']} "
-                           f"checked steps), while refine {m} loses stability at {s_on:.6g}")
+            text = (f"the companion mesh refine {k} stays stable along the whole path ({n['stable']} "
+                    f"checked steps), while refine {m} loses stability at {s_on:.6g}")
+            if k is not None and m is not None and k < m:
+                evidence.append(text + "; a coarser mesh may not resolve the unstable mode, so this "
+                                "does not decide")
+                undeciding += 1
+            else:
+                reasons.append(text)
         elif cs.get("lost"):
             s_k = cs["lost"]["stimulus_unstable"]
             shift = abs(s_k - s_on) / max(abs(s_on), 1e-300)
@@ -605,7 +612,7 @@ def branch_mesh_dependence(stab: dict, companions: dict, m: int | None, rel_erro
     if not compared:
         evidence.append("no companion solve with stability checks to compare with (the error estimate "
                         "made none)")
-    verdict = ("mesh-dependent" if reasons else "no sign of mesh dependence" if compared and mats
+    verdict = ("mesh-dependent" if reasons else "no sign of mesh dependence" if compared > undeciding and mats
                else "undecided")
     head = 'the lower-energy branch that on_unstable = "perturb" follows '
     if verdict == "mesh-dependent":
