@@ -400,7 +400,7 @@ STUDIES = {
     "stability_cost": ("cost of the per-step stability check: CPU time with it on over off, tangents assembled "
                        "and reused", "bench/bench_stability.py", ()),
     "stepping": ("Newton's stepping on extreme cells: the energy line search against the residual rule",
-                 "bench/bench_stepping.py", ("--element", "hex8", "--variants", "residual,energy")),
+                 "bench/bench_stepping.py", ("--element", "hex8", "--variants", "residual,energy", "--repeat", "5")),
     "startup": ("what a user waits for on the D/d = 3 point of fig5_through_fiber.toml: the whole process, "
                 "its imports, the solve reduced and in 3-D", "bench/bench_startup.py", ("--repeat", "3")),
     "unstable_paths": ("the known unstable paths of full hex27 on the Fig. 5 cell (D/d = 3): onsets per mesh, "
