@@ -400,7 +400,7 @@ STUDIES = {
     "stability_cost": ("cost of the per-step stability check: CPU time with it on over off, tangents assembled "
                        "and reused", "bench/bench_stability.py", ()),
     "stepping": ("Newton's stepping on extreme cells: the energy line search against the residual rule",
-                 "bench/bench_stepping.py", ("--element", "hex8", "--variants", "residual,energy")),
+                 "bench/bench_stepping.py", ("--element", "hex8", "--variants", "residual,energy", "--repeat", "5")),
     "startup": ("what a user waits for on the D/d = 3 point of fig5_through_fiber.toml: the whole process, "
                 "its imports, the solve reduced and in 3-D", "bench/bench_startup.py", ("--repeat", "3")),
     "unstable_paths": ("the known unstable paths of full hex27 on the Fig. 5 cell (D/d = 3): onsets per mesh, "
@@ -1049,6 +1049,11 @@ def main(argv=None) -> int:
         else:
             rec = run(name, a.runs, a.grid, a.only_refine, a.settings) if a.action == "run" else record(name, a.runs / name)
         print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
+        stopped = rec.get("returncode", 0) < 0 or rec.get("status") in ("running", "interrupted")
+        if stopped:   # killed or interrupted: its times and numbers are not the case's; keep the old record
+            print(f"measured.py: {name} was stopped (status {rec.get('status')}, exit {rec.get('returncode')}); "
+                  "its record is not written", file=sys.stderr)
+            continue
         records = load_records() | {name: rec}   # another measured.py may have written meanwhile
         write(records)
     write(records)
