@@ -391,3 +391,14 @@ def test_the_known_unstable_path_is_stable_with_the_mixed_element():
     assert sc.result.steps[-1]["stimulus"] > 0.5605  # past the full element's onset (chi ~ 0.5599)
     full = cell_scene(scene={"nv_vm": 1e-6}, solver={"check_stability": False}).run(None)
     assert out["alpha_perp"] == pytest.approx(full["alpha_perp"], abs=1e-4)
+
+
+def test_an_onset_narrower_than_eight_digits_is_written_with_the_digits_that_tell_its_ends_apart():
+    """The warning names the bracket of the onset; a bisection can narrow it below what 8
+    significant digits show (0.59384935 .. 0.59384935), so the ends get the digits they need."""
+    from gelkit_builtins.fe.newton import distinct_digits
+
+    assert distinct_digits(0.56093912, 0.56098654) == ("0.56093912", "0.56098654")
+    lo, hi = distinct_digits(0.593849351, 0.593849354)
+    assert lo != hi and float(lo) < float(hi) and lo == "0.593849351"
+    assert distinct_digits(1.0, 1.0) == ("1", "1")  # equal ends stay as they are

@@ -99,6 +99,16 @@ from gelkit_builtins.fe.stability import UNSTABLE, StabilityVerdict
 log = logging.getLogger("gelkit.newton")
 
 
+def distinct_digits(a: float, b: float, least: int = 8) -> tuple[str, str]:
+    """``a`` and ``b`` written with the fewest significant digits (at least ``least``, at most 17)
+    that tell them apart: a bisected onset can be narrower than 8 digits show."""
+    for n in range(least, 18):
+        sa, sb = f"{a:.{n}g}", f"{b:.{n}g}"
+        if sa != sb:
+            break
+    return sa, sb
+
+
 @dataclass
 class NewtonOptions:
     tol: float = 1e-10
@@ -736,9 +746,11 @@ class Newton:
             else:
                 lost.update(self._bisect_onset(stimulus, t, q, t_new))
             self.stability_lost = lost
-            where = (f"at the initial state {name} = {lost['stimulus_unstable']:.10g}" if t is None else
-                     f"between {name} = {lost['stimulus_stable']:.8g} (stable) and "
-                     f"{lost['stimulus_unstable']:.8g} (unstable)")
+            if t is None:
+                where = f"at the initial state {name} = {lost['stimulus_unstable']:.10g}"
+            else:
+                lo, hi = distinct_digits(lost["stimulus_stable"], lost["stimulus_unstable"])
+                where = f"between {name} = {lo} (stable) and {hi} (unstable)"
             detail = (f"{v.negative} negative eigenvalue(s) of the reduced tangent"
                       if v.negative is not None else f"smallest eigenvalue {v.min_eigenvalue:.3g}")
             lost["message"] = f"the equilibrium path loses stability {where}: {detail}"
