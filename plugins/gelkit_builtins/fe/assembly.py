@@ -149,9 +149,10 @@ class Assembler:
         return dNdX_aJqc, F_iJqc
 
     def _project(self, f_qc, sl):
-        """Pi f: L2(dV) projection of a Gauss-point field onto each cell's pressure space."""
+        """Pi f: L2(dV) projection of a Gauss-point field (..., q, c) onto each cell's pressure
+        space (leading axes: several fields at once)."""
         Q_qkc = self.Q_qkc[..., sl]
-        return np.einsum("qkc,kc->qc", Q_qkc, np.einsum("qkc,qc->kc", Q_qkc, f_qc * self.dV_qc[:, sl]))
+        return np.einsum("qkc,...kc->...qc", Q_qkc, np.einsum("qkc,...qc->...kc", Q_qkc, f_qc * self.dV_qc[:, sl]))
 
     def _stress_terms(self, F_iJqc, s, sl):
         """Fi, J, c1, p and the two parts of dp/dJ per Gauss point: (dp_q, dp_theta).
@@ -251,9 +252,7 @@ class Assembler:
             if self.formulation == "full":
                 vol_kqc, floor = coef_kqc, b
             else:
-                Q_qkc = self.Q_qkc[..., sl]  # the four coefficients projected at once (_project)
-                vol_kqc = np.einsum("qkc,nkc->nqc", Q_qkc,
-                                    np.einsum("qkc,nqc->nkc", Q_qkc, coef_kqc * self.dV_qc[:, sl]))
+                vol_kqc = self._project(coef_kqc, sl)  # the four coefficients at once
                 floor = b
                 gauss = coef_kqc.copy()
                 gauss[0] *= fraction  # J_q(a) - (1 - fraction) J_q(0)

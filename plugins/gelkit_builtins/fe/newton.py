@@ -291,7 +291,7 @@ class Newton:
             v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
         else:
             K, lu, source = self._tangent_for(q, s)
-            if self.cons.n_q <= opt.stability_max_dofs or getattr(self.lin, "name", "") in ("direct", "pardiso"):
+            if self._exact_inertia():
                 v = st.inertia_check(K, self.cons, lu=lu)
             else:
                 v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)
@@ -316,13 +316,18 @@ class Newton:
         cost["tangents_assembled"] += 1
         return K, self._inertia_factor(K), "converged state"
 
+    def _exact_inertia(self) -> bool:
+        """Whether tangents of this size are checked by their exact inertia (a factorisation):
+        up to ``stability_max_dofs`` unknowns, or at any size with a direct linear solver (its
+        factorisation exists anyway); else LOBPCG / CG with the AMG preconditioner."""
+        return self.cons.n_q <= self.opt.stability_max_dofs or getattr(self.lin, "name", "") in ("direct", "pardiso")
+
     def _inertia_factor(self, K):
         """A symmetric factorisation of K for the check by the linear solver's own method where it
         has one (``inertia_factor``: PARDISO's, with its kept analysis), else None (the check
         factorises with SuperLU); only on the sizes the inertia check covers."""
         make = getattr(self.lin, "inertia_factor", None)
-        if make is None or not (self.cons.n_q <= self.opt.stability_max_dofs
-                                or getattr(self.lin, "name", "") in ("direct", "pardiso")):
+        if make is None or not self._exact_inertia():
             return None
         return make(K, self.cons)
 
@@ -453,8 +458,7 @@ class Newton:
 
         from gelkit_builtins.fe import stability as st
 
-        exact = (self.cons.n_q <= self.opt.stability_max_dofs
-                 or getattr(self.lin, "name", "") in ("direct", "pardiso"))
+        exact = self._exact_inertia()
         diag = sp.diags(np.abs(K.diagonal()))
         sigma0 = self._descent_sigma
         shifts = [0.0] + [sigma0 * 4.0**k for k in range(-1, 16)]

@@ -411,10 +411,10 @@ class HexFESolver:
         """"auto" chose a direct solver: "pardiso" where it is installed and measured faster than
         SuperLU (AUTO_PARDISO_MIN_DOFS), else "direct"; ``linear_choice`` says which and why."""
         lo = AUTO_PARDISO_MIN_DOFS.get("through" if through else nodes)
-        choice = self.linear_choice
+        choice, cells = self.linear_choice, "through-fiber" if through else f"3-D hex{nodes}"
         if lo is None or n_q < lo:
-            choice["direct_solver"] = (f"SuperLU: PARDISO is not measured faster on {'through-fiber' if through else f'3-D hex{nodes}'} "
-                                f"cells of {n_q} unknowns" + ("" if lo is None else f" (only from {lo})"))
+            choice["direct_solver"] = (f"SuperLU: PARDISO is not measured faster on {cells} "
+                                       f"cells of {n_q} unknowns" + ("" if lo is None else f" (only from {lo})"))
             return "direct"
         from gelkit_builtins.fe.pardiso import missing
 
@@ -423,7 +423,7 @@ class HexFESolver:
             choice["direct_solver"] = f"SuperLU: PARDISO would be faster from {lo} unknowns here but {why}"
             return "direct"
         choice.update(chosen="pardiso", direct_solver=f"PARDISO: installed, and measured faster than SuperLU on "
-                      f"{'through-fiber' if through else f'3-D hex{nodes}'} cells from {lo} unknowns ({n_q} here)")
+                      f"{cells} cells from {lo} unknowns ({n_q} here)")
         return "pardiso"
 
     def _reduction(self, mesh):
