@@ -1051,8 +1051,8 @@ def main(argv=None) -> int:
         print(f"{name}: wall {_time(rec['wall_s'])}, CPU {_time(rec['cpu_s'])}", flush=True)
         stopped = rec.get("returncode", 0) < 0 or rec.get("status") in ("running", "interrupted")
         if stopped:   # killed or interrupted: its times and numbers are not the case's; keep the old record
-            print(f"measured.py: {name} was stopped (status {rec.get('status')}, exit {rec.get('returncode')}); "
-                  "its record is not written", file=sys.stderr)
+            how = f"status {rec['status']}" if rec.get("status") else f"exit {rec.get('returncode')}"
+            print(f"measured.py: {name} was stopped ({how}); its record is not written", file=sys.stderr)
             continue
         records = load_records() | {name: rec}   # another measured.py may have written meanwhile
         write(records)
