@@ -21,7 +21,12 @@ solver: ``--amg JSON`` (AMGSolver options, stages as [name, {opts}], e.g.
 two coarse-grid corrections on every level below the finest, each followed by the level's
 smoothing; this script's own, AMGSolver has only the V-cycle): a W-cycle that needs as many CG
 iterations as the V-cycle shows that the coarse levels' inexact solves are not what makes the
-iterations grow. Run:
+iterations grow. ``--variant NAME JSON`` (repeatable) runs further AMGSolver option sets
+beside the default in the same invocation, interleaved size by size (CPU ratios between
+variants are then measured under the same load), and ends with the scaling aims' verdicts on
+the last three sizes for each; without ``--amg`` or ``--variant`` the variants are the default
+and ``single`` ({"precision": "single"}: the V-cycle in float32 inside float64 CG,
+gelkit_builtins.fe.amg). Run:
 
     PYTHONPATH=.:plugins python bench/bench_amg_scaling.py [--element hex8] [--levels 1 2 3] [--refine 4 8]
 """
@@ -54,9 +59,11 @@ NV_VM, PHI_I, ALPHA0 = 1e-4, 0.125, 0.8
 CHI = (float(chi_free(PHI_I, NV_VM)), float(chi_free(PHI_I / ALPHA0**3, NV_VM)))
 
 
-def hierarchy_bytes(ml) -> int:
-    """Bytes of the index and value arrays of every level's A, P and R."""
-    total = 0
+def hierarchy_bytes(amg) -> int:
+    """Bytes of the index and value arrays of every level's A, P and R, and of the values of
+    the finest operator's single-precision copy (its index arrays are K_uu's)."""
+    ml = amg.ml
+    total = 0 if amg._A0 is None else amg._A0.data.nbytes
     for lv in ml.levels:
         for attr in ("A", "P", "R"):
             M = getattr(lv, attr, None)
@@ -97,15 +104,16 @@ def w_cycle(self, lvl, b):
     corrections, each between the level's pre- and post-smoothing."""
     levels = self.ml.levels
     if len(levels) == 1:
-        return self.ml.coarse_solver(levels[0].A, b)
+        return self._coarse(b)
     L = levels[lvl]
+    A = self._A0 if lvl == 0 and self._A0 is not None else L.A
     x = np.zeros_like(b)
     for k in range(1 if lvl == 0 else 2):
-        L.presmoother(L.A, x, b)
-        bc = L.R @ (b - L.A @ x)
-        xc = self.ml.coarse_solver(levels[-1].A, bc) if lvl == len(levels) - 2 else self._cycle(lvl + 1, bc)
+        L.presmoother(A, x, b)
+        bc = L.R @ (b - A @ x)
+        xc = self._coarse(bc) if lvl == len(levels) - 2 else self._cycle(lvl + 1, bc)
         x += L.P @ xc
-        L.postsmoother(L.A, x, b)
+        L.postsmoother(A, x, b)
     return x
 
 
@@ -134,18 +142,36 @@ def one_level(element, formulation, level, pmg, refine=None, amg_opts=None, null
     c2 = time.process_time()
     s = amg.summary()
     fine = amg.ml.levels[0]
-    x, f = np.zeros(fine.A.shape[0]), np.random.default_rng(2).standard_normal(fine.A.shape[0])
+    A0 = fine.A if amg._A0 is None else amg._A0
+    x = np.zeros(A0.shape[0], dtype=A0.dtype)
+    f = np.random.default_rng(2).standard_normal(A0.shape[0]).astype(A0.dtype)
     c3 = time.process_time()
     for _ in range(n_cycles):
-        fine.presmoother(fine.A, x, f)
+        fine.presmoother(A0, x, f)
     c4 = c3 + (time.process_time() - c3) / n_cycles
     return {"smoother_share": 2 * (c4 - c3) / ((c2 - c1) / n_cycles),
-            "fine_smoother_ns_per_nnz": 1e9 * (c4 - c3) / fine.A.nnz, "fine_nnz_per_row": fine.A.nnz / fine.A.shape[0],
+            "fine_smoother_ns_per_nnz": 1e9 * (c4 - c3) / A0.nnz, "fine_nnz_per_row": A0.nnz / A0.shape[0],
             "unknowns": cons.n_q, "iterations": info["iterations"], "status": info["status"],
             "solve_cpu": c1 - c0, "setup": info["setup_time"], "vcycle_cpu": (c2 - c1) / n_cycles,
             "levels": s["levels"], "complexity": s["operator_complexity"],
-            "hierarchy_B_per_unknown": hierarchy_bytes(amg.ml) / cons.n_q,
+            "hierarchy_B_per_unknown": hierarchy_bytes(amg) / cons.n_q,
             "peak_B_per_unknown": peak_since(start) / cons.n_q, "peak_of": "size" if start is not None else "process"}
+
+
+def verdict(rows: list[dict]) -> str:
+    """The scaling aims on the last three sizes of ``rows`` (smallest first), against the
+    smallest of them: CG iterations within +-30 %, V-cycle CPU per unknown within 1.5x, memory
+    per unknown reported (bench/measured.py renders the same sentence)."""
+    rows = rows[-3:]
+    it = [r["iterations"] / rows[0]["iterations"] for r in rows]
+    cyc = [r["ns_per_unknown_vcycle"] / rows[0]["ns_per_unknown_vcycle"] for r in rows]
+    met = {True: "met", False: "NOT met"}
+    peak = ", ".join(f"{r['peak_B_per_unknown'] / 1e3:.1f}" for r in rows)
+    hier = ", ".join(f"{r['hierarchy_B_per_unknown'] / 1e3:.1f}" for r in rows)
+    return (f"iterations x {', '.join(f'{x:.2f}' for x in it[1:])} (aim +-30 %: "
+            f"{met[all(0.7 <= x <= 1.3 for x in it)]}); V-cycle CPU per unknown x "
+            f"{', '.join(f'{x:.2f}' for x in cyc[1:])} (aim 1.5x: {met[all(1 / 1.5 <= x <= 1.5 for x in cyc)]}); "
+            f"peak kB per unknown {peak}, hierarchy {hier}")
 
 
 def main(argv=None):
@@ -156,35 +182,50 @@ def main(argv=None):
                     help="subdivision factors instead of levels (refine 4, 8 = levels 2, 3; hex8 refine 11: 1.07M unknowns)")
     ap.add_argument("--p-multigrid", action="store_true", help="hex27 only")
     ap.add_argument("--json", default=None, help="write the rows (bench/measured.py run amg_scaling)")
-    ap.add_argument("--amg", type=json.loads, default=None, help="AMGSolver options (JSON)")
+    ap.add_argument("--amg", type=json.loads, default=None, help="AMGSolver options (JSON) of the first variant")
+    ap.add_argument("--variant", nargs=2, action="append", metavar=("NAME", "JSON"), default=None,
+                    help="a further variant: a name and its AMGSolver options (JSON); repeatable")
     ap.add_argument("--nullspace", default="translations", choices=("translations", "rigid"))
     ap.add_argument("--cycle", default="V", choices=("V", "W"))
     args = ap.parse_args(argv)
+    variants = [("default" if args.amg is None else "amg", args.amg or {})]
+    if args.variant is not None:
+        variants += [(name, json.loads(opts)) for name, opts in args.variant]
+    elif args.amg is None:
+        variants.append(("single", {"precision": "single"}))
     rows = []
     formulation = "mixed"
-    variant = "".join(f", {k} {v}" for k, v in (("amg", args.amg), ("nullspace", args.nullspace),
-                                                   ("cycle", args.cycle)) if v not in (None, "translations", "V"))
-    print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8{variant} (one thread; CPU times)")
-    print(f"{'refine' if args.refine else 'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} {'cx':>5} {'V-cycle s':>9} "
-          f"{'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8} {'nnz/row':>7} {'GS ns/nnz':>9} "
-          f"{'GS share':>8} {'setup wall':>10} {'solve cpu':>9}", flush=True)
-    base = None
+    extra = "".join(f", {k} {v}" for k, v in (("nullspace", args.nullspace), ("cycle", args.cycle))
+                    if v not in ("translations", "V"))
+    print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8{extra} (one thread; CPU times); variants: "
+          + "; ".join(f"{name} {json.dumps(opts)}" for name, opts in variants))
+    print(f"{'variant':>8} {'refine' if args.refine else 'level':>5} {'unknowns':>9} {'it':>4} {'it/it0':>6} {'levels':>6} "
+          f"{'cx':>5} {'V-cycle s':>9} {'ns/unknown':>10} {'ratio':>6} {'hier B/u':>8} {'peak B/u':>8} {'nnz/row':>7} "
+          f"{'GS ns/nnz':>9} {'GS share':>8} {'setup wall':>10} {'solve cpu':>9}", flush=True)
+    base = {}
     sizes = [("level", lv) for lv in args.levels] if args.refine is None else [("refine", m) for m in args.refine]
     for kind, level in sizes:
-        r = one_level(args.element, formulation, level if kind == "level" else 0, args.p_multigrid,
-                      level if kind == "refine" else None, args.amg, args.nullspace, args.cycle)
-        per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
-        base = base or (r["iterations"], per)
-        rows.append({kind: level, **{k: v for k, v in r.items() if k != "levels"}, "n_levels": r["levels"],
-                     "ns_per_unknown_vcycle": per, "element": args.element})
-        if args.json:   # after every size: an interrupted study keeps what it finished
-            with open(args.json, "w") as fh:
-                json.dump(rows, fh, indent=1)
-        print(f"{level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / base[0]:6.2f} {r['levels']:>6} "
-              f"{r['complexity']:5.2f} {r['vcycle_cpu']:9.4f} {per:10.1f} {per / base[1]:6.2f} "
-              f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f} {r['fine_nnz_per_row']:7.1f} "
-              f"{r['fine_smoother_ns_per_nnz']:9.2f} {r['smoother_share']:8.2f} {r['setup']:10.1f} {r['solve_cpu']:9.1f}",
-              flush=True)
+        for name, opts in variants:
+            r = one_level(args.element, formulation, level if kind == "level" else 0, args.p_multigrid,
+                          level if kind == "refine" else None, opts, args.nullspace, args.cycle)
+            per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
+            b0 = base.setdefault(name, (r["iterations"], per))
+            rows.append({kind: level, **{k: v for k, v in r.items() if k != "levels"}, "n_levels": r["levels"],
+                         "ns_per_unknown_vcycle": per, "element": args.element,
+                         **({"variant": name, "options": opts} if len(variants) > 1 else {})})
+            if args.json:   # after every size: an interrupted study keeps what it finished
+                with open(args.json, "w") as fh:
+                    json.dump(rows, fh, indent=1)
+            print(f"{name:>8} {level:>5} {r['unknowns']:>9} {r['iterations']:>4} {r['iterations'] / b0[0]:6.2f} "
+                  f"{r['levels']:>6} {r['complexity']:5.2f} {r['vcycle_cpu']:9.4f} {per:10.1f} {per / b0[1]:6.2f} "
+                  f"{r['hierarchy_B_per_unknown']:8.0f} {r['peak_B_per_unknown']:8.0f} {r['fine_nnz_per_row']:7.1f} "
+                  f"{r['fine_smoother_ns_per_nnz']:9.2f} {r['smoother_share']:8.2f} {r['setup']:10.1f} "
+                  f"{r['solve_cpu']:9.1f}", flush=True)
+    if len(sizes) >= 3:
+        print("\nscaling aims on the last three sizes, against the smallest of them:")
+        for name, _ in variants:
+            mine = [r for r in rows if r.get("variant", name) == name]
+            print(f"  {name}: {verdict(mine)}")
 
 
 if __name__ == "__main__":

@@ -561,24 +561,37 @@ def render_auto(rows: list[dict]) -> list[str]:
 
 
 def render_scaling(rows: list[dict]) -> list[str]:
-    out = ["| refine | unknowns | CG iterations (to 1e-8) | levels | operator complexity | V-cycle CPU ns per unknown | "
+    """bench_amg_scaling.py: one table row per size (and variant, where the study ran several:
+    bench_amg_scaling.py --variant), then per variant the growth from the smallest to the largest
+    size and the scaling aims on the last three sizes."""
+    names = list(dict.fromkeys(r["variant"] for r in rows if "variant" in r))
+    head = "| variant " if names else ""
+    out = [f"{head}| refine | unknowns | CG iterations (to 1e-8) | levels | operator complexity | V-cycle CPU ns per unknown | "
            "hierarchy kB per unknown | peak kB per unknown | finest nonzeros per row | Gauss–Seidel ns per nonzero |",
-           "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    out += [f"| {r.get('refine', r.get('level'))} | {r['unknowns']} | {r['iterations']} | {r['n_levels']} | "
+           ("| --- " if names else "") + "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    out += [(f"| {r['variant']} " if names else "") +
+            f"| {r.get('refine', r.get('level'))} | {r['unknowns']} | {r['iterations']} | {r['n_levels']} | "
             f"{r['complexity']:.2f} | {r['ns_per_unknown_vcycle']:.0f} | {r['hierarchy_B_per_unknown'] / 1e3:.1f} | "
             f"{r['peak_B_per_unknown'] / 1e3:.1f} | {r['fine_nnz_per_row']:.0f} | {r['fine_smoother_ns_per_nnz']:.1f} |"
             for r in rows]
-    if len(rows) >= 2:
-        a, b = rows[0], rows[-1]
+    if names:
+        opts = "; ".join(f"{n}: {json.dumps(next(r.get('options', {}) for r in rows if r.get('variant') == n))}"
+                         for n in names)
+        out += ["", f"Variants (AMGSolver options over the default): {opts}; each size ran every variant in turn."]
+    for name in names or [None]:
+        mine = [r for r in rows if r.get("variant") == name]
+        if len(mine) < 2:
+            continue
+        a, b = mine[0], mine[-1]
         peak = ("the peak memory of each size is its peak resident memory above the process's at its start"
-                if all(r.get("peak_of") == "size" for r in rows) else
+                if all(r.get("peak_of") == "size" for r in mine) else
                 "all sizes run in one process: the peak memory per unknown is the process's peak so far over that "
                 "size's unknowns")
-        out += ["", f"From {a['unknowns']} to {b['unknowns']} unknowns: CG iterations × "
+        out += ["", f"{f'{name}: f' if name else 'F'}rom {a['unknowns']} to {b['unknowns']} unknowns: CG iterations × "
                 f"{b['iterations'] / a['iterations']:.2f}, V-cycle CPU per unknown × "
                 f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f} ({peak})."]
-    if len(rows) >= 3:
-        out[-1] += " " + scaling_target(rows[-3:])
+        if len(mine) >= 3:
+            out[-1] += " " + scaling_target(mine[-3:])
     return out
 
 

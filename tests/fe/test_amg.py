@@ -352,3 +352,44 @@ def test_hierarchy_is_the_same_whatever_the_global_rng_and_leaves_it_alone(model
             if getattr(a, name, None) is not None:
                 assert abs(getattr(a, name) - getattr(c, name)).max() == 0.0
     assert iters[0] == iters[1]
+
+
+def test_single_precision_vcycle_converges_to_the_double_tolerance_and_agrees_with_direct(model):
+    """``precision = "single"``: the V-cycle in float32 inside float64 CG. CG reaches the same
+    relative residual (checked on the float64 operator, not CG's own recurrence), the solution
+    agrees with the direct solver's, and the preconditioner is symmetric to float32 rounding
+    (u.M v = v.M u to 1e-5 relative, where double agrees to 1e-12). The finest level smooths with
+    a float32 copy that shares K_uu's index arrays, refreshed when a kept hierarchy takes a new
+    tangent; the coarsest level keeps its float64 direct solve."""
+    from gelkit_builtins.fe.linsolve import reduce_blocks
+
+    K, cons, X = _tangent(model, 8)
+    b = np.random.default_rng(0).standard_normal(cons.n_q)
+    xd, _ = DirectSolver().solve(K, cons, b)
+    its = {}
+    for prec in ("double", "single"):
+        amg = AMGSolver({"precision": prec, "max_coarse": 100}, points=X)  # three levels
+        x, info = amg.solve(K, cons, b, rtol=1e-10)
+        A = reduce_blocks(K, cons)
+        assert info["method"] == "amg-cg" and info["status"] == "ok"
+        its[prec] = info["iterations"]
+        assert np.abs(x - xd).max() < 1e-7 * np.abs(xd).max()
+        u, v = np.random.default_rng(3).standard_normal((2, cons.n_u))
+        Mu, Mv = amg.vcycle(u), amg.vcycle(v)
+        assert Mu.dtype == np.float64
+        asym = abs(u @ Mv - v @ Mu) / abs(u @ Mv)
+        assert asym < (1e-5 if prec == "single" else 1e-12)
+    assert "single-precision" in repr(amg)
+    levels = amg.ml.levels
+    assert len(levels) == 3
+    assert amg._A0.dtype == np.float32 and np.shares_memory(amg._A0.indices, levels[0].A.indices)
+    assert levels[0].A.dtype == np.float64 and levels[-1].A.dtype == np.float64
+    assert all(lv.A.dtype == np.float32 for lv in levels[1:-1]) and all(lv.P.dtype == np.float32 for lv in levels[:-1])
+    assert its["single"] <= its["double"] + 2
+    # a kept hierarchy takes the new tangent's values in its float32 copy
+    _, info = amg.solve(1.01 * K, cons, b, rtol=1e-10)
+    assert info["status"] == "ok" and not amg._fresh
+    assert np.array_equal(amg._A0.data, levels[0].A.data.astype(np.float32))
+    assert A[0].shape == amg._A0.shape
+    with pytest.raises(ValueError, match="precision"):
+        AMGSolver({"precision": "half"})

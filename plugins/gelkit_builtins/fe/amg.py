@@ -35,7 +35,11 @@ DEFAULT_AMG = {
     "max_coarse": 300,
     "coarse_solver": "pinv",
     "max_levels": 10,
+    "precision": "double",
 }
+
+#: dtype of the V-cycle's arithmetic per ``precision`` option (AMGSolver)
+PRECISIONS = {"double": np.float64, "single": np.float32}
 
 
 def _stage(v):
@@ -134,6 +138,15 @@ class AMGSolver(LinearSolver):
     ``points`` : node coordinates (n_points, 3) of the mesh (geometric aggregation, rigid modes);
     ``nullspace`` : "translations" (default) or "rigid" (six rigid-body modes from the
     coordinates: fewer iterations for twice the coarse operators and setup).
+
+    ``amg["precision"]`` : "double" (default) or "single": the V-cycle (smoothers, residuals,
+    restriction and prolongation) in float32 inside CG in float64. The finest level smooths
+    with a float32 copy of K_uu's values that shares its index arrays (4 bytes per nonzero
+    more), the levels below keep their operators and transfers in float32 only (the coarsest
+    operator and its direct solve stay float64). The preconditioner is then symmetric up to
+    float32 rounding of each application, which is relative to the residual CG passes it, so
+    CG still converges to its float64 tolerance; the point is memory bandwidth (the finest
+    Gauss-Seidel sweeps read 8 instead of 12 bytes per nonzero; bench/bench_amg_scaling.py).
     """
 
     name = "amg"
@@ -155,6 +168,10 @@ class AMGSolver(LinearSolver):
         self._step_rate0 = None  # iterations per decade over the load step of the last build
         self.opts = dict(DEFAULT_AMG)
         self.opts.update(amg or {})
+        if self.opts["precision"] not in PRECISIONS:
+            raise ValueError(f"amg precision must be 'double' or 'single', got {self.opts['precision']!r}")
+        self._dtype = PRECISIONS[self.opts["precision"]]
+        self._A0 = None  # the finest operator in the V-cycle's dtype (single precision), else None
         self.maxiter, self.reuse, self.fallback = maxiter, reuse, fallback
         self.points, self.nullspace = points, nullspace
         self.cells = None if cells is None else np.asarray(cells)
@@ -179,7 +196,8 @@ class AMGSolver(LinearSolver):
         agg = self.opts.get("aggregate")
         head = (f"AMGSolver({'p-multigrid hex27 -> hex8, then ' if self.p_multigrid else ''}smoothed aggregation, "
                 f"aggregate {_stage_name(agg)}, {self.nullspace}, reuse {self.reuse}, "
-                f"smoother {_stage_name(self.opts.get('presmoother'))}")
+                f"smoother {_stage_name(self.opts.get('presmoother'))}"
+                f"{', single-precision V-cycle' if self._dtype is np.float32 else ''}")
         s = self.summary()
         if not s:
             return head + "; no hierarchy yet)"
@@ -279,7 +297,8 @@ class AMGSolver(LinearSolver):
             self._rate0 = None  # the next solve's rate is the reference (a build outside solve(),
             # e.g. the stability check's preconditioner, is rated by the first solve on it)
             X = None if self.points is None else np.asarray(self.points, dtype=float)
-            opts = {k: _stage(v) for k, v in self.opts.items() if k not in ("aggregate", "p_multigrid", "p_refresh")}
+            opts = {k: _stage(v) for k, v in self.opts.items()
+                    if k not in ("aggregate", "p_multigrid", "p_refresh", "precision")}
             if self.p_multigrid:
                 P_u, coarse = self._p_prolongation(cons)
                 A_c = (P_u.T @ K_uu @ P_u).tocsr()
@@ -309,28 +328,60 @@ class AMGSolver(LinearSolver):
                     M = getattr(lv, attr, None)
                     if M is not None and M.format != "csr":
                         setattr(lv, attr, sp.csr_matrix(M))
+            if self._dtype is not np.float64:
+                self._cast_levels()
+        if self._dtype is not np.float64:
+            self._A0 = self._cast(self.ml.levels[0].A)
+            if self.p_multigrid and not self._fresh and len(self.ml.levels) > 2:
+                self.ml.levels[1].A = self._cast(self.ml.levels[1].A)
         self.timings["setup"] += time.perf_counter() - t0
         return time.perf_counter() - t0
 
+    def _cast(self, M):
+        """csr M with its values in the V-cycle's dtype; the index arrays are shared, not copied."""
+        if M.dtype == self._dtype:
+            return M
+        return sp.csr_matrix((M.data.astype(self._dtype), M.indices, M.indptr), shape=M.shape)
+
+    def _cast_levels(self):
+        """A fresh hierarchy to the V-cycle's dtype: A of the levels between the finest and the
+        coarsest (the finest keeps K_uu for CG and smooths with ``_A0``; the coarsest keeps its
+        direct solve in float64), P and R of every level."""
+        levels = self.ml.levels
+        for i, lv in enumerate(levels):
+            if 0 < i < len(levels) - 1:
+                lv.A = self._cast(lv.A)
+            for attr in ("P", "R"):
+                M = getattr(lv, attr, None)
+                if M is not None:
+                    setattr(lv, attr, self._cast(M))
+
     # ------------------------------------------------------------------ cycles
     def vcycle(self, b):
-        """One V-cycle from a zero guess (no residual norms, unlike ``ml.solve``)."""
-        return self._cycle(0, np.asarray(b, dtype=float))
+        """One V-cycle from a zero guess (no residual norms, unlike ``ml.solve``), in the
+        ``precision`` option's dtype; the result is float64."""
+        x = self._cycle(0, np.asarray(b, dtype=self._dtype))
+        return x if x.dtype == np.float64 else x.astype(np.float64)
+
+    def _coarse(self, b):
+        """The coarsest level's solve (in float64) of b, returned in b's dtype."""
+        return self.ml.coarse_solver(self.ml.levels[-1].A, b.astype(np.float64)).astype(b.dtype, copy=False)
 
     def _cycle(self, lvl, b):
         levels = self.ml.levels
         if len(levels) == 1:  # small enough for the coarse solver alone
-            return self.ml.coarse_solver(levels[0].A, b)
+            return self._coarse(b)
         L = levels[lvl]
+        A = self._A0 if lvl == 0 and self._A0 is not None else L.A
         x = np.zeros_like(b)
-        L.presmoother(L.A, x, b)
-        bc = L.R @ (b - L.A @ x)
+        L.presmoother(A, x, b)
+        bc = L.R @ (b - A @ x)
         if lvl == len(levels) - 2:
-            xc = self.ml.coarse_solver(levels[-1].A, bc)
+            xc = self._coarse(bc)
         else:
             xc = self._cycle(lvl + 1, bc)
         x += L.P @ xc
-        L.postsmoother(L.A, x, b)
+        L.postsmoother(A, x, b)
         return x
 
     def preconditioner(self, A):

@@ -102,6 +102,9 @@ class AMGParams(StrictModel):
     max_coarse: int = Field(DEFAULT_AMG["max_coarse"], ge=1, le=100_000)
     coarse_solver: Stage = DEFAULT_AMG["coarse_solver"]
     max_levels: int = Field(DEFAULT_AMG["max_levels"], ge=1, le=50)
+    precision: Literal["double", "single"] = DEFAULT_AMG["precision"]
+    """the V-cycle's arithmetic: double, or single (float32 operators, transfers and smoothing
+    inside float64 CG: less memory traffic per V-cycle; fe/amg.py, bench/bench_amg_scaling.py)"""
     p_multigrid: bool | Literal["auto"] = "auto"
     """hex27 only: coarsen first to the hex8 operator on the same vertices, then smoothed
     aggregation (fe/p_multigrid.py; bench/bench_amg.py measures it); auto: on for an elastic
