@@ -83,7 +83,15 @@ def _status(key: str) -> int:
 
 def reset_peak() -> int | None:
     """Reset the peak resident memory to the resident memory now and return it (bytes; Linux,
-    /proc/self/clear_refs); None where the peak cannot be reset."""
+    /proc/self/clear_refs); None where the peak cannot be reset. Memory an earlier size or
+    variant freed is first handed back to the system (glibc malloc_trim), so that a size does not
+    reuse it unseen below the resident memory its peak is counted above."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
     try:
         with open("/proc/self/clear_refs", "w") as fh:
             fh.write("5")
@@ -187,6 +195,8 @@ def main(argv=None):
                     help="a further variant: a name and its AMGSolver options (JSON); repeatable")
     ap.add_argument("--nullspace", default="translations", choices=("translations", "rigid"))
     ap.add_argument("--cycle", default="V", choices=("V", "W"))
+    ap.add_argument("--formulation", default="mixed", choices=("mixed", "full"),
+                    help="mixed (hex8 Q1/P0, the capped cells' default) or full (displacement only)")
     args = ap.parse_args(argv)
     variants = [("default" if args.amg is None else "amg", args.amg or {})]
     if args.variant is not None:
@@ -194,7 +204,7 @@ def main(argv=None):
     elif args.amg is None:
         variants.append(("single", {"precision": "single"}))
     rows = []
-    formulation = "mixed"
+    formulation = args.formulation
     extra = "".join(f", {k} {v}" for k, v in (("nullspace", args.nullspace), ("cycle", args.cycle))
                     if v not in ("translations", "V"))
     print(f"capped l/d = 20 cell, {args.element} {formulation}, AMG-CG to 1e-8{extra} (one thread; CPU times); variants: "
@@ -211,7 +221,7 @@ def main(argv=None):
             per = 1e9 * r["vcycle_cpu"] / r["unknowns"]
             b0 = base.setdefault(name, (r["iterations"], per))
             rows.append({kind: level, **{k: v for k, v in r.items() if k != "levels"}, "n_levels": r["levels"],
-                         "ns_per_unknown_vcycle": per, "element": args.element,
+                         "ns_per_unknown_vcycle": per, "element": args.element, "formulation": formulation,
                          **({"variant": name, "options": opts} if len(variants) > 1 else {})})
             if args.json:   # after every size: an interrupted study keeps what it finished
                 with open(args.json, "w") as fh:

@@ -395,7 +395,8 @@ STUDIES = {
                      "bench/bench_fe.py", ()),
     "linear_auto": ("direct against AMG-CG on whole runs (where linear = \"auto\" switches)",
                     "bench/bench_auto.py", ()),
-    "amg_scaling": ("AMG-CG against problem size, one tangent of the Fig. 7 cell, hex8 Q1/P0",
+    "amg_scaling": ("AMG-CG against problem size, one tangent of the Fig. 7 cell, hex8 Q1/P0, the default and "
+                    "precision = \"single\"",
                     "bench/bench_amg_scaling.py", ("--refine", "1", "2", "3", "6", "11")),
     "stability_cost": ("cost of the per-step stability check: CPU time with it on over off, tangents assembled "
                        "and reused", "bench/bench_stability.py", ()),
@@ -578,6 +579,14 @@ def render_scaling(rows: list[dict]) -> list[str]:
         opts = "; ".join(f"{n}: {json.dumps(next(r.get('options', {}) for r in rows if r.get('variant') == n))}"
                          for n in names)
         out += ["", f"Variants (AMGSolver options over the default): {opts}; each size ran every variant in turn."]
+        first = names[0]
+        for name in names[1:]:
+            pairs = [(a, b) for a in rows if a.get("variant") == first for b in rows
+                     if b.get("variant") == name and b.get("unknowns") == a["unknowns"]]
+            if pairs:
+                cyc = ", ".join(f"{b['ns_per_unknown_vcycle'] / a['ns_per_unknown_vcycle']:.2f}" for a, b in pairs)
+                its = ", ".join(f"{b['iterations']}/{a['iterations']}" for a, b in pairs)
+                out[-1] += f" {name} over {first}, size by size: V-cycle CPU × {cyc}, CG iterations {its}."
     for name in names or [None]:
         mine = [r for r in rows if r.get("variant") == name]
         if len(mine) < 2:
