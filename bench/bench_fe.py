@@ -75,6 +75,8 @@ PLAN = {
         # the error estimate is refine 1), before and with n_gap = 2 (cases/fig7_aspect_ratio.toml)
         ("r2 amg run-reuse", R2, {"linear": "amg", **RUN}),
         ("r2 n_gap2 amg run-reuse", {**R2, "n_gap": 2}, {"linear": "amg", **RUN}),
+        # SuperLU on the Fig. 7 case's layout: what "auto" runs where pypardiso is not installed
+        ("r2 n_gap2 direct", {**R2, "n_gap": 2}, {"linear": "direct"}),
         # the optional PARDISO direct solver (gelkit[pardiso]; without it these rows say "failed")
         ("lv0 pardiso", {"level": 0}, {"linear": "pardiso"}),
         ("r2 n_gap2 pardiso", {**R2, "n_gap": 2}, {"linear": "pardiso"}),
