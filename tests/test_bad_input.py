@@ -99,6 +99,8 @@ CASES = [
     ("solver-tol-one", CELL + "tol = 1\n", ["solver.tol: must satisfy 0 < tol < 1"]),
     ("solver-linear-misspelt", CELL + "linear = \"pardso\"\n",
      ["solver.linear: must be one of 'auto', 'amg', 'direct', 'pardiso' (did you mean 'pardiso'?) (got 'pardso')"]),
+    ("amg-precision", CELL + "[solver.amg]\nprecision = \"half\"\n",
+     ["solver.amg.precision: must be one of 'double', 'single' (got 'half')"]),
     ("amg-unknown-stage", CELL + "[solver.amg]\nsmooth = \"jacobo\"\n",
      ["solver.amg.smooth: unknown pyamg smooth 'jacobo'; allowed: jacobi, richardson, energy"]),
     ("amg-unknown-stage-with-options", CELL + "[solver.amg]\npresmoother = [\"gauss_sidel\", {iterations = 1}]\n",
