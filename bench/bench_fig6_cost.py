@@ -20,7 +20,7 @@ Columns per row also give the load steps, Newton iterations, ``solves`` Newton's
 the solves), ``nstabF`` the checks' own SuperLU factorisations, cut-backs, A and its error
 estimate (``--verbose``: each accepted load step and each failed one). Variants (``--variants``):
 ``direct`` (SciPy SuperLU), ``pardiso`` (MKL PARDISO), ``auto`` (the case's default: PARDISO from
-6000 unknowns where installed), and any of those with ``+key=value`` solver overrides, e.g.
+AUTO_PARDISO_MIN_DOFS unknowns where installed), and any of those with ``+key=value`` solver overrides, e.g.
 ``auto+initial_substeps=4``. Rows are printed as they finish, then a total per variant and its CPU
 ratio to the first variant. The machine may be loaded by other jobs: ratios within one
 invocation are what to compare.

@@ -124,6 +124,18 @@ def test_auto_picks_pardiso_where_installed_and_measured_faster(monkeypatch):
 
 
 @needs_pardiso
+def test_auto_picks_pardiso_on_the_small_fig6_cells():
+    """The Fig. 6 case's cell at D/d = 2, L/l = 1.1 (refine 2, 1,852 unknowns): PARDISO took less
+    CPU time than SuperLU on the whole point there (bench/bench_fig6_cost.py), so "auto" takes it
+    as it does on the case's larger cells."""
+    fig6 = dict(d=10.0, l=200.0, L_over_l=1.1, D_over_d=2.0, element="hex27", n_arc=1, n_fiber=3, refine=2)
+    s = HexFESolver(HexFESolver.Params(formulation="mixed"))
+    _, cons, lin, _, _ = s.build(problem_of(fig6))
+    assert 1_800 <= cons.n_q < 2_000
+    assert lin.name == "pardiso" and s.linear_choice["chosen"] == "pardiso"
+
+
+@needs_pardiso
 def test_pardiso_runs_agree_with_superlu_on_a_small_cell():
     """The same contraction with both direct solvers: the same A (Newton's tolerance), the same
     stability verdicts and smallest eigenvalues, and the check reused PARDISO's factorisations."""

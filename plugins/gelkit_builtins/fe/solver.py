@@ -42,11 +42,14 @@ AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
 #: "through" for through-fiber cells; absent: never). Set from whole runs, direct against pardiso in
 #: the same invocation of bench/bench_direct.py --runs, single-threaded, process CPU time: capped
 #: l/d = 20 hex27 cells 1.6-1.8x less with PARDISO at 6,588 and 10,068 unknowns (the shipped Fig. 7
-#: mesh), a tie at 1,298; hex8 a tie at 838 (above 2,000 "auto" takes AMG there); through-fiber
+#: mesh), a tie at 1,298; the shipped Fig. 6 cells (bench/bench_fig6_cost.py, whole points with
+#: their companions, variants auto and pardiso in one invocation) less from 1,852 unknowns on,
+#: about 2x at 4,932 (the size of most of its refine searches' points); hex8 a tie at 838 (above
+#: 2,000 "auto" takes AMG there); through-fiber
 #: (z-invariant) cells 0.99-1.17x from 400 to 6,592 unknowns, within the machine's noise: not taken.
 #: The factorisation alone of the Fig. 7 and Fig. 6 (D/d = 10, 23k unknowns) tangents was 4.6-8.8x
 #: faster with the analysis kept (bench/bench_direct.py)
-AUTO_PARDISO_MIN_DOFS: dict = {27: 6_000}
+AUTO_PARDISO_MIN_DOFS: dict = {27: 1_800}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
 #: (hex8 13k, hex27 23k) were all faster direct, the break-even extrapolated beyond this
