@@ -138,10 +138,35 @@ def _dense_min_eigenvalues(*stimuli):
 
 @pytest.fixture(scope="module")
 def onset():
-    """The Nv/Vm = 1e-6 path in "warn" mode (hex27 level 0)."""
+    """The Nv/Vm = 1e-6 path in "warn" mode (hex27 level 0); ``sc.bisection_starts`` holds
+    (Newton object, stimulus, relative residual of the starting state) of every Newton solve
+    of the onset bisections (the run's and its error-estimate companion's)."""
+    from gelkit_builtins.fe import newton as nw
+
+    real_bisect, real_solve_at = nw.Newton._bisect_onset, nw.Newton.solve_at
+    inside, starts = [], []
+
+    def bisect(self, *a, **kw):
+        inside.append(True)
+        try:
+            return real_bisect(self, *a, **kw)
+        finally:
+            inside.pop()
+
+    def solve_at(self, q0, s, *a, **kw):
+        if inside:
+            _, R, _ = self.residual_q(q0, s, tangent=False)
+            starts.append((id(self), s, float(np.linalg.norm(R) / self.scale)))
+        return real_solve_at(self, q0, s, *a, **kw)
+
     sc = cell_scene(scene={"nv_vm": 1e-6})
-    with pytest.warns(StabilityWarning, match=r"loses stability between chi = 0\.559"):
-        sc.run(None)
+    nw.Newton._bisect_onset, nw.Newton.solve_at = bisect, solve_at
+    try:
+        with pytest.warns(StabilityWarning, match=r"loses stability between chi = 0\.559"):
+            sc.run(None)
+    finally:
+        nw.Newton._bisect_onset, nw.Newton.solve_at = real_bisect, real_solve_at
+    sc.bisection_starts = starts
     return sc
 
 
@@ -402,3 +427,27 @@ def test_an_onset_narrower_than_eight_digits_is_written_with_the_digits_that_tel
     lo, hi = distinct_digits(0.593849351, 0.593849354)
     assert lo != hi and float(lo) < float(hi) and lo == "0.593849351"
     assert distinct_digits(1.0, 1.0) == ("1", "1")  # equal ends stay as they are
+
+
+
+def test_the_onset_bisection_starts_each_midpoint_on_the_chord_of_its_bracket(onset):
+    """Each bisection's Newton starts halfway along the chord between the bracket's two
+    equilibria: its distance to the midpoint's equilibrium is of the path's curvature times the
+    bracket's width squared, so the starting residual falls about 4-fold per halving (from the
+    stable end it fell 2-fold, its distance being of the width). Where Newton fails from the
+    chord (the companion's fifth midpoint, next to the onset) it starts again from the stable
+    end: every path still gets all its bisections, and the run's bracket is the one the dense
+    eigenvalues confirm (test_warn_marks_the_steps_past_the_onset_and_names_the_stimulus)."""
+    from gelkit_builtins.fe.newton import NewtonOptions
+
+    by_newton: dict[int, list] = {}
+    for who, s, r in onset.bisection_starts:
+        by_newton.setdefault(who, []).append((s, r))
+    assert len(by_newton) == 2  # the run and its companion
+    n = NewtonOptions().onset_bisections
+    for solves in by_newton.values():
+        assert len({s for s, _r in solves}) == n
+    run = list(by_newton.values())[0]
+    assert len(run) == n
+    ratios = np.array([r for _s, r in run[1:]]) / np.array([r for _s, r in run[:-1]])
+    assert np.all(ratios < 0.35), ratios

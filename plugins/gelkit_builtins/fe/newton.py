@@ -748,7 +748,7 @@ class Newton:
             if t is None:
                 lost["stimulus_stable"] = None
             else:
-                lost.update(self._bisect_onset(stimulus, t, q, t_new))
+                lost.update(self._bisect_onset(stimulus, t, q, t_new, q_new))
             self.stability_lost = lost
             if t is None:
                 where = f"at the initial state {name} = {lost['stimulus_unstable']:.10g}"
@@ -774,16 +774,35 @@ class Newton:
             return self._perturb(q_new, stimulus(t_new), hist)
         return q_new, hist
 
-    def _bisect_onset(self, stimulus, t_lo, q_lo, t_hi) -> dict:
-        """Bisect [t_lo (stable), t_hi (unstable)] for the stimulus where stability is lost."""
+    def _bisect_onset(self, stimulus, t_lo, q_lo, t_hi, q_hi=None) -> dict:
+        """Bisect [t_lo (stable), t_hi (unstable)] for the stimulus where stability is lost.
+
+        Each midpoint's Newton starts from the chord between the bracket's two converged states
+        (q_lo, q_hi), halfway along it, where that is admissible: both ends lie on the path, so
+        the chord's midpoint is within the path's curvature times the bracket's width squared of
+        the midpoint's equilibrium, and its starting residual falls about 4-fold per halving
+        (from q_lo 2-fold: its distance is of the bracket's width). Where Newton fails from the
+        chord (near the onset the tangent is nearly singular, and a damped phase may stall) it
+        starts again from q_lo, as without q_hi."""
         for _ in range(self.opt.onset_bisections):
             t_mid = 0.5 * (t_lo + t_hi)
-            try:
-                q_mid, h = self.solve_at(q_lo, stimulus(t_mid))
-            except StepFailure:
+            starts = [q_lo]
+            if q_hi is not None:
+                chord = 0.5 * (q_lo + q_hi)
+                if self.asm.admissible(self.cons.expand(chord), self.opt.admissible_margin):
+                    starts.insert(0, chord)
+            for k, start in enumerate(starts):
+                try:
+                    q_mid, h = self.solve_at(start, stimulus(t_mid))
+                    break
+                except StepFailure as e:
+                    if k + 1 < len(starts):
+                        log.debug("onset bisection at %.10g: Newton from the chord failed (%s); from the "
+                                  "stable end", stimulus(t_mid), e.reason)
+            else:
                 break
             if h["stability"].status == UNSTABLE:
-                t_hi = t_mid
+                t_hi, q_hi = t_mid, q_mid
             elif h["stability"].status == "stable":
                 t_lo, q_lo = t_mid, q_mid
             else:
