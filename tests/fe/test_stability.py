@@ -451,3 +451,37 @@ def test_the_onset_bisection_starts_each_midpoint_on_the_chord_of_its_bracket(on
     assert len(run) == n
     ratios = np.array([r for _s, r in run[1:]]) / np.array([r for _s, r in run[:-1]])
     assert np.all(ratios < 0.35), ratios
+
+
+def test_the_lanczos_eigen_solve_started_from_the_previous_mode_agrees_in_fewer_solves(model, monkeypatch):
+    """The check of a step starts its shift-invert Lanczos from the previous step's mode with a
+    smaller Krylov space (``WARM_NCV``): the same inertia and, to the solve's tolerance, the same
+    smallest eigenvalue as a dense eigensolver, with fewer solves with the factors than from the
+    constant vector."""
+    monkeypatch.setattr(st, "DENSE_MAX", 0)
+    mesh = fiber_cell.FiberCell(fiber_cell.FiberCell.Params(**{**THROUGH, "element": "hex8"})).build()
+    problem = CellProblem(mesh, model, NV_VM, PHI_I, (CHI_I, CHI_F))
+    K_prev, cons = tangent_at(problem, CHI_F - 0.02 * (CHI_F - CHI_I))
+    K, _ = tangent_at(problem, CHI_F)
+    solves = []
+    real = st.spla.eigsh
+
+    def counting(A, *a, OPinv=None, **kw):
+        n = [0]
+
+        def matvec(b):
+            n[0] += 1
+            return OPinv.matvec(b)
+
+        out = real(A, *a, OPinv=st.spla.LinearOperator(OPinv.shape, matvec=matvec, dtype=float), **kw)
+        solves.append(n[0])
+        return out
+
+    monkeypatch.setattr(st.spla, "eigsh", counting)
+    mode = st.inertia_check(K_prev, cons).mode
+    cold = st.inertia_check(K, cons)
+    warm = st.inertia_check(K, cons, x0=mode)
+    lam = jacobi_eigenvalues(dense_reduced(K, cons))
+    assert warm.negative == cold.negative == int((lam <= 0).sum()) == 0
+    assert warm.min_eigenvalue == pytest.approx(lam[0], rel=1e-6)
+    assert solves[2] < solves[1], solves

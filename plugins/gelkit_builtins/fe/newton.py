@@ -292,7 +292,7 @@ class Newton:
         else:
             K, lu, source = self._tangent_for(q, s)
             if self._exact_inertia():
-                v = st.inertia_check(K, self.cons, lu=lu)
+                v = st.inertia_check(K, self.cons, lu=lu, x0=self._last_mode)
             else:
                 v = st.lobpcg_check(K, self.cons, precond=self._preconditioner(K), x0=self._last_mode)
             v.tangent = source

@@ -40,6 +40,9 @@ STABLE, UNSTABLE, NOT_CHECKED = "stable", "unstable", "not checked"
 #: the BLAS threads, which on a loaded machine costs far more CPU time than the shift-invert path
 #: at the same size
 DENSE_MAX = 24
+#: Lanczos vectors of the shift-invert eigen-solve started from the previous step's mode (ARPACK's
+#: default, 20 for one eigenpair, without one): each costs a solve with the factors
+WARM_NCV = 8
 
 
 @dataclass
@@ -137,12 +140,15 @@ def negative_pivots(lu) -> int | None:
     return None
 
 
-def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
+def inertia_check(K, cons, eigen: bool = True, lu=None, x0=None) -> StabilityVerdict:
     """Exact count of the negative eigenvalues of T^T K T (module docstring), and the smallest
     eigenvalue of the scaled tangent with its mode if ``eigen``. ``lu``: a symmetric
     factorisation of K's block K_uu already made (the direct solver's: SuperLU in symmetric mode
     with perm_r == perm_c, or PARDISO's with an exact inertia, :func:`negative_pivots`), used
-    instead of a new one; any other is ignored."""
+    instead of a new one; any other is ignored. ``x0``: a mode in q (the previous step's) to
+    start the shift-invert Lanczos from, with a smaller Krylov space (``WARM_NCV``): along a
+    path the lowest mode changes little, and fewer solves reach the same tolerance. The count
+    never depends on it."""
     R = _Reduced(K, cons)
     neg = None if lu is None else negative_pivots(lu)
     if neg is None:
@@ -166,10 +172,12 @@ def inertia_check(K, cons, eigen: bool = True, lu=None) -> StabilityVerdict:
         return StabilityVerdict(status, float(lam[0]), neg, "inertia", "", _unscale(vec[:, 0], s))
     OPinv = spla.LinearOperator((R.n, R.n), matvec=lambda b: solve(b / s) / s, dtype=float)
     k = min(2 * neg + 1, R.n - 1)  # positive definite: the eigenvalue nearest 0 is the smallest
+    warm = x0 is not None and len(x0) == R.n and bool(np.all(np.isfinite(x0))) and bool(np.any(x0))
+    v0 = x0 / s if warm else np.ones(R.n)  # the mode in the scaled unknowns y = x / s
     for _ in range(3):  # the k eigenvalues nearest 0 must hold all the negative ones
         try:
             lam, vec = spla.eigsh(R.scaled(), k=k, sigma=0.0, which="LM", OPinv=OPinv, tol=1e-6,
-                                  v0=np.ones(R.n), maxiter=max(200, 20 * k))
+                                  v0=v0, ncv=min(R.n, max(2 * k + 1, WARM_NCV)) if warm else None, maxiter=max(200, 20 * k))
         except spla.ArpackNoConvergence as e:
             lam, vec = e.eigenvalues, e.eigenvectors
         if int((lam < 0).sum()) >= neg or k >= R.n - 1:
