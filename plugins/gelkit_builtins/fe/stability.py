@@ -177,7 +177,8 @@ def inertia_check(K, cons, eigen: bool = True, lu=None, x0=None) -> StabilityVer
     for _ in range(3):  # the k eigenvalues nearest 0 must hold all the negative ones
         try:
             lam, vec = spla.eigsh(R.scaled(), k=k, sigma=0.0, which="LM", OPinv=OPinv, tol=1e-6,
-                                  v0=v0, ncv=min(R.n, max(2 * k + 1, WARM_NCV)) if warm else None, maxiter=max(200, 20 * k))
+                                  v0=v0, ncv=min(R.n, max(2 * k + 1, WARM_NCV)) if warm else None,
+                                  maxiter=max(200, 20 * k))
         except spla.ArpackNoConvergence as e:
             lam, vec = e.eigenvalues, e.eigenvectors
         if int((lam < 0).sum()) >= neg or k >= R.n - 1:
