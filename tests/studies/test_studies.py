@@ -126,6 +126,33 @@ def test_capped_cases_carry_their_estimate(tmp_path):
     assert all(math.isfinite(rec["errors"][q]) for q in ("alpha_perp", "alpha_par", "A"))
 
 
+def test_fig6_case_stepping_saves_newton_iterations_on_a_large_cell():
+    """The Fig. 6 case's [solver] (load steps grown x1.3 after an easy one, below the default
+    x1.5) on its D/d = 8, L/l = 2 cell at level 0: fewer Newton iterations than the same
+    settings with the default growth, for the same A to Newton's tolerance (the default's grown
+    steps are cut back more often, each cut costing the iterations spent on it;
+    bench/bench_fig6_cost.py measures it on the shipped mesh, where this cell gains too)."""
+    from gelkit_builtins.fe.solver import HexFESolver
+    from gelkit_builtins.geometry.fiber_cell import FiberCell
+    from gelkit_builtins.models.constant_chi import ConstantChi
+    from gelkit_builtins.scenes.cell import CellContraction
+
+    data = shipped("fig6_capped_fibers.toml")
+    geo = {k: v for k, v in data["geometry"].items() if k not in ("kind", "refine")}
+    geo.update(level=0, D_over_d=8.0, L_over_l=2.0)
+    case_solver = {k: v for k, v in data["solver"].items() if k != "kind"}
+    assert case_solver["growth"] < HexFESolver.Params().growth
+    runs = {}
+    for name, solver in (("case", case_solver), ("default growth", {**case_solver, "growth": HexFESolver.Params().growth})):
+        sc = CellContraction(CellContraction.Params(output_steps="none", error_estimate="none"), model=ConstantChi(),
+                             geometry=FiberCell(FiberCell.Params(**geo)), solver=HexFESolver(HexFESolver.Params(**solver)))
+        out = sc.run(None)
+        runs[name] = (sc.result.stats["iterations"]["newton"], out["A"], out["stability_verdict"])
+    (n_case, A_case, v_case), (n_default, A_default, v_default) = runs["case"], runs["default growth"]
+    assert n_case < n_default, runs
+    assert A_case == pytest.approx(A_default, abs=1e-8) and v_case == v_default == "stable"
+
+
 def test_fig6_near_through_coarse(tmp_path, ndarrays_regression):
     """Towards the through fiber the maximum of A leaves for large D/d (at L/l = 1, A = 1/alpha_perp
     grows with D/d): at L/l = 1.05 A still falls from D/d = 3.5 to 5, at L/l = 1.02 it rises."""
