@@ -135,6 +135,29 @@ def test_auto_picks_pardiso_on_the_small_fig6_cells():
     assert lin.name == "pardiso" and s.linear_choice["chosen"] == "pardiso"
 
 
+def test_auto_above_the_superlu_limit_keeps_amg_without_pardiso_and_says_why(monkeypatch, without_pypardiso):
+    monkeypatch.setitem(fe_solver.AUTO_DIRECT_MAX_DOFS, 27, 50)   # this small cell is "large"
+    monkeypatch.setitem(fe_solver.AUTO_PARDISO_MAX_DOFS, 27, 1000)
+    s = HexFESolver(HexFESolver.Params(formulation="mixed"))
+    _, cons, lin, _, _ = s.build(problem_of(CAPPED))
+    assert 50 < cons.n_q <= 1000
+    assert lin.name == "amg" and s.linear_choice["chosen"] == "amg"
+    assert "pip install 'gelkit[pardiso]'" in s.linear_choice["direct_solver"]
+
+
+@needs_pardiso
+def test_auto_above_the_superlu_limit_takes_pardiso_up_to_its_measured_size(monkeypatch):
+    """Above SuperLU's limit "auto" takes AMG-CG, unless PARDISO is installed and the cell is
+    within the size it was measured faster than AMG-CG (AUTO_PARDISO_MAX_DOFS); beyond it, AMG."""
+    monkeypatch.setitem(fe_solver.AUTO_DIRECT_MAX_DOFS, 27, 50)
+    for hi, expected in ((1000, "pardiso"), (60, "amg")):
+        monkeypatch.setitem(fe_solver.AUTO_PARDISO_MAX_DOFS, 27, hi)
+        s = HexFESolver(HexFESolver.Params(formulation="mixed"))
+        _, cons, lin, _, _ = s.build(problem_of(CAPPED))
+        assert 60 < cons.n_q <= 1000
+        assert lin.name == expected and s.linear_choice["chosen"] == expected, (hi, s.linear_choice)
+
+
 @needs_pardiso
 def test_pardiso_runs_agree_with_superlu_on_a_small_cell():
     """The same contraction with both direct solvers: the same A (Newton's tolerance), the same

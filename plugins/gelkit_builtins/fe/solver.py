@@ -50,6 +50,12 @@ AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
 #: The factorisation alone of the Fig. 7 and Fig. 6 (D/d = 10, 23k unknowns) tangents was 4.6-8.8x
 #: faster with the analysis kept (bench/bench_direct.py)
 AUTO_PARDISO_MIN_DOFS: dict = {27: 1_800}
+#: ... and above AUTO_DIRECT_MAX_DOFS (where "auto" would take AMG-CG), PARDISO up to this many
+#: unknowns where it is installed (per element; absent: AMG-CG there): the Fig. 6 case's cell at
+#: D/d = 8, L/l = 1.1 on refine 3 (56,550 unknowns, bench/bench_fig6_cost.py, variants auto and
+#: pardiso) took about 4.5x less CPU time with PARDISO than with AMG-CG, most of it the stability
+#: checks (exact inertia from PARDISO's factorisation against LOBPCG); larger cells are not measured
+AUTO_PARDISO_MAX_DOFS: dict = {27: 57_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
 #: (hex8 13k, hex27 23k) were all faster direct, the break-even extrapolated beyond this
@@ -392,6 +398,8 @@ class HexFESolver:
                 f"SuperLU and AMG-CG on {'through-fiber' if through else f'3-D hex{mesh.cells.shape[1]}'} cells"))
             if kind == "direct":
                 kind = self._auto_pardiso(cons.n_q, through, mesh.cells.shape[1])
+            elif not through:
+                kind = self._auto_large_pardiso(cons.n_q, mesh.cells.shape[1])
         amg = {k: v for k, v in p.amg.model_dump().items()}
         if amg["p_multigrid"] == "auto":
             amg["p_multigrid"] = PMG_ELASTIC and cons_mesh is not mesh
@@ -430,6 +438,25 @@ class HexFESolver:
             return "direct"
         choice.update(chosen="pardiso", direct_solver=f"PARDISO: installed, and measured faster than SuperLU on "
                       f"{cells} cells from {lo} unknowns ({n_q} here)")
+        return "pardiso"
+
+    def _auto_large_pardiso(self, n_q: int, nodes: int) -> str:
+        """"auto" chose AMG-CG above the SuperLU limit: "pardiso" instead where it is installed and
+        the cell is within the size it was measured faster than AMG-CG (AUTO_PARDISO_MAX_DOFS)."""
+        hi = AUTO_PARDISO_MAX_DOFS.get(nodes)
+        if hi is None or n_q > hi:
+            return "amg"
+        from gelkit_builtins.fe.pardiso import missing
+
+        choice = self.linear_choice
+        why = missing()
+        if why:
+            choice["direct_solver"] = (f"none: PARDISO would be faster than AMG-CG on 3-D hex{nodes} cells up to "
+                                       f"{hi} unknowns ({n_q} here) but {why}")
+            return "amg"
+        choice.update(chosen="pardiso", direct_solver=(
+            f"PARDISO: installed, and measured faster than AMG-CG on 3-D hex{nodes} cells up to {hi} unknowns "
+            f"({n_q} here; SuperLU only up to {AUTO_DIRECT_MAX_DOFS[nodes]})"))
         return "pardiso"
 
     def _reduction(self, mesh):
