@@ -52,9 +52,10 @@ AUTO_DIRECT_MAX_DOFS = {8: 2_000, 27: 30_000}
 AUTO_PARDISO_MIN_DOFS: dict = {27: 1_800}
 #: ... and above AUTO_DIRECT_MAX_DOFS (where "auto" would take AMG-CG), PARDISO up to this many
 #: unknowns where it is installed (per element; absent: AMG-CG there): the Fig. 6 case's cell at
-#: D/d = 8, L/l = 1.1 on refine 3 (56,550 unknowns, bench/bench_fig6_cost.py, variants auto and
-#: pardiso) took about 4.5x less CPU time with PARDISO than with AMG-CG, most of it the stability
-#: checks (exact inertia from PARDISO's factorisation against LOBPCG); larger cells are not measured
+#: L/l = 1.1 on refine 3 (bench/bench_fig6_cost.py, variants auto and pardiso, whole points with
+#: their companions) took about 7x less CPU time with PARDISO than with AMG-CG at D/d = 6 (33,270
+#: unknowns) and 4.5x less at D/d = 8 (56,550), most of it the stability checks (exact inertia from
+#: PARDISO's factorisation against LOBPCG); larger cells are not measured
 AUTO_PARDISO_MAX_DOFS: dict = {27: 57_000}
 #: ... and up to this many on quasi-2-D through-fiber cells (one element layer along z): whole runs
 #: of the D/d = 3 cell (hex27, 0.3k-5.8k unknowns) and single solves of a final-state tangent
