@@ -201,7 +201,8 @@ class HexFESolver:
         linear: Literal["auto", "amg", "direct", "pardiso"] | Annotated[InstanceOf[LinearSolver], PlainSerializer(repr)] = "auto"
         """linear solver: AMG-CG, SciPy SuperLU, MKL PARDISO (the gelkit[pardiso] extra, fe/pardiso.py),
         or auto (direct on small or through-fiber cells, see AUTO_DIRECT_MAX_DOFS; PARDISO for it where
-        installed and measured faster, AUTO_PARDISO_MIN_DOFS); from Python also a LinearSolver object
+        installed and measured faster, AUTO_PARDISO_MIN_DOFS, and instead of AMG-CG on capped hex27
+        cells up to AUTO_PARDISO_MAX_DOFS); from Python also a LinearSolver object
         (fe/linsolve.py), used as given"""
         amg: AMGParams = AMGParams()
 
