@@ -429,7 +429,6 @@ def test_an_onset_narrower_than_eight_digits_is_written_with_the_digits_that_tel
     assert distinct_digits(1.0, 1.0) == ("1", "1")  # equal ends stay as they are
 
 
-
 def test_the_onset_bisection_starts_each_midpoint_on_the_chord_of_its_bracket(onset):
     """Each bisection's Newton starts halfway along the chord between the bracket's two
     equilibria: its distance to the midpoint's equilibrium is of the path's curvature times the

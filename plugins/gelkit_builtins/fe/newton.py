@@ -92,6 +92,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gelkit.errors import ConvergenceError
+from gelkit_builtins.fe import stability as st
 from gelkit_builtins.fe.stability import UNSTABLE, StabilityVerdict
 
 #: per-iteration diagnostics at debug level (residual, linear solve, R.d, line-search trials);
@@ -284,8 +285,6 @@ class Newton:
     # ------------------------------------------------------------------ stability
     def stability(self, q, s) -> StabilityVerdict:
         """The verdict of the converged state q (module docstring; counted in ``stability_counts``)."""
-        from gelkit_builtins.fe import stability as st
-
         opt = self.opt
         if opt.stability == "off":
             v = StabilityVerdict.skipped("switched off (solver.check_stability = false)")
@@ -332,8 +331,8 @@ class Newton:
         return make(K, self.cons)
 
     def _count(self, hist):
-        st = hist["stability"].status
-        self.stability_counts[st] = self.stability_counts.get(st, 0) + 1
+        status = hist["stability"].status
+        self.stability_counts[status] = self.stability_counts.get(status, 0) + 1
 
     def _preconditioner(self, K):
         """The AMG preconditioner of the linear solver for K (None for a direct solver)."""
@@ -455,8 +454,6 @@ class Newton:
         components), and a fixed shift 1e-3 >> |lambda| ~ 1e-5 left it by 0.7 % per iteration.
         ``info["shift"]`` is sigma."""
         import scipy.sparse as sp
-
-        from gelkit_builtins.fe import stability as st
 
         exact = self._exact_inertia()
         diag = sp.diags(np.abs(K.diagonal()))

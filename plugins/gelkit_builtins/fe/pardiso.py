@@ -244,6 +244,17 @@ class PardisoSolver(LinearSolver):
         return {**super().describe(), "threads": self.threads, **self.counts,
                 "fallback_reasons": self.fallback_reasons[:5]}
 
+    def _factorise(self, U) -> "_Factor":
+        """L D L^T of the upper triangle U (csr), analysed again only where its sparsity pattern
+        is not the kept analysis's (counted in ``counts["analyses"]``); raises PardisoError."""
+        U.sort_indices()
+        h = self._h
+        if not h.same_pattern(U):
+            h.analyse(U)
+            self.counts["analyses"] += 1
+        h.factorise(U.data)
+        return _Factor(h)
+
     def inertia_factor(self, K, cons):
         """A PARDISO L D L^T of the symmetrised K_uu of ``K`` for the stability check (its inertia,
         then the shift-invert solves of its eigen-solve), made with the analysis this solver keeps,
@@ -252,21 +263,14 @@ class PardisoSolver(LinearSolver):
         solver's last factorisation (``factor``). Timed under ``timings["stability"]``."""
         t0 = time.perf_counter()
         K_uu = reduce_blocks(K, cons)[0]
-        U = sp.triu(0.5 * (K_uu + K_uu.T), format="csr")
-        U.sort_indices()
         self.factor = None
-        h = self._h
         try:
-            if not h.same_pattern(U):
-                h.analyse(U)
-                self.counts["analyses"] += 1
-            h.factorise(U.data)
+            f = self._factorise(sp.triu(0.5 * (K_uu + K_uu.T), format="csr"))
         except PardisoError:
             return None
         finally:
             self.timings["stability"] = self.timings.get("stability", 0.0) + time.perf_counter() - t0
         self.counts["stability_factorisations"] += 1
-        f = _Factor(h)
         if not f.exact:
             return None
         self.factor = (K, f)
@@ -276,17 +280,12 @@ class PardisoSolver(LinearSolver):
         t0 = time.perf_counter()
         A = Bordered(*reduce_blocks(K, cons))
         U = sp.triu(A.K_uu, format="csr")
-        U.sort_indices()
         t1 = time.perf_counter()
         self.factor = None
         h, why, res, x = self._h, "", None, None
         try:
-            if not h.same_pattern(U):
-                h.analyse(U)
-                self.counts["analyses"] += 1
-            h.factorise(U.data)
+            f = self._factorise(U)
             self.counts["factorisations"] += 1
-            f = _Factor(h)
             self.counts["perturbed_factorisations"] += f.perturbed > 0
             self.last = (A.n_u, int(U.nnz), int(h.iparm[17]))
             t2 = time.perf_counter()

@@ -432,15 +432,9 @@ class HexFESolver:
             choice["direct_solver"] = (f"SuperLU: PARDISO is not measured faster on {cells} "
                                        f"cells of {n_q} unknowns" + ("" if lo is None else f" (only from {lo})"))
             return "direct"
-        from gelkit_builtins.fe.pardiso import missing
-
-        why = missing()
-        if why:
-            choice["direct_solver"] = f"SuperLU: PARDISO would be faster from {lo} unknowns here but {why}"
-            return "direct"
-        choice.update(chosen="pardiso", direct_solver=f"PARDISO: installed, and measured faster than SuperLU on "
-                      f"{cells} cells from {lo} unknowns ({n_q} here)")
-        return "pardiso"
+        return self._pardiso_if_installed(
+            "direct", f"SuperLU: PARDISO would be faster from {lo} unknowns here",
+            f"PARDISO: installed, and measured faster than SuperLU on {cells} cells from {lo} unknowns ({n_q} here)")
 
     def _auto_large_pardiso(self, n_q: int, nodes: int) -> str:
         """"auto" chose AMG-CG above the SuperLU limit: "pardiso" instead where it is installed and
@@ -448,17 +442,22 @@ class HexFESolver:
         hi = AUTO_PARDISO_MAX_DOFS.get(nodes)
         if hi is None or n_q > hi:
             return "amg"
+        return self._pardiso_if_installed(
+            "amg", f"none: PARDISO would be faster than AMG-CG on 3-D hex{nodes} cells up to {hi} unknowns "
+                   f"({n_q} here)",
+            f"PARDISO: installed, and measured faster than AMG-CG on 3-D hex{nodes} cells up to {hi} unknowns "
+            f"({n_q} here; SuperLU only up to {AUTO_DIRECT_MAX_DOFS[nodes]})")
+
+    def _pardiso_if_installed(self, otherwise: str, would: str, taken: str) -> str:
+        """"pardiso" where pypardiso is installed (``linear_choice`` says ``taken``), else
+        ``otherwise`` (it says ``would`` and what is missing)."""
         from gelkit_builtins.fe.pardiso import missing
 
-        choice = self.linear_choice
         why = missing()
         if why:
-            choice["direct_solver"] = (f"none: PARDISO would be faster than AMG-CG on 3-D hex{nodes} cells up to "
-                                       f"{hi} unknowns ({n_q} here) but {why}")
-            return "amg"
-        choice.update(chosen="pardiso", direct_solver=(
-            f"PARDISO: installed, and measured faster than AMG-CG on 3-D hex{nodes} cells up to {hi} unknowns "
-            f"({n_q} here; SuperLU only up to {AUTO_DIRECT_MAX_DOFS[nodes]})"))
+            self.linear_choice["direct_solver"] = f"{would} but {why}"
+            return otherwise
+        self.linear_choice.update(chosen="pardiso", direct_solver=taken)
         return "pardiso"
 
     def _reduction(self, mesh):
